@@ -1,0 +1,335 @@
+//! Messages an agent sends: torque data, alarms, status and its verdict on a model bundle.
+
+use serde::{Deserialize, Serialize};
+
+use crate::channels::{N_CHANNELS, N_JOINTS};
+use crate::codec::{check_finite, check_len, check_text, InvalidMessage, Message, MessageKind};
+use crate::ids::RobotId;
+
+/// Which channels a chunk's frames hold, in order.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ChannelLayout {
+    /// [`crate::CHANNEL_NAMES`]: the 12 voraus-AD torque channels. One byte on the wire instead
+    /// of ~220, which keeps a 0.5 s chunk within 2 % of the raw frame bytes.
+    Standard,
+    /// Any other set of channels, named in order (for sources that are not voraus-AD torques).
+    Named(Vec<String>),
+}
+
+impl ChannelLayout {
+    /// Number of channels per frame.
+    pub fn len(&self) -> usize {
+        match self {
+            ChannelLayout::Standard => N_CHANNELS,
+            ChannelLayout::Named(names) => names.len(),
+        }
+    }
+
+    /// Whether the layout has no channels (never valid on the wire).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// Most frames in one chunk: 60 s at 100 Hz. Agents send one stride (0.5 s) at a time; the
+/// cap only bounds what a confused peer can make a trainer allocate per message.
+pub const MAX_FRAMES_PER_CHUNK: u32 = 6000;
+
+/// Most channels a [`ChannelLayout::Named`] layout may have.
+pub const MAX_CHANNELS: usize = 256;
+
+/// Consecutive torque frames of one robot. Agents send each frame exactly once, in
+/// stride-sized chunks; the trainer rebuilds overlapping windows from them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TorqueChunk {
+    /// The robot that recorded the frames.
+    pub robot: RobotId,
+    /// Random id chosen when the agent process starts: `(stream, seq)` identifies a chunk
+    /// across agent restarts, so the trainer's de-duplication never confuses two runs.
+    pub stream: u64,
+    /// Chunk sequence number within the stream, starting at 0, +1 per chunk.
+    pub seq: u64,
+    /// Index of the first frame in the robot's frame stream. Frames rejected at the source (NaN,
+    /// wrong shape) are never sent, so a gap here tells the trainer where windows must not span.
+    pub first_frame: u64,
+    /// Robot clock at the first frame, in nanoseconds since the Unix epoch.
+    pub timestamp_ns: u64,
+    /// Sample rate of the frames, in Hz.
+    pub sample_rate_hz: f32,
+    /// The channels of each frame.
+    pub channels: ChannelLayout,
+    /// Number of frames; `frames.len() == frame_count * channels.len()`.
+    pub frame_count: u32,
+    /// Frame-major values: frame 0's channels, then frame 1's, and so on. Newton-metres.
+    pub frames: Vec<f32>,
+}
+
+impl TorqueChunk {
+    /// Frame `i` as a slice of `channels.len()` values.
+    pub fn frame(&self, i: usize) -> Option<&[f32]> {
+        let n = self.channels.len();
+        self.frames.get(i * n..(i + 1) * n)
+    }
+
+    /// Iterates over the frames.
+    pub fn iter_frames(&self) -> impl Iterator<Item = &[f32]> {
+        self.frames.chunks_exact(self.channels.len().max(1))
+    }
+}
+
+impl Message for TorqueChunk {
+    const KIND: MessageKind = MessageKind::TorqueChunk;
+
+    fn validate(&self) -> Result<(), InvalidMessage> {
+        if !(self.sample_rate_hz.is_finite() && self.sample_rate_hz > 0.0) {
+            return Err(InvalidMessage::OutOfRange {
+                field: "sample_rate_hz",
+                detail: format!("{} Hz, expected a finite rate above 0", self.sample_rate_hz),
+            });
+        }
+        if let ChannelLayout::Named(names) = &self.channels {
+            if names.is_empty() || names.len() > MAX_CHANNELS {
+                return Err(InvalidMessage::OutOfRange {
+                    field: "channels",
+                    detail: format!("{} channels, expected 1..={MAX_CHANNELS}", names.len()),
+                });
+            }
+            for name in names {
+                check_text("channels", name, 64)?;
+            }
+        }
+        if self.frame_count == 0 || self.frame_count > MAX_FRAMES_PER_CHUNK {
+            return Err(InvalidMessage::OutOfRange {
+                field: "frame_count",
+                detail: format!(
+                    "{} frames, expected 1..={MAX_FRAMES_PER_CHUNK}",
+                    self.frame_count
+                ),
+            });
+        }
+        check_len(
+            "frames",
+            self.frame_count as usize * self.channels.len(),
+            self.frames.len(),
+        )?;
+        check_finite("frames", &self.frames)
+    }
+}
+
+/// Whether an alarm starts or ends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum AlarmState {
+    /// The score stayed above the threshold for the policy's number of windows.
+    Raised,
+    /// The score stayed below the threshold for the policy's number of windows.
+    Cleared,
+}
+
+/// An alarm raised or cleared by an agent, for the window that decided it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AlarmEvent {
+    /// The robot.
+    pub robot: RobotId,
+    /// Raised or cleared.
+    pub state: AlarmState,
+    /// Robot clock at the window's first frame, ns since the Unix epoch.
+    pub window_start_ns: u64,
+    /// Robot clock at the window's last frame, ns since the Unix epoch.
+    pub window_end_ns: u64,
+    /// Anomaly score `(e - mu) / sigma` of the deciding window.
+    pub score: f32,
+    /// The threshold in force.
+    pub threshold: f32,
+    /// Each channel's share of the window's L1 error, in channel order; sums to 1 unless the
+    /// error is zero. [`AlarmEvent::joint_contributions`] folds them per joint.
+    pub channel_contributions: Vec<f32>,
+    /// Version of the model that scored the window.
+    pub model_version: u64,
+}
+
+impl AlarmEvent {
+    /// Each joint's share of the error (its A and B channels added).
+    pub fn joint_contributions(&self) -> [f32; N_JOINTS] {
+        let mut joints = [0.0; N_JOINTS];
+        for (c, share) in self.channel_contributions.iter().enumerate() {
+            joints[crate::channels::joint_of_channel(c)] += share;
+        }
+        joints
+    }
+}
+
+impl Message for AlarmEvent {
+    const KIND: MessageKind = MessageKind::AlarmEvent;
+
+    fn validate(&self) -> Result<(), InvalidMessage> {
+        if self.window_end_ns < self.window_start_ns {
+            return Err(InvalidMessage::OutOfRange {
+                field: "window_end_ns",
+                detail: format!(
+                    "window ends at {} ns, before it starts at {} ns",
+                    self.window_end_ns, self.window_start_ns
+                ),
+            });
+        }
+        check_finite("score", &[self.score])?;
+        check_finite("threshold", &[self.threshold])?;
+        check_len(
+            "channel_contributions",
+            N_CHANNELS,
+            self.channel_contributions.len(),
+        )?;
+        check_finite("channel_contributions", &self.channel_contributions)?;
+        if let Some(bad) = self
+            .channel_contributions
+            .iter()
+            .find(|s| !(0.0..=1.0).contains(*s))
+        {
+            return Err(InvalidMessage::OutOfRange {
+                field: "channel_contributions",
+                detail: format!("share {bad}, expected 0..=1"),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// What an agent is doing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum AgentState {
+    /// No model yet: the agent only streams data for the trainer.
+    Learning,
+    /// A verified model scores every window.
+    Scoring,
+}
+
+/// Longest free-text field (agent version, rejection detail), in bytes.
+pub const MAX_TEXT_LEN: usize = 1024;
+
+/// Periodic agent status, published next to the liveliness token.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AgentStatus {
+    /// The robot.
+    pub robot: RobotId,
+    /// Robot clock when the status was taken, ns since the Unix epoch.
+    pub timestamp_ns: u64,
+    /// Learning or scoring.
+    pub state: AgentState,
+    /// Version of the model in use, if any.
+    pub model_version: Option<u64>,
+    /// Windows scored since the agent started.
+    pub windows_scored: u64,
+    /// Whether an alarm is active.
+    pub alarm_active: bool,
+    /// Score of the last window, if one was scored.
+    pub last_score: Option<f32>,
+    /// Frames published since start.
+    pub frames_published: u64,
+    /// Frames rejected at the source (NaN, wrong shape, time going backwards).
+    pub frames_invalid: u64,
+    /// Frames held in the offline buffer, waiting for the router.
+    pub frames_buffered: u64,
+    /// Frames dropped because the offline buffer was full.
+    pub frames_dropped: u64,
+    /// The agent's software version.
+    pub agent_version: String,
+}
+
+impl Message for AgentStatus {
+    const KIND: MessageKind = MessageKind::AgentStatus;
+
+    fn validate(&self) -> Result<(), InvalidMessage> {
+        if let Some(score) = self.last_score {
+            check_finite("last_score", &[score])?;
+        }
+        check_text("agent_version", &self.agent_version, MAX_TEXT_LEN)
+    }
+}
+
+/// Why an agent refused a bundle. Mirrors [`crate::BundleError::reason`] plus the agent-side
+/// failures that happen after verification.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum RejectReason {
+    /// The payload is not a well-formed bundle.
+    Malformed,
+    /// Signed by a key the agent does not trust.
+    UntrustedKey,
+    /// The signature does not match manifest and weights.
+    BadSignature,
+    /// Built for another robot.
+    WrongRobot,
+    /// Not newer than the agent's minimum version.
+    StaleVersion,
+    /// The manifest is inconsistent (channels, window, calibration).
+    BadManifest,
+    /// A required tensor is absent.
+    MissingTensor,
+    /// A tensor the architecture does not have.
+    UnexpectedTensor,
+    /// A tensor has the wrong shape or dtype.
+    WrongShape,
+    /// A MAF weight is non-zero where its mask is zero.
+    MaskViolation,
+    /// A weight is NaN or infinite.
+    NonFinite,
+    /// Verified, but this agent cannot run it (e.g. another window length or rate).
+    Incompatible,
+    /// Verified, but the agent could not store it.
+    Persist,
+}
+
+impl RejectReason {
+    /// A fixed lowercase word for metric labels.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            RejectReason::Malformed => "malformed",
+            RejectReason::UntrustedKey => "untrusted_key",
+            RejectReason::BadSignature => "bad_signature",
+            RejectReason::WrongRobot => "wrong_robot",
+            RejectReason::StaleVersion => "stale_version",
+            RejectReason::BadManifest => "bad_manifest",
+            RejectReason::MissingTensor => "missing_tensor",
+            RejectReason::UnexpectedTensor => "unexpected_tensor",
+            RejectReason::WrongShape => "wrong_shape",
+            RejectReason::MaskViolation => "mask_violation",
+            RejectReason::NonFinite => "non_finite",
+            RejectReason::Incompatible => "incompatible",
+            RejectReason::Persist => "persist",
+        }
+    }
+}
+
+/// An agent's verdict on a bundle.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub enum AckVerdict {
+    /// Verified, stored and swapped in.
+    Accepted,
+    /// Refused; the previous model keeps scoring.
+    Rejected {
+        /// Stable reason code.
+        reason: RejectReason,
+        /// Human-readable detail (the error message), at most [`MAX_TEXT_LEN`] bytes.
+        detail: String,
+    },
+}
+
+/// Sent by an agent for every bundle it receives.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ModelAck {
+    /// The robot.
+    pub robot: RobotId,
+    /// The bundle version the verdict is about (0 when the bundle was too broken to read one).
+    pub version: u64,
+    /// Accepted or rejected with a reason.
+    pub verdict: AckVerdict,
+}
+
+impl Message for ModelAck {
+    const KIND: MessageKind = MessageKind::ModelAck;
+
+    fn validate(&self) -> Result<(), InvalidMessage> {
+        match &self.verdict {
+            AckVerdict::Accepted => Ok(()),
+            AckVerdict::Rejected { detail, .. } => check_text("detail", detail, MAX_TEXT_LEN),
+        }
+    }
+}

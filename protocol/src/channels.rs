@@ -1,0 +1,54 @@
+//! The channel order every crate agrees on, stated once.
+//!
+//! Sentinel scores the voraus-AD "torques" signal group: two torque sensors per joint, A (joint
+//! side) and B (motor side), interleaved per joint:
+//! `A1, B1, A2, B2, …, A6, B6`. Frames on the wire, windows in the model and tensors in a bundle
+//! all use this order; column names are voraus-AD's.
+
+/// Number of joints of the arm.
+pub const N_JOINTS: usize = 6;
+
+/// Number of torque channels per frame (two sensors per joint).
+pub const N_CHANNELS: usize = 2 * N_JOINTS;
+
+/// voraus-AD column names in Sentinel's channel order.
+pub const CHANNEL_NAMES: [&str; N_CHANNELS] = [
+    "torque_sensor_a_1",
+    "torque_sensor_b_1",
+    "torque_sensor_a_2",
+    "torque_sensor_b_2",
+    "torque_sensor_a_3",
+    "torque_sensor_b_3",
+    "torque_sensor_a_4",
+    "torque_sensor_b_4",
+    "torque_sensor_a_5",
+    "torque_sensor_b_5",
+    "torque_sensor_a_6",
+    "torque_sensor_b_6",
+];
+
+/// The joint (0-based) a channel index belongs to.
+pub fn joint_of_channel(channel: usize) -> usize {
+    channel / 2
+}
+
+/// The standard channel names as owned strings, e.g. for a bundle manifest.
+pub fn standard_channel_names() -> Vec<String> {
+    CHANNEL_NAMES.iter().map(|s| (*s).to_owned()).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn order_is_a_then_b_per_joint() {
+        for (i, name) in CHANNEL_NAMES.iter().enumerate() {
+            let sensor = if i % 2 == 0 { 'a' } else { 'b' };
+            assert_eq!(
+                *name,
+                format!("torque_sensor_{sensor}_{}", joint_of_channel(i) + 1)
+            );
+        }
+    }
+}

@@ -1,0 +1,214 @@
+//! The key-expression space. Every key Sentinel publishes, subscribes to, queries or declares a
+//! liveliness token on is built here, so the layout is written exactly once.
+//!
+//! ```text
+//! sentinel/v1/<fleet>/<robot>/<topic>
+//! ```
+//!
+//! The `v1` chunk is the key-space version: a layout change that old agents would misread gets a
+//! new prefix, so both generations can share one router during a rolling upgrade. It is
+//! independent of the payload format version in [`crate::codec`].
+
+use std::fmt;
+
+use crate::ids::{FleetId, IdError, RobotId};
+
+/// First two chunks of every key.
+pub const PREFIX: &str = "sentinel/v1";
+
+/// What a key carries. The suffix of each topic follows the robot id.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Topic {
+    /// Torque frame chunks, agent → trainer ([`crate::TorqueChunk`]).
+    Torque,
+    /// Alarm raised/cleared events, agent → operators and trainer ([`crate::AlarmEvent`]).
+    Alarm,
+    /// Periodic agent status ([`crate::AgentStatus`]).
+    Status,
+    /// The agent's liveliness token (no payload).
+    Alive,
+    /// Signed model bundles, trainer → agent ([`crate::ModelBundle`]).
+    ModelBundle,
+    /// The agent's verdict on a bundle, agent → trainer ([`crate::ModelAck`]).
+    ModelAck,
+    /// Queryable served by the trainer: the robot's current bundle.
+    ModelCurrent,
+}
+
+impl Topic {
+    /// Every topic, in table order.
+    pub const ALL: [Topic; 7] = [
+        Topic::Torque,
+        Topic::Alarm,
+        Topic::Status,
+        Topic::Alive,
+        Topic::ModelBundle,
+        Topic::ModelAck,
+        Topic::ModelCurrent,
+    ];
+
+    /// The key chunks after `<robot>/`.
+    pub fn suffix(self) -> &'static str {
+        match self {
+            Topic::Torque => "torque",
+            Topic::Alarm => "alarm",
+            Topic::Status => "status",
+            Topic::Alive => "alive",
+            Topic::ModelBundle => "model/bundle",
+            Topic::ModelAck => "model/ack",
+            Topic::ModelCurrent => "model/current",
+        }
+    }
+
+    fn from_suffix(suffix: &str) -> Option<Topic> {
+        Topic::ALL.into_iter().find(|t| t.suffix() == suffix)
+    }
+}
+
+impl fmt::Display for Topic {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.suffix())
+    }
+}
+
+/// The key of one robot's topic: `sentinel/v1/<fleet>/<robot>/<topic>`.
+pub fn robot_key(fleet: &FleetId, robot: &RobotId, topic: Topic) -> String {
+    format!("{PREFIX}/{fleet}/{robot}/{}", topic.suffix())
+}
+
+/// A key expression matching one topic of every robot of a fleet:
+/// `sentinel/v1/<fleet>/*/<topic>`. Used by the trainer and by dashboards' bridges.
+pub fn fleet_wildcard(fleet: &FleetId, topic: Topic) -> String {
+    format!("{PREFIX}/{fleet}/*/{}", topic.suffix())
+}
+
+/// A parsed robot key.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ParsedKey {
+    /// The fleet chunk.
+    pub fleet: FleetId,
+    /// The robot chunk.
+    pub robot: RobotId,
+    /// The topic suffix.
+    pub topic: Topic,
+}
+
+/// Why a key is not one of ours.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum KeyError {
+    /// The key does not start with [`PREFIX`].
+    #[error("key {key:?} does not start with {PREFIX:?}")]
+    Prefix {
+        /// The rejected key.
+        key: String,
+    },
+    /// The key has no fleet/robot/topic after the prefix.
+    #[error("key {key:?} has no <fleet>/<robot>/<topic> after {PREFIX:?}")]
+    Shape {
+        /// The rejected key.
+        key: String,
+    },
+    /// The fleet or robot chunk is not a valid id.
+    #[error("key {key:?}: {source}")]
+    Id {
+        /// The rejected key.
+        key: String,
+        /// What is wrong with the id.
+        source: IdError,
+    },
+    /// The suffix is not a known topic.
+    #[error("key {key:?} has unknown topic {topic:?}")]
+    Topic {
+        /// The rejected key.
+        key: String,
+        /// The unknown suffix.
+        topic: String,
+    },
+}
+
+/// Splits a concrete key (as a subscriber sees it) into fleet, robot and topic.
+pub fn parse_key(key: &str) -> Result<ParsedKey, KeyError> {
+    let rest = key
+        .strip_prefix(PREFIX)
+        .and_then(|r| r.strip_prefix('/'))
+        .ok_or_else(|| KeyError::Prefix { key: key.into() })?;
+    let mut parts = rest.splitn(3, '/');
+    let (Some(fleet), Some(robot), Some(topic)) = (parts.next(), parts.next(), parts.next()) else {
+        return Err(KeyError::Shape { key: key.into() });
+    };
+    let id_err = |source| KeyError::Id {
+        key: key.into(),
+        source,
+    };
+    Ok(ParsedKey {
+        fleet: FleetId::new(fleet).map_err(id_err)?,
+        robot: RobotId::new(robot).map_err(id_err)?,
+        topic: Topic::from_suffix(topic).ok_or_else(|| KeyError::Topic {
+            key: key.into(),
+            topic: topic.into(),
+        })?,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use zenoh::key_expr::KeyExpr;
+
+    fn ids() -> (FleetId, RobotId) {
+        (FleetId::new("plant-a").unwrap(), RobotId::new("arm-07").unwrap())
+    }
+
+    #[test]
+    fn every_key_is_a_valid_zenoh_key_and_parses_back() {
+        let (fleet, robot) = ids();
+        for topic in Topic::ALL {
+            let key = robot_key(&fleet, &robot, topic);
+            let ke = KeyExpr::try_from(key.clone()).expect("valid key expression");
+            assert!(!key.contains('*'), "{key} must be concrete");
+            let parsed = parse_key(&key).unwrap();
+            assert_eq!(
+                parsed,
+                ParsedKey {
+                    fleet: fleet.clone(),
+                    robot: robot.clone(),
+                    topic
+                }
+            );
+            let wild = KeyExpr::try_from(fleet_wildcard(&fleet, topic)).unwrap();
+            assert!(wild.intersects(&ke), "{wild} should match {ke}");
+        }
+    }
+
+    #[test]
+    fn wildcard_of_one_topic_does_not_match_another() {
+        let (fleet, robot) = ids();
+        let wild = KeyExpr::try_from(fleet_wildcard(&fleet, Topic::Torque)).unwrap();
+        let alarm = KeyExpr::try_from(robot_key(&fleet, &robot, Topic::Alarm)).unwrap();
+        assert!(!wild.intersects(&alarm));
+    }
+
+    #[test]
+    fn parse_rejects_foreign_and_malformed_keys() {
+        assert!(matches!(
+            parse_key("other/v1/f/r/torque"),
+            Err(KeyError::Prefix { .. })
+        ));
+        assert!(matches!(
+            parse_key("sentinel/v1/f/r"),
+            Err(KeyError::Shape { .. })
+        ));
+        assert!(matches!(
+            parse_key("sentinel/v1/f/r/bogus"),
+            Err(KeyError::Topic { .. })
+        ));
+        assert!(matches!(
+            parse_key("sentinel/v1/f/*/torque"),
+            Err(KeyError::Id { .. })
+        ));
+        assert!(matches!(
+            parse_key("sentinel/v10/f/r/torque"),
+            Err(KeyError::Prefix { .. })
+        ));
+    }
+}

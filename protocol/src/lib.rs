@@ -1,0 +1,57 @@
+//! Sentinel's wire contract: everything two Sentinel processes must agree on.
+//!
+//! - [`keys`]: the key-expression space `sentinel/v1/<fleet>/<robot>/<topic>`, built only here.
+//! - [`ids`]: [`FleetId`] and [`RobotId`], validated so they are always safe key chunks.
+//! - [`channels`]: the channel order `A1, B1, …, A6, B6`, stated once.
+//! - [`agent_to_trainer`]: [`TorqueChunk`], [`AlarmEvent`], [`AgentStatus`], [`ModelAck`].
+//! - [`bundle`]: the signed [`ModelBundle`] (trainer → agent): manifest, safetensors weights with
+//!   the PyTorch state_dict names, ed25519 signature.
+//! - [`codec`]: [`encode`] / [`decode`], a versioned, strict binary format.
+//! - [`zenoh_config`]: router/peer/client configs with scouting off, and [`ZenohArgs`].
+//!
+//! # Example
+//! ```
+//! use sentinel_protocol::{decode, encode, keys, ChannelLayout, FleetId, RobotId, TorqueChunk};
+//!
+//! let robot: RobotId = "arm-01".parse()?;
+//! let key = keys::robot_key(&"plant-a".parse::<FleetId>()?, &robot, keys::Topic::Torque);
+//! assert_eq!(key, "sentinel/v1/plant-a/arm-01/torque");
+//!
+//! let chunk = TorqueChunk {
+//!     robot, stream: 7, seq: 0, first_frame: 0, timestamp_ns: 0, sample_rate_hz: 100.0,
+//!     channels: ChannelLayout::Standard, frame_count: 1, frames: vec![0.0; 12],
+//! };
+//! let bytes = encode(&chunk)?;
+//! assert_eq!(decode::<TorqueChunk>(&bytes)?, chunk);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
+//! # Feature flags
+//! - `test-util`: random message constructors and the loopback Zenoh router helper
+//!   ([`test_util`]), for tests in other crates.
+
+pub mod agent_to_trainer;
+pub mod bundle;
+pub mod channels;
+pub mod codec;
+pub mod ids;
+pub mod keys;
+pub mod signing;
+#[cfg(feature = "test-util")]
+pub mod test_util;
+pub mod zenoh_config;
+
+pub use agent_to_trainer::{
+    AckVerdict, AgentState, AgentStatus, AlarmEvent, AlarmState, ChannelLayout, ModelAck,
+    RejectReason, TorqueChunk,
+};
+pub use bundle::{
+    expected_tensors, Architecture, BundleError, Calibration, Manifest, ModelBundle,
+    Normalization, TrainingSummary, UnsignedBundle, VerifiedBundle, VerifyPolicy, Weights,
+    WindowSpec,
+};
+pub use channels::{CHANNEL_NAMES, N_CHANNELS, N_JOINTS};
+pub use codec::{decode, decode_with_limits, encode, DecodeError, DecodeLimits, Message};
+pub use ids::{FleetId, IdError, RobotId};
+pub use signing::{KeyError, PublicKey, TrainerKey, TrustedKeys};
+pub use zenoh_config::{ConfigError, ZenohArgs};

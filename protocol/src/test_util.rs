@@ -1,0 +1,251 @@
+//! Helpers for tests across the workspace (feature `test-util`): random message constructors and
+//! the one loopback Zenoh setup every test uses.
+//!
+//! The loopback router listens on `tcp/127.0.0.1:0`, reads back the port the OS gave it, and
+//! hands out client configs pointing at it; every config is built by [`crate::zenoh_config`], so
+//! scouting is off. Every await goes through [`within`], so a broken network fails a test in
+//! seconds instead of hanging CI.
+
+use std::collections::BTreeMap;
+use std::future::IntoFuture;
+use std::time::Duration;
+
+use rand::Rng;
+use zenoh::{Config, Session};
+
+use crate::agent_to_trainer::{
+    AckVerdict, AgentState, AgentStatus, AlarmEvent, AlarmState, ChannelLayout, ModelAck,
+    RejectReason, TorqueChunk,
+};
+use crate::bundle::{
+    expected_tensors, Architecture, Calibration, Manifest, Normalization, TrainingSummary,
+    Weights, WindowSpec,
+};
+use crate::channels::{standard_channel_names, N_CHANNELS};
+use crate::ids::RobotId;
+use crate::zenoh_config::{client_config, router_config, LOOPBACK_ANY_PORT};
+
+/// Upper bound for any single network step in a test.
+pub const STEP_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// Awaits `fut` (a future or a zenoh builder), panicking with `what` if it takes longer than
+/// [`STEP_TIMEOUT`].
+pub async fn within<F: IntoFuture>(what: &str, fut: F) -> F::Output {
+    match tokio::time::timeout(STEP_TIMEOUT, fut.into_future()).await {
+        Ok(out) => out,
+        Err(_) => panic!("timed out after {STEP_TIMEOUT:?} waiting for {what}"),
+    }
+}
+
+/// An in-process Zenoh router on a loopback port picked by the OS.
+pub struct LoopbackRouter {
+    /// The router's own session.
+    pub session: Session,
+    /// Its bound endpoint, e.g. `tcp/127.0.0.1:41234`.
+    pub endpoint: String,
+}
+
+impl LoopbackRouter {
+    /// Starts the router and reads its bound endpoint back.
+    pub async fn start() -> Self {
+        let config = router_config(&[LOOPBACK_ANY_PORT.to_owned()]).expect("loopback router config");
+        let session = within("router open", zenoh::open(config))
+            .await
+            .expect("router session opens");
+        let locators = within("router locators", session.info().locators()).await;
+        let endpoint = locators
+            .iter()
+            .map(|l| l.to_string())
+            .find(|l| l.starts_with("tcp/127.0.0.1:") && !l.ends_with(":0"))
+            .unwrap_or_else(|| panic!("router reported no bound loopback locator: {locators:?}"));
+        Self { session, endpoint }
+    }
+
+    /// A client config connected to this router.
+    pub fn client_config(&self) -> Config {
+        client_config(std::slice::from_ref(&self.endpoint)).expect("loopback client config")
+    }
+
+    /// Opens a client session on this router.
+    pub async fn client(&self) -> Session {
+        within("client open", zenoh::open(self.client_config()))
+            .await
+            .expect("client session opens")
+    }
+
+    /// Closes the router (after its clients, so they do not reconnect-loop).
+    pub async fn close(self) {
+        within("router close", self.session.close())
+            .await
+            .expect("router closes");
+    }
+}
+
+/// A robot id from a small pool.
+pub fn robot<R: Rng>(rng: &mut R) -> RobotId {
+    RobotId::new(format!("arm-{:02}", rng.gen_range(0..100))).expect("valid id")
+}
+
+/// A finite f32 that is sometimes an edge case (zero, negative zero, subnormal, huge).
+pub fn finite_f32<R: Rng>(rng: &mut R) -> f32 {
+    match rng.gen_range(0..20) {
+        0 => 0.0,
+        1 => -0.0,
+        2 => f32::MIN_POSITIVE / 2.0,
+        3 => f32::MAX,
+        4 => f32::MIN,
+        _ => rng.gen_range(-200.0..200.0),
+    }
+}
+
+/// A random valid torque chunk, mostly with the standard layout.
+pub fn torque_chunk<R: Rng>(rng: &mut R) -> TorqueChunk {
+    let channels = if rng.gen_bool(0.8) {
+        ChannelLayout::Standard
+    } else {
+        ChannelLayout::Named(
+            (0..rng.gen_range(1..6))
+                .map(|i| format!("ch_{i}"))
+                .collect(),
+        )
+    };
+    let frame_count = rng.gen_range(1..80u32);
+    let frames = (0..frame_count as usize * channels.len())
+        .map(|_| finite_f32(rng))
+        .collect();
+    TorqueChunk {
+        robot: robot(rng),
+        stream: rng.gen(),
+        seq: rng.gen(),
+        first_frame: rng.gen(),
+        timestamp_ns: rng.gen(),
+        sample_rate_hz: [100.0, 50.0, 25.0, 10.0][rng.gen_range(0..4)],
+        channels,
+        frame_count,
+        frames,
+    }
+}
+
+/// A random valid alarm event.
+pub fn alarm_event<R: Rng>(rng: &mut R) -> AlarmEvent {
+    let start: u64 = rng.gen_range(0..u64::MAX / 2);
+    AlarmEvent {
+        robot: robot(rng),
+        state: if rng.gen() {
+            AlarmState::Raised
+        } else {
+            AlarmState::Cleared
+        },
+        window_start_ns: start,
+        window_end_ns: start + rng.gen_range(0..10_000_000_000),
+        score: finite_f32(rng),
+        threshold: rng.gen_range(0.0..10.0),
+        channel_contributions: (0..N_CHANNELS).map(|_| rng.gen_range(0.0..=1.0)).collect(),
+        model_version: rng.gen(),
+    }
+}
+
+/// A random valid agent status.
+pub fn agent_status<R: Rng>(rng: &mut R) -> AgentStatus {
+    AgentStatus {
+        robot: robot(rng),
+        timestamp_ns: rng.gen(),
+        state: if rng.gen() {
+            AgentState::Learning
+        } else {
+            AgentState::Scoring
+        },
+        model_version: rng.gen::<bool>().then(|| rng.gen()),
+        windows_scored: rng.gen(),
+        alarm_active: rng.gen(),
+        last_score: rng.gen::<bool>().then(|| finite_f32(rng)),
+        frames_published: rng.gen(),
+        frames_invalid: rng.gen(),
+        frames_buffered: rng.gen(),
+        frames_dropped: rng.gen(),
+        agent_version: format!("0.{}.{}", rng.gen_range(0..9), rng.gen_range(0..99)),
+    }
+}
+
+/// A random valid model ack.
+pub fn model_ack<R: Rng>(rng: &mut R) -> ModelAck {
+    const REASONS: [RejectReason; 4] = [
+        RejectReason::BadSignature,
+        RejectReason::StaleVersion,
+        RejectReason::WrongShape,
+        RejectReason::Persist,
+    ];
+    ModelAck {
+        robot: robot(rng),
+        version: rng.gen(),
+        verdict: if rng.gen() {
+            AckVerdict::Accepted
+        } else {
+            AckVerdict::Rejected {
+                reason: REASONS[rng.gen_range(0..REASONS.len())],
+                detail: "bundle signature does not verify".into(),
+            }
+        },
+    }
+}
+
+/// A manifest for `robot` with the published architecture over the standard channels.
+pub fn manifest(robot: RobotId, version: u64, window_len: u32) -> Manifest {
+    Manifest {
+        robot,
+        version,
+        created_at_ns: 1_765_000_000_000_000_000,
+        architecture: Architecture::sparse_maf_aae(N_CHANNELS),
+        window: WindowSpec {
+            length: window_len,
+            stride: (window_len / 3).max(1),
+            rate_hz: 100.0,
+        },
+        channels: standard_channel_names(),
+        normalization: Normalization {
+            mean: vec![0.5; N_CHANNELS],
+            std: vec![2.0; N_CHANNELS],
+        },
+        calibration: Calibration {
+            mu: 120.0,
+            sigma: 15.0,
+            threshold: 3.0,
+            threshold_rule: "0.1 % false alarms on calibration windows".into(),
+            windows: 400,
+        },
+        training: TrainingSummary {
+            samples: 300,
+            windows: 5400,
+            data_start_ns: 1_764_000_000_000_000_000,
+            data_end_ns: 1_764_900_000_000_000_000,
+            epochs: 15,
+            duration_s: 120.0,
+            backend: "flex".into(),
+        },
+        metrics: BTreeMap::from([("calibration_false_alarm_rate".to_owned(), 0.001)]),
+    }
+}
+
+/// Random generator weights for a manifest's architecture, PyTorch-style uniform
+/// `±1/sqrt(hidden)`, with the MADE masks applied (zeros where a mask forbids).
+pub fn random_weights<R: Rng>(manifest: &Manifest, rng: &mut R) -> Weights {
+    let bound = 1.0 / (manifest.architecture.hidden_size as f32).sqrt();
+    let mut weights = Weights::new();
+    for spec in expected_tensors(
+        &manifest.architecture,
+        manifest.channels.len(),
+        manifest.window.length as usize,
+    ) {
+        let cols = *spec.shape.last().expect("tensors have at least one dimension");
+        let data = (0..spec.shape.iter().product::<usize>())
+            .map(|k| match spec.mask {
+                Some(mask) if !mask.allows(k / cols, k % cols) => 0.0,
+                _ => rng.gen_range(-bound..bound),
+            })
+            .collect();
+        weights
+            .insert(spec.name, spec.shape, data)
+            .expect("generated data matches its shape");
+    }
+    weights
+}

@@ -1,0 +1,279 @@
+//! Bundle verification: each kind of damage is rejected with its own error.
+
+use rand::rngs::StdRng;
+use rand::SeedableRng;
+use sentinel_protocol::bundle::MadeMask;
+use sentinel_protocol::test_util;
+use sentinel_protocol::{
+    expected_tensors, Architecture, BundleError, Manifest, ModelBundle, RejectReason, RobotId, TrainerKey,
+    TrustedKeys, UnsignedBundle, VerifyPolicy, Weights,
+};
+
+fn key() -> TrainerKey {
+    TrainerKey::from_seed([1; 32])
+}
+
+fn trusted() -> TrustedKeys {
+    TrustedKeys::new([key().public_key()])
+}
+
+fn parts(window_len: u32) -> (Manifest, Weights) {
+    let mut rng = StdRng::seed_from_u64(42);
+    let manifest = test_util::manifest(RobotId::new("arm-01").unwrap(), 5, window_len);
+    let weights = test_util::random_weights(&manifest, &mut rng);
+    (manifest, weights)
+}
+
+fn signed(manifest: Manifest, weights: Weights) -> Vec<u8> {
+    UnsignedBundle::new_unchecked(manifest, weights)
+        .sign(&key())
+        .to_bytes()
+}
+
+fn verify(bytes: &[u8], policy: &VerifyPolicy) -> Result<(), BundleError> {
+    ModelBundle::from_bytes(bytes)?
+        .verify(&trusted(), policy)
+        .map(|_| ())
+}
+
+#[test]
+fn a_good_bundle_verifies_at_every_published_window_length() {
+    for t in [30, 75, 150] {
+        let (m, w) = parts(t);
+        let bytes = UnsignedBundle::new(m.clone(), w.clone()).unwrap().sign(&key()).to_bytes();
+        let v = ModelBundle::from_bytes(&bytes)
+            .unwrap()
+            .verify(
+                &trusted(),
+                &VerifyPolicy {
+                    robot: Some(m.robot.clone()),
+                    min_version: Some(5),
+                },
+            )
+            .unwrap();
+        assert_eq!(v.manifest, m);
+        assert_eq!(v.weights, w);
+        assert_eq!(v.signer, key().public_key());
+        // 16 LSTM, 4 head, 8 MAF and 2 reconstruction tensors.
+        assert_eq!(v.weights.len(), 30);
+    }
+}
+
+#[test]
+fn the_generator_has_the_published_parameter_count() {
+    let (m, _) = parts(150);
+    let specs = expected_tensors(&m.architecture, 12, 150);
+    let dense: usize = specs
+        .iter()
+        .filter(|s| s.mask.is_none())
+        .map(|s| s.shape.iter().product::<usize>())
+        .sum();
+    assert_eq!(dense, 19_548, "LSTM and linear parameters of the spec");
+    let maf_nonzero: usize = specs
+        .iter()
+        .filter_map(|s| s.mask.map(|mask| (0..150 * 150).filter(|k| mask.allows(k / 150, k % 150)).count()))
+        .sum();
+    assert_eq!(maf_nonzero, 4 * (150 * 149 / 2 + 150 * 151 / 2), "= 90,000 as the spec says");
+    assert_eq!(maf_nonzero, 90_000);
+}
+
+/// A one-channel, width-2 generator over 3 steps: the bundle is small enough (about 1 kB) to
+/// flip every one of its bits' neighbours.
+fn tiny_parts() -> (Manifest, Weights) {
+    let mut m = test_util::manifest(RobotId::new("arm-01").unwrap(), 5, 3);
+    m.architecture = Architecture {
+        hidden_size: 2,
+        latent_size: 2,
+        flows: 1,
+        lstm_layers: 1,
+    };
+    m.channels.truncate(1);
+    m.normalization.mean.truncate(1);
+    m.normalization.std.truncate(1);
+    let w = test_util::random_weights(&m, &mut StdRng::seed_from_u64(3));
+    (m, w)
+}
+
+#[test]
+fn a_flipped_byte_anywhere_is_rejected() {
+    let (m, w) = tiny_parts();
+    let bytes = signed(m, w);
+    assert!(bytes.len() < 4096, "{} bytes", bytes.len());
+    let mut seen = std::collections::BTreeSet::new();
+    for i in 0..bytes.len() {
+        for bit in [0x01u8, 0x80] {
+            let mut damaged = bytes.clone();
+            damaged[i] ^= bit;
+            match verify(&damaged, &VerifyPolicy::default()) {
+                Ok(()) => panic!("byte {i} flipped with {bit:#x} still verifies"),
+                Err(e) => {
+                    seen.insert(e.reason().as_str());
+                }
+            }
+        }
+    }
+    // Damage inside the signed contents is a bad signature, in the signer an untrusted key,
+    // in the framing a decode error.
+    for reason in ["bad_signature", "untrusted_key", "malformed"] {
+        assert!(seen.contains(reason), "{seen:?}");
+    }
+}
+
+#[test]
+fn a_flip_inside_the_weights_is_a_bad_signature() {
+    let (m, w) = parts(30);
+    let bytes = signed(m, w);
+    let mid = bytes.len() / 2; // deep inside the safetensors data
+    let mut damaged = bytes.clone();
+    damaged[mid] ^= 0x10;
+    assert_eq!(verify(&damaged, &VerifyPolicy::default()), Err(BundleError::BadSignature));
+}
+
+#[test]
+fn a_wrong_key_is_untrusted() {
+    let (m, w) = parts(30);
+    let other = TrainerKey::from_seed([2; 32]);
+    let bytes = UnsignedBundle::new(m, w).unwrap().sign(&other).to_bytes();
+    let err = verify(&bytes, &VerifyPolicy::default()).unwrap_err();
+    assert_eq!(
+        err,
+        BundleError::UntrustedKey {
+            signer: other.public_key().to_string()
+        }
+    );
+    assert_eq!(err.reason(), RejectReason::UntrustedKey);
+    // With no trusted key at all, nothing verifies.
+    let b = ModelBundle::from_bytes(&bytes).unwrap();
+    assert!(b.verify(&TrustedKeys::default(), &VerifyPolicy::default()).is_err());
+}
+
+#[test]
+fn a_missing_tensor_is_named() {
+    let (m, mut w) = parts(30);
+    w.remove("decoder.lstm.bias_hh_l1").unwrap();
+    assert_eq!(
+        verify(&signed(m.clone(), w.clone()), &VerifyPolicy::default()),
+        Err(BundleError::MissingTensor {
+            name: "decoder.lstm.bias_hh_l1".into()
+        })
+    );
+    // The builder refuses it too, so a trainer cannot ship it.
+    assert!(matches!(
+        UnsignedBundle::new(m, w),
+        Err(BundleError::MissingTensor { .. })
+    ));
+}
+
+#[test]
+fn a_wrong_shape_is_named_with_both_shapes() {
+    let (m, mut w) = parts(30);
+    let t = w.remove("encoder.lstm.weight_ih_l0").unwrap();
+    w.insert("encoder.lstm.weight_ih_l0", vec![12, 96], t.data).unwrap();
+    assert_eq!(
+        verify(&signed(m, w), &VerifyPolicy::default()),
+        Err(BundleError::WrongShape {
+            name: "encoder.lstm.weight_ih_l0".into(),
+            expected: vec![96, 12],
+            found: vec![12, 96],
+        })
+    );
+}
+
+#[test]
+fn maf_weights_of_another_window_length_are_a_wrong_shape() {
+    let (m, _) = parts(30);
+    let (_, w75) = parts(75);
+    assert!(matches!(
+        verify(&signed(m, w75), &VerifyPolicy::default()),
+        Err(BundleError::WrongShape { .. })
+    ));
+}
+
+#[test]
+fn an_older_version_is_stale() {
+    let (m, w) = parts(30);
+    let bytes = signed(m, w);
+    let policy = |min| VerifyPolicy {
+        robot: None,
+        min_version: Some(min),
+    };
+    assert!(verify(&bytes, &policy(5)).is_ok());
+    assert_eq!(
+        verify(&bytes, &policy(6)),
+        Err(BundleError::StaleVersion {
+            found: 5,
+            minimum: 6
+        })
+    );
+}
+
+#[test]
+fn another_robots_bundle_is_refused() {
+    let (m, w) = parts(30);
+    let policy = VerifyPolicy {
+        robot: Some(RobotId::new("arm-02").unwrap()),
+        min_version: None,
+    };
+    assert!(matches!(
+        verify(&signed(m, w), &policy),
+        Err(BundleError::WrongRobot { .. })
+    ));
+}
+
+#[test]
+fn unmasked_maf_weights_are_refused() {
+    let (m, mut w) = parts(30);
+    let name = "encoder.maf.made_layers.2.encoder.weight";
+    // (4, 4) is on the diagonal: forbidden by the strict mask, allowed by the decoder's.
+    w.get_mut(name).unwrap().data[4 * 30 + 4] = 0.5;
+    assert!(!MadeMask::StrictlyUpper.allows(4, 4) && MadeMask::Upper.allows(4, 4));
+    assert_eq!(
+        verify(&signed(m, w), &VerifyPolicy::default()),
+        Err(BundleError::MaskViolation {
+            name: name.into(),
+            row: 4,
+            col: 4
+        })
+    );
+}
+
+#[test]
+fn nan_weights_extra_tensors_and_bad_manifests_are_refused() {
+    let (m, mut w) = parts(30);
+    w.get_mut("decoder.reconstruction.bias").unwrap().data[3] = f32::NAN;
+    assert_eq!(
+        verify(&signed(m.clone(), w), &VerifyPolicy::default()),
+        Err(BundleError::NonFinite {
+            name: "decoder.reconstruction.bias".into(),
+            index: 3
+        })
+    );
+
+    let (_, mut w) = parts(30);
+    w.insert("discriminator.0.weight", vec![1], vec![0.0]).unwrap();
+    assert!(matches!(
+        verify(&signed(m.clone(), w), &VerifyPolicy::default()),
+        Err(BundleError::UnexpectedTensor { .. })
+    ));
+
+    let (_, w) = parts(30);
+    let mut bad = m;
+    bad.calibration.sigma = 0.0;
+    let err = verify(&signed(bad, w), &VerifyPolicy::default()).unwrap_err();
+    assert!(matches!(err, BundleError::BadManifest(_)), "{err:?}");
+    assert_eq!(err.reason(), RejectReason::BadManifest);
+}
+
+#[test]
+fn weights_are_plain_safetensors() {
+    // The weights part is a standard safetensors file: 8-byte little-endian header length,
+    // then a JSON header naming every tensor with dtype F32 and its PyTorch shape.
+    let (_, w) = parts(30);
+    let bytes = w.to_safetensors();
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    let t = &header["encoder.maf.made_layers.0.decoder.weight"];
+    assert_eq!(t["dtype"], "F32");
+    assert_eq!(t["shape"], serde_json::json!([30, 30]));
+    assert_eq!(Weights::from_safetensors(&bytes).unwrap(), w);
+}

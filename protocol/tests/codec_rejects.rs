@@ -1,0 +1,229 @@
+//! Every way a payload can be wrong gets its own typed error.
+
+use rand::rngs::StdRng;
+use rand::SeedableRng;
+use sentinel_protocol::codec::{InvalidMessage, FORMAT_VERSION, HEADER_LEN};
+use sentinel_protocol::test_util;
+use sentinel_protocol::{
+    decode, decode_with_limits, encode, AgentStatus, AlarmEvent, ChannelLayout, DecodeError,
+    DecodeLimits, ModelAck, TorqueChunk,
+};
+
+fn chunk() -> TorqueChunk {
+    test_util::torque_chunk(&mut StdRng::seed_from_u64(1))
+}
+
+#[test]
+fn wrong_version_names_both_versions() {
+    let mut bytes = encode(&chunk()).unwrap();
+    bytes[2] = FORMAT_VERSION + 1;
+    let err = decode::<TorqueChunk>(&bytes).unwrap_err();
+    assert_eq!(
+        err,
+        DecodeError::UnsupportedVersion {
+            found: FORMAT_VERSION + 1,
+            supported: FORMAT_VERSION
+        }
+    );
+    assert_eq!(err.reason(), "version");
+    assert!(err.to_string().contains(&format!("version {}", FORMAT_VERSION + 1)));
+}
+
+#[test]
+fn bad_magic_and_wrong_kind() {
+    let mut bytes = encode(&chunk()).unwrap();
+    bytes[0] = b'X';
+    assert!(matches!(
+        decode::<TorqueChunk>(&bytes),
+        Err(DecodeError::BadMagic { .. })
+    ));
+    let status = encode(&test_util::agent_status(&mut StdRng::seed_from_u64(2))).unwrap();
+    assert!(matches!(
+        decode::<TorqueChunk>(&status),
+        Err(DecodeError::WrongKind { found: 3, .. })
+    ));
+}
+
+#[test]
+fn every_truncation_is_an_error_and_mostly_truncated() {
+    let bytes = encode(&chunk()).unwrap();
+    for len in 0..bytes.len() {
+        let err = decode::<TorqueChunk>(&bytes[..len]).unwrap_err();
+        // Cutting inside the body can also leave a length prefix that no longer fits: both are
+        // rejections; a pure cut at the end of data must say "truncated".
+        assert!(
+            matches!(
+                err,
+                DecodeError::Truncated { .. } | DecodeError::Invalid { .. } | DecodeError::Malformed { .. }
+            ),
+            "len {len}: {err:?}"
+        );
+    }
+    assert!(matches!(
+        decode::<TorqueChunk>(&bytes[..bytes.len() - 1]),
+        Err(DecodeError::Truncated { .. })
+    ));
+    assert!(matches!(
+        decode::<TorqueChunk>(&bytes[..HEADER_LEN - 1]),
+        Err(DecodeError::Truncated { .. })
+    ));
+}
+
+#[test]
+fn trailing_bytes_are_rejected() {
+    let mut bytes = encode(&chunk()).unwrap();
+    bytes.push(0);
+    assert!(matches!(
+        decode::<TorqueChunk>(&bytes),
+        Err(DecodeError::TrailingBytes { count: 1, .. })
+    ));
+}
+
+#[test]
+fn oversized_payloads_are_refused_before_parsing() {
+    let bytes = encode(&chunk()).unwrap();
+    let limits = DecodeLimits {
+        max_payload_bytes: bytes.len() - 1,
+    };
+    let err = decode_with_limits::<TorqueChunk>(&bytes, limits).unwrap_err();
+    assert_eq!(
+        err,
+        DecodeError::Oversized {
+            size: bytes.len(),
+            limit: bytes.len() - 1
+        }
+    );
+    // Even garbage is refused by size first.
+    let garbage = vec![0xffu8; DecodeLimits::MESSAGE.max_payload_bytes + 1];
+    assert!(matches!(
+        decode::<ModelAck>(&garbage),
+        Err(DecodeError::Oversized { .. })
+    ));
+}
+
+/// Encodes a message without the sender-side validation, to play a broken or hostile peer.
+fn encode_unchecked<M: sentinel_protocol::Message>(m: &M) -> Vec<u8> {
+    let mut bytes = vec![b'S', b'N', FORMAT_VERSION, M::KIND as u8];
+    bytes.extend(postcard_bytes(m));
+    bytes
+}
+
+fn postcard_bytes<M: serde::Serialize>(m: &M) -> Vec<u8> {
+    // Same serializer as the codec; kept local so the test plays a peer that skips validation.
+    postcard::to_stdvec(m).unwrap()
+}
+
+#[test]
+fn length_mismatch_between_frame_count_and_frames() {
+    let mut c = chunk();
+    c.frame_count += 1;
+    let err = decode::<TorqueChunk>(&encode_unchecked(&c)).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            DecodeError::Invalid {
+                source: InvalidMessage::LengthMismatch { field: "frames", .. },
+                ..
+            }
+        ),
+        "{err:?}"
+    );
+    assert_eq!(err.reason(), "length_mismatch");
+    // The sender side refuses to encode it in the first place.
+    assert!(matches!(
+        encode(&c),
+        Err(InvalidMessage::LengthMismatch { .. })
+    ));
+}
+
+#[test]
+fn non_finite_floats_are_rejected_in_every_float_field() {
+    for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+        let mut c = chunk();
+        let last = c.frames.len() - 1;
+        c.frames[last] = bad;
+        let err = decode::<TorqueChunk>(&encode_unchecked(&c)).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                DecodeError::Invalid {
+                    source: InvalidMessage::NonFinite { field: "frames", index, .. },
+                    ..
+                } if index == last
+            ),
+            "{err:?}"
+        );
+        assert_eq!(err.reason(), "non_finite");
+
+        let mut a = test_util::alarm_event(&mut StdRng::seed_from_u64(3));
+        a.score = bad;
+        assert!(matches!(
+            decode::<AlarmEvent>(&encode_unchecked(&a)),
+            Err(DecodeError::Invalid { source: InvalidMessage::NonFinite { field: "score", .. }, .. })
+        ));
+        let mut s = test_util::agent_status(&mut StdRng::seed_from_u64(4));
+        s.last_score = Some(bad);
+        assert!(matches!(
+            decode::<AgentStatus>(&encode_unchecked(&s)),
+            Err(DecodeError::Invalid { source: InvalidMessage::NonFinite { .. }, .. })
+        ));
+        let mut r = chunk();
+        r.sample_rate_hz = bad;
+        assert!(matches!(
+            decode::<TorqueChunk>(&encode_unchecked(&r)),
+            Err(DecodeError::Invalid { source: InvalidMessage::OutOfRange { field: "sample_rate_hz", .. }, .. })
+        ));
+    }
+}
+
+#[test]
+fn alarm_contributions_must_cover_every_channel() {
+    let mut a = test_util::alarm_event(&mut StdRng::seed_from_u64(5));
+    a.channel_contributions.pop();
+    assert!(matches!(
+        decode::<AlarmEvent>(&encode_unchecked(&a)),
+        Err(DecodeError::Invalid {
+            source: InvalidMessage::LengthMismatch { field: "channel_contributions", expected: 12, found: 11 },
+            ..
+        })
+    ));
+}
+
+#[test]
+fn malformed_ids_and_enum_tags_are_rejected() {
+    let mut bytes = encode(&chunk()).unwrap();
+    // Body starts with the robot id: a varint length then UTF-8. Put a '/' in it.
+    bytes[HEADER_LEN + 1] = b'/';
+    assert!(matches!(
+        decode::<TorqueChunk>(&bytes),
+        Err(DecodeError::Malformed { .. })
+    ));
+    // An enum tag past the last variant: AlarmState has two.
+    let alarm = test_util::alarm_event(&mut StdRng::seed_from_u64(8));
+    let mut bytes = encode(&alarm).unwrap();
+    let state_at = HEADER_LEN + 1 + alarm.robot.as_str().len();
+    bytes[state_at] = 7;
+    let err = decode::<AlarmEvent>(&bytes).unwrap_err();
+    assert!(matches!(err, DecodeError::Malformed { .. }), "{err:?}");
+    assert_eq!(err.reason(), "malformed");
+}
+
+#[test]
+fn empty_and_oversized_text_fields() {
+    let mut ack = test_util::model_ack(&mut StdRng::seed_from_u64(6));
+    ack.verdict = sentinel_protocol::AckVerdict::Rejected {
+        reason: sentinel_protocol::RejectReason::Malformed,
+        detail: "x".repeat(2000),
+    };
+    assert!(matches!(
+        decode::<ModelAck>(&encode_unchecked(&ack)),
+        Err(DecodeError::Invalid { source: InvalidMessage::OutOfRange { field: "detail", .. }, .. })
+    ));
+    let mut c = chunk();
+    c.channels = ChannelLayout::Named(vec![]);
+    c.frames.clear();
+    assert!(matches!(
+        decode::<TorqueChunk>(&encode_unchecked(&c)),
+        Err(DecodeError::Invalid { source: InvalidMessage::OutOfRange { field: "channels", .. }, .. })
+    ));
+}
