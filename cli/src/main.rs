@@ -1,1 +1,55 @@
-fn main() {}
+//! `sentinel`: the command line for operators and developers.
+//!
+//! Today: inspect the key space, make trainer keys, inspect and verify model bundles, and check
+//! the wire end to end on loopback. The simulator, training, evaluation, benchmarks and the fleet
+//! demo arrive with their issues as further subcommands.
+
+mod bundle_cmd;
+mod keys_cmd;
+mod loopback;
+
+use clap::{Parser, Subcommand};
+
+/// Sentinel watches fleets of robot arms for faults: each robot's agent scores its joint
+/// torques with a per-robot Sparse MAF-AAE model, a central trainer retrains and signs models,
+/// Zenoh carries data, Prometheus and Grafana watch.
+#[derive(Parser, Debug)]
+#[command(name = "sentinel", version)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Stream synthetic torque chunks from N robots through an in-process Zenoh router on
+    /// 127.0.0.1 and report delivery, loss, latency and wire overhead.
+    Loopback(loopback::LoopbackArgs),
+    /// Print the Zenoh key expressions of a robot (and the fleet-wide wildcards).
+    Keys(keys_cmd::KeysArgs),
+    /// Generate a trainer signing key (ed25519) and print its public key.
+    Keygen(keys_cmd::KeygenArgs),
+    /// Inspect or verify a signed model bundle.
+    #[command(subcommand)]
+    Bundle(bundle_cmd::BundleCommand),
+}
+
+fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("sentinel=info,zenoh=warn"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .init();
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    init_tracing();
+    match cli.command {
+        Command::Loopback(args) => loopback::run(args),
+        Command::Keys(args) => keys_cmd::keys(args),
+        Command::Keygen(args) => keys_cmd::keygen(args),
+        Command::Bundle(cmd) => bundle_cmd::run(cmd),
+    }
+}

@@ -157,7 +157,10 @@ impl Manifest {
             ("window.stride", self.window.stride),
         ] {
             if v == 0 || v > MAX_DIMENSION {
-                return Err(bad_manifest(field, format!("{v}, expected 1..={MAX_DIMENSION}")));
+                return Err(bad_manifest(
+                    field,
+                    format!("{v}, expected 1..={MAX_DIMENSION}"),
+                ));
             }
         }
         if !(self.window.rate_hz.is_finite() && self.window.rate_hz > 0.0) {
@@ -181,7 +184,10 @@ impl Manifest {
         check_finite("normalization.mean", &self.normalization.mean)?;
         check_finite("normalization.std", &self.normalization.std)?;
         if let Some(s) = self.normalization.std.iter().find(|s| **s <= 0.0) {
-            return Err(bad_manifest("normalization.std", format!("{s}, expected > 0")));
+            return Err(bad_manifest(
+                "normalization.std",
+                format!("{s}, expected > 0"),
+            ));
         }
         let c = &self.calibration;
         check_finite("calibration", &[c.mu, c.sigma, c.threshold])?;
@@ -252,7 +258,10 @@ pub fn expected_tensors(
     let mut lstm = |prefix: &str, input: usize| {
         for layer in 0..architecture.lstm_layers as usize {
             let in_size = if layer == 0 { input } else { h };
-            out.push(spec(format!("{prefix}.weight_ih_l{layer}"), vec![4 * h, in_size]));
+            out.push(spec(
+                format!("{prefix}.weight_ih_l{layer}"),
+                vec![4 * h, in_size],
+            ));
             out.push(spec(format!("{prefix}.weight_hh_l{layer}"), vec![4 * h, h]));
             out.push(spec(format!("{prefix}.bias_ih_l{layer}"), vec![4 * h]));
             out.push(spec(format!("{prefix}.bias_hh_l{layer}"), vec![4 * h]));
@@ -265,7 +274,10 @@ pub fn expected_tensors(
         out.push(spec(format!("encoder.{head}.bias"), vec![l]));
     }
     for flow in 0..architecture.flows as usize {
-        for (part, mask) in [("encoder", MadeMask::StrictlyUpper), ("decoder", MadeMask::Upper)] {
+        for (part, mask) in [
+            ("encoder", MadeMask::StrictlyUpper),
+            ("decoder", MadeMask::Upper),
+        ] {
             out.push(TensorSpec {
                 name: format!("encoder.maf.made_layers.{flow}.{part}.weight"),
                 shape: vec![window_len, window_len],
@@ -273,7 +285,10 @@ pub fn expected_tensors(
             });
         }
     }
-    out.push(spec("decoder.reconstruction.weight".into(), vec![n_channels, h]));
+    out.push(spec(
+        "decoder.reconstruction.weight".into(),
+        vec![n_channels, h],
+    ));
     out.push(spec("decoder.reconstruction.bias".into(), vec![n_channels]));
     out.sort_by(|a, b| a.name.cmp(&b.name));
     out
@@ -399,9 +414,11 @@ impl Weights {
     ) -> Result<(), BundleError> {
         let specs = expected_tensors(architecture, n_channels, window_len);
         for spec in &specs {
-            let tensor = self.get(&spec.name).ok_or_else(|| BundleError::MissingTensor {
-                name: spec.name.clone(),
-            })?;
+            let tensor = self
+                .get(&spec.name)
+                .ok_or_else(|| BundleError::MissingTensor {
+                    name: spec.name.clone(),
+                })?;
             if tensor.shape != spec.shape {
                 return Err(BundleError::WrongShape {
                     name: spec.name.clone(),
@@ -431,10 +448,11 @@ impl Weights {
                 }
             }
         }
-        if let Some((name, _)) = self
-            .iter()
-            .find(|(name, _)| specs.binary_search_by(|s| s.name.as_str().cmp(name)).is_err())
-        {
+        if let Some((name, _)) = self.iter().find(|(name, _)| {
+            specs
+                .binary_search_by(|s| s.name.as_str().cmp(name))
+                .is_err()
+        }) {
             return Err(BundleError::UnexpectedTensor {
                 name: name.to_owned(),
             });
@@ -556,7 +574,8 @@ impl BundleError {
 }
 
 fn encode_manifest(manifest: &Manifest) -> Vec<u8> {
-    postcard::to_stdvec(manifest).expect("postcard serializes a manifest into a Vec without failure")
+    postcard::to_stdvec(manifest)
+        .expect("postcard serializes a manifest into a Vec without failure")
 }
 
 fn decode_manifest(bytes: &[u8]) -> Result<Manifest, BundleError> {
@@ -667,7 +686,8 @@ impl Message for ModelBundle {
 impl ModelBundle {
     /// The wire encoding (also the on-disk format of an agent's model store).
     pub fn to_bytes(&self) -> Vec<u8> {
-        codec::encode(self).expect("a ModelBundle built by sign() or decode() has valid key and signature lengths")
+        codec::encode(self)
+            .expect("a ModelBundle built by sign() or decode() has valid key and signature lengths")
     }
 
     /// Parses the wire encoding under [`DecodeLimits::BUNDLE`]. Nothing is trusted yet.
@@ -682,9 +702,13 @@ impl ModelBundle {
 
     /// The signer's public key as stated in the bundle (not yet checked).
     pub fn signer(&self) -> Result<PublicKey, BundleError> {
-        let bytes: [u8; 32] = self.signer.as_slice().try_into().map_err(|_| BundleError::Malformed {
-            detail: format!("signer key has {} bytes, expected 32", self.signer.len()),
-        })?;
+        let bytes: [u8; 32] =
+            self.signer
+                .as_slice()
+                .try_into()
+                .map_err(|_| BundleError::Malformed {
+                    detail: format!("signer key has {} bytes, expected 32", self.signer.len()),
+                })?;
         PublicKey::from_bytes(&bytes).map_err(|_| BundleError::UntrustedKey {
             signer: hex::encode(bytes),
         })
@@ -709,7 +733,8 @@ impl ModelBundle {
                 signer: signer.to_string(),
             });
         }
-        let signature = Signature::from_slice(&self.signature).map_err(|_| BundleError::BadSignature)?;
+        let signature =
+            Signature::from_slice(&self.signature).map_err(|_| BundleError::BadSignature)?;
         signer
             .0
             .verify_strict(&signed_message(&self.manifest, &self.weights), &signature)

@@ -209,7 +209,10 @@ pub fn decode<M: Message>(bytes: &[u8]) -> Result<M, DecodeError> {
 }
 
 /// Decodes a message under explicit limits.
-pub fn decode_with_limits<M: Message>(bytes: &[u8], limits: DecodeLimits) -> Result<M, DecodeError> {
+pub fn decode_with_limits<M: Message>(
+    bytes: &[u8],
+    limits: DecodeLimits,
+) -> Result<M, DecodeError> {
     let kind = M::KIND;
     if bytes.len() > limits.max_payload_bytes {
         return Err(DecodeError::Oversized {
@@ -299,7 +302,11 @@ pub(crate) fn check_len(
 
 /// Checks that a free-text field stays short: such text ends up in logs and events, and an
 /// unbounded one would let a peer flood them.
-pub(crate) fn check_text(field: &'static str, text: &str, max: usize) -> Result<(), InvalidMessage> {
+pub(crate) fn check_text(
+    field: &'static str,
+    text: &str,
+    max: usize,
+) -> Result<(), InvalidMessage> {
     if text.len() <= max {
         Ok(())
     } else {

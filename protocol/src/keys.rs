@@ -156,7 +156,10 @@ mod tests {
     use zenoh::key_expr::KeyExpr;
 
     fn ids() -> (FleetId, RobotId) {
-        (FleetId::new("plant-a").unwrap(), RobotId::new("arm-07").unwrap())
+        (
+            FleetId::new("plant-a").unwrap(),
+            RobotId::new("arm-07").unwrap(),
+        )
     }
 
     #[test]

@@ -7,7 +7,8 @@
 //! - [`bundle`]: the signed [`ModelBundle`] (trainer → agent): manifest, safetensors weights with
 //!   the PyTorch state_dict names, ed25519 signature.
 //! - [`codec`]: [`encode`] / [`decode`], a versioned, strict binary format.
-//! - [`zenoh_config`]: router/peer/client configs with scouting off, and [`ZenohArgs`].
+//! - [`zenoh_config`]: router/peer/client configs with scouting off, and [`ZenohArgs`];
+//!   [`session`]: helpers on open sessions (bound endpoint, waiting for a subscriber).
 //!
 //! # Example
 //! ```
@@ -36,6 +37,7 @@ pub mod channels;
 pub mod codec;
 pub mod ids;
 pub mod keys;
+pub mod session;
 pub mod signing;
 #[cfg(feature = "test-util")]
 pub mod test_util;
@@ -46,9 +48,8 @@ pub use agent_to_trainer::{
     RejectReason, TorqueChunk,
 };
 pub use bundle::{
-    expected_tensors, Architecture, BundleError, Calibration, Manifest, ModelBundle,
-    Normalization, TrainingSummary, UnsignedBundle, VerifiedBundle, VerifyPolicy, Weights,
-    WindowSpec,
+    expected_tensors, Architecture, BundleError, Calibration, Manifest, ModelBundle, Normalization,
+    TrainingSummary, UnsignedBundle, VerifiedBundle, VerifyPolicy, Weights, WindowSpec,
 };
 pub use channels::{CHANNEL_NAMES, N_CHANNELS, N_JOINTS};
 pub use codec::{decode, decode_with_limits, encode, DecodeError, DecodeLimits, Message};

@@ -18,11 +18,12 @@ use crate::agent_to_trainer::{
     RejectReason, TorqueChunk,
 };
 use crate::bundle::{
-    expected_tensors, Architecture, Calibration, Manifest, Normalization, TrainingSummary,
-    Weights, WindowSpec,
+    expected_tensors, Architecture, Calibration, Manifest, Normalization, TrainingSummary, Weights,
+    WindowSpec,
 };
 use crate::channels::{standard_channel_names, N_CHANNELS};
 use crate::ids::RobotId;
+use crate::session::bound_loopback_endpoint;
 use crate::zenoh_config::{client_config, router_config, LOOPBACK_ANY_PORT};
 
 /// Upper bound for any single network step in a test.
@@ -48,16 +49,14 @@ pub struct LoopbackRouter {
 impl LoopbackRouter {
     /// Starts the router and reads its bound endpoint back.
     pub async fn start() -> Self {
-        let config = router_config(&[LOOPBACK_ANY_PORT.to_owned()]).expect("loopback router config");
+        let config =
+            router_config(&[LOOPBACK_ANY_PORT.to_owned()]).expect("loopback router config");
         let session = within("router open", zenoh::open(config))
             .await
             .expect("router session opens");
-        let locators = within("router locators", session.info().locators()).await;
-        let endpoint = locators
-            .iter()
-            .map(|l| l.to_string())
-            .find(|l| l.starts_with("tcp/127.0.0.1:") && !l.ends_with(":0"))
-            .unwrap_or_else(|| panic!("router reported no bound loopback locator: {locators:?}"));
+        let endpoint = within("router locators", bound_loopback_endpoint(&session))
+            .await
+            .expect("router reports its bound loopback locator");
         Self { session, endpoint }
     }
 
@@ -236,7 +235,10 @@ pub fn random_weights<R: Rng>(manifest: &Manifest, rng: &mut R) -> Weights {
         manifest.channels.len(),
         manifest.window.length as usize,
     ) {
-        let cols = *spec.shape.last().expect("tensors have at least one dimension");
+        let cols = *spec
+            .shape
+            .last()
+            .expect("tensors have at least one dimension");
         let data = (0..spec.shape.iter().product::<usize>())
             .map(|k| match spec.mask {
                 Some(mask) if !mask.allows(k / cols, k % cols) => 0.0,

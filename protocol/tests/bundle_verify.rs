@@ -5,8 +5,8 @@ use rand::SeedableRng;
 use sentinel_protocol::bundle::MadeMask;
 use sentinel_protocol::test_util;
 use sentinel_protocol::{
-    expected_tensors, Architecture, BundleError, Manifest, ModelBundle, RejectReason, RobotId, TrainerKey,
-    TrustedKeys, UnsignedBundle, VerifyPolicy, Weights,
+    expected_tensors, Architecture, BundleError, Manifest, ModelBundle, RejectReason, RobotId,
+    TrainerKey, TrustedKeys, UnsignedBundle, VerifyPolicy, Weights,
 };
 
 fn key() -> TrainerKey {
@@ -40,7 +40,10 @@ fn verify(bytes: &[u8], policy: &VerifyPolicy) -> Result<(), BundleError> {
 fn a_good_bundle_verifies_at_every_published_window_length() {
     for t in [30, 75, 150] {
         let (m, w) = parts(t);
-        let bytes = UnsignedBundle::new(m.clone(), w.clone()).unwrap().sign(&key()).to_bytes();
+        let bytes = UnsignedBundle::new(m.clone(), w.clone())
+            .unwrap()
+            .sign(&key())
+            .to_bytes();
         let v = ModelBundle::from_bytes(&bytes)
             .unwrap()
             .verify(
@@ -71,9 +74,19 @@ fn the_generator_has_the_published_parameter_count() {
     assert_eq!(dense, 19_548, "LSTM and linear parameters of the spec");
     let maf_nonzero: usize = specs
         .iter()
-        .filter_map(|s| s.mask.map(|mask| (0..150 * 150).filter(|k| mask.allows(k / 150, k % 150)).count()))
+        .filter_map(|s| {
+            s.mask.map(|mask| {
+                (0..150 * 150)
+                    .filter(|k| mask.allows(k / 150, k % 150))
+                    .count()
+            })
+        })
         .sum();
-    assert_eq!(maf_nonzero, 4 * (150 * 149 / 2 + 150 * 151 / 2), "= 90,000 as the spec says");
+    assert_eq!(
+        maf_nonzero,
+        4 * (150 * 149 / 2 + 150 * 151 / 2),
+        "= 90,000 as the spec says"
+    );
     assert_eq!(maf_nonzero, 90_000);
 }
 
@@ -126,7 +139,10 @@ fn a_flip_inside_the_weights_is_a_bad_signature() {
     let mid = bytes.len() / 2; // deep inside the safetensors data
     let mut damaged = bytes.clone();
     damaged[mid] ^= 0x10;
-    assert_eq!(verify(&damaged, &VerifyPolicy::default()), Err(BundleError::BadSignature));
+    assert_eq!(
+        verify(&damaged, &VerifyPolicy::default()),
+        Err(BundleError::BadSignature)
+    );
 }
 
 #[test]
@@ -144,7 +160,9 @@ fn a_wrong_key_is_untrusted() {
     assert_eq!(err.reason(), RejectReason::UntrustedKey);
     // With no trusted key at all, nothing verifies.
     let b = ModelBundle::from_bytes(&bytes).unwrap();
-    assert!(b.verify(&TrustedKeys::default(), &VerifyPolicy::default()).is_err());
+    assert!(b
+        .verify(&TrustedKeys::default(), &VerifyPolicy::default())
+        .is_err());
 }
 
 #[test]
@@ -168,7 +186,8 @@ fn a_missing_tensor_is_named() {
 fn a_wrong_shape_is_named_with_both_shapes() {
     let (m, mut w) = parts(30);
     let t = w.remove("encoder.lstm.weight_ih_l0").unwrap();
-    w.insert("encoder.lstm.weight_ih_l0", vec![12, 96], t.data).unwrap();
+    w.insert("encoder.lstm.weight_ih_l0", vec![12, 96], t.data)
+        .unwrap();
     assert_eq!(
         verify(&signed(m, w), &VerifyPolicy::default()),
         Err(BundleError::WrongShape {
@@ -250,7 +269,8 @@ fn nan_weights_extra_tensors_and_bad_manifests_are_refused() {
     );
 
     let (_, mut w) = parts(30);
-    w.insert("discriminator.0.weight", vec![1], vec![0.0]).unwrap();
+    w.insert("discriminator.0.weight", vec![1], vec![0.0])
+        .unwrap();
     assert!(matches!(
         verify(&signed(m.clone(), w), &VerifyPolicy::default()),
         Err(BundleError::UnexpectedTensor { .. })

@@ -26,7 +26,9 @@ fn wrong_version_names_both_versions() {
         }
     );
     assert_eq!(err.reason(), "version");
-    assert!(err.to_string().contains(&format!("version {}", FORMAT_VERSION + 1)));
+    assert!(err
+        .to_string()
+        .contains(&format!("version {}", FORMAT_VERSION + 1)));
 }
 
 #[test]
@@ -54,7 +56,9 @@ fn every_truncation_is_an_error_and_mostly_truncated() {
         assert!(
             matches!(
                 err,
-                DecodeError::Truncated { .. } | DecodeError::Invalid { .. } | DecodeError::Malformed { .. }
+                DecodeError::Truncated { .. }
+                    | DecodeError::Invalid { .. }
+                    | DecodeError::Malformed { .. }
             ),
             "len {len}: {err:?}"
         );
@@ -122,7 +126,10 @@ fn length_mismatch_between_frame_count_and_frames() {
         matches!(
             err,
             DecodeError::Invalid {
-                source: InvalidMessage::LengthMismatch { field: "frames", .. },
+                source: InvalidMessage::LengthMismatch {
+                    field: "frames",
+                    ..
+                },
                 ..
             }
         ),
@@ -159,19 +166,31 @@ fn non_finite_floats_are_rejected_in_every_float_field() {
         a.score = bad;
         assert!(matches!(
             decode::<AlarmEvent>(&encode_unchecked(&a)),
-            Err(DecodeError::Invalid { source: InvalidMessage::NonFinite { field: "score", .. }, .. })
+            Err(DecodeError::Invalid {
+                source: InvalidMessage::NonFinite { field: "score", .. },
+                ..
+            })
         ));
         let mut s = test_util::agent_status(&mut StdRng::seed_from_u64(4));
         s.last_score = Some(bad);
         assert!(matches!(
             decode::<AgentStatus>(&encode_unchecked(&s)),
-            Err(DecodeError::Invalid { source: InvalidMessage::NonFinite { .. }, .. })
+            Err(DecodeError::Invalid {
+                source: InvalidMessage::NonFinite { .. },
+                ..
+            })
         ));
         let mut r = chunk();
         r.sample_rate_hz = bad;
         assert!(matches!(
             decode::<TorqueChunk>(&encode_unchecked(&r)),
-            Err(DecodeError::Invalid { source: InvalidMessage::OutOfRange { field: "sample_rate_hz", .. }, .. })
+            Err(DecodeError::Invalid {
+                source: InvalidMessage::OutOfRange {
+                    field: "sample_rate_hz",
+                    ..
+                },
+                ..
+            })
         ));
     }
 }
@@ -183,7 +202,11 @@ fn alarm_contributions_must_cover_every_channel() {
     assert!(matches!(
         decode::<AlarmEvent>(&encode_unchecked(&a)),
         Err(DecodeError::Invalid {
-            source: InvalidMessage::LengthMismatch { field: "channel_contributions", expected: 12, found: 11 },
+            source: InvalidMessage::LengthMismatch {
+                field: "channel_contributions",
+                expected: 12,
+                found: 11
+            },
             ..
         })
     ));
@@ -217,13 +240,25 @@ fn empty_and_oversized_text_fields() {
     };
     assert!(matches!(
         decode::<ModelAck>(&encode_unchecked(&ack)),
-        Err(DecodeError::Invalid { source: InvalidMessage::OutOfRange { field: "detail", .. }, .. })
+        Err(DecodeError::Invalid {
+            source: InvalidMessage::OutOfRange {
+                field: "detail",
+                ..
+            },
+            ..
+        })
     ));
     let mut c = chunk();
     c.channels = ChannelLayout::Named(vec![]);
     c.frames.clear();
     assert!(matches!(
         decode::<TorqueChunk>(&encode_unchecked(&c)),
-        Err(DecodeError::Invalid { source: InvalidMessage::OutOfRange { field: "channels", .. }, .. })
+        Err(DecodeError::Invalid {
+            source: InvalidMessage::OutOfRange {
+                field: "channels",
+                ..
+            },
+            ..
+        })
     ));
 }

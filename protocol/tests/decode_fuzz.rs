@@ -62,7 +62,10 @@ fn hammer<M: Message>(name: &str, seeds: impl Fn(&mut StdRng) -> Vec<u8>) -> (us
         let input = mutate(&mut rng, &valid);
         if let Ok(m) = decode::<M>(&input) {
             // Whatever the decoder accepts must re-encode: it satisfies every invariant.
-            assert!(encode(&m).is_ok(), "{name}: input {i} decoded to an invalid message");
+            assert!(
+                encode(&m).is_ok(),
+                "{name}: input {i} decoded to an invalid message"
+            );
             accepted += 1;
         }
     }
@@ -71,19 +74,25 @@ fn hammer<M: Message>(name: &str, seeds: impl Fn(&mut StdRng) -> Vec<u8>) -> (us
 
 #[test]
 fn torque_chunk_decoder_survives_fuzzing() {
-    let (n, _) = hammer::<TorqueChunk>("TorqueChunk", |r| encode(&test_util::torque_chunk(r)).unwrap());
+    let (n, _) = hammer::<TorqueChunk>("TorqueChunk", |r| {
+        encode(&test_util::torque_chunk(r)).unwrap()
+    });
     assert!(n >= 100_000);
 }
 
 #[test]
 fn alarm_event_decoder_survives_fuzzing() {
-    let (n, _) = hammer::<AlarmEvent>("AlarmEvent", |r| encode(&test_util::alarm_event(r)).unwrap());
+    let (n, _) = hammer::<AlarmEvent>("AlarmEvent", |r| {
+        encode(&test_util::alarm_event(r)).unwrap()
+    });
     assert!(n >= 100_000);
 }
 
 #[test]
 fn agent_status_decoder_survives_fuzzing() {
-    let (n, _) = hammer::<AgentStatus>("AgentStatus", |r| encode(&test_util::agent_status(r)).unwrap());
+    let (n, _) = hammer::<AgentStatus>("AgentStatus", |r| {
+        encode(&test_util::agent_status(r)).unwrap()
+    });
     assert!(n >= 100_000);
 }
 
@@ -106,7 +115,9 @@ fn model_bundle_parser_and_verifier_survive_fuzzing() {
             UnsignedBundle::new(m, w).unwrap().sign(&key).to_bytes()
         })
         .collect();
-    let (n, _) = hammer::<ModelBundle>("ModelBundle", |r| valid[r.gen_range(0..valid.len())].clone());
+    let (n, _) = hammer::<ModelBundle>("ModelBundle", |r| {
+        valid[r.gen_range(0..valid.len())].clone()
+    });
     assert!(n >= 100_000);
     // And the signed contents of mutated bundles never verify.
     let mut rng = StdRng::seed_from_u64(77);
@@ -118,8 +129,10 @@ fn model_bundle_parser_and_verifier_survive_fuzzing() {
             if b.verify(&trusted, &Default::default()).is_ok() {
                 // Only possible if the mutations cancelled out (or spelled a length
                 // prefix differently): the signed contents must be the original ones.
-                let originals: Vec<ModelBundle> =
-                    valid.iter().map(|v| ModelBundle::from_bytes(v).unwrap()).collect();
+                let originals: Vec<ModelBundle> = valid
+                    .iter()
+                    .map(|v| ModelBundle::from_bytes(v).unwrap())
+                    .collect();
                 assert!(originals.contains(&b), "a mutated bundle verified");
                 verified += 1;
             }

@@ -4,7 +4,8 @@
 use rand::rngs::StdRng;
 use rand::SeedableRng;
 use sentinel_protocol::keys::{fleet_wildcard, parse_key, robot_key, Topic};
-use sentinel_protocol::test_util::{self, within, LoopbackRouter};
+use sentinel_protocol::session::wait_for_subscriber;
+use sentinel_protocol::test_util::{self, within, LoopbackRouter, STEP_TIMEOUT};
 use sentinel_protocol::zenoh_config::is_scouting_disabled;
 use sentinel_protocol::{decode, encode, FleetId, TorqueChunk};
 use zenoh::sample::SampleKind;
@@ -31,30 +32,26 @@ async fn torque_chunk_crosses_a_loopback_router() {
         .await
         .unwrap();
     // Publish only once the router has told the publisher a subscriber matches: no sleeps.
-    let listener = within("matching listener", publisher.matching_listener())
-        .await
-        .unwrap();
-    if !publisher.matching_status().await.unwrap().matching() {
-        loop {
-            let status = within("matching subscriber", listener.recv_async()).await.unwrap();
-            if status.matching() {
-                break;
-            }
-        }
-    }
+    wait_for_subscriber(&publisher, STEP_TIMEOUT).await.unwrap();
     within("put", publisher.put(encode(&chunk).unwrap()))
         .await
         .unwrap();
 
-    let sample = within("torque sample", subscriber.recv_async()).await.unwrap();
+    let sample = within("torque sample", subscriber.recv_async())
+        .await
+        .unwrap();
     assert_eq!(sample.key_expr().as_str(), key);
     let parsed = parse_key(sample.key_expr().as_str()).unwrap();
-    assert_eq!((parsed.robot, parsed.topic), (chunk.robot.clone(), Topic::Torque));
+    assert_eq!(
+        (parsed.robot, parsed.topic),
+        (chunk.robot.clone(), Topic::Torque)
+    );
     let received: TorqueChunk = decode(&sample.payload().to_bytes()).unwrap();
     assert_eq!(received, chunk);
 
-    drop(listener);
-    within("undeclare publisher", publisher.undeclare()).await.unwrap();
+    within("undeclare publisher", publisher.undeclare())
+        .await
+        .unwrap();
     within("close agent", agent.close()).await.unwrap();
     within("close trainer", trainer.close()).await.unwrap();
     router.close().await;

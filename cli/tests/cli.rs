@@ -1,0 +1,126 @@
+//! The `sentinel` binary, run as a separate process the way the README runs it.
+
+use std::process::Command;
+
+use rand::rngs::StdRng;
+use rand::SeedableRng;
+use sentinel_protocol::test_util;
+use sentinel_protocol::{RobotId, TrainerKey, UnsignedBundle};
+
+fn sentinel() -> Command {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_sentinel"));
+    cmd.env("RUST_LOG", "sentinel=warn,zenoh=error");
+    cmd
+}
+
+fn temp_dir(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("sentinel-cli-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+#[test]
+fn loopback_delivers_every_chunk_and_sees_every_token() {
+    let out = sentinel()
+        .args(["loopback", "--robots", "3", "--duration-s", "1.2"])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("3 tokens appeared, 3 vanished; 0 chunks rejected"),
+        "{stdout}"
+    );
+    // One row per robot, nothing lost.
+    let rows: Vec<&str> = stdout.lines().filter(|l| l.starts_with("arm-")).collect();
+    assert_eq!(rows.len(), 3, "{stdout}");
+    for row in rows {
+        let cols: Vec<&str> = row.split_whitespace().collect();
+        assert_eq!(cols[1], cols[2], "sent != received: {row}");
+        assert_eq!(cols[4], "0", "lost: {row}");
+    }
+}
+
+#[test]
+fn keygen_then_verify_a_bundle_and_refuse_a_tampered_one() {
+    let dir = temp_dir("verify");
+    let key_file = dir.join("trainer.key");
+    let out = sentinel()
+        .args(["keygen", "--out"])
+        .arg(&key_file)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let public = String::from_utf8(out.stdout).unwrap().trim().to_owned();
+    let key = TrainerKey::from_hex_seed(&std::fs::read_to_string(&key_file).unwrap()).unwrap();
+    assert_eq!(key.public_key().to_string(), public);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = std::fs::metadata(&key_file).unwrap().permissions().mode();
+        assert_eq!(mode & 0o077, 0, "secret key readable by others: {mode:o}");
+    }
+    // A second keygen must not silently replace the key.
+    assert!(!sentinel()
+        .args(["keygen", "--out"])
+        .arg(&key_file)
+        .status()
+        .unwrap()
+        .success());
+
+    let manifest = test_util::manifest(RobotId::new("arm-01").unwrap(), 2, 30);
+    let weights = test_util::random_weights(&manifest, &mut StdRng::seed_from_u64(1));
+    let bytes = UnsignedBundle::new(manifest, weights)
+        .unwrap()
+        .sign(&key)
+        .to_bytes();
+    let good = dir.join("good.bundle");
+    std::fs::write(&good, &bytes).unwrap();
+    let out = sentinel()
+        .args(["bundle", "verify", "--trust", &public, "--robot", "arm-01"])
+        .arg(&good)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).starts_with("ok: robot arm-01 version 2"));
+
+    let mut tampered = bytes.clone();
+    let mid = tampered.len() / 2;
+    tampered[mid] ^= 1;
+    let bad = dir.join("bad.bundle");
+    std::fs::write(&bad, &tampered).unwrap();
+    let out = sentinel()
+        .args(["bundle", "verify", "--trust", &public])
+        .arg(&bad)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("signature does not verify"));
+
+    let out = sentinel()
+        .args(["bundle", "inspect"])
+        .arg(&good)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    assert!(String::from_utf8_lossy(&out.stdout).contains("\"robot\": \"arm-01\""));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn bad_ids_are_refused_with_a_clear_message() {
+    let out = sentinel()
+        .args(["keys", "--robot", "arm/1"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("'/' at byte 3"));
+}

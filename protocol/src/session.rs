@@ -1,0 +1,67 @@
+//! Small runtime helpers around open Zenoh sessions, shared by tests, the demo and the binaries.
+
+use std::time::Duration;
+
+use zenoh::pubsub::Publisher;
+use zenoh::Session;
+
+/// The TCP endpoint a router or peer actually bound on 127.0.0.1 (the port the OS picked when
+/// it listened on port 0), e.g. `tcp/127.0.0.1:41234`.
+pub async fn bound_loopback_endpoint(session: &Session) -> Option<String> {
+    session
+        .info()
+        .locators()
+        .await
+        .iter()
+        .map(|l| l.to_string())
+        .find(|l| l.starts_with("tcp/127.0.0.1:") && !l.ends_with(":0"))
+}
+
+/// Why waiting for a subscriber ended without one.
+#[derive(Debug, thiserror::Error)]
+pub enum MatchingError {
+    /// No subscriber appeared in time.
+    #[error("no subscriber matched {key} within {timeout:?}")]
+    Timeout {
+        /// The publisher's key.
+        key: String,
+        /// How long we waited.
+        timeout: Duration,
+    },
+    /// zenoh failed.
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+}
+
+/// Waits until the router reports at least one subscriber matching `publisher`, so that a first
+/// publication is not lost to declaration propagation. Event-driven: no polling, no sleeps.
+pub async fn wait_for_subscriber(
+    publisher: &Publisher<'_>,
+    timeout: Duration,
+) -> Result<(), MatchingError> {
+    let zenoh_err = |e: zenoh::Error| MatchingError::Zenoh(e.to_string());
+    // Listener first, status second: a match between the two is still seen.
+    let listener = publisher.matching_listener().await.map_err(zenoh_err)?;
+    if publisher
+        .matching_status()
+        .await
+        .map_err(zenoh_err)?
+        .matching()
+    {
+        return Ok(());
+    }
+    let wait = async {
+        while let Ok(status) = listener.recv_async().await {
+            if status.matching() {
+                return Ok(());
+            }
+        }
+        Err(MatchingError::Zenoh("matching listener closed".into()))
+    };
+    tokio::time::timeout(timeout, wait)
+        .await
+        .map_err(|_| MatchingError::Timeout {
+            key: publisher.key_expr().to_string(),
+            timeout,
+        })?
+}

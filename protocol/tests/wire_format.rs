@@ -1,0 +1,185 @@
+//! Golden vectors: the exact bytes of one message of each type.
+//!
+//! A failure here means the wire format changed. That is a protocol break: bump
+//! `codec::FORMAT_VERSION` (and update these vectors in the same commit, saying why). Never
+//! update a vector without bumping the version: deployed agents would misread the new bytes.
+
+use std::collections::BTreeMap;
+
+use sentinel_protocol::codec::FORMAT_VERSION;
+use sentinel_protocol::{
+    encode, AckVerdict, AgentState, AgentStatus, AlarmEvent, AlarmState, Architecture, Calibration,
+    ChannelLayout, Manifest, ModelAck, Normalization, RejectReason, RobotId, TorqueChunk,
+    TrainerKey, TrainingSummary, UnsignedBundle, Weights, WindowSpec,
+};
+
+fn robot() -> RobotId {
+    RobotId::new("arm-01").unwrap()
+}
+
+fn chunk() -> TorqueChunk {
+    TorqueChunk {
+        robot: robot(),
+        stream: 0x0102_0304_0506_0708,
+        seq: 42,
+        first_frame: 2100,
+        timestamp_ns: 1_765_000_000_000_000_000,
+        sample_rate_hz: 100.0,
+        channels: ChannelLayout::Standard,
+        frame_count: 1,
+        frames: vec![
+            0.0, 1.0, -1.5, 29.25, -32.0, 0.5, 2.0, -2.0, 0.25, 0.125, 10.0, -10.0,
+        ],
+    }
+}
+
+fn alarm() -> AlarmEvent {
+    AlarmEvent {
+        robot: robot(),
+        state: AlarmState::Raised,
+        window_start_ns: 1_000_000_000,
+        window_end_ns: 2_500_000_000,
+        score: 4.5,
+        threshold: 3.0,
+        channel_contributions: vec![0.5, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        model_version: 3,
+    }
+}
+
+fn status() -> AgentStatus {
+    AgentStatus {
+        robot: robot(),
+        timestamp_ns: 1_765_000_000_000_000_000,
+        state: AgentState::Scoring,
+        model_version: Some(3),
+        windows_scored: 1000,
+        alarm_active: false,
+        last_score: Some(-0.5),
+        frames_published: 50_000,
+        frames_invalid: 2,
+        frames_buffered: 0,
+        frames_dropped: 0,
+        agent_version: "0.1.0".into(),
+    }
+}
+
+fn ack() -> ModelAck {
+    ModelAck {
+        robot: robot(),
+        version: 4,
+        verdict: AckVerdict::Rejected {
+            reason: RejectReason::BadSignature,
+            detail: "tampered".into(),
+        },
+    }
+}
+
+fn bundle_bytes() -> Vec<u8> {
+    let architecture = Architecture {
+        hidden_size: 1,
+        latent_size: 1,
+        flows: 1,
+        lstm_layers: 1,
+    };
+    let manifest = Manifest {
+        robot: robot(),
+        version: 7,
+        created_at_ns: 1_765_000_000_000_000_000,
+        architecture,
+        window: WindowSpec {
+            length: 2,
+            stride: 1,
+            rate_hz: 100.0,
+        },
+        channels: vec!["torque_sensor_a_1".into()],
+        normalization: Normalization {
+            mean: vec![1.0],
+            std: vec![2.0],
+        },
+        calibration: Calibration {
+            mu: 10.0,
+            sigma: 2.0,
+            threshold: 3.0,
+            threshold_rule: "fixed".into(),
+            windows: 100,
+        },
+        training: TrainingSummary {
+            samples: 1,
+            windows: 10,
+            data_start_ns: 0,
+            data_end_ns: 1,
+            epochs: 1,
+            duration_s: 1.0,
+            backend: "flex".into(),
+        },
+        metrics: BTreeMap::from([("auroc".to_owned(), 0.5)]),
+    };
+    let mut weights = Weights::new();
+    for spec in sentinel_protocol::expected_tensors(&architecture, 1, 2) {
+        let n: usize = spec.shape.iter().product();
+        let data = (0..n)
+            .map(|k| match spec.mask {
+                Some(mask) if !mask.allows(k / 2, k % 2) => 0.0,
+                _ => 0.25 * (k as f32 + 1.0),
+            })
+            .collect();
+        weights.insert(spec.name, spec.shape, data).unwrap();
+    }
+    UnsignedBundle::new(manifest, weights)
+        .unwrap()
+        .sign(&TrainerKey::from_seed([3; 32]))
+        .to_bytes()
+}
+
+// On a failure, assert_eq! prints the new bytes next to the pinned ones.
+
+/// FNV-1a, to pin a bundle (about 2 kB) without pasting all of it.
+fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ *b as u64).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
+#[test]
+fn format_version_is_pinned() {
+    assert_eq!(
+        FORMAT_VERSION, 1,
+        "bumped the version? update the vectors below too"
+    );
+}
+
+#[test]
+fn torque_chunk_bytes() {
+    assert_eq!(hex::encode(encode(&chunk()).unwrap()), GOLDEN_CHUNK);
+}
+
+#[test]
+fn alarm_event_bytes() {
+    assert_eq!(hex::encode(encode(&alarm()).unwrap()), GOLDEN_ALARM);
+}
+
+#[test]
+fn agent_status_bytes() {
+    assert_eq!(hex::encode(encode(&status()).unwrap()), GOLDEN_STATUS);
+}
+
+#[test]
+fn model_ack_bytes() {
+    assert_eq!(hex::encode(encode(&ack()).unwrap()), GOLDEN_ACK);
+}
+
+#[test]
+fn model_bundle_bytes() {
+    // ed25519 signatures are deterministic, so the whole signed bundle is reproducible.
+    let bytes = bundle_bytes();
+    assert_eq!((bytes.len(), fnv1a(&bytes)), GOLDEN_BUNDLE);
+}
+
+const GOLDEN_CHUNK: &str =
+    "534e01010661726d2d3031888e98a8c0e08081012ab4108080c2e4e0c4a2bf180000c84200010c000000000000803f0000c0bf0000ea41000000c20000003f00000040000000c00000803e0000003e00002041000020c1";
+const GOLDEN_ALARM: &str =
+    "534e01020661726d2d3031008094ebdc0380f28ba80900009040000040400c0000003f0000003f0000000000000000000000000000000000000000000000000000000000000000000000000000000003";
+const GOLDEN_STATUS: &str =
+    "534e01030661726d2d30318080c2e4e0c4a2bf18010103e8070001000000bfd0860302000005302e312e30";
+const GOLDEN_ACK: &str = "534e01040661726d2d30310401020874616d7065726564";
+const GOLDEN_BUNDLE: (usize, u64) = (1705, 0x5933_9219_602c_881d);
