@@ -34,11 +34,19 @@ else
   echo "==> rustfmt not installed, skipping the format check"
 fi
 
-# ---- 3. Build and test: one profile, the whole workspace (see the PROFILE NOTE in Cargo.toml)
+# ---- 3. Lints: warnings are errors (clippy ships with the default rustup profile) ----------
+if cargo clippy --version >/dev/null 2>&1; then
+  echo "==> cargo clippy -D warnings"
+  cargo clippy --workspace --release --all-targets --locked -- -D warnings
+else
+  echo "==> clippy not installed, skipping lints"
+fi
+
+# ---- 4. Build and test: one profile, the whole workspace (see the PROFILE NOTE in Cargo.toml)
 echo "==> cargo test --workspace --release"
 cargo test --workspace --release --locked
 
-# ---- 4. Layering rules the compiler cannot see (shared/ARCHITECTURE.md) ---------------------
+# ---- 5. Layering rules the compiler cannot see (shared/ARCHITECTURE.md) ---------------------
 echo "==> dependency layering"
 fail=0
 # The agent stays small: no ML framework in its normal dependency tree.

@@ -52,10 +52,15 @@ fn now_ns() -> u64 {
         .unwrap_or(0)
 }
 
-async fn step<F: std::future::IntoFuture>(what: &str, fut: F) -> anyhow::Result<F::Output> {
+/// Awaits one zenoh step (open, declare, close) under the [`STEP`] timeout.
+async fn step<T, F>(what: &str, fut: F) -> anyhow::Result<T>
+where
+    F: std::future::IntoFuture<Output = zenoh::Result<T>>,
+{
     tokio::time::timeout(STEP, fut.into_future())
         .await
-        .map_err(|_| anyhow!("{what} did not finish within {STEP:?}"))
+        .map_err(|_| anyhow!("{what} did not finish within {STEP:?}"))?
+        .map_err(|e| anyhow!("{what}: {e}"))
 }
 
 pub fn run(args: LoopbackArgs) -> anyhow::Result<()> {
@@ -100,28 +105,27 @@ async fn robot_task(
         "robot session open",
         zenoh::open(client_config(&[endpoint])?),
     )
-    .await?
-    .map_err(|e| anyhow!("{e}"))?;
+    .await?;
     let token = step(
         "liveliness token",
         session
             .liveliness()
             .declare_token(robot_key(&fleet, &robot, Topic::Alive)),
     )
-    .await?
-    .map_err(|e| anyhow!("{e}"))?;
+    .await?;
     let publisher = step(
         "publisher",
         session
             .declare_publisher(robot_key(&fleet, &robot, Topic::Torque))
             .congestion_control(CongestionControl::Block),
     )
-    .await?
-    .map_err(|e| anyhow!("{e}"))?;
+    .await?;
     wait_for_subscriber(&publisher, STEP).await?;
 
     let mut rng = StdRng::seed_from_u64(index as u64);
-    let phase: Vec<f32> = (0..N_CHANNELS).map(|_| rng.gen_range(0.0..6.28)).collect();
+    let phase: Vec<f32> = (0..N_CHANNELS)
+        .map(|_| rng.gen_range(0.0..std::f32::consts::TAU))
+        .collect();
     let chunk_period = Duration::from_secs_f64(chunk_frames as f64 / rate_hz as f64);
     let mut ticker = tokio::time::interval(chunk_period);
     ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
@@ -164,12 +168,8 @@ async fn robot_task(
         publisher.put(payload).await.map_err(|e| anyhow!("{e}"))?;
         sent.chunks += 1;
     }
-    step("token undeclare", token.undeclare())
-        .await?
-        .map_err(|e| anyhow!("{e}"))?;
-    step("session close", session.close())
-        .await?
-        .map_err(|e| anyhow!("{e}"))?;
+    step("token undeclare", token.undeclare()).await?;
+    step("session close", session.close()).await?;
     Ok(sent)
 }
 
@@ -178,8 +178,7 @@ async fn run_async(args: LoopbackArgs) -> anyhow::Result<()> {
         "router open",
         zenoh::open(router_config(&[LOOPBACK_ANY_PORT.to_owned()])?),
     )
-    .await?
-    .map_err(|e| anyhow!("{e}"))?;
+    .await?;
     let endpoint = bound_loopback_endpoint(&router)
         .await
         .context("router reported no loopback locator")?;
@@ -187,16 +186,14 @@ async fn run_async(args: LoopbackArgs) -> anyhow::Result<()> {
 
     let monitor = step(
         "monitor open",
-        zenoh::open(client_config(&[endpoint.clone()])?),
+        zenoh::open(client_config(std::slice::from_ref(&endpoint))?),
     )
-    .await?
-    .map_err(|e| anyhow!("{e}"))?;
+    .await?;
     let torque = step(
         "torque subscriber",
         monitor.declare_subscriber(fleet_wildcard(&args.fleet, Topic::Torque)),
     )
-    .await?
-    .map_err(|e| anyhow!("{e}"))?;
+    .await?;
     let alive = step(
         "liveliness subscriber",
         monitor
@@ -204,8 +201,7 @@ async fn run_async(args: LoopbackArgs) -> anyhow::Result<()> {
             .declare_subscriber(fleet_wildcard(&args.fleet, Topic::Alive))
             .history(true),
     )
-    .await?
-    .map_err(|e| anyhow!("{e}"))?;
+    .await?;
 
     let duration = Duration::from_secs_f64(args.duration_s.max(0.0));
     let robots: Vec<_> = (0..args.robots)
@@ -294,12 +290,8 @@ async fn run_async(args: LoopbackArgs) -> anyhow::Result<()> {
         appeared,
         vanished,
     );
-    step("monitor close", monitor.close())
-        .await?
-        .map_err(|e| anyhow!("{e}"))?;
-    step("router close", router.close())
-        .await?
-        .map_err(|e| anyhow!("{e}"))?;
+    step("monitor close", monitor.close()).await?;
+    step("router close", router.close()).await?;
     let lost: u64 = sent
         .as_deref()
         .unwrap_or(&[])

@@ -1,5 +1,7 @@
 //! The `sentinel` binary, run as a separate process the way the README runs it.
 
+#![allow(clippy::unwrap_used)] // tests fail loudly by design
+
 use std::process::Command;
 
 use rand::rngs::StdRng;

@@ -1,5 +1,7 @@
 //! Bundle verification: each kind of damage is rejected with its own error.
 
+#![allow(clippy::unwrap_used)] // tests fail loudly by design
+
 use rand::rngs::StdRng;
 use rand::SeedableRng;
 use sentinel_protocol::bundle::MadeMask;

@@ -1,5 +1,7 @@
 //! Every way a payload can be wrong gets its own typed error.
 
+#![allow(clippy::unwrap_used)] // tests fail loudly by design
+
 use rand::rngs::StdRng;
 use rand::SeedableRng;
 use sentinel_protocol::codec::{InvalidMessage, FORMAT_VERSION, HEADER_LEN};

@@ -1,5 +1,7 @@
 //! encode → decode is the identity for every message type.
 
+#![allow(clippy::unwrap_used)] // tests fail loudly by design
+
 use proptest::prelude::*;
 use rand::rngs::StdRng;
 use rand::SeedableRng;

@@ -1,6 +1,8 @@
 //! At least 100k random and mutated byte strings through every decoder: each returns, Ok or Err,
 //! and never panics. (The cargo-fuzz targets in `protocol/fuzz` explore further, guided.)
 
+#![allow(clippy::unwrap_used)] // tests fail loudly by design
+
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use sentinel_protocol::test_util;
@@ -51,7 +53,7 @@ fn mutate<R: Rng>(rng: &mut R, valid: &[u8]) -> Vec<u8> {
 }
 
 fn hammer<M: Message>(name: &str, seeds: impl Fn(&mut StdRng) -> Vec<u8>) -> (usize, usize) {
-    let mut rng = StdRng::seed_from_u64(0x5e71_7e1);
+    let mut rng = StdRng::seed_from_u64(0x05e7_17e1);
     let mut accepted = 0;
     for _ in 0..RANDOM_INPUTS {
         let input = random_input(&mut rng, M::KIND as u8);

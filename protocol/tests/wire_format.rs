@@ -4,6 +4,8 @@
 //! `codec::FORMAT_VERSION` (and update these vectors in the same commit, saying why). Never
 //! update a vector without bumping the version: deployed agents would misread the new bytes.
 
+#![allow(clippy::unwrap_used)] // tests fail loudly by design
+
 use std::collections::BTreeMap;
 
 use sentinel_protocol::codec::FORMAT_VERSION;

@@ -1,6 +1,8 @@
 //! A real in-process Zenoh router on 127.0.0.1 and two client sessions: a torque chunk goes
 //! through it, and a liveliness token appears and vanishes.
 
+#![allow(clippy::unwrap_used)] // tests fail loudly by design
+
 use rand::rngs::StdRng;
 use rand::SeedableRng;
 use sentinel_protocol::keys::{fleet_wildcard, parse_key, robot_key, Topic};
