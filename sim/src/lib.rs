@@ -1,5 +1,19 @@
 //! Physics simulator of a fleet of 6-axis arms doing pick-and-place, with the 12 voraus-AD
-//! anomaly types, voraus-AD parquet and MCAP readers/writers and a streaming source API.
+//! anomaly types.
 //!
-//! Filled by the simulator issue. It depends on `sentinel-protocol` only (frames are produced
-//! in [`sentinel_protocol::CHANNEL_NAMES`] order).
+//! - [`arm`]: DH kinematics and recursive Newton-Euler inverse dynamics of a UR5e-class cobot.
+//! - [`drive`]: friction (Coulomb, viscous, Stribeck), gear and motor, the two torque sensors.
+//! - [`trajectory`]: the pick-and-place cycle (minimum-jerk segments, `action` labels).
+//! - [`anomaly`]: the 12 categories as physical mechanisms with a severity.
+//! - [`robot`]: one robot's build and the frame-by-frame simulation of its cycles.
+//!
+//! Everything is seeded: the same seed gives the same bytes.
+
+pub mod anomaly;
+pub mod arm;
+pub mod drive;
+pub mod robot;
+pub mod trajectory;
+
+pub use anomaly::{Anomaly, Category};
+pub use robot::{Frame, RobotProfile, RobotSim, Sample, SimOptions};
