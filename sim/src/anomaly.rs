@@ -213,25 +213,25 @@ impl Anomaly {
             Category::Normal => return None,
             Category::AxisFriction => Anomaly::AxisFriction {
                 axis: rng.gen_range(0..3),
-                extra_coulomb: 1.5 * s,
-                extra_viscous: 3.0 * s,
+                extra_coulomb: 0.8 * s,
+                extra_viscous: 1.5 * s,
             },
             Category::AxisWeight => Anomaly::AxisWeight {
                 link: rng.gen_range(2..DOF),
-                mass: 0.4 + 1.2 * s,
+                mass: 0.05 + 0.45 * s,
                 at: DVec3::new(0.0, 0.0, 0.03),
             },
             Category::CollisionFoam => Anomaly::Collision {
                 category,
-                contact: contact(rng, 0.5, 800.0 * s, 60.0 * s, None),
+                contact: contact(rng, 0.5, 300.0 * s, 25.0 * s, None),
             },
             Category::CollisionCables => Anomaly::Collision {
                 category,
-                contact: contact(rng, 0.25, 2500.0 * s, 20.0 * s, None),
+                contact: contact(rng, 0.25, 500.0 * s, 5.0 * s, None),
             },
             Category::CollisionCardboard => Anomaly::Collision {
                 category,
-                contact: contact(rng, 0.4, 8000.0 * s, 40.0 * s, Some(15.0 + 25.0 * s)),
+                contact: contact(rng, 0.4, 2000.0 * s, 10.0 * s, Some(4.0 + 10.0 * s)),
             },
             Category::MissCan => Anomaly::MissCan,
             Category::LosingCan => Anomaly::LosingCan {
@@ -239,9 +239,9 @@ impl Anomaly {
             },
             Category::CanWeight => Anomaly::CanWeight {
                 factor: if rng.gen_bool(0.5) {
-                    1.0 + 1.2 * s
+                    1.0 + 0.8 * s
                 } else {
-                    1.0 - 0.6 * s
+                    1.0 - 0.5 * s
                 },
             },
             Category::Entangled => Anomaly::Entangled {
@@ -250,14 +250,14 @@ impl Anomaly {
                 drag: 8.0 * s,
             },
             Category::InvalidGripPosition => Anomaly::InvalidGripPosition {
-                offset: DVec3::new(0.02 + 0.05 * s, rng.gen_range(-0.02..0.02), 0.03 * s),
+                offset: DVec3::new(0.01 + 0.04 * s, rng.gen_range(-0.02..0.02), 0.02 * s),
             },
             Category::Miscommutation => Anomaly::Miscommutation {
                 axis: rng.gen_range(0..DOF),
-                amplitude: 0.15 + 0.9 * s,
+                amplitude: 0.05 + 0.4 * s,
             },
             Category::WobblingStation => Anomaly::WobblingStation {
-                amplitude_m: 0.0005 + 0.0025 * s,
+                amplitude_m: 0.0002 + 0.0012 * s,
                 frequency_hz: rng.gen_range(1.5..4.0),
                 heading: rng.gen_range(0.0..std::f64::consts::TAU),
             },

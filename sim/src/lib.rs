@@ -6,11 +6,14 @@
 //! - [`trajectory`]: the pick-and-place cycle (minimum-jerk segments, `action` labels).
 //! - [`anomaly`]: the 12 categories as physical mechanisms with a severity.
 //! - [`robot`]: one robot's build and the frame-by-frame simulation of its cycles.
+//! - [`dataset`]: voraus-AD-shaped train/test sets; [`baseline`]: the z-score baseline and AUROC.
 //!
 //! Everything is seeded: the same seed gives the same bytes.
 
 pub mod anomaly;
 pub mod arm;
+pub mod baseline;
+pub mod dataset;
 pub mod drive;
 pub mod robot;
 pub mod trajectory;

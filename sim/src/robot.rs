@@ -18,6 +18,9 @@ pub const AXIS_DIRECTION: [f64; DOF] = [1.0, -1.0, 1.0, 1.0, 1.0, 1.0];
 /// Where the can's centre of mass sits in the flange frame when gripped correctly, m.
 pub const CAN_AT: DVec3 = DVec3::new(0.0, 0.0, 0.16);
 
+/// Standard deviation of the cycle-to-cycle wander of each torque sensor's offset, N m.
+pub const THERMAL_DRIFT_NM: f64 = 0.15;
+
 /// How one robot differs from the nominal build.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RobotProfile {
@@ -62,7 +65,7 @@ impl RobotProfile {
             friction_scale: [1.0; DOF],
             can_mass: 0.35,
             tempo: 1.0,
-            jitter_rad: 0.03,
+            jitter_rad: 0.06,
             wear_per_hour: 0.01,
         }
     }
@@ -223,6 +226,7 @@ impl RobotSim {
         let wear = 1.0 + p.wear_per_hour * self.hours;
         let held = can_held(plan, anomaly.as_ref());
         let can_mass = p.can_mass
+            * plan.can_mass_factor
             * match anomaly {
                 Some(Anomaly::CanWeight { factor }) => factor,
                 _ => 1.0,
@@ -252,6 +256,16 @@ impl RobotSim {
         let gear: [Friction; DOF] =
             std::array::from_fn(|j| p.drives[j].gear.scaled(p.friction_scale[j] * wear));
         let mut lag = [[LagState::default(); 2]; DOF];
+        // Strain-gauge offsets wander with temperature from one cycle to the next.
+        let drift: [[f64; 2]; DOF] = std::array::from_fn(|_| {
+            std::array::from_fn(|_| {
+                if self.options.noise {
+                    THERMAL_DRIFT_NM * self.noise.sample::<f64, _>(rand_distr::StandardNormal)
+                } else {
+                    0.0
+                }
+            })
+        });
         let mut collision = CollisionState::default();
         let mut frames = Vec::with_capacity(n);
 
@@ -366,8 +380,8 @@ impl RobotSim {
                         + p.drives[j].gear.torque(qd[j])
                         + drive.reflected_inertia() * qdd[j]);
                 frame.motor_torque[j] = dir * motor;
-                frame.sensor_a[j] = dir * a;
-                frame.sensor_b[j] = dir * b;
+                frame.sensor_a[j] = dir * (a + drift[j][0]);
+                frame.sensor_b[j] = dir * (b + drift[j][1]);
             }
             frames.push(frame);
         }

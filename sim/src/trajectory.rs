@@ -69,6 +69,8 @@ pub struct JointState {
 pub struct CyclePlan {
     /// Segments in order.
     pub segments: Vec<Segment>,
+    /// This cycle's can mass relative to the cell's usual can (cans are not identical).
+    pub can_mass_factor: f64,
 }
 
 fn add(a: Joints, b: [f64; DOF]) -> Joints {
@@ -92,7 +94,9 @@ impl CyclePlan {
         let pick = add(above_pick, [0.0, 0.22, -0.12, -0.10, 0.0, 0.0]);
         let above_place = add(add(HOME, [-0.60, -0.10, 0.20, -0.10, 0.0, -0.3]), j(1.0));
         let place = add(above_place, [0.0, 0.22, -0.12, -0.10, 0.0, 0.0]);
-        let mut d = |nominal: f64| nominal * tempo * rng.gen_range(0.97..1.03);
+        let can_mass_factor = rng.gen_range(0.85..1.15);
+        let start_delay = rng.gen_range(0.01..0.4);
+        let mut d = |nominal: f64| nominal * tempo * rng.gen_range(0.93..1.07);
         let seg = |action, from, to, duration_s| Segment {
             action,
             from,
@@ -100,7 +104,10 @@ impl CyclePlan {
             duration_s,
         };
         CyclePlan {
+            can_mass_factor,
             segments: vec![
+                // The cell's start signal arrives with some jitter: the arm idles at home first.
+                seg(Action::MoveToPick, HOME, HOME, start_delay),
                 seg(Action::MoveToPick, HOME, above_pick, d(1.6)),
                 seg(Action::Descend, above_pick, pick, d(0.9)),
                 seg(Action::Grasp, pick, pick, d(0.5)),

@@ -15,7 +15,10 @@ const EXACT: f64 = 1e-9;
 
 fn pair(category: Category, seed: u64) -> (CyclePlan, Anomaly, Sample, Sample) {
     let profile = RobotProfile::nominal(RobotId::new("arm-01").unwrap());
-    let options = SimOptions { rate_hz: 100.0, noise: false };
+    let options = SimOptions {
+        rate_hz: 100.0,
+        noise: false,
+    };
     let mut normal = RobotSim::new(profile.clone(), 7, options);
     let mut faulty = RobotSim::new(profile, 7, options);
     let plan = normal.next_plan();
@@ -23,7 +26,12 @@ fn pair(category: Category, seed: u64) -> (CyclePlan, Anomaly, Sample, Sample) {
     let carry = plan.window_of(Action::Carry).unwrap();
     let anomaly = Anomaly::draw(category, 1.0, carry, &mut StdRng::seed_from_u64(seed)).unwrap();
     assert_eq!(anomaly.category(), category);
-    (plan.clone(), anomaly, normal.run_plan(&plan, None), faulty.run_plan(&plan, Some(anomaly)))
+    (
+        plan.clone(),
+        anomaly,
+        normal.run_plan(&plan, None),
+        faulty.run_plan(&plan, Some(anomaly)),
+    )
 }
 
 /// Per joint: the frames where sensor A differs, and where sensor B differs.
@@ -52,7 +60,9 @@ fn frame_of(t: f64) -> usize {
 #[test]
 fn extra_friction_changes_only_its_axis_and_only_in_motion() {
     let (_, anomaly, n, f) = pair(Category::AxisFriction, 1);
-    let Anomaly::AxisFriction { axis, .. } = anomaly else { unreachable!() };
+    let Anomaly::AxisFriction { axis, .. } = anomaly else {
+        unreachable!()
+    };
     let c = changed(&n, &f, EXACT);
     for j in 0..6 {
         assert_eq!(!c[j].0.is_empty(), j == axis, "joint {j}");
@@ -66,10 +76,15 @@ fn extra_friction_changes_only_its_axis_and_only_in_motion() {
 #[test]
 fn an_axis_weight_loads_only_the_joints_that_carry_its_link() {
     let (_, anomaly, n, f) = pair(Category::AxisWeight, 2);
-    let Anomaly::AxisWeight { link, .. } = anomaly else { unreachable!() };
+    let Anomaly::AxisWeight { link, .. } = anomaly else {
+        unreachable!()
+    };
     let c = changed(&n, &f, EXACT);
     for j in (link + 1)..6 {
-        assert!(c[j].0.is_empty() && c[j].1.is_empty(), "joint {j} beyond link {link} changed");
+        assert!(
+            c[j].0.is_empty() && c[j].1.is_empty(),
+            "joint {j} beyond link {link} changed"
+        );
     }
     assert!((1..=link.min(2)).any(|j| !c[j].0.is_empty()));
 }
@@ -82,24 +97,38 @@ fn collisions_act_only_during_contact_and_only_on_joints_before_the_contact() {
         (Category::CollisionCardboard, 5),
     ] {
         let (_, anomaly, n, f) = pair(category, seed);
-        let Anomaly::Collision { contact, .. } = anomaly else { unreachable!() };
+        let Anomaly::Collision { contact, .. } = anomaly else {
+            unreachable!()
+        };
         let c = changed(&n, &f, EXACT);
-        let (start, end) = (frame_of(contact.start_s), frame_of(contact.start_s + contact.duration_s));
+        let (start, end) = (
+            frame_of(contact.start_s),
+            frame_of(contact.start_s + contact.duration_s),
+        );
         let mut any = false;
         for j in 0..6 {
             for k in &c[j].0 {
-                assert!((start..end).contains(k), "{category:?}: joint {j} frame {k} outside contact {start}..{end}");
+                assert!(
+                    (start..end).contains(k),
+                    "{category:?}: joint {j} frame {k} outside contact {start}..{end}"
+                );
                 any = true;
             }
             if j > contact.link {
-                assert!(c[j].0.is_empty(), "{category:?}: joint {j} beyond the contact link");
+                assert!(
+                    c[j].0.is_empty(),
+                    "{category:?}: joint {j} beyond the contact link"
+                );
             }
         }
         assert!(any, "{category:?} changed nothing");
         // Sensor B lags: its effect decays right after contact instead of stopping.
         let late = changed(&n, &f, 1e-3);
         for (j, (_, db)) in late.iter().enumerate() {
-            assert!(db.iter().all(|k| *k < end + 20), "{category:?}: joint {j} B still differs");
+            assert!(
+                db.iter().all(|k| *k < end + 20),
+                "{category:?}: joint {j} B still differs"
+            );
         }
     }
 }
@@ -141,7 +170,9 @@ fn can_anomalies_act_only_while_the_can_should_be_held() {
 #[test]
 fn miscommutation_shows_only_on_the_motor_side_sensor_of_its_axis() {
     let (_, anomaly, n, f) = pair(Category::Miscommutation, 10);
-    let Anomaly::Miscommutation { axis, .. } = anomaly else { unreachable!() };
+    let Anomaly::Miscommutation { axis, .. } = anomaly else {
+        unreachable!()
+    };
     let c = changed(&n, &f, EXACT);
     for j in 0..6 {
         assert!(c[j].0.is_empty(), "sensor A of joint {j} changed");
@@ -176,7 +207,10 @@ fn a_wobbling_platform_shakes_every_frame_but_subtly() {
 #[test]
 fn the_same_seed_gives_the_same_frames() {
     let run = || {
-        let profile = RobotProfile::sample(RobotId::new("arm-02").unwrap(), &mut StdRng::seed_from_u64(5));
+        let profile = RobotProfile::sample(
+            RobotId::new("arm-02").unwrap(),
+            &mut StdRng::seed_from_u64(5),
+        );
         let mut sim = RobotSim::new(profile, 99, SimOptions::default());
         (0..3).map(|_| sim.run_cycle(None)).collect::<Vec<_>>()
     };
