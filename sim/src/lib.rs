@@ -6,6 +6,7 @@
 //! - [`trajectory`]: the pick-and-place cycle (minimum-jerk segments, `action` labels).
 //! - [`anomaly`]: the 12 categories as physical mechanisms with a severity.
 //! - [`robot`]: one robot's build and the frame-by-frame simulation of its cycles.
+//! - [`stream`]: a robot as an endless, optionally real-time, frame source (agent and demo).
 //! - [`dataset`]: voraus-AD-shaped train/test sets; [`baseline`]: the z-score baseline and AUROC.
 //!
 //! Everything is seeded: the same seed gives the same bytes.
@@ -16,7 +17,9 @@ pub mod baseline;
 pub mod dataset;
 pub mod drive;
 pub mod robot;
+pub mod stream;
 pub mod trajectory;
 
 pub use anomaly::{Anomaly, Category};
 pub use robot::{Frame, RobotProfile, RobotSim, Sample, SimOptions};
+pub use stream::{FrameStream, Pacing, StreamFrame};

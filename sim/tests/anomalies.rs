@@ -216,3 +216,32 @@ fn the_same_seed_gives_the_same_frames() {
     };
     assert_eq!(run(), run());
 }
+
+#[test]
+fn wear_raises_friction_with_operating_hours_and_only_in_motion() {
+    let profile = RobotProfile::nominal(RobotId::new("arm-01").unwrap());
+    let options = SimOptions {
+        rate_hz: 100.0,
+        noise: false,
+    };
+    let mut fresh = RobotSim::new(profile.clone(), 7, options);
+    let mut worn = RobotSim::new(profile, 7, options);
+    worn.set_operating_hours(100.0);
+    let plan = fresh.next_plan();
+    assert_eq!(plan, worn.next_plan());
+    let (a, b) = (fresh.run_plan(&plan, None), worn.run_plan(&plan, None));
+    let mut moving_diff = 0.0f64;
+    for (x, y) in a.frames.iter().zip(&b.frames) {
+        for j in 0..6 {
+            let d = (x.sensor_a[j] - y.sensor_a[j]).abs();
+            if x.qd[j].abs() < 1e-9 {
+                assert!(d < EXACT, "friction without motion at joint {j}");
+            }
+            moving_diff = moving_diff.max(d);
+            // The motor, which also fights the gear friction, feels it more.
+            assert!((x.motor_torque[j] - y.motor_torque[j]).abs() + EXACT >= d);
+        }
+    }
+    assert!(moving_diff > 0.05, "{moving_diff}");
+    assert!(worn.operating_hours() > 100.0);
+}

@@ -1,0 +1,171 @@
+//! A robot as an endless stream of frames: the embedded default data source of the agent and
+//! the demo. Cycles follow each other back to back; anomalies can be scheduled per cycle.
+
+use std::collections::VecDeque;
+use std::time::{Duration, Instant};
+
+use sentinel_protocol::N_CHANNELS;
+
+use crate::anomaly::{Anomaly, Category};
+use crate::robot::RobotSim;
+use crate::trajectory::Action;
+
+/// How fast frames come out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pacing {
+    /// Each frame waits until its time has come on the wall clock (a live robot).
+    RealTime,
+    /// No waiting (replays, tests, benchmarks).
+    AsFastAsPossible,
+}
+
+/// One streamed frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StreamFrame {
+    /// Index in the robot's stream, from 0.
+    pub index: u64,
+    /// Robot clock, ns since the stream's epoch (`start_ns` of [`FrameStream::new`]).
+    pub timestamp_ns: u64,
+    /// The 12 torque channels (A1, B1, …, A6, B6), N m.
+    pub torques: [f32; N_CHANNELS],
+    /// Task phase.
+    pub action: Action,
+    /// Category of the cycle the frame belongs to (12 = normal).
+    pub category: Category,
+}
+
+/// Decides the anomaly of each upcoming cycle (cycle index from 0).
+pub type AnomalySchedule = Box<dyn FnMut(u64, &RobotSim) -> Option<Anomaly> + Send>;
+
+/// An endless frame source over a [`RobotSim`].
+pub struct FrameStream {
+    sim: RobotSim,
+    schedule: AnomalySchedule,
+    pacing: Pacing,
+    rate_hz: f64,
+    start_ns: u64,
+    started: Option<Instant>,
+    next_index: u64,
+    cycle: u64,
+    buffered: VecDeque<(StreamFrame, f64)>,
+}
+
+impl FrameStream {
+    /// Streams `sim` at `rate_hz` (the simulator's native rate), starting the robot clock at
+    /// `start_ns`. `schedule` picks each cycle's anomaly (return `None` for normal cycles).
+    pub fn new(
+        sim: RobotSim,
+        rate_hz: f64,
+        start_ns: u64,
+        pacing: Pacing,
+        schedule: AnomalySchedule,
+    ) -> Self {
+        FrameStream {
+            sim,
+            schedule,
+            pacing,
+            rate_hz,
+            start_ns,
+            started: None,
+            next_index: 0,
+            cycle: 0,
+            buffered: VecDeque::new(),
+        }
+    }
+
+    /// Only normal cycles.
+    pub fn normal(sim: RobotSim, rate_hz: f64, start_ns: u64, pacing: Pacing) -> Self {
+        Self::new(sim, rate_hz, start_ns, pacing, Box::new(|_, _| None))
+    }
+
+    /// The simulated robot (e.g. to read its operating hours).
+    pub fn sim(&self) -> &RobotSim {
+        &self.sim
+    }
+
+    fn refill(&mut self) {
+        let plan = self.sim.next_plan();
+        let anomaly = (self.schedule)(self.cycle, &self.sim);
+        let sample = self.sim.run_plan(&plan, anomaly);
+        self.cycle += 1;
+        for f in &sample.frames {
+            let index = self.next_index;
+            self.next_index += 1;
+            let t_s = index as f64 / self.rate_hz;
+            self.buffered.push_back((
+                StreamFrame {
+                    index,
+                    timestamp_ns: self.start_ns + (t_s * 1e9).round() as u64,
+                    torques: f.torques(),
+                    action: f.action,
+                    category: sample.category,
+                },
+                t_s,
+            ));
+        }
+    }
+}
+
+impl Iterator for FrameStream {
+    type Item = StreamFrame;
+
+    fn next(&mut self) -> Option<StreamFrame> {
+        if self.buffered.is_empty() {
+            self.refill();
+        }
+        let (frame, t_s) = self.buffered.pop_front()?;
+        if self.pacing == Pacing::RealTime {
+            let started = *self.started.get_or_insert_with(Instant::now);
+            let due = started + Duration::from_secs_f64(t_s);
+            if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                std::thread::sleep(wait);
+            }
+        }
+        Some(frame)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::robot::{RobotProfile, SimOptions};
+    use sentinel_protocol::RobotId;
+
+    fn sim() -> RobotSim {
+        RobotSim::new(
+            RobotProfile::nominal(RobotId::new("arm-01").expect("valid id")),
+            1,
+            SimOptions::default(),
+        )
+    }
+
+    #[test]
+    fn frames_are_contiguous_across_cycles_with_regular_timestamps() {
+        let frames: Vec<_> = FrameStream::normal(sim(), 100.0, 1_000, Pacing::AsFastAsPossible)
+            .take(2500)
+            .collect();
+        for (i, f) in frames.iter().enumerate() {
+            assert_eq!(f.index, i as u64);
+            assert_eq!(f.timestamp_ns, 1_000 + i as u64 * 10_000_000);
+            assert!(f.torques.iter().all(|v| v.is_finite()));
+        }
+    }
+
+    #[test]
+    fn the_schedule_decides_each_cycles_category() {
+        let schedule: AnomalySchedule =
+            Box::new(|cycle, _| (cycle == 1).then_some(Anomaly::MissCan));
+        let frames: Vec<_> = FrameStream::new(sim(), 100.0, 0, Pacing::AsFastAsPossible, schedule)
+            .take(3000)
+            .collect();
+        let categories: Vec<Category> = frames.iter().map(|f| f.category).collect();
+        let first_anomalous = categories
+            .iter()
+            .position(|c| *c == Category::MissCan)
+            .expect("cycle 1 is anomalous");
+        assert!(first_anomalous > 700, "cycle 0 is normal");
+        assert!(categories[..first_anomalous]
+            .iter()
+            .all(|c| *c == Category::Normal));
+    }
+}
