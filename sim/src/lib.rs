@@ -7,6 +7,7 @@
 //! - [`anomaly`]: the 12 categories as physical mechanisms with a severity.
 //! - [`robot`]: one robot's build and the frame-by-frame simulation of its cycles.
 //! - [`stream`]: a robot as an endless, optionally real-time, frame source (agent and demo).
+//! - [`voraus`]: voraus-AD parquet writer and reader (loads the real files unchanged).
 //! - [`dataset`]: voraus-AD-shaped train/test sets; [`baseline`]: the z-score baseline and AUROC.
 //!
 //! Everything is seeded: the same seed gives the same bytes.
@@ -19,6 +20,7 @@ pub mod drive;
 pub mod robot;
 pub mod stream;
 pub mod trajectory;
+pub mod voraus;
 
 pub use anomaly::{Anomaly, Category};
 pub use robot::{Frame, RobotProfile, RobotSim, Sample, SimOptions};
