@@ -67,12 +67,13 @@ fn keygen_then_verify_a_bundle_and_refuse_a_tampered_one() {
         assert_eq!(mode & 0o077, 0, "secret key readable by others: {mode:o}");
     }
     // A second keygen must not silently replace the key.
-    assert!(!sentinel()
+    let again = sentinel()
         .args(["keygen", "--out"])
         .arg(&key_file)
-        .status()
-        .unwrap()
-        .success());
+        .output()
+        .unwrap();
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("pass --force"));
 
     let manifest = test_util::manifest(RobotId::new("arm-01").unwrap(), 2, 30);
     let weights = test_util::random_weights(&manifest, &mut StdRng::seed_from_u64(1));

@@ -36,7 +36,7 @@ pub type Joints = [f64; DOF];
 /// The rest pose between cycles. Chosen so its gravity torques resemble the voraus-AD excerpt
 /// (axis 2 about +29 N m, axis 3 about -32 N m with the gripper): upper arm slightly past
 /// vertical, forearm forward, wrist down.
-pub const HOME: Joints = [0.0, -1.58, 1.45, -1.95, -1.5708, 0.0];
+pub const HOME: Joints = [0.0, -1.58, 1.45, -1.95, -std::f64::consts::FRAC_PI_2, 0.0];
 
 /// One minimum-jerk segment.
 #[derive(Debug, Clone, PartialEq)]

@@ -3,6 +3,7 @@
 //! the anomaly, and compares frame by frame.
 
 #![allow(clippy::unwrap_used)] // tests fail loudly by design
+#![allow(clippy::needless_range_loop)] // joint-indexed loops read like the mechanism
 
 use rand::rngs::StdRng;
 use rand::SeedableRng;
