@@ -9,7 +9,7 @@ cd "$(dirname "${BASH_SOURCE[0]}")/.."
 # here (e.g. prometheus for the observability test, the `mcap` reader for the simulator's MCAP
 # interoperability test).
 DEB_PACKAGES=()
-PIP_PACKAGES=()
+PIP_PACKAGES=(mcap)   # the independent MCAP reader of sim/tests/mcap_recording.rs
 
 missing_debs=()
 for pkg in "${DEB_PACKAGES[@]}"; do
@@ -21,9 +21,13 @@ if ((${#missing_debs[@]})); then
   $sudo apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing_debs[@]}"
 fi
-if ((${#PIP_PACKAGES[@]})); then
-  echo "==> ensuring Python packages: ${PIP_PACKAGES[*]}"
-  python3 -m pip install --quiet --disable-pip-version-check "${PIP_PACKAGES[@]}"
+missing_pips=()
+for pkg in "${PIP_PACKAGES[@]}"; do
+  python3 -c "import $pkg" 2>/dev/null || missing_pips+=("$pkg")
+done
+if ((${#missing_pips[@]})); then
+  echo "==> installing Python packages: ${missing_pips[*]}"
+  python3 -m pip install --quiet --disable-pip-version-check --root-user-action=ignore "${missing_pips[@]}"
 fi
 
 # ---- 2. Formatting (rustfmt ships with the default rustup profile) --------------------------

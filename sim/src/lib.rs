@@ -7,6 +7,7 @@
 //! - [`anomaly`]: the 12 categories as physical mechanisms with a severity.
 //! - [`robot`]: one robot's build and the frame-by-frame simulation of its cycles.
 //! - [`stream`]: a robot as an endless, optionally real-time, frame source (agent and demo).
+//! - [`recording`]: MCAP recordings of a frame stream (JSON Schema, zstd), writer and reader.
 //! - [`voraus`]: voraus-AD parquet writer and reader (loads the real files unchanged).
 //! - [`dataset`]: voraus-AD-shaped train/test sets; [`baseline`]: the z-score baseline and AUROC.
 //!
@@ -17,6 +18,7 @@ pub mod arm;
 pub mod baseline;
 pub mod dataset;
 pub mod drive;
+pub mod recording;
 pub mod robot;
 pub mod stream;
 pub mod trajectory;

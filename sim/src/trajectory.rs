@@ -30,6 +30,26 @@ pub enum Action {
     Return = 8,
 }
 
+impl Action {
+    /// Every action in code order.
+    pub const ALL: [Action; 9] = [
+        Action::MoveToPick,
+        Action::Descend,
+        Action::Grasp,
+        Action::Lift,
+        Action::Carry,
+        Action::Place,
+        Action::Release,
+        Action::Retreat,
+        Action::Return,
+    ];
+
+    /// The action of a code written by [`Action`] `as u8`.
+    pub fn from_code(code: u8) -> Option<Action> {
+        Action::ALL.get(code as usize).copied()
+    }
+}
+
 /// Joint angles, rad.
 pub type Joints = [f64; DOF];
 

@@ -1,0 +1,227 @@
+//! MCAP recordings of a robot's frame stream.
+//!
+//! Schema: JSON Schema (`jsonschema` schema encoding, `json` message encoding), one message per
+//! frame on topic `/sentinel/<robot>/torques`, zstd-compressed chunks. Why JSON rather than ROS 2
+//! `sensor_msgs/JointState` CDR: our frame is 12 torque channels (two sensors per joint), which
+//! JointState can only carry by abusing `effort` with 12 made-up joint names, and CDR needs a ROS
+//! message definition to decode. JSON with a schema is self-describing: Foxglove plots
+//! `torques[3]` directly and any MCAP reader decodes it with a JSON parser; zstd takes most of
+//! the text overhead back. The channel order is stored in the channel metadata
+//! (`channel_order`) and in the schema's description.
+
+use std::borrow::Cow;
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use sentinel_protocol::{RobotId, CHANNEL_NAMES, N_CHANNELS};
+use serde::{Deserialize, Serialize};
+
+use crate::anomaly::Category;
+use crate::stream::StreamFrame;
+use crate::trajectory::Action;
+
+/// Schema name of a frame message.
+pub const SCHEMA_NAME: &str = "sentinel.TorqueFrame";
+
+/// One frame as written to MCAP.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FrameMessage {
+    robot: String,
+    index: u64,
+    timestamp_ns: u64,
+    action: u8,
+    category: u8,
+    torques: [f32; N_CHANNELS],
+}
+
+/// The JSON Schema of [`FrameMessage`].
+pub fn frame_schema() -> serde_json::Value {
+    serde_json::json!({
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": SCHEMA_NAME,
+        "description": format!(
+            "One 100 Hz frame of a Sentinel robot. torques are N m in channel order {}.",
+            CHANNEL_NAMES.join(", ")
+        ),
+        "type": "object",
+        "additionalProperties": false,
+        "required": ["robot", "index", "timestamp_ns", "action", "category", "torques"],
+        "properties": {
+            "robot": {"type": "string", "description": "robot id"},
+            "index": {"type": "integer", "minimum": 0, "description": "frame index in the robot's stream"},
+            "timestamp_ns": {"type": "integer", "minimum": 0, "description": "robot clock, ns since the Unix epoch"},
+            "action": {"type": "integer", "minimum": 0, "maximum": 8, "description": "task phase (sentinel_sim::trajectory::Action)"},
+            "category": {"type": "integer", "minimum": 0, "maximum": 12, "description": "voraus-AD category of the cycle, 12 = normal"},
+            "torques": {"type": "array", "items": {"type": "number"}, "minItems": N_CHANNELS, "maxItems": N_CHANNELS}
+        }
+    })
+}
+
+/// Why a recording could not be written or read.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordingError {
+    /// File system.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The MCAP layer.
+    #[error("{path}: mcap: {detail}")]
+    Mcap {
+        /// The file.
+        path: PathBuf,
+        /// What failed.
+        detail: String,
+    },
+    /// A message on our topic is not a valid frame.
+    #[error("{path}: message {sequence} is not a {SCHEMA_NAME}: {detail}")]
+    Message {
+        /// The file.
+        path: PathBuf,
+        /// Its sequence number.
+        sequence: u32,
+        /// What is wrong.
+        detail: String,
+    },
+}
+
+/// Writes one robot's frames to an MCAP file.
+pub struct Recorder {
+    writer: mcap::Writer<BufWriter<File>>,
+    channel: u16,
+    robot: RobotId,
+    sequence: u32,
+    path: PathBuf,
+}
+
+impl Recorder {
+    /// Creates `path` for `robot`'s frames.
+    pub fn create(path: &Path, robot: &RobotId) -> Result<Recorder, RecordingError> {
+        let mcap_err = |e: mcap::McapError| RecordingError::Mcap {
+            path: path.to_owned(),
+            detail: e.to_string(),
+        };
+        let file = File::create(path).map_err(|source| RecordingError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        let mut writer = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .profile("")
+            .create(BufWriter::new(file))
+            .map_err(mcap_err)?;
+        let schema = serde_json::to_vec(&frame_schema()).expect("a JSON value serializes");
+        let schema_id = writer
+            .add_schema(SCHEMA_NAME, "jsonschema", &schema)
+            .map_err(mcap_err)?;
+        let metadata = BTreeMap::from([
+            ("robot".to_owned(), robot.to_string()),
+            ("channel_order".to_owned(), CHANNEL_NAMES.join(",")),
+        ]);
+        let channel = writer
+            .add_channel(schema_id, &topic(robot), "json", &metadata)
+            .map_err(mcap_err)?;
+        Ok(Recorder {
+            writer,
+            channel,
+            robot: robot.clone(),
+            sequence: 0,
+            path: path.to_owned(),
+        })
+    }
+
+    /// Appends a frame.
+    pub fn record(&mut self, frame: &StreamFrame) -> Result<(), RecordingError> {
+        let message = FrameMessage {
+            robot: self.robot.to_string(),
+            index: frame.index,
+            timestamp_ns: frame.timestamp_ns,
+            action: frame.action as u8,
+            category: frame.category as u8,
+            torques: frame.torques,
+        };
+        let data = serde_json::to_vec(&message).expect("a frame message serializes");
+        let header = mcap::records::MessageHeader {
+            channel_id: self.channel,
+            sequence: self.sequence,
+            log_time: frame.timestamp_ns,
+            publish_time: frame.timestamp_ns,
+        };
+        self.sequence = self.sequence.wrapping_add(1);
+        self.writer
+            .write_to_known_channel(&header, &data)
+            .map_err(|e| RecordingError::Mcap {
+                path: self.path.clone(),
+                detail: e.to_string(),
+            })
+    }
+
+    /// Writes the summary and closes the file.
+    pub fn finish(mut self) -> Result<(), RecordingError> {
+        self.writer.finish().map_err(|e| RecordingError::Mcap {
+            path: self.path.clone(),
+            detail: e.to_string(),
+        })?;
+        Ok(())
+    }
+}
+
+/// The topic of a robot's frames.
+pub fn topic(robot: &RobotId) -> String {
+    format!("/sentinel/{robot}/torques")
+}
+
+/// Reads every frame of a recording (any robot, in file order).
+pub fn read(path: &Path) -> Result<Vec<(RobotId, StreamFrame)>, RecordingError> {
+    let bytes = std::fs::read(path).map_err(|source| RecordingError::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    let stream = mcap::MessageStream::new(&bytes).map_err(|e| RecordingError::Mcap {
+        path: path.to_owned(),
+        detail: e.to_string(),
+    })?;
+    let mut frames = Vec::new();
+    for message in stream {
+        let message = message.map_err(|e| RecordingError::Mcap {
+            path: path.to_owned(),
+            detail: e.to_string(),
+        })?;
+        let schema = message.channel.schema.as_ref().map(|s| s.name.as_str());
+        if schema != Some(SCHEMA_NAME) {
+            continue; // other topics may share the file
+        }
+        let bad = |detail: String| RecordingError::Message {
+            path: path.to_owned(),
+            sequence: message.sequence,
+            detail,
+        };
+        let data: Cow<'_, [u8]> = message.data;
+        let m: FrameMessage = serde_json::from_slice(&data).map_err(|e| bad(e.to_string()))?;
+        let robot = RobotId::new(m.robot).map_err(|e| bad(e.to_string()))?;
+        let action = Action::from_code(m.action)
+            .ok_or_else(|| bad(format!("unknown action {}", m.action)))?;
+        let category = Category::from_code(m.category as i64)
+            .ok_or_else(|| bad(format!("unknown category {}", m.category)))?;
+        if let Some(v) = m.torques.iter().find(|v| !v.is_finite()) {
+            return Err(bad(format!("non-finite torque {v}")));
+        }
+        frames.push((
+            robot,
+            StreamFrame {
+                index: m.index,
+                timestamp_ns: m.timestamp_ns,
+                torques: m.torques,
+                action,
+                category,
+            },
+        ));
+    }
+    Ok(frames)
+}

@@ -1,0 +1,113 @@
+//! MCAP recordings: round trip through our reader, and readable by an independent one (the
+//! official `mcap` Python package, installed by scripts/test.sh).
+
+#![allow(clippy::unwrap_used)] // tests fail loudly by design
+
+use std::path::Path;
+use std::process::Command;
+
+use sentinel_protocol::RobotId;
+use sentinel_sim::recording::{read, topic, Recorder, RecordingError};
+use sentinel_sim::{FrameStream, Pacing, RobotProfile, RobotSim, SimOptions, StreamFrame};
+
+fn record(path: &Path, n: usize) -> (RobotId, Vec<StreamFrame>) {
+    let robot = RobotId::new("arm-04").unwrap();
+    let sim = RobotSim::new(
+        RobotProfile::nominal(robot.clone()),
+        4,
+        SimOptions::default(),
+    );
+    let frames: Vec<_> = FrameStream::normal(
+        sim,
+        100.0,
+        1_765_000_000_000_000_000,
+        Pacing::AsFastAsPossible,
+    )
+    .take(n)
+    .collect();
+    let mut rec = Recorder::create(path, &robot).unwrap();
+    for f in &frames {
+        rec.record(f).unwrap();
+    }
+    rec.finish().unwrap();
+    (robot, frames)
+}
+
+fn temp(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("sentinel-mcap-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+#[test]
+fn a_recording_round_trips_exactly() {
+    let path = temp("round.mcap");
+    let (robot, frames) = record(&path, 1500);
+    let back = read(&path).unwrap();
+    assert_eq!(back.len(), frames.len());
+    for ((r, got), want) in back.iter().zip(&frames) {
+        assert_eq!(r, &robot);
+        assert_eq!(got, want);
+    }
+    // Compressed: well under the ~180 bytes of JSON per frame.
+    let size = std::fs::metadata(&path).unwrap().len() as f64 / frames.len() as f64;
+    assert!(size < 120.0, "{size} bytes per frame");
+}
+
+#[test]
+fn the_python_mcap_package_reads_our_recording() {
+    let path = temp("python.mcap");
+    let (robot, frames) = record(&path, 600);
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/read_mcap.py");
+    let out = Command::new("python3")
+        .arg(&script)
+        .arg(&path)
+        .output()
+        .expect("python3 runs (scripts/test.sh installs the mcap package)");
+    assert!(
+        out.status.success(),
+        "independent reader failed (is `pip install mcap` done?): {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let found: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(found["count"], 600);
+    assert_eq!(found["summary_messages"], 600);
+    assert_eq!(found["topics"], serde_json::json!([topic(&robot)]));
+    let schema = &found["schemas"][0];
+    assert_eq!(schema["name"], "sentinel.TorqueFrame");
+    assert_eq!(schema["encoding"], "jsonschema");
+    assert_eq!(schema["message_encoding"], "json");
+    assert!(schema["channel_order"]
+        .as_str()
+        .unwrap()
+        .starts_with("torque_sensor_a_1,torque_sensor_b_1"));
+    assert_eq!(found["compression"], serde_json::json!(["zstd"]));
+    let first = &found["first"];
+    assert_eq!(first["index"], 0);
+    assert_eq!(
+        first["timestamp_ns"].as_u64().unwrap(),
+        frames[0].timestamp_ns
+    );
+    let torques: Vec<f32> = first["torques"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap() as f32)
+        .collect();
+    assert_eq!(torques, frames[0].torques.to_vec());
+    assert_eq!(found["last"]["index"], 599);
+}
+
+#[test]
+fn damaged_recordings_are_typed_errors() {
+    assert!(matches!(
+        read(Path::new("/nonexistent.mcap")),
+        Err(RecordingError::Io { .. })
+    ));
+    let path = temp("broken.mcap");
+    record(&path, 200);
+    let mut bytes = std::fs::read(&path).unwrap();
+    bytes.truncate(bytes.len() / 2);
+    std::fs::write(&path, &bytes).unwrap();
+    assert!(matches!(read(&path), Err(RecordingError::Mcap { .. })));
+}
