@@ -1,12 +1,13 @@
 //! `sentinel`: the command line for operators and developers.
 //!
-//! Today: inspect the key space, make trainer keys, inspect and verify model bundles, and check
+//! Today: simulate a fleet (`sim`), inspect the key space, make trainer keys, inspect and verify model bundles, and check
 //! the wire end to end on loopback. The simulator, training, evaluation, benchmarks and the fleet
 //! demo arrive with their issues as further subcommands.
 
 mod bundle_cmd;
 mod keys_cmd;
 mod loopback;
+mod sim_cmd;
 
 use clap::{Parser, Subcommand};
 
@@ -25,6 +26,9 @@ enum Command {
     /// Stream synthetic torque chunks from N robots through an in-process Zenoh router on
     /// 127.0.0.1 and report delivery, loss, latency and wire overhead.
     Loopback(loopback::LoopbackArgs),
+    /// Simulate a fleet of robot arms doing pick-and-place (with the 12 voraus-AD anomaly types)
+    /// and write a voraus-AD parquet dataset per robot, optional MCAP recordings and a summary.
+    Sim(sim_cmd::SimArgs),
     /// Print the Zenoh key expressions of a robot (and the fleet-wide wildcards).
     Keys(keys_cmd::KeysArgs),
     /// Generate a trainer signing key (ed25519) and print its public key.
@@ -48,6 +52,7 @@ fn main() -> anyhow::Result<()> {
     init_tracing();
     match cli.command {
         Command::Loopback(args) => loopback::run(args),
+        Command::Sim(args) => sim_cmd::run(args),
         Command::Keys(args) => keys_cmd::keys(args),
         Command::Keygen(args) => keys_cmd::keygen(args),
         Command::Bundle(cmd) => bundle_cmd::run(cmd),

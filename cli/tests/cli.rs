@@ -127,3 +127,61 @@ fn bad_ids_are_refused_with_a_clear_message() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("'/' at byte 3"));
 }
+
+#[test]
+fn sim_writes_a_dataset_per_robot_and_the_same_seed_writes_the_same_bytes() {
+    let run = |name: &str| {
+        let dir = temp_dir(name);
+        let out = sentinel()
+            .args([
+                "sim",
+                "--robots",
+                "2",
+                "--train",
+                "6",
+                "--test-normal",
+                "3",
+                "--test-per-category",
+                "1",
+                "--seed",
+                "5",
+                "--record-s",
+                "3",
+                "--out",
+            ])
+            .arg(&dir)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        dir
+    };
+    let (a, b) = (run("sim-a"), run("sim-b"));
+    for file in [
+        "arm-01.parquet",
+        "arm-02.parquet",
+        "arm-01.mcap",
+        "summary.json",
+    ] {
+        let (x, y) = (
+            std::fs::read(a.join(file)).unwrap(),
+            std::fs::read(b.join(file)).unwrap(),
+        );
+        assert!(x == y, "{file} differs between two runs with one seed");
+    }
+    let samples = sentinel_sim::voraus::read(&a.join("arm-02.parquet"), 100).unwrap();
+    assert_eq!(samples.len(), 6 + 3 + 12);
+    assert_eq!(samples.iter().filter(|s| s.is_train()).count(), 6);
+    let frames = sentinel_sim::recording::read(&a.join("arm-01.mcap")).unwrap();
+    assert_eq!(frames.len(), 300);
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(a.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["config"]["robots"], 2);
+    assert_eq!(summary["robots"][1]["samples"], 21);
+    for d in [a, b] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}

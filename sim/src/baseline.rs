@@ -115,3 +115,47 @@ mod tests {
         assert!(b.score(&odd) > 10.0 * b.score(&normal[1]));
     }
 }
+
+/// The baseline's per-category AUROC on a dataset: fit on its training split, score the test
+/// samples, compare each anomaly category with the test normals.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BaselineReport {
+    /// AUROC per anomaly category, in code order (NaN where a category has no samples).
+    pub per_category: Vec<(crate::anomaly::Category, f64)>,
+}
+
+impl BaselineReport {
+    /// Mean over the categories that have samples.
+    pub fn mean(&self) -> f64 {
+        let valid: Vec<f64> = self
+            .per_category
+            .iter()
+            .map(|(_, a)| *a)
+            .filter(|a| a.is_finite())
+            .collect();
+        valid.iter().sum::<f64>() / valid.len() as f64
+    }
+}
+
+/// Runs the z-score baseline over a dataset made by [`crate::dataset::generate`].
+pub fn evaluate(data: &[crate::dataset::LabeledSample]) -> BaselineReport {
+    use crate::anomaly::Category;
+    let torques = |s: &crate::dataset::LabeledSample| -> Vec<[f32; N_CHANNELS]> {
+        s.sample.frames.iter().map(|f| f.torques()).collect()
+    };
+    let train: Vec<_> = data.iter().filter(|s| s.is_train()).map(torques).collect();
+    let baseline = ZScoreBaseline::fit(train.iter().map(|s| s.as_slice()));
+    let scores = |c: Category| -> Vec<f64> {
+        data.iter()
+            .filter(|s| !s.is_train() && s.sample.category == c)
+            .map(|s| baseline.score(&torques(s)))
+            .collect()
+    };
+    let normal = scores(Category::Normal);
+    BaselineReport {
+        per_category: Category::ANOMALIES
+            .iter()
+            .map(|c| (*c, auroc(&normal, &scores(*c))))
+            .collect(),
+    }
+}

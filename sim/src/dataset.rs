@@ -41,6 +41,18 @@ pub struct LabeledSample {
     pub sample: Sample,
 }
 
+impl DatasetSpec {
+    /// Total number of samples.
+    pub fn len(&self) -> usize {
+        self.train + self.test_normal + Category::ANOMALIES.len() * self.test_per_category
+    }
+
+    /// Whether the dataset is empty.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
 impl LabeledSample {
     /// Whether it belongs to the training split.
     pub fn is_train(&self) -> bool {
@@ -51,6 +63,15 @@ impl LabeledSample {
 /// Runs `sim` through a dataset: training normals first (in time order, so wear grows through
 /// them), then test normals and anomalies interleaved in a seeded random order.
 pub fn generate(sim: &mut RobotSim, spec: &DatasetSpec) -> Vec<LabeledSample> {
+    generate_with_progress(sim, spec, |_| {})
+}
+
+/// [`generate`], calling `progress(done)` after each sample (for progress bars).
+pub fn generate_with_progress(
+    sim: &mut RobotSim,
+    spec: &DatasetSpec,
+    mut progress: impl FnMut(usize),
+) -> Vec<LabeledSample> {
     let mut rng = StdRng::seed_from_u64(spec.seed);
     let mut out = Vec::with_capacity(spec.train + spec.test_normal + 12 * spec.test_per_category);
     for _ in 0..spec.train {
@@ -61,6 +82,7 @@ pub fn generate(sim: &mut RobotSim, spec: &DatasetSpec) -> Vec<LabeledSample> {
             severity: 0.0,
             sample: sim.run_cycle(None),
         });
+        progress(out.len());
     }
     let mut test: Vec<Category> = std::iter::repeat_n(Category::Normal, spec.test_normal)
         .chain(
@@ -95,6 +117,7 @@ pub fn generate(sim: &mut RobotSim, spec: &DatasetSpec) -> Vec<LabeledSample> {
             severity,
             sample: sim.run_plan(&plan, anomaly),
         });
+        progress(out.len());
     }
     out
 }
