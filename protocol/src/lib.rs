@@ -49,7 +49,7 @@ pub use agent_to_trainer::{
 };
 pub use bundle::{
     expected_tensors, Architecture, BundleError, Calibration, Manifest, ModelBundle, Normalization,
-    TrainingSummary, UnsignedBundle, VerifiedBundle, VerifyPolicy, Weights, WindowSpec,
+    Tensor, TrainingSummary, UnsignedBundle, VerifiedBundle, VerifyPolicy, Weights, WindowSpec,
 };
 pub use channels::{CHANNEL_NAMES, N_CHANNELS, N_JOINTS};
 pub use codec::{decode, decode_with_limits, encode, DecodeError, DecodeLimits, Message};

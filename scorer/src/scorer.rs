@@ -1,0 +1,348 @@
+//! Scoring one window: normalize, encoder LSTM, mean head (eps = 0), MAF over time, decoder
+//! LSTM, reconstruction, L1 error, anomaly score and per-channel attribution. Every buffer is
+//! allocated in [`Scorer::new`]; [`Scorer::score`] allocates nothing.
+
+use sentinel_protocol::{Calibration, Normalization, VerifiedBundle};
+
+use crate::activations::{apply, gelu, sigmoid, tanh};
+use crate::layout::{Generator, Linear, LstmLayer, ScorerError};
+
+/// `y += a * x`, the one kernel everything reduces to (vectorizes over the contiguous outputs).
+#[inline(always)]
+fn axpy(y: &mut [f32], a: f32, x: &[f32]) {
+    for (y, x) in y.iter_mut().zip(x) {
+        *y += a * x;
+    }
+}
+
+/// The result for one window.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WindowScore {
+    /// L1 reconstruction error `e = Σ |x - x̂|` over all steps and channels (normalized units).
+    pub error: f32,
+    /// Anomaly score `(e - mu) / sigma`.
+    pub score: f32,
+    /// Whether `score > threshold`.
+    pub is_anomalous: bool,
+}
+
+/// Scratch buffers, sized once.
+#[derive(Debug, Clone)]
+struct Scratch {
+    x: Vec<f32>,
+    proj: Vec<f32>,
+    seq_a: Vec<f32>,
+    seq_b: Vec<f32>,
+    z: Vec<f32>,
+    a: Vec<f32>,
+    h: Vec<f32>,
+    c: Vec<f32>,
+    gates: Vec<f32>,
+    x_hat: Vec<f32>,
+    contributions: Vec<f32>,
+}
+
+/// A loaded model that scores windows without allocating.
+#[derive(Debug, Clone)]
+pub struct Scorer {
+    generator: Generator,
+    mean: Vec<f32>,
+    inv_std: Vec<f32>,
+    mu: f32,
+    sigma: f32,
+    threshold: f32,
+    version: u64,
+    s: Scratch,
+}
+
+#[allow(clippy::too_many_arguments)] // scratch buffers passed apart so the borrows stay disjoint
+fn run_lstm(
+    layer: &LstmLayer,
+    steps: usize,
+    input: &[f32],
+    out: &mut [f32],
+    s_proj: &mut [f32],
+    h: &mut [f32],
+    c: &mut [f32],
+    gates: &mut [f32],
+) {
+    let (n_in, hid) = (layer.input, layer.hidden);
+    let g4 = 4 * hid;
+    // Input projections of all steps at once, before the sequential part.
+    for t in 0..steps {
+        let row = &mut s_proj[t * g4..(t + 1) * g4];
+        row.copy_from_slice(&layer.bias);
+        for k in 0..n_in {
+            axpy(
+                row,
+                input[t * n_in + k],
+                &layer.w_ih_t[k * g4..(k + 1) * g4],
+            );
+        }
+    }
+    h.fill(0.0);
+    c.fill(0.0);
+    for t in 0..steps {
+        gates.copy_from_slice(&s_proj[t * g4..(t + 1) * g4]);
+        for (hk, w) in h.iter().zip(layer.w_hh_t.chunks_exact(g4)) {
+            axpy(gates, *hk, w);
+        }
+        let (i, rest) = gates.split_at_mut(hid);
+        let (f, rest) = rest.split_at_mut(hid);
+        let (g, o) = rest.split_at_mut(hid);
+        apply(i, sigmoid);
+        apply(f, sigmoid);
+        apply(g, tanh);
+        apply(o, sigmoid);
+        for k in 0..hid {
+            c[k] = f[k] * c[k] + i[k] * g[k];
+        }
+        let h_out = &mut out[t * hid..(t + 1) * hid];
+        h_out.copy_from_slice(c);
+        apply(h_out, tanh);
+        for k in 0..hid {
+            h_out[k] *= o[k];
+        }
+        h.copy_from_slice(h_out);
+    }
+}
+
+/// Runs stacked LSTM layers over `input`; the last layer's outputs end in `out` (`seq_b` is the
+/// ping-pong buffer between layers).
+#[allow(clippy::too_many_arguments)] // scratch buffers passed apart so the borrows stay disjoint
+fn run_stack(
+    layers: &[LstmLayer],
+    steps: usize,
+    input: &[f32],
+    out: &mut [f32],
+    between: &mut [f32],
+    proj: &mut [f32],
+    h: &mut [f32],
+    c: &mut [f32],
+    gates: &mut [f32],
+) {
+    for (k, layer) in layers.iter().enumerate() {
+        let n = steps * layer.hidden;
+        if k == 0 {
+            run_lstm(layer, steps, input, &mut out[..n], proj, h, c, gates);
+        } else {
+            between[..n].copy_from_slice(&out[..n]);
+            run_lstm(
+                layer,
+                steps,
+                &between[..n],
+                &mut out[..n],
+                proj,
+                h,
+                c,
+                gates,
+            );
+        }
+    }
+}
+
+fn run_linear(l: &Linear, steps: usize, input: &[f32], out: &mut [f32]) {
+    for t in 0..steps {
+        let row = &mut out[t * l.output..(t + 1) * l.output];
+        row.copy_from_slice(&l.bias);
+        for k in 0..l.input {
+            axpy(
+                row,
+                input[t * l.input + k],
+                &l.w_t[k * l.output..(k + 1) * l.output],
+            );
+        }
+    }
+}
+
+impl Scorer {
+    /// Builds a scorer for a verified bundle (the only way an agent gets weights).
+    pub fn from_bundle(bundle: &VerifiedBundle) -> Result<Scorer, ScorerError> {
+        let m = &bundle.manifest;
+        Ok(Self::new(
+            Generator::from_bundle(bundle)?,
+            &m.normalization,
+            &m.calibration,
+            m.version,
+        ))
+    }
+
+    /// Builds a scorer from laid-out weights, normalization and calibration.
+    pub fn new(
+        generator: Generator,
+        norm: &Normalization,
+        cal: &Calibration,
+        version: u64,
+    ) -> Scorer {
+        let (t, n, h, l) = (
+            generator.steps,
+            generator.channels,
+            generator.hidden,
+            generator.latent,
+        );
+        let wide = h.max(l);
+        let s = Scratch {
+            x: vec![0.0; t * n],
+            proj: vec![0.0; t * 4 * wide],
+            seq_a: vec![0.0; t * wide],
+            seq_b: vec![0.0; t * wide],
+            z: vec![0.0; t * l],
+            a: vec![0.0; t * l],
+            h: vec![0.0; h],
+            c: vec![0.0; h],
+            gates: vec![0.0; 4 * h],
+            x_hat: vec![0.0; t * n],
+            contributions: vec![0.0; n],
+        };
+        Scorer {
+            mean: norm.mean.clone(),
+            inv_std: norm.std.iter().map(|s| 1.0 / s).collect(),
+            mu: cal.mu,
+            sigma: cal.sigma,
+            threshold: cal.threshold,
+            version,
+            generator,
+            s,
+        }
+    }
+
+    /// Window length in steps.
+    pub fn steps(&self) -> usize {
+        self.generator.steps
+    }
+
+    /// Channels per step.
+    pub fn channels(&self) -> usize {
+        self.generator.channels
+    }
+
+    /// The bundle version it runs.
+    pub fn version(&self) -> u64 {
+        self.version
+    }
+
+    /// The alarm threshold on the score.
+    pub fn threshold(&self) -> f32 {
+        self.threshold
+    }
+
+    /// Changes the threshold without reloading (operators tune it; the model stays).
+    pub fn set_threshold(&mut self, threshold: f32) {
+        self.threshold = threshold;
+    }
+
+    fn check(&self, window: &[f32]) -> Result<(), ScorerError> {
+        let expected = self.steps() * self.channels();
+        if window.len() == expected {
+            Ok(())
+        } else {
+            Err(ScorerError::WindowShape {
+                found: window.len(),
+                expected,
+                steps: self.steps(),
+                channels: self.channels(),
+            })
+        }
+    }
+
+    /// Reconstructs an already normalized window (`T x N`, step-major); returns `x̂`.
+    pub fn reconstruct_normalized(&mut self, x: &[f32]) -> Result<&[f32], ScorerError> {
+        self.check(x)?;
+        self.s.x.copy_from_slice(x);
+        self.forward();
+        Ok(&self.s.x_hat)
+    }
+
+    /// Scores a raw window (`T x N` torques, step-major, channel order of the manifest).
+    pub fn score(&mut self, window: &[f32]) -> Result<WindowScore, ScorerError> {
+        self.check(window)?;
+        let n = self.channels();
+        for (k, (x, raw)) in self.s.x.iter_mut().zip(window).enumerate() {
+            let c = k % n;
+            *x = (raw - self.mean[c]) * self.inv_std[c];
+        }
+        self.forward();
+        self.s.contributions.fill(0.0);
+        for (k, (x, y)) in self.s.x.iter().zip(&self.s.x_hat).enumerate() {
+            self.s.contributions[k % n] += (x - y).abs();
+        }
+        let error: f32 = self.s.contributions.iter().sum();
+        if error > 0.0 {
+            for c in &mut self.s.contributions {
+                *c /= error;
+            }
+        }
+        let score = (error - self.mu) / self.sigma;
+        Ok(WindowScore {
+            error,
+            score,
+            is_anomalous: score > self.threshold,
+        })
+    }
+
+    /// Each channel's share of the last window's L1 error (sums to 1 unless the error is 0).
+    pub fn contributions(&self) -> &[f32] {
+        &self.s.contributions
+    }
+
+    /// The last reconstruction, normalized units.
+    pub fn reconstruction(&self) -> &[f32] {
+        &self.s.x_hat
+    }
+
+    fn forward(&mut self) {
+        let g = &self.generator;
+        let s = &mut self.s;
+        let (t, h, l) = (g.steps, g.hidden, g.latent);
+        // Encoder: x -> seq_a.
+        run_stack(
+            &g.encoder,
+            t,
+            &s.x,
+            &mut s.seq_a,
+            &mut s.seq_b,
+            &mut s.proj,
+            &mut s.h,
+            &mut s.c,
+            &mut s.gates,
+        );
+        // Deterministic scoring: z0 = mean (eps = 0).
+        run_linear(&g.mean, t, &s.seq_a[..t * h], &mut s.z);
+        // MAF over time: z <- z + D · gelu(E · z), E strictly upper, D upper triangular.
+        for flow in &g.flows {
+            s.a.fill(0.0);
+            for o in 0..t {
+                let (row_e, acc) = (&flow.e[o * t..(o + 1) * t], &mut s.a[o * l..(o + 1) * l]);
+                // Only the strictly upper triangle: E[o][i], i > o.
+                for (e, zi) in row_e[o + 1..]
+                    .iter()
+                    .zip(s.z[(o + 1) * l..].chunks_exact(l))
+                {
+                    axpy(acc, *e, zi);
+                }
+            }
+            apply(&mut s.a, gelu);
+            for o in 0..t {
+                let row_d = &flow.d[o * t..(o + 1) * t];
+                let zo = &mut s.z[o * l..(o + 1) * l];
+                // Only the upper triangle: D[o][i], i >= o.
+                for (d, ai) in row_d[o..].iter().zip(s.a[o * l..].chunks_exact(l)) {
+                    axpy(zo, *d, ai);
+                }
+            }
+        }
+        // Decoder: z -> seq_a.
+        run_stack(
+            &g.decoder,
+            t,
+            &s.z,
+            &mut s.seq_a,
+            &mut s.seq_b,
+            &mut s.proj,
+            &mut s.h,
+            &mut s.c,
+            &mut s.gates,
+        );
+        run_linear(&g.reconstruction, t, &s.seq_a[..t * h], &mut s.x_hat);
+    }
+}

@@ -1,0 +1,197 @@
+//! The fast scorer against a deliberately naive f64 implementation of shared/model-spec.md that
+//! reads the PyTorch layouts directly (no transposes, no fused biases, masks applied by index).
+//! The burn-model parity test joins when the model crate lands.
+
+#![allow(clippy::unwrap_used)] // tests fail loudly by design
+#![allow(clippy::needless_range_loop)] // index loops mirror the formulas
+
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use sentinel_protocol::test_util;
+use sentinel_protocol::{
+    RobotId, TrainerKey, TrustedKeys, UnsignedBundle, VerifiedBundle, Weights,
+};
+use sentinel_scorer::{Scorer, ScorerError};
+
+fn get<'a>(w: &'a Weights, name: &str) -> (&'a [usize], Vec<f64>) {
+    let t = w.get(name).unwrap();
+    (&t.shape, t.data.iter().map(|v| *v as f64).collect())
+}
+
+fn sigmoid(x: f64) -> f64 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+fn erf(x: f64) -> f64 {
+    if x.abs() > 5.0 {
+        return x.signum();
+    }
+    let (mut sum, mut term, mut n) = (0.0, x, 0.0);
+    while term.abs() > 1e-17 {
+        sum += term / (2.0 * n + 1.0);
+        n += 1.0;
+        term *= -x * x / n;
+    }
+    sum * 2.0 / std::f64::consts::PI.sqrt()
+}
+
+/// PyTorch nn.LSTM, one layer: returns the hidden sequence.
+fn lstm(w: &Weights, prefix: &str, layer: usize, xs: &[Vec<f64>]) -> Vec<Vec<f64>> {
+    let (s_ih, w_ih) = get(w, &format!("{prefix}.weight_ih_l{layer}"));
+    let (_, w_hh) = get(w, &format!("{prefix}.weight_hh_l{layer}"));
+    let (_, b_ih) = get(w, &format!("{prefix}.bias_ih_l{layer}"));
+    let (_, b_hh) = get(w, &format!("{prefix}.bias_hh_l{layer}"));
+    let (g4, n_in) = (s_ih[0], s_ih[1]);
+    let hid = g4 / 4;
+    let (mut h, mut c) = (vec![0.0; hid], vec![0.0; hid]);
+    let mut out = Vec::new();
+    for x in xs {
+        let gate = |r: usize| -> f64 {
+            let mut v = b_ih[r] + b_hh[r];
+            for k in 0..n_in {
+                v += w_ih[r * n_in + k] * x[k];
+            }
+            for k in 0..hid {
+                v += w_hh[r * hid + k] * h[k];
+            }
+            v
+        };
+        let mut h_new = vec![0.0; hid];
+        for j in 0..hid {
+            let i = sigmoid(gate(j));
+            let f = sigmoid(gate(hid + j));
+            let g = gate(2 * hid + j).tanh();
+            let o = sigmoid(gate(3 * hid + j));
+            c[j] = f * c[j] + i * g;
+            h_new[j] = o * c[j].tanh();
+        }
+        h = h_new;
+        out.push(h.clone());
+    }
+    out
+}
+
+fn linear(w: &Weights, prefix: &str, xs: &[Vec<f64>]) -> Vec<Vec<f64>> {
+    let (shape, weight) = get(w, &format!("{prefix}.weight"));
+    let (_, bias) = get(w, &format!("{prefix}.bias"));
+    let (n_out, n_in) = (shape[0], shape[1]);
+    xs.iter()
+        .map(|x| {
+            (0..n_out)
+                .map(|o| bias[o] + (0..n_in).map(|k| weight[o * n_in + k] * x[k]).sum::<f64>())
+                .collect()
+        })
+        .collect()
+}
+
+fn reference(w: &Weights, flows: usize, x: &[Vec<f64>]) -> Vec<Vec<f64>> {
+    let t = x.len();
+    let h = lstm(w, "encoder.lstm", 1, &lstm(w, "encoder.lstm", 0, x));
+    let mut z = linear(w, "encoder.mean", &h); // eps = 0
+    let l = z[0].len();
+    for k in 0..flows {
+        let (_, e) = get(w, &format!("encoder.maf.made_layers.{k}.encoder.weight"));
+        let (_, d) = get(w, &format!("encoder.maf.made_layers.{k}.decoder.weight"));
+        for ch in 0..l {
+            let u: Vec<f64> = (0..t).map(|s| z[s][ch]).collect();
+            let a: Vec<f64> = (0..t)
+                .map(|o| {
+                    (0..t)
+                        .filter(|i| o < *i)
+                        .map(|i| e[o * t + i] * u[i])
+                        .sum::<f64>()
+                })
+                .map(|v| 0.5 * v * (1.0 + erf(v / std::f64::consts::SQRT_2)))
+                .collect();
+            for o in 0..t {
+                z[o][ch] += (0..t)
+                    .filter(|i| o <= *i)
+                    .map(|i| d[o * t + i] * a[i])
+                    .sum::<f64>();
+            }
+        }
+    }
+    let hd = lstm(w, "decoder.lstm", 1, &lstm(w, "decoder.lstm", 0, &z));
+    linear(w, "decoder.reconstruction", &hd)
+}
+
+fn bundle(t: u32, seed: u64) -> VerifiedBundle {
+    let mut rng = StdRng::seed_from_u64(seed);
+    let m = test_util::manifest(RobotId::new("arm-01").unwrap(), 1, t);
+    let w = test_util::random_weights(&m, &mut rng);
+    let key = TrainerKey::from_seed([4; 32]);
+    UnsignedBundle::new(m, w)
+        .unwrap()
+        .sign(&key)
+        .verify(&TrustedKeys::new([key.public_key()]), &Default::default())
+        .unwrap()
+}
+
+#[test]
+fn reconstruction_matches_the_naive_reference_at_every_published_window_length() {
+    for (t, seed) in [(30, 1), (75, 2), (150, 3)] {
+        let b = bundle(t, seed);
+        let mut scorer = Scorer::from_bundle(&b).unwrap();
+        let mut rng = StdRng::seed_from_u64(seed + 100);
+        let x: Vec<f32> = (0..t as usize * 12)
+            .map(|_| rng.gen_range(-2.0..2.0))
+            .collect();
+        let fast = scorer.reconstruct_normalized(&x).unwrap().to_vec();
+        let rows: Vec<Vec<f64>> = x
+            .chunks(12)
+            .map(|r| r.iter().map(|v| *v as f64).collect())
+            .collect();
+        let slow: Vec<f64> = reference(&b.weights, 4, &rows).concat();
+        let scale = slow.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let worst = fast
+            .iter()
+            .zip(&slow)
+            .fold(0.0f64, |m, (a, b)| m.max((*a as f64 - b).abs()));
+        assert!(
+            worst / scale < 1e-4,
+            "T={t}: max |diff| {worst} against max |x̂| {scale}"
+        );
+    }
+}
+
+#[test]
+fn score_error_and_contributions_follow_their_definitions() {
+    let b = bundle(30, 9);
+    let mut scorer = Scorer::from_bundle(&b).unwrap();
+    let m = &b.manifest;
+    let mut rng = StdRng::seed_from_u64(5);
+    let raw: Vec<f32> = (0..30 * 12).map(|_| rng.gen_range(-40.0..40.0)).collect();
+    let s = scorer.score(&raw).unwrap();
+    let norm: Vec<f32> = raw
+        .iter()
+        .enumerate()
+        .map(|(k, v)| (v - m.normalization.mean[k % 12]) / m.normalization.std[k % 12])
+        .collect();
+    let x_hat = scorer.reconstruction().to_vec();
+    let error: f32 = norm.iter().zip(&x_hat).map(|(a, b)| (a - b).abs()).sum();
+    assert!((s.error - error).abs() < 1e-3 * error);
+    assert!((s.score - (error - m.calibration.mu) / m.calibration.sigma).abs() < 1e-3);
+    assert_eq!(s.is_anomalous, s.score > m.calibration.threshold);
+    let total: f32 = scorer.contributions().iter().sum();
+    assert!((total - 1.0).abs() < 1e-5);
+    // The reconstruction of the normalized window equals the one score() used.
+    assert_eq!(scorer.reconstruct_normalized(&norm).unwrap(), &x_hat[..]);
+    // Threshold changes without reloading.
+    scorer.set_threshold(s.score + 1.0);
+    assert!(!scorer.score(&raw).unwrap().is_anomalous);
+}
+
+#[test]
+fn a_window_of_the_wrong_shape_is_a_typed_error() {
+    let mut scorer = Scorer::from_bundle(&bundle(30, 1)).unwrap();
+    let err = scorer.score(&[0.0; 11 * 30]).unwrap_err();
+    assert!(matches!(
+        err,
+        ScorerError::WindowShape {
+            found: 330,
+            expected: 360,
+            ..
+        }
+    ));
+    assert!(err.to_string().contains("330 values, expected 360"));
+}
