@@ -4,6 +4,7 @@
 //! the wire end to end on loopback. The simulator, training, evaluation, benchmarks and the fleet
 //! demo arrive with their issues as further subcommands.
 
+mod bench_cmd;
 mod bundle_cmd;
 mod keys_cmd;
 mod loopback;
@@ -29,6 +30,9 @@ enum Command {
     /// Simulate a fleet of robot arms doing pick-and-place (with the 12 voraus-AD anomaly types)
     /// and write a voraus-AD parquet dataset per robot, optional MCAP recordings and a summary.
     Sim(sim_cmd::SimArgs),
+    /// Benchmarks (release build): `sentinel bench scorer`.
+    #[command(subcommand)]
+    Bench(bench_cmd::BenchCommand),
     /// Print the Zenoh key expressions of a robot (and the fleet-wide wildcards).
     Keys(keys_cmd::KeysArgs),
     /// Generate a trainer signing key (ed25519) and print its public key.
@@ -53,6 +57,7 @@ fn main() -> anyhow::Result<()> {
     match cli.command {
         Command::Loopback(args) => loopback::run(args),
         Command::Sim(args) => sim_cmd::run(args),
+        Command::Bench(cmd) => bench_cmd::run(cmd),
         Command::Keys(args) => keys_cmd::keys(args),
         Command::Keygen(args) => keys_cmd::keygen(args),
         Command::Bundle(cmd) => bundle_cmd::run(cmd),

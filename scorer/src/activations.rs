@@ -11,7 +11,8 @@ pub fn exp(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
     // Adding and subtracting 1.5 * 2^23 rounds to the nearest integer without a call.
     const ROUND: f32 = 12_582_912.0;
-    let n = (x * LOG2E + ROUND) - ROUND;
+    let shifted = x * LOG2E + ROUND;
+    let n = shifted - ROUND;
     // ln 2 split in two (Cody-Waite) so r keeps full precision.
     let r = x - n * 0.693_145_75 - n * 1.428_606_8e-6;
     // Minimax-style Taylor polynomial of degree 6 on |r| <= 0.347.
@@ -20,7 +21,10 @@ pub fn exp(x: f32) -> f32 {
             + r * (0.5
                 + r * (0.166_666_67
                     + r * (0.041_666_668 + r * (0.008_333_334 + r * 0.001_388_889)))));
-    let bits = ((n as i32 + 127) as u32) << 23;
+    // The integer n sits in the low mantissa bits of `shifted`: integer arithmetic on the bits
+    // builds 2^n without a float-to-int conversion (which would not vectorize as well).
+    let n_bits = shifted.to_bits().wrapping_sub(ROUND.to_bits());
+    let bits = n_bits.wrapping_add(127) << 23;
     p * f32::from_bits(bits)
 }
 

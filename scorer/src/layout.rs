@@ -8,14 +8,6 @@ use sentinel_protocol::{Architecture, Tensor, VerifiedBundle, Weights};
 /// Why a verified bundle cannot be run by this scorer.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum ScorerError {
-    /// The architecture differs from the one this scorer implements.
-    #[error("unsupported architecture {found:?}: this scorer runs {expected}")]
-    Architecture {
-        /// What the manifest says.
-        found: Architecture,
-        /// What we run.
-        expected: &'static str,
-    },
     /// A tensor is missing (cannot happen for a verified bundle; kept for hand-built weights).
     #[error("tensor {0} is missing")]
     MissingTensor(String),
@@ -177,13 +169,6 @@ impl Generator {
         steps: usize,
         w: &Weights,
     ) -> Result<Generator, ScorerError> {
-        if a.hidden_size % 8 != 0 || a.latent_size % 8 != 0 {
-            // The hot loops process 8 lanes at a time; the published model has H = L = 24.
-            return Err(ScorerError::Architecture {
-                found: *a,
-                expected: "hidden and latent sizes that are multiples of 8",
-            });
-        }
         let flows = (0..a.flows as usize)
             .map(|k| {
                 let e = tensor(w, &format!("encoder.maf.made_layers.{k}.encoder.weight"))?;

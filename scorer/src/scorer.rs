@@ -15,6 +15,54 @@ fn axpy(y: &mut [f32], a: f32, x: &[f32]) {
     }
 }
 
+/// One MADE flow for latent width `L` known at compile time.
+fn made_flow<const L: usize>(t: usize, e: &[f32], d: &[f32], z: &mut [f32], a: &mut [f32]) {
+    let (zc, _) = z.as_chunks_mut::<L>();
+    let (ac, _) = a.as_chunks_mut::<L>();
+    for o in 0..t {
+        let mut acc = [0.0f32; L];
+        // Only the strictly upper triangle: E[o][i], i > o.
+        for (w, zi) in e[o * t + o + 1..(o + 1) * t].iter().zip(&zc[o + 1..t]) {
+            for k in 0..L {
+                acc[k] += w * zi[k];
+            }
+        }
+        for v in &mut acc {
+            *v = gelu(*v);
+        }
+        ac[o] = acc;
+    }
+    for o in 0..t {
+        let mut acc = zc[o];
+        // Only the upper triangle: D[o][i], i >= o.
+        for (w, ai) in d[o * t + o..(o + 1) * t].iter().zip(&ac[o..t]) {
+            for k in 0..L {
+                acc[k] += w * ai[k];
+            }
+        }
+        zc[o] = acc;
+    }
+}
+
+/// The same for any latent width (slower: the accumulators live in memory).
+fn made_flow_any(t: usize, l: usize, e: &[f32], d: &[f32], z: &mut [f32], a: &mut [f32]) {
+    a.fill(0.0);
+    for o in 0..t {
+        let (row_e, acc) = (&e[o * t..(o + 1) * t], &mut a[o * l..(o + 1) * l]);
+        for (w, zi) in row_e[o + 1..].iter().zip(z[(o + 1) * l..].chunks_exact(l)) {
+            axpy(acc, *w, zi);
+        }
+    }
+    apply(a, gelu);
+    for o in 0..t {
+        let row_d = &d[o * t..(o + 1) * t];
+        let zo = &mut z[o * l..(o + 1) * l];
+        for (w, ai) in row_d[o..].iter().zip(a[o * l..].chunks_exact(l)) {
+            axpy(zo, *w, ai);
+        }
+    }
+}
+
 /// The result for one window.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WindowScore {
@@ -82,6 +130,10 @@ fn run_lstm(
     }
     h.fill(0.0);
     c.fill(0.0);
+    if hid == 24 {
+        // The published model: gates kept in a fixed-size local the compiler holds in registers.
+        return recur::<24, 96>(layer, steps, s_proj, out, c);
+    }
     for t in 0..steps {
         gates.copy_from_slice(&s_proj[t * g4..(t + 1) * g4]);
         for (hk, w) in h.iter().zip(layer.w_hh_t.chunks_exact(g4)) {
@@ -139,6 +191,39 @@ fn run_stack(
             );
         }
     }
+}
+
+/// The LSTM recurrence for hidden size `H` (`G = 4H`) known at compile time.
+fn recur<const H: usize, const G: usize>(
+    layer: &LstmLayer,
+    steps: usize,
+    proj: &[f32],
+    out: &mut [f32],
+    c: &mut [f32],
+) {
+    let (w_hh, _) = layer.w_hh_t.as_chunks::<G>();
+    let (proj, _) = proj.as_chunks::<G>();
+    let (out, _) = out.as_chunks_mut::<H>();
+    let mut h = [0.0f32; H];
+    let mut cell = [0.0f32; H];
+    for t in 0..steps {
+        let mut g = proj[t];
+        for (hk, w) in h.iter().zip(w_hh) {
+            for j in 0..G {
+                g[j] += hk * w[j];
+            }
+        }
+        for j in 0..H {
+            let i = sigmoid(g[j]);
+            let f = sigmoid(g[H + j]);
+            let gg = tanh(g[2 * H + j]);
+            let o = sigmoid(g[3 * H + j]);
+            cell[j] = f * cell[j] + i * gg;
+            h[j] = o * tanh(cell[j]);
+        }
+        out[t] = h;
+    }
+    c[..H].copy_from_slice(&cell);
 }
 
 fn run_linear(l: &Linear, steps: usize, input: &[f32], out: &mut [f32]) {
@@ -310,25 +395,11 @@ impl Scorer {
         run_linear(&g.mean, t, &s.seq_a[..t * h], &mut s.z);
         // MAF over time: z <- z + D · gelu(E · z), E strictly upper, D upper triangular.
         for flow in &g.flows {
-            s.a.fill(0.0);
-            for o in 0..t {
-                let (row_e, acc) = (&flow.e[o * t..(o + 1) * t], &mut s.a[o * l..(o + 1) * l]);
-                // Only the strictly upper triangle: E[o][i], i > o.
-                for (e, zi) in row_e[o + 1..]
-                    .iter()
-                    .zip(s.z[(o + 1) * l..].chunks_exact(l))
-                {
-                    axpy(acc, *e, zi);
-                }
-            }
-            apply(&mut s.a, gelu);
-            for o in 0..t {
-                let row_d = &flow.d[o * t..(o + 1) * t];
-                let zo = &mut s.z[o * l..(o + 1) * l];
-                // Only the upper triangle: D[o][i], i >= o.
-                for (d, ai) in row_d[o..].iter().zip(s.a[o * l..].chunks_exact(l)) {
-                    axpy(zo, *d, ai);
-                }
+            match l {
+                // The published model: a fixed-width kernel whose 24 accumulators stay in
+                // registers across the whole triangle.
+                24 => made_flow::<24>(t, &flow.e, &flow.d, &mut s.z, &mut s.a),
+                _ => made_flow_any(t, l, &flow.e, &flow.d, &mut s.z, &mut s.a),
             }
         }
         // Decoder: z -> seq_a.

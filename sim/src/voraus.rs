@@ -336,7 +336,7 @@ pub fn read(path: &Path, rate_hz: u32) -> Result<Vec<VorausSample>, VorausError>
                 });
                 row_in_sample = 0;
             }
-            if row_in_sample % divider == 0 {
+            if row_in_sample.is_multiple_of(divider) {
                 let s = samples.last_mut().expect("pushed above");
                 s.time.push(time.value(r));
                 s.torques
