@@ -16,6 +16,7 @@ fn axpy(y: &mut [f32], a: f32, x: &[f32]) {
 }
 
 /// One MADE flow for latent width `L` known at compile time.
+#[inline(always)]
 fn made_flow<const L: usize>(t: usize, e: &[f32], d: &[f32], z: &mut [f32], a: &mut [f32]) {
     let (zc, _) = z.as_chunks_mut::<L>();
     let (ac, _) = a.as_chunks_mut::<L>();
@@ -45,6 +46,7 @@ fn made_flow<const L: usize>(t: usize, e: &[f32], d: &[f32], z: &mut [f32], a: &
 }
 
 /// The same for any latent width (slower: the accumulators live in memory).
+#[inline(always)]
 fn made_flow_any(t: usize, l: usize, e: &[f32], d: &[f32], z: &mut [f32], a: &mut [f32]) {
     a.fill(0.0);
     for o in 0..t {
@@ -60,6 +62,17 @@ fn made_flow_any(t: usize, l: usize, e: &[f32], d: &[f32], z: &mut [f32], a: &mu
         for (w, ai) in row_d[o..].iter().zip(a[o * l..].chunks_exact(l)) {
             axpy(zo, *w, ai);
         }
+    }
+}
+
+fn cpu_has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
     }
 }
 
@@ -100,10 +113,13 @@ pub struct Scorer {
     sigma: f32,
     threshold: f32,
     version: u64,
+    /// Whether the CPU runs the AVX2 build of the kernels (checked once, at load).
+    avx2: bool,
     s: Scratch,
 }
 
 #[allow(clippy::too_many_arguments)] // scratch buffers passed apart so the borrows stay disjoint
+#[inline(always)]
 fn run_lstm(
     layer: &LstmLayer,
     steps: usize,
@@ -117,15 +133,19 @@ fn run_lstm(
     let (n_in, hid) = (layer.input, layer.hidden);
     let g4 = 4 * hid;
     // Input projections of all steps at once, before the sequential part.
-    for t in 0..steps {
-        let row = &mut s_proj[t * g4..(t + 1) * g4];
-        row.copy_from_slice(&layer.bias);
-        for k in 0..n_in {
-            axpy(
-                row,
-                input[t * n_in + k],
-                &layer.w_ih_t[k * g4..(k + 1) * g4],
-            );
+    if g4 == 96 {
+        project::<96>(layer, steps, input, s_proj);
+    } else {
+        for t in 0..steps {
+            let row = &mut s_proj[t * g4..(t + 1) * g4];
+            row.copy_from_slice(&layer.bias);
+            for k in 0..n_in {
+                axpy(
+                    row,
+                    input[t * n_in + k],
+                    &layer.w_ih_t[k * g4..(k + 1) * g4],
+                );
+            }
         }
     }
     h.fill(0.0);
@@ -162,6 +182,7 @@ fn run_lstm(
 /// Runs stacked LSTM layers over `input`; the last layer's outputs end in `out` (`seq_b` is the
 /// ping-pong buffer between layers).
 #[allow(clippy::too_many_arguments)] // scratch buffers passed apart so the borrows stay disjoint
+#[inline(always)]
 fn run_stack(
     layers: &[LstmLayer],
     steps: usize,
@@ -193,7 +214,31 @@ fn run_stack(
     }
 }
 
+/// Input projections `x_t W_ih^T + b` for `G = 4H` known at compile time: one step's gates
+/// accumulate in a local array instead of memory.
+#[inline(always)]
+fn project<const G: usize>(layer: &LstmLayer, steps: usize, input: &[f32], proj: &mut [f32]) {
+    let n_in = layer.input;
+    let (w_ih, _) = layer.w_ih_t.as_chunks::<G>();
+    let (proj, _) = proj.as_chunks_mut::<G>();
+    let bias: &[f32; G] = layer
+        .bias
+        .as_slice()
+        .try_into()
+        .expect("bias has 4H entries");
+    for t in 0..steps {
+        let mut acc = *bias;
+        for (x, w) in input[t * n_in..(t + 1) * n_in].iter().zip(w_ih) {
+            for j in 0..G {
+                acc[j] += x * w[j];
+            }
+        }
+        proj[t] = acc;
+    }
+}
+
 /// The LSTM recurrence for hidden size `H` (`G = 4H`) known at compile time.
+#[inline(always)]
 fn recur<const H: usize, const G: usize>(
     layer: &LstmLayer,
     steps: usize,
@@ -226,6 +271,7 @@ fn recur<const H: usize, const G: usize>(
     c[..H].copy_from_slice(&cell);
 }
 
+#[inline(always)]
 fn run_linear(l: &Linear, steps: usize, input: &[f32], out: &mut [f32]) {
     for t in 0..steps {
         let row = &mut out[t * l.output..(t + 1) * l.output];
@@ -287,6 +333,7 @@ impl Scorer {
             threshold: cal.threshold,
             version,
             generator,
+            avx2: cpu_has_avx2(),
             s,
         }
     }
@@ -365,6 +412,16 @@ impl Scorer {
         })
     }
 
+    /// Uses the portable kernels even where AVX2 is available (to compare the two builds).
+    pub fn use_portable_kernels(&mut self) {
+        self.avx2 = false;
+    }
+
+    /// Whether the AVX2 build of the kernels is in use.
+    pub fn uses_avx2(&self) -> bool {
+        self.avx2
+    }
+
     /// Each channel's share of the last window's L1 error (sums to 1 unless the error is 0).
     pub fn contributions(&self) -> &[f32] {
         &self.s.contributions
@@ -376,44 +433,68 @@ impl Scorer {
     }
 
     fn forward(&mut self) {
-        let g = &self.generator;
-        let s = &mut self.s;
-        let (t, h, l) = (g.steps, g.hidden, g.latent);
-        // Encoder: x -> seq_a.
-        run_stack(
-            &g.encoder,
-            t,
-            &s.x,
-            &mut s.seq_a,
-            &mut s.seq_b,
-            &mut s.proj,
-            &mut s.h,
-            &mut s.c,
-            &mut s.gates,
-        );
-        // Deterministic scoring: z0 = mean (eps = 0).
-        run_linear(&g.mean, t, &s.seq_a[..t * h], &mut s.z);
-        // MAF over time: z <- z + D · gelu(E · z), E strictly upper, D upper triangular.
-        for flow in &g.flows {
-            match l {
-                // The published model: a fixed-width kernel whose 24 accumulators stay in
-                // registers across the whole triangle.
-                24 => made_flow::<24>(t, &flow.e, &flow.d, &mut s.z, &mut s.a),
-                _ => made_flow_any(t, l, &flow.e, &flow.d, &mut s.z, &mut s.a),
-            }
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is set in `new` only when `is_x86_feature_detected!("avx2")`
+            // reported that the running CPU supports AVX2, the one precondition for calling a
+            // function compiled with `#[target_feature(enable = "avx2")]`.
+            #[allow(unsafe_code)]
+            unsafe {
+                forward_avx2(&self.generator, &mut self.s)
+            };
+            return;
         }
-        // Decoder: z -> seq_a.
-        run_stack(
-            &g.decoder,
-            t,
-            &s.z,
-            &mut s.seq_a,
-            &mut s.seq_b,
-            &mut s.proj,
-            &mut s.h,
-            &mut s.c,
-            &mut s.gates,
-        );
-        run_linear(&g.reconstruction, t, &s.seq_a[..t * h], &mut s.x_hat);
+        forward_impl(&self.generator, &mut self.s);
     }
+}
+
+/// The whole forward pass; `#[inline(always)]` helpers make every kernel compile into each of
+/// its two callers, portable and AVX2.
+#[inline(always)]
+fn forward_impl(g: &Generator, s: &mut Scratch) {
+    let (t, h, l) = (g.steps, g.hidden, g.latent);
+    // Encoder: x -> seq_a.
+    run_stack(
+        &g.encoder,
+        t,
+        &s.x,
+        &mut s.seq_a,
+        &mut s.seq_b,
+        &mut s.proj,
+        &mut s.h,
+        &mut s.c,
+        &mut s.gates,
+    );
+    // Deterministic scoring: z0 = mean (eps = 0).
+    run_linear(&g.mean, t, &s.seq_a[..t * h], &mut s.z);
+    // MAF over time: z <- z + D · gelu(E · z), E strictly upper, D upper triangular.
+    for flow in &g.flows {
+        match l {
+            // The published model: a fixed-width kernel whose 24 accumulators stay in
+            // registers across the whole triangle.
+            24 => made_flow::<24>(t, &flow.e, &flow.d, &mut s.z, &mut s.a),
+            _ => made_flow_any(t, l, &flow.e, &flow.d, &mut s.z, &mut s.a),
+        }
+    }
+    // Decoder: z -> seq_a.
+    run_stack(
+        &g.decoder,
+        t,
+        &s.z,
+        &mut s.seq_a,
+        &mut s.seq_b,
+        &mut s.proj,
+        &mut s.h,
+        &mut s.c,
+        &mut s.gates,
+    );
+    run_linear(&g.reconstruction, t, &s.seq_a[..t * h], &mut s.x_hat);
+}
+
+/// The forward pass compiled for AVX2 (8 lanes instead of SSE2's 4); same operations in the
+/// same order, so results are bit-identical to the portable path.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn forward_avx2(g: &Generator, s: &mut Scratch) {
+    forward_impl(g, s)
 }

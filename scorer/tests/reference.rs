@@ -195,3 +195,18 @@ fn a_window_of_the_wrong_shape_is_a_typed_error() {
     ));
     assert!(err.to_string().contains("330 values, expected 360"));
 }
+
+#[test]
+fn the_avx2_and_portable_kernels_give_identical_bits() {
+    let b = bundle(150, 21);
+    let mut fast = Scorer::from_bundle(&b).unwrap();
+    let mut portable = Scorer::from_bundle(&b).unwrap();
+    portable.use_portable_kernels();
+    assert!(!portable.uses_avx2());
+    let mut rng = StdRng::seed_from_u64(22);
+    let x: Vec<f32> = (0..150 * 12).map(|_| rng.gen_range(-2.0..2.0)).collect();
+    let a = fast.reconstruct_normalized(&x).unwrap().to_vec();
+    let p = portable.reconstruct_normalized(&x).unwrap().to_vec();
+    // Same operations in the same order: equal to the last bit (no FMA contraction in Rust).
+    assert_eq!(a, p);
+}
