@@ -7,17 +7,51 @@ use sentinel_protocol::{Calibration, Normalization, VerifiedBundle};
 use crate::activations::{apply, gelu, sigmoid, tanh};
 use crate::layout::{Generator, Linear, LstmLayer, ScorerError};
 
+/// How the kernels multiply-add: `acc + a * b` rounded twice ([`Plain`], the portable build) or
+/// once ([`Fused`], the AVX2+FMA build, where `mul_add` is one instruction).
+trait MulAdd {
+    fn mul_add(acc: f32, a: f32, b: f32) -> f32;
+}
+
+/// Separate multiply and add (any CPU).
+struct Plain;
+
+impl MulAdd for Plain {
+    #[inline(always)]
+    fn mul_add(acc: f32, a: f32, b: f32) -> f32 {
+        acc + a * b
+    }
+}
+
+/// Fused multiply-add (only used where the CPU has FMA; elsewhere `f32::mul_add` is a slow call).
+#[cfg(target_arch = "x86_64")]
+struct Fused;
+
+#[cfg(target_arch = "x86_64")]
+impl MulAdd for Fused {
+    #[inline(always)]
+    fn mul_add(acc: f32, a: f32, b: f32) -> f32 {
+        a.mul_add(b, acc)
+    }
+}
+
 /// `y += a * x`, the one kernel everything reduces to (vectorizes over the contiguous outputs).
 #[inline(always)]
-fn axpy(y: &mut [f32], a: f32, x: &[f32]) {
+fn axpy<M: MulAdd>(y: &mut [f32], a: f32, x: &[f32]) {
     for (y, x) in y.iter_mut().zip(x) {
-        *y += a * x;
+        *y = M::mul_add(*y, a, *x);
     }
 }
 
 /// One MADE flow for latent width `L` known at compile time.
 #[inline(always)]
-fn made_flow<const L: usize>(t: usize, e: &[f32], d: &[f32], z: &mut [f32], a: &mut [f32]) {
+fn made_flow<M: MulAdd, const L: usize>(
+    t: usize,
+    e: &[f32],
+    d: &[f32],
+    z: &mut [f32],
+    a: &mut [f32],
+) {
     let (zc, _) = z.as_chunks_mut::<L>();
     let (ac, _) = a.as_chunks_mut::<L>();
     for o in 0..t {
@@ -25,7 +59,7 @@ fn made_flow<const L: usize>(t: usize, e: &[f32], d: &[f32], z: &mut [f32], a: &
         // Only the strictly upper triangle: E[o][i], i > o.
         for (w, zi) in e[o * t + o + 1..(o + 1) * t].iter().zip(&zc[o + 1..t]) {
             for k in 0..L {
-                acc[k] += w * zi[k];
+                acc[k] = M::mul_add(acc[k], *w, zi[k]);
             }
         }
         for v in &mut acc {
@@ -38,7 +72,7 @@ fn made_flow<const L: usize>(t: usize, e: &[f32], d: &[f32], z: &mut [f32], a: &
         // Only the upper triangle: D[o][i], i >= o.
         for (w, ai) in d[o * t + o..(o + 1) * t].iter().zip(&ac[o..t]) {
             for k in 0..L {
-                acc[k] += w * ai[k];
+                acc[k] = M::mul_add(acc[k], *w, ai[k]);
             }
         }
         zc[o] = acc;
@@ -47,12 +81,19 @@ fn made_flow<const L: usize>(t: usize, e: &[f32], d: &[f32], z: &mut [f32], a: &
 
 /// The same for any latent width (slower: the accumulators live in memory).
 #[inline(always)]
-fn made_flow_any(t: usize, l: usize, e: &[f32], d: &[f32], z: &mut [f32], a: &mut [f32]) {
+fn made_flow_any<M: MulAdd>(
+    t: usize,
+    l: usize,
+    e: &[f32],
+    d: &[f32],
+    z: &mut [f32],
+    a: &mut [f32],
+) {
     a.fill(0.0);
     for o in 0..t {
         let (row_e, acc) = (&e[o * t..(o + 1) * t], &mut a[o * l..(o + 1) * l]);
         for (w, zi) in row_e[o + 1..].iter().zip(z[(o + 1) * l..].chunks_exact(l)) {
-            axpy(acc, *w, zi);
+            axpy::<M>(acc, *w, zi);
         }
     }
     apply(a, gelu);
@@ -60,7 +101,7 @@ fn made_flow_any(t: usize, l: usize, e: &[f32], d: &[f32], z: &mut [f32], a: &mu
         let row_d = &d[o * t..(o + 1) * t];
         let zo = &mut z[o * l..(o + 1) * l];
         for (w, ai) in row_d[o..].iter().zip(a[o * l..].chunks_exact(l)) {
-            axpy(zo, *w, ai);
+            axpy::<M>(zo, *w, ai);
         }
     }
 }
@@ -68,7 +109,7 @@ fn made_flow_any(t: usize, l: usize, e: &[f32], d: &[f32], z: &mut [f32], a: &mu
 fn cpu_has_avx2() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        std::is_x86_feature_detected!("avx2")
+        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
@@ -120,7 +161,7 @@ pub struct Scorer {
 
 #[allow(clippy::too_many_arguments)] // scratch buffers passed apart so the borrows stay disjoint
 #[inline(always)]
-fn run_lstm(
+fn run_lstm<M: MulAdd>(
     layer: &LstmLayer,
     steps: usize,
     input: &[f32],
@@ -134,13 +175,13 @@ fn run_lstm(
     let g4 = 4 * hid;
     // Input projections of all steps at once, before the sequential part.
     if g4 == 96 {
-        project::<96>(layer, steps, input, s_proj);
+        project::<M, 96>(layer, steps, input, s_proj);
     } else {
         for t in 0..steps {
             let row = &mut s_proj[t * g4..(t + 1) * g4];
             row.copy_from_slice(&layer.bias);
             for k in 0..n_in {
-                axpy(
+                axpy::<M>(
                     row,
                     input[t * n_in + k],
                     &layer.w_ih_t[k * g4..(k + 1) * g4],
@@ -152,12 +193,12 @@ fn run_lstm(
     c.fill(0.0);
     if hid == 24 {
         // The published model: gates kept in a fixed-size local the compiler holds in registers.
-        return recur::<24, 96>(layer, steps, s_proj, out, c);
+        return recur::<M, 24, 96>(layer, steps, s_proj, out, c);
     }
     for t in 0..steps {
         gates.copy_from_slice(&s_proj[t * g4..(t + 1) * g4]);
         for (hk, w) in h.iter().zip(layer.w_hh_t.chunks_exact(g4)) {
-            axpy(gates, *hk, w);
+            axpy::<M>(gates, *hk, w);
         }
         let (i, rest) = gates.split_at_mut(hid);
         let (f, rest) = rest.split_at_mut(hid);
@@ -183,7 +224,7 @@ fn run_lstm(
 /// ping-pong buffer between layers).
 #[allow(clippy::too_many_arguments)] // scratch buffers passed apart so the borrows stay disjoint
 #[inline(always)]
-fn run_stack(
+fn run_stack<M: MulAdd>(
     layers: &[LstmLayer],
     steps: usize,
     input: &[f32],
@@ -197,10 +238,10 @@ fn run_stack(
     for (k, layer) in layers.iter().enumerate() {
         let n = steps * layer.hidden;
         if k == 0 {
-            run_lstm(layer, steps, input, &mut out[..n], proj, h, c, gates);
+            run_lstm::<M>(layer, steps, input, &mut out[..n], proj, h, c, gates);
         } else {
             between[..n].copy_from_slice(&out[..n]);
-            run_lstm(
+            run_lstm::<M>(
                 layer,
                 steps,
                 &between[..n],
@@ -217,7 +258,12 @@ fn run_stack(
 /// Input projections `x_t W_ih^T + b` for `G = 4H` known at compile time: one step's gates
 /// accumulate in a local array instead of memory.
 #[inline(always)]
-fn project<const G: usize>(layer: &LstmLayer, steps: usize, input: &[f32], proj: &mut [f32]) {
+fn project<M: MulAdd, const G: usize>(
+    layer: &LstmLayer,
+    steps: usize,
+    input: &[f32],
+    proj: &mut [f32],
+) {
     let n_in = layer.input;
     let (w_ih, _) = layer.w_ih_t.as_chunks::<G>();
     let (proj, _) = proj.as_chunks_mut::<G>();
@@ -230,7 +276,7 @@ fn project<const G: usize>(layer: &LstmLayer, steps: usize, input: &[f32], proj:
         let mut acc = *bias;
         for (x, w) in input[t * n_in..(t + 1) * n_in].iter().zip(w_ih) {
             for j in 0..G {
-                acc[j] += x * w[j];
+                acc[j] = M::mul_add(acc[j], *x, w[j]);
             }
         }
         proj[t] = acc;
@@ -239,7 +285,7 @@ fn project<const G: usize>(layer: &LstmLayer, steps: usize, input: &[f32], proj:
 
 /// The LSTM recurrence for hidden size `H` (`G = 4H`) known at compile time.
 #[inline(always)]
-fn recur<const H: usize, const G: usize>(
+fn recur<M: MulAdd, const H: usize, const G: usize>(
     layer: &LstmLayer,
     steps: usize,
     proj: &[f32],
@@ -255,7 +301,7 @@ fn recur<const H: usize, const G: usize>(
         let mut g = proj[t];
         for (hk, w) in h.iter().zip(w_hh) {
             for j in 0..G {
-                g[j] += hk * w[j];
+                g[j] = M::mul_add(g[j], *hk, w[j]);
             }
         }
         for j in 0..H {
@@ -272,12 +318,12 @@ fn recur<const H: usize, const G: usize>(
 }
 
 #[inline(always)]
-fn run_linear(l: &Linear, steps: usize, input: &[f32], out: &mut [f32]) {
+fn run_linear<M: MulAdd>(l: &Linear, steps: usize, input: &[f32], out: &mut [f32]) {
     for t in 0..steps {
         let row = &mut out[t * l.output..(t + 1) * l.output];
         row.copy_from_slice(&l.bias);
         for k in 0..l.input {
-            axpy(
+            axpy::<M>(
                 row,
                 input[t * l.input + k],
                 &l.w_t[k * l.output..(k + 1) * l.output],
@@ -437,24 +483,24 @@ impl Scorer {
         if self.avx2 {
             // SAFETY: `avx2` is set in `new` only when `is_x86_feature_detected!("avx2")`
             // reported that the running CPU supports AVX2, the one precondition for calling a
-            // function compiled with `#[target_feature(enable = "avx2")]`.
+            // function compiled with `#[target_feature(enable = "avx2,fma")]`.
             #[allow(unsafe_code)]
             unsafe {
                 forward_avx2(&self.generator, &mut self.s)
             };
             return;
         }
-        forward_impl(&self.generator, &mut self.s);
+        forward_impl::<Plain>(&self.generator, &mut self.s);
     }
 }
 
 /// The whole forward pass; `#[inline(always)]` helpers make every kernel compile into each of
 /// its two callers, portable and AVX2.
 #[inline(always)]
-fn forward_impl(g: &Generator, s: &mut Scratch) {
+fn forward_impl<M: MulAdd>(g: &Generator, s: &mut Scratch) {
     let (t, h, l) = (g.steps, g.hidden, g.latent);
     // Encoder: x -> seq_a.
-    run_stack(
+    run_stack::<M>(
         &g.encoder,
         t,
         &s.x,
@@ -466,18 +512,18 @@ fn forward_impl(g: &Generator, s: &mut Scratch) {
         &mut s.gates,
     );
     // Deterministic scoring: z0 = mean (eps = 0).
-    run_linear(&g.mean, t, &s.seq_a[..t * h], &mut s.z);
+    run_linear::<M>(&g.mean, t, &s.seq_a[..t * h], &mut s.z);
     // MAF over time: z <- z + D · gelu(E · z), E strictly upper, D upper triangular.
     for flow in &g.flows {
         match l {
             // The published model: a fixed-width kernel whose 24 accumulators stay in
             // registers across the whole triangle.
-            24 => made_flow::<24>(t, &flow.e, &flow.d, &mut s.z, &mut s.a),
-            _ => made_flow_any(t, l, &flow.e, &flow.d, &mut s.z, &mut s.a),
+            24 => made_flow::<M, 24>(t, &flow.e, &flow.d, &mut s.z, &mut s.a),
+            _ => made_flow_any::<M>(t, l, &flow.e, &flow.d, &mut s.z, &mut s.a),
         }
     }
     // Decoder: z -> seq_a.
-    run_stack(
+    run_stack::<M>(
         &g.decoder,
         t,
         &s.z,
@@ -488,13 +534,13 @@ fn forward_impl(g: &Generator, s: &mut Scratch) {
         &mut s.c,
         &mut s.gates,
     );
-    run_linear(&g.reconstruction, t, &s.seq_a[..t * h], &mut s.x_hat);
+    run_linear::<M>(&g.reconstruction, t, &s.seq_a[..t * h], &mut s.x_hat);
 }
 
 /// The forward pass compiled for AVX2 (8 lanes instead of SSE2's 4); same operations in the
 /// same order, so results are bit-identical to the portable path.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 fn forward_avx2(g: &Generator, s: &mut Scratch) {
-    forward_impl(g, s)
+    forward_impl::<Fused>(g, s)
 }

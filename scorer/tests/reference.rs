@@ -197,7 +197,7 @@ fn a_window_of_the_wrong_shape_is_a_typed_error() {
 }
 
 #[test]
-fn the_avx2_and_portable_kernels_give_identical_bits() {
+fn the_fused_and_portable_kernels_agree() {
     let b = bundle(150, 21);
     let mut fast = Scorer::from_bundle(&b).unwrap();
     let mut portable = Scorer::from_bundle(&b).unwrap();
@@ -207,6 +207,10 @@ fn the_avx2_and_portable_kernels_give_identical_bits() {
     let x: Vec<f32> = (0..150 * 12).map(|_| rng.gen_range(-2.0..2.0)).collect();
     let a = fast.reconstruct_normalized(&x).unwrap().to_vec();
     let p = portable.reconstruct_normalized(&x).unwrap().to_vec();
-    // Same operations in the same order: equal to the last bit (no FMA contraction in Rust).
-    assert_eq!(a, p);
+    // The AVX2 build fuses multiply-adds (one rounding instead of two): equal within f32 noise.
+    let worst = a
+        .iter()
+        .zip(&p)
+        .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+    assert!(worst < 1e-5, "max |fused - portable| = {worst}");
 }
