@@ -128,18 +128,24 @@ pub struct WindowScore {
     pub is_anomalous: bool,
 }
 
+/// What an LSTM layer needs besides its input and output: projections, state and gates.
+#[derive(Debug, Clone)]
+struct LstmScratch {
+    proj: Vec<f32>,
+    h: Vec<f32>,
+    c: Vec<f32>,
+    gates: Vec<f32>,
+}
+
 /// Scratch buffers, sized once.
 #[derive(Debug, Clone)]
 struct Scratch {
     x: Vec<f32>,
-    proj: Vec<f32>,
     seq_a: Vec<f32>,
     seq_b: Vec<f32>,
     z: Vec<f32>,
     a: Vec<f32>,
-    h: Vec<f32>,
-    c: Vec<f32>,
-    gates: Vec<f32>,
+    lstm: LstmScratch,
     x_hat: Vec<f32>,
     contributions: Vec<f32>,
 }
@@ -159,18 +165,20 @@ pub struct Scorer {
     s: Scratch,
 }
 
-#[allow(clippy::too_many_arguments)] // scratch buffers passed apart so the borrows stay disjoint
 #[inline(always)]
 fn run_lstm<M: MulAdd>(
     layer: &LstmLayer,
     steps: usize,
     input: &[f32],
     out: &mut [f32],
-    s_proj: &mut [f32],
-    h: &mut [f32],
-    c: &mut [f32],
-    gates: &mut [f32],
+    scratch: &mut LstmScratch,
 ) {
+    let LstmScratch {
+        proj: s_proj,
+        h,
+        c,
+        gates,
+    } = scratch;
     let (n_in, hid) = (layer.input, layer.hidden);
     let g4 = 4 * hid;
     // Input projections of all steps at once, before the sequential part.
@@ -222,7 +230,6 @@ fn run_lstm<M: MulAdd>(
 
 /// Runs stacked LSTM layers over `input`; the last layer's outputs end in `out` (`seq_b` is the
 /// ping-pong buffer between layers).
-#[allow(clippy::too_many_arguments)] // scratch buffers passed apart so the borrows stay disjoint
 #[inline(always)]
 fn run_stack<M: MulAdd>(
     layers: &[LstmLayer],
@@ -230,27 +237,15 @@ fn run_stack<M: MulAdd>(
     input: &[f32],
     out: &mut [f32],
     between: &mut [f32],
-    proj: &mut [f32],
-    h: &mut [f32],
-    c: &mut [f32],
-    gates: &mut [f32],
+    scratch: &mut LstmScratch,
 ) {
     for (k, layer) in layers.iter().enumerate() {
         let n = steps * layer.hidden;
         if k == 0 {
-            run_lstm::<M>(layer, steps, input, &mut out[..n], proj, h, c, gates);
+            run_lstm::<M>(layer, steps, input, &mut out[..n], scratch);
         } else {
             between[..n].copy_from_slice(&out[..n]);
-            run_lstm::<M>(
-                layer,
-                steps,
-                &between[..n],
-                &mut out[..n],
-                proj,
-                h,
-                c,
-                gates,
-            );
+            run_lstm::<M>(layer, steps, &between[..n], &mut out[..n], scratch);
         }
     }
 }
@@ -360,14 +355,16 @@ impl Scorer {
         let wide = h.max(l);
         let s = Scratch {
             x: vec![0.0; t * n],
-            proj: vec![0.0; t * 4 * wide],
             seq_a: vec![0.0; t * wide],
             seq_b: vec![0.0; t * wide],
             z: vec![0.0; t * l],
             a: vec![0.0; t * l],
-            h: vec![0.0; h],
-            c: vec![0.0; h],
-            gates: vec![0.0; 4 * h],
+            lstm: LstmScratch {
+                proj: vec![0.0; t * 4 * wide],
+                h: vec![0.0; h],
+                c: vec![0.0; h],
+                gates: vec![0.0; 4 * h],
+            },
             x_hat: vec![0.0; t * n],
             contributions: vec![0.0; n],
         };
@@ -500,17 +497,7 @@ impl Scorer {
 fn forward_impl<M: MulAdd>(g: &Generator, s: &mut Scratch) {
     let (t, h, l) = (g.steps, g.hidden, g.latent);
     // Encoder: x -> seq_a.
-    run_stack::<M>(
-        &g.encoder,
-        t,
-        &s.x,
-        &mut s.seq_a,
-        &mut s.seq_b,
-        &mut s.proj,
-        &mut s.h,
-        &mut s.c,
-        &mut s.gates,
-    );
+    run_stack::<M>(&g.encoder, t, &s.x, &mut s.seq_a, &mut s.seq_b, &mut s.lstm);
     // Deterministic scoring: z0 = mean (eps = 0).
     run_linear::<M>(&g.mean, t, &s.seq_a[..t * h], &mut s.z);
     // MAF over time: z <- z + D · gelu(E · z), E strictly upper, D upper triangular.
@@ -523,17 +510,7 @@ fn forward_impl<M: MulAdd>(g: &Generator, s: &mut Scratch) {
         }
     }
     // Decoder: z -> seq_a.
-    run_stack::<M>(
-        &g.decoder,
-        t,
-        &s.z,
-        &mut s.seq_a,
-        &mut s.seq_b,
-        &mut s.proj,
-        &mut s.h,
-        &mut s.c,
-        &mut s.gates,
-    );
+    run_stack::<M>(&g.decoder, t, &s.z, &mut s.seq_a, &mut s.seq_b, &mut s.lstm);
     run_linear::<M>(&g.reconstruction, t, &s.seq_a[..t * h], &mut s.x_hat);
 }
 
