@@ -214,3 +214,16 @@ fn the_fused_and_portable_kernels_agree() {
         .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
     assert!(worst < 1e-5, "max |fused - portable| = {worst}");
 }
+
+#[test]
+fn weights_without_a_required_tensor_are_refused() {
+    let b = bundle(30, 3);
+    let mut w = b.weights.clone();
+    w.remove("decoder.reconstruction.bias").unwrap();
+    let err =
+        sentinel_scorer::Generator::from_weights(&b.manifest.architecture, 12, 30, &w).unwrap_err();
+    assert_eq!(
+        err,
+        ScorerError::MissingTensor("decoder.reconstruction.bias".into())
+    );
+}

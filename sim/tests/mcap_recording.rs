@@ -111,3 +111,36 @@ fn damaged_recordings_are_typed_errors() {
     std::fs::write(&path, &bytes).unwrap();
     assert!(matches!(read(&path), Err(RecordingError::Mcap { .. })));
 }
+
+#[test]
+fn a_message_that_is_not_a_valid_frame_is_a_typed_error() {
+    use std::collections::BTreeMap;
+    let path = temp("bad-message.mcap");
+    let file = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
+    let mut w = mcap::Writer::new(file).unwrap();
+    let schema = w
+        .add_schema(sentinel_sim::recording::SCHEMA_NAME, "jsonschema", b"{}")
+        .unwrap();
+    let channel = w
+        .add_channel(schema, "/sentinel/arm-01/torques", "json", &BTreeMap::new())
+        .unwrap();
+    let header = mcap::records::MessageHeader {
+        channel_id: channel,
+        sequence: 7,
+        log_time: 0,
+        publish_time: 0,
+    };
+    // A robot id with a '/' (and the action code is unknown too).
+    let bad = br#"{"robot":"arm/01","index":0,"timestamp_ns":0,"action":99,"category":12,"torques":[0,0,0,0,0,0,0,0,0,0,0,0]}"#;
+    w.write_to_known_channel(&header, bad).unwrap();
+    w.finish().unwrap();
+    drop(w);
+    match read(&path) {
+        Err(RecordingError::Message {
+            sequence: 7,
+            detail,
+            ..
+        }) => assert!(detail.contains('/'), "{detail}"),
+        other => panic!("expected a Message error, got {other:?}"),
+    }
+}
