@@ -15,6 +15,11 @@ fn sentinel() -> Command {
     cmd
 }
 
+/// Runs `sentinel` with `args` and then `path`, capturing its output.
+fn run_on(args: &[&str], path: &std::path::Path) -> std::process::Output {
+    sentinel().args(args).arg(path).output().unwrap()
+}
+
 fn temp_dir(name: &str) -> std::path::PathBuf {
     let dir = std::env::temp_dir().join(format!("sentinel-cli-{name}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
@@ -51,11 +56,7 @@ fn loopback_delivers_every_chunk_and_sees_every_token() {
 fn keygen_then_verify_a_bundle_and_refuse_a_tampered_one() {
     let dir = temp_dir("verify");
     let key_file = dir.join("trainer.key");
-    let out = sentinel()
-        .args(["keygen", "--out"])
-        .arg(&key_file)
-        .output()
-        .unwrap();
+    let out = run_on(&["keygen", "--out"], &key_file);
     assert!(out.status.success());
     let public = String::from_utf8(out.stdout).unwrap().trim().to_owned();
     let key = TrainerKey::from_hex_seed(&std::fs::read_to_string(&key_file).unwrap()).unwrap();
@@ -67,11 +68,7 @@ fn keygen_then_verify_a_bundle_and_refuse_a_tampered_one() {
         assert_eq!(mode & 0o077, 0, "secret key readable by others: {mode:o}");
     }
     // A second keygen must not silently replace the key.
-    let again = sentinel()
-        .args(["keygen", "--out"])
-        .arg(&key_file)
-        .output()
-        .unwrap();
+    let again = run_on(&["keygen", "--out"], &key_file);
     assert!(!again.status.success());
     assert!(String::from_utf8_lossy(&again.stderr).contains("pass --force"));
 
@@ -83,11 +80,10 @@ fn keygen_then_verify_a_bundle_and_refuse_a_tampered_one() {
         .to_bytes();
     let good = dir.join("good.bundle");
     std::fs::write(&good, &bytes).unwrap();
-    let out = sentinel()
-        .args(["bundle", "verify", "--trust", &public, "--robot", "arm-01"])
-        .arg(&good)
-        .output()
-        .unwrap();
+    let out = run_on(
+        &["bundle", "verify", "--trust", &public, "--robot", "arm-01"],
+        &good,
+    );
     assert!(
         out.status.success(),
         "{}",
@@ -100,19 +96,11 @@ fn keygen_then_verify_a_bundle_and_refuse_a_tampered_one() {
     tampered[mid] ^= 1;
     let bad = dir.join("bad.bundle");
     std::fs::write(&bad, &tampered).unwrap();
-    let out = sentinel()
-        .args(["bundle", "verify", "--trust", &public])
-        .arg(&bad)
-        .output()
-        .unwrap();
+    let out = run_on(&["bundle", "verify", "--trust", &public], &bad);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("signature does not verify"));
 
-    let out = sentinel()
-        .args(["bundle", "inspect"])
-        .arg(&good)
-        .output()
-        .unwrap();
+    let out = run_on(&["bundle", "inspect"], &good);
     assert!(out.status.success());
     assert!(String::from_utf8_lossy(&out.stdout).contains("\"robot\": \"arm-01\""));
     std::fs::remove_dir_all(&dir).unwrap();
@@ -132,8 +120,8 @@ fn bad_ids_are_refused_with_a_clear_message() {
 fn sim_writes_a_dataset_per_robot_and_the_same_seed_writes_the_same_bytes() {
     let run = |name: &str| {
         let dir = temp_dir(name);
-        let out = sentinel()
-            .args([
+        let out = run_on(
+            &[
                 "sim",
                 "--robots",
                 "2",
@@ -148,10 +136,9 @@ fn sim_writes_a_dataset_per_robot_and_the_same_seed_writes_the_same_bytes() {
                 "--record-s",
                 "3",
                 "--out",
-            ])
-            .arg(&dir)
-            .output()
-            .unwrap();
+            ],
+            &dir,
+        );
         assert!(
             out.status.success(),
             "{}",
