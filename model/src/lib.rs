@@ -1,6 +1,36 @@
 //! Sparse MAF-AAE in burn: the model of `shared/model-spec.md`, its training loop, calibration,
 //! evaluation and export to the protocol's model bundle.
 //!
-//! Filled by the model issue. Until then the crate only holds its place in the layering:
-//! it depends on `sentinel-protocol` (the bundle's tensor names and shapes come from
-//! [`sentinel_protocol::expected_tensors`]) and nothing above it.
+//! Model code takes a `&Device` and never names a backend: the CPU default is burn's `flex`
+//! ([`cpu_device`]); the `wgpu` feature adds [`gpu_device`].
+//!
+//! - [`model`]: the modules (LSTMs with PyTorch semantics, heads, time-axis MAF, discriminator).
+//! - [`data`]: windowing and input normalization.
+//! - [`training`]: Algorithm 1 (our own loop, AdamW, MultiStepLR, β annealing, updated prior).
+//! - [`calibration`]: held-out `mu`/`sigma` and the label-free threshold.
+//! - [`inference`]: batched reconstruction and window errors.
+//! - [`export`]: the generator to and from PyTorch-named weights.
+//! - [`pipeline`]: [`pipeline::fit`] (train + calibrate) and bundles.
+//! - [`evaluation`]: the paper's per-category AUROC protocol, AUPRC and false alarms per hour.
+
+pub mod calibration;
+pub mod data;
+pub mod evaluation;
+pub mod export;
+pub mod inference;
+pub mod model;
+pub mod pipeline;
+pub mod training;
+
+use burn::prelude::Device;
+
+/// The default CPU device (burn's `flex` backend).
+pub fn cpu_device() -> Device {
+    Device::flex()
+}
+
+/// The first wgpu adapter (GPU, or a software Vulkan driver).
+#[cfg(feature = "wgpu")]
+pub fn gpu_device() -> Device {
+    Device::wgpu(Default::default())
+}

@@ -1,0 +1,295 @@
+//! The paper's evaluation protocol on voraus-AD-format data: a sample's score is the maximum
+//! `AS` over its windows; per anomaly category, AUROC of its samples against all normal test
+//! samples; plus AUPRC and false alarms per hour of normal operation at the model's threshold.
+
+use burn::prelude::*;
+use sentinel_sim::anomaly::Category;
+use sentinel_sim::baseline::auroc;
+use sentinel_sim::voraus::VorausSample;
+use serde::Serialize;
+
+use crate::data::{Frame, SampleWindows};
+use crate::inference::Sampling;
+use crate::pipeline::TrainedModel;
+
+/// One anomaly category's result.
+#[derive(Debug, Clone, Serialize)]
+pub struct CategoryResult {
+    /// voraus-AD category code.
+    pub code: i64,
+    /// Its name.
+    pub name: String,
+    /// Test samples of that category.
+    pub samples: usize,
+    /// AUROC against the normal test samples, in [0, 1] (NaN without samples).
+    pub auroc: f64,
+    /// Average precision against the normal test samples.
+    pub auprc: f64,
+    /// Share of its samples whose score exceeds the threshold.
+    pub detected: f64,
+}
+
+/// One test sample's score.
+#[derive(Debug, Clone, Serialize)]
+pub struct SampleScore {
+    /// `sample` id.
+    pub id: i64,
+    /// Category code (12 = normal).
+    pub category: i64,
+    /// Maximum `AS` over its windows.
+    pub score: f32,
+}
+
+/// The highest-scoring test window, for the reconstruction plot.
+#[derive(Debug, Clone, Serialize)]
+pub struct TopWindow {
+    /// Sample id.
+    pub sample: i64,
+    /// Its category.
+    pub category: i64,
+    /// Window index within the sample.
+    pub window: usize,
+    /// `AS`.
+    pub score: f32,
+    /// Normalized input, `T · N` row-major.
+    pub input: Vec<f32>,
+    /// Normalized reconstruction, `T · N`.
+    pub reconstruction: Vec<f32>,
+}
+
+/// The full report.
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalReport {
+    /// Frame rate evaluated at.
+    pub rate_hz: u32,
+    /// Per anomaly category, in code order.
+    pub per_category: Vec<CategoryResult>,
+    /// Mean AUROC over categories with samples, in [0, 1].
+    pub mean_auroc: f64,
+    /// Average precision of all anomalies against the normal test samples.
+    pub auprc_all: f64,
+    /// Threshold on `AS` used for the counts below.
+    pub threshold: f32,
+    /// Normal test samples.
+    pub normal_samples: usize,
+    /// Hours of normal test operation.
+    pub normal_hours: f64,
+    /// Alarm onsets (a window above threshold after one below, or the first window) per hour of
+    /// normal test operation.
+    pub false_alarms_per_hour: f64,
+    /// Every test sample's score.
+    pub samples: Vec<SampleScore>,
+    /// The highest-scoring window.
+    pub top_window: Option<TopWindow>,
+}
+
+impl EvalReport {
+    /// The per-category AUROCs in percent, with the mean, as a table.
+    pub fn table(&self) -> String {
+        let mut out = format!(
+            "{:<34} {:>7} {:>9} {:>9} {:>9}\n",
+            "category", "samples", "AUROC %", "AUPRC %", "detected"
+        );
+        for c in &self.per_category {
+            out.push_str(&format!(
+                "{:<34} {:>7} {:>9.2} {:>9.2} {:>8.1}%\n",
+                format!("{} {}", c.code, c.name),
+                c.samples,
+                100.0 * c.auroc,
+                100.0 * c.auprc,
+                100.0 * c.detected
+            ));
+        }
+        out.push_str(&format!(
+            "{:<34} {:>7} {:>9.2} {:>9.2}\n",
+            "mean",
+            "",
+            100.0 * self.mean_auroc,
+            100.0 * self.auprc_all
+        ));
+        out.push_str(&format!(
+            "threshold AS > {:.3}: {:.2} false alarms per hour over {:.2} h of normal test operation\n",
+            self.threshold, self.false_alarms_per_hour, self.normal_hours
+        ));
+        out
+    }
+}
+
+/// Scores every test sample and computes the report.
+pub fn evaluate(
+    model: &TrainedModel,
+    test: &[&VorausSample],
+    device: &Device,
+    sampling: Sampling,
+) -> EvalReport {
+    let frames: Vec<&[Frame]> = test.iter().map(|s| s.torques.as_slice()).collect();
+    let windows = SampleWindows::new(frames.iter().copied(), model.windowing, &model.normalizer);
+    let scored = model.score_windows(&windows.windows, device, sampling);
+    let threshold = model.calibration.threshold;
+
+    let mut samples = Vec::with_capacity(test.len());
+    let mut top: Option<(usize, usize)> = None;
+    let mut onsets = 0usize;
+    let mut normal_frames = 0usize;
+    for (i, sample) in test.iter().enumerate() {
+        let range = windows.range(i);
+        let scores = &scored.scores[range.clone()];
+        let max = scores.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        if let Some(best) = range
+            .clone()
+            .max_by(|a, b| scored.scores[*a].total_cmp(&scored.scores[*b]))
+        {
+            if top.is_none_or(|(_, w)| scored.scores[best] > scored.scores[w]) {
+                top = Some((i, best));
+            }
+        }
+        if !sample.anomaly {
+            normal_frames += sample.torques.len();
+            let mut above = false;
+            for s in scores {
+                let now = *s > threshold;
+                onsets += usize::from(now && !above);
+                above = now;
+            }
+        }
+        samples.push(SampleScore {
+            id: sample.id,
+            category: sample.category,
+            score: max,
+        });
+    }
+    let normal: Vec<f64> = samples
+        .iter()
+        .zip(test)
+        .filter(|(_, t)| !t.anomaly)
+        .map(|(s, _)| f64::from(s.score))
+        .collect();
+    let of_category = |code: i64| -> Vec<f64> {
+        samples
+            .iter()
+            .zip(test)
+            .filter(|(_, t)| t.anomaly && t.category == code)
+            .map(|(s, _)| f64::from(s.score))
+            .collect()
+    };
+    let per_category: Vec<CategoryResult> = Category::ANOMALIES
+        .iter()
+        .map(|c| {
+            let code = *c as i64;
+            let anomalous = of_category(code);
+            let (auroc_v, auprc_v) = if anomalous.is_empty() || normal.is_empty() {
+                (f64::NAN, f64::NAN)
+            } else {
+                (
+                    auroc(&normal, &anomalous),
+                    average_precision(&normal, &anomalous),
+                )
+            };
+            CategoryResult {
+                code,
+                name: c.name().to_string(),
+                samples: anomalous.len(),
+                auroc: auroc_v,
+                auprc: auprc_v,
+                detected: fraction_above(&anomalous, f64::from(threshold)),
+            }
+        })
+        .collect();
+    let valid: Vec<f64> = per_category
+        .iter()
+        .map(|c| c.auroc)
+        .filter(|a| a.is_finite())
+        .collect();
+    let all_anomalous: Vec<f64> = samples
+        .iter()
+        .zip(test)
+        .filter(|(_, t)| t.anomaly)
+        .map(|(s, _)| f64::from(s.score))
+        .collect();
+    let normal_hours = normal_frames as f64 / f64::from(model.rate_hz.max(1)) / 3600.0;
+    let top_window = top.map(|(i, w)| TopWindow {
+        sample: test[i].id,
+        category: test[i].category,
+        window: w - windows.offsets[i],
+        score: scored.scores[w],
+        input: windows.windows.window(w).to_vec(),
+        reconstruction: {
+            let one = crate::data::Windows {
+                data: windows.windows.window(w).to_vec(),
+                length: windows.windows.length,
+            };
+            crate::inference::reconstruct(&model.generator, &one, device, Sampling::Deterministic)
+                .data
+        },
+    });
+    EvalReport {
+        rate_hz: model.rate_hz,
+        mean_auroc: valid.iter().sum::<f64>() / valid.len().max(1) as f64,
+        auprc_all: if all_anomalous.is_empty() || normal.is_empty() {
+            f64::NAN
+        } else {
+            average_precision(&normal, &all_anomalous)
+        },
+        per_category,
+        threshold,
+        normal_samples: normal.len(),
+        normal_hours,
+        false_alarms_per_hour: if normal_hours > 0.0 {
+            onsets as f64 / normal_hours
+        } else {
+            f64::NAN
+        },
+        samples,
+        top_window,
+    }
+}
+
+fn fraction_above(scores: &[f64], threshold: f64) -> f64 {
+    if scores.is_empty() {
+        return f64::NAN;
+    }
+    scores.iter().filter(|s| **s > threshold).count() as f64 / scores.len() as f64
+}
+
+/// Average precision (area under the precision-recall curve, step-wise) of `anomalous` scores
+/// ranked against `normal` ones; tied scores enter together.
+pub fn average_precision(normal: &[f64], anomalous: &[f64]) -> f64 {
+    let mut all: Vec<(f64, bool)> = normal
+        .iter()
+        .map(|s| (*s, false))
+        .chain(anomalous.iter().map(|s| (*s, true)))
+        .collect();
+    all.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let positives = anomalous.len() as f64;
+    let (mut tp, mut fp, mut ap, mut last_recall) = (0f64, 0f64, 0f64, 0f64);
+    let mut i = 0;
+    while i < all.len() {
+        let mut j = i;
+        while j < all.len() && all[j].0 == all[i].0 {
+            if all[j].1 {
+                tp += 1.0
+            } else {
+                fp += 1.0
+            }
+            j += 1;
+        }
+        let recall = tp / positives;
+        ap += (recall - last_recall) * tp / (tp + fp);
+        last_recall = recall;
+        i = j;
+    }
+    ap
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn average_precision_of_known_rankings() {
+        assert_eq!(average_precision(&[0.0, 1.0], &[2.0, 3.0]), 1.0);
+        // Ranking: a(3) n(2) a(1): AP = 1·½ + ⅔·½.
+        let ap = average_precision(&[2.0], &[3.0, 1.0]);
+        assert!((ap - (0.5 + 1.0 / 3.0)).abs() < 1e-12, "{ap}");
+    }
+}

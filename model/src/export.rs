@@ -1,0 +1,194 @@
+//! The generator to and from the protocol's weights, under the original PyTorch state_dict
+//! names (`shared/model-spec.md`, "Tensor names"), and the bundle manifest around them.
+
+use burn::module::Param;
+use burn::prelude::*;
+use burn::tensor::TensorData;
+use sentinel_protocol::bundle::{Architecture, BundleError, MadeMask, Weights};
+
+use crate::model::{Decoder, Dense, Encoder, Generator, Lstm, LstmLayer, Made, Maf};
+
+/// Why weights could not become a generator.
+#[derive(Debug, thiserror::Error)]
+pub enum ImportError {
+    /// A tensor is missing, misshapen, non-finite or violates its mask.
+    #[error("weights do not match the architecture: {0}")]
+    Weights(#[from] BundleError),
+    /// The window length is not what the weights were built for.
+    #[error("the MAF weights are {found} x {found} but the window is {expected} steps")]
+    Window {
+        /// From the manifest.
+        expected: usize,
+        /// From the weights.
+        found: usize,
+    },
+}
+
+/// The architecture of a generator.
+pub fn architecture(generator: &Generator) -> Architecture {
+    Architecture {
+        hidden_size: generator.decoder.lstm.layers[0].hidden() as u32,
+        latent_size: generator.encoder.mean.weight.val().dims()[0] as u32,
+        flows: generator.encoder.maf.made_layers.len() as u32,
+        lstm_layers: generator.encoder.lstm.layers.len() as u32,
+    }
+}
+
+/// Exports the generator's tensors under their PyTorch names, MADE masks applied.
+pub fn to_weights(generator: &Generator) -> Weights {
+    let mut out = Named::new();
+    lstm_tensors(&mut out, "encoder.lstm", &generator.encoder.lstm);
+    lstm_tensors(&mut out, "decoder.lstm", &generator.decoder.lstm);
+    dense_tensors(&mut out, "encoder.mean", &generator.encoder.mean);
+    dense_tensors(&mut out, "encoder.log_var", &generator.encoder.log_var);
+    dense_tensors(
+        &mut out,
+        "decoder.reconstruction",
+        &generator.decoder.reconstruction,
+    );
+    for (k, made) in generator.encoder.maf.made_layers.iter().enumerate() {
+        let prefix = format!("encoder.maf.made_layers.{k}");
+        out.push(format!("{prefix}.encoder.weight"), made.masked_encoder());
+        out.push(format!("{prefix}.decoder.weight"), made.masked_decoder());
+    }
+    out.0
+}
+
+/// Weights being collected from tensors.
+struct Named(Weights);
+
+impl Named {
+    fn new() -> Self {
+        Self(Weights::new())
+    }
+
+    fn push<const D: usize>(&mut self, name: String, tensor: Tensor<D>) {
+        let shape = tensor.dims().to_vec();
+        // The shape comes from the tensor itself, so insert cannot disagree with the data.
+        if let Err(e) = self.0.insert(name, shape, host(tensor)) {
+            unreachable!("a tensor's data matches its own shape: {e}");
+        }
+    }
+}
+
+/// Builds a generator from checked weights; the MADE masks are applied on the way in, so a
+/// PyTorch state_dict of unmasked parameters loads correctly.
+pub fn from_weights(
+    weights: &Weights,
+    architecture: &Architecture,
+    channels: usize,
+    window: usize,
+    device: &Device,
+) -> Result<Generator, ImportError> {
+    let mut masked = weights.clone();
+    for k in 0..architecture.flows as usize {
+        for (part, mask) in [
+            ("encoder", MadeMask::StrictlyUpper),
+            ("decoder", MadeMask::Upper),
+        ] {
+            let name = format!("encoder.maf.made_layers.{k}.{part}.weight");
+            if let Some(t) = masked.get_mut(&name) {
+                if t.shape.len() == 2 && t.shape[0] != window {
+                    return Err(ImportError::Window {
+                        expected: window,
+                        found: t.shape[0],
+                    });
+                }
+                let n = t.shape.last().copied().unwrap_or(0);
+                for (i, v) in t.data.iter_mut().enumerate() {
+                    if !mask.allows(i / n.max(1), i % n.max(1)) {
+                        *v = 0.0;
+                    }
+                }
+            }
+        }
+    }
+    masked.check(architecture, channels, window)?;
+    let get = |name: &str| -> Result<&sentinel_protocol::bundle::Tensor, ImportError> {
+        masked
+            .get(name)
+            .ok_or_else(|| ImportError::Weights(BundleError::MissingTensor { name: name.into() }))
+    };
+    let p2 = |name: &str| -> Result<Param<Tensor<2>>, ImportError> {
+        let t = get(name)?;
+        Ok(Param::from_tensor(Tensor::from_data(
+            TensorData::new(t.data.clone(), [t.shape[0], t.shape[1]]),
+            device,
+        )))
+    };
+    let p1 = |name: &str| -> Result<Param<Tensor<1>>, ImportError> {
+        let t = get(name)?;
+        Ok(Param::from_tensor(Tensor::from_data(
+            TensorData::new(t.data.clone(), [t.shape[0]]),
+            device,
+        )))
+    };
+    let lstm = |prefix: &str| -> Result<Lstm, ImportError> {
+        let layers = (0..architecture.lstm_layers as usize)
+            .map(|l| {
+                Ok(LstmLayer {
+                    weight_ih: p2(&format!("{prefix}.weight_ih_l{l}"))?,
+                    weight_hh: p2(&format!("{prefix}.weight_hh_l{l}"))?,
+                    bias_ih: p1(&format!("{prefix}.bias_ih_l{l}"))?,
+                    bias_hh: p1(&format!("{prefix}.bias_hh_l{l}"))?,
+                })
+            })
+            .collect::<Result<_, ImportError>>()?;
+        Ok(Lstm { layers })
+    };
+    let dense = |prefix: &str, bias: bool| -> Result<Dense, ImportError> {
+        Ok(Dense {
+            weight: p2(&format!("{prefix}.weight"))?,
+            bias: if bias {
+                Some(p1(&format!("{prefix}.bias"))?)
+            } else {
+                None
+            },
+        })
+    };
+    let made_layers = (0..architecture.flows as usize)
+        .map(|k| {
+            let prefix = format!("encoder.maf.made_layers.{k}");
+            Ok(Made {
+                encoder: dense(&format!("{prefix}.encoder"), false)?,
+                decoder: dense(&format!("{prefix}.decoder"), false)?,
+            })
+        })
+        .collect::<Result<_, ImportError>>()?;
+    Ok(Generator {
+        encoder: Encoder {
+            lstm: lstm("encoder.lstm")?,
+            mean: dense("encoder.mean", true)?,
+            log_var: dense("encoder.log_var", true)?,
+            maf: Maf { made_layers },
+        },
+        decoder: Decoder {
+            lstm: lstm("decoder.lstm")?,
+            reconstruction: dense("decoder.reconstruction", true)?,
+        },
+    })
+}
+
+fn lstm_tensors(out: &mut Named, prefix: &str, lstm: &Lstm) {
+    for (l, layer) in lstm.layers.iter().enumerate() {
+        out.push(format!("{prefix}.weight_ih_l{l}"), layer.weight_ih.val());
+        out.push(format!("{prefix}.weight_hh_l{l}"), layer.weight_hh.val());
+        out.push(format!("{prefix}.bias_ih_l{l}"), layer.bias_ih.val());
+        out.push(format!("{prefix}.bias_hh_l{l}"), layer.bias_hh.val());
+    }
+}
+
+fn dense_tensors(out: &mut Named, prefix: &str, dense: &Dense) {
+    out.push(format!("{prefix}.weight"), dense.weight.val());
+    if let Some(b) = &dense.bias {
+        out.push(format!("{prefix}.bias"), b.val());
+    }
+}
+
+/// Reads a tensor back to the host.
+pub fn host<const D: usize>(tensor: Tensor<D>) -> Vec<f32> {
+    match tensor.into_data().try_to_vec::<f32>() {
+        Ok(v) => v,
+        Err(e) => unreachable!("a float tensor reads back as f32: {e:?}"),
+    }
+}

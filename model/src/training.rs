@@ -1,0 +1,298 @@
+//! Algorithm 1 of the paper, as our own loop (burn's `train` feature is never used).
+//!
+//! Per batch of `batch_samples` samples, all their windows go through the network as one
+//! `[windows, T, N]` tensor:
+//! - `L_G = mean_w Σ (x - x̂)² + β · BCE(D(maf(reparam)), 1) + l1_weight · Σ |p_encoder|`, where the
+//!   BCE term uses a fresh reparameterization, not the latent fed to the decoder;
+//! - `L_D = ½ [BCE(D(prior_maf(ε)), 1) + BCE(D(detach(maf(reparam))), 0)]`, the prior being a copy of
+//!   the encoder's MAF refreshed at the start of each epoch;
+//! - one AdamW step for G and one for D; MultiStepLR at `[epochs/6, 5·epochs/6]`, stepped per epoch;
+//!   `β(epoch) = max_β · (1 - exp(-(2 / epochs) · epoch))`.
+//!
+//! Noise is drawn on the host from the seeded RNG, so a seed gives the same model on any backend
+//! that computes the same floats.
+
+use std::time::Instant;
+
+use burn::optim::{AdamWConfig, GradientsParams};
+use burn::prelude::*;
+use burn::tensor::activation::log_sigmoid;
+use burn::tensor::TensorData;
+use indicatif::ProgressBar;
+use rand::rngs::StdRng;
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::Serialize;
+
+use crate::data::SampleWindows;
+use crate::model::{Generator, ModelConfig};
+
+/// Everything that decides a training run. The published presets are
+/// [`TrainingConfig::paper_100hz`] and [`TrainingConfig::paper_50hz`]; every field can be changed.
+#[derive(Config, Debug)]
+pub struct TrainingConfig {
+    /// Sizes of the model.
+    pub model: ModelConfig,
+    /// Epochs (the paper: 15).
+    #[config(default = 15)]
+    pub epochs: usize,
+    /// Samples per batch (the paper: 8); all their windows form one step.
+    #[config(default = 8)]
+    pub batch_samples: usize,
+    /// AdamW learning rate, shared by G and D.
+    pub learning_rate: f64,
+    /// Final weight of the adversarial term.
+    pub max_beta: f64,
+    /// Weight of the L1 penalty on the encoder's parameters (0 = the "no L1" ablation).
+    pub l1_weight: f64,
+    /// MultiStepLR factor.
+    pub gamma: f64,
+    /// AdamW weight decay (PyTorch's default).
+    #[config(default = 0.01)]
+    pub weight_decay: f64,
+    /// AdamW epsilon (PyTorch's default).
+    #[config(default = 1e-8)]
+    pub adam_epsilon: f64,
+    /// Train the discriminator and use the adversarial term (false = the "no adversarial"
+    /// ablation).
+    #[config(default = true)]
+    pub adversarial: bool,
+    /// Seed of initialization, shuffling and noise.
+    #[config(default = 42)]
+    pub seed: u64,
+}
+
+impl TrainingConfig {
+    /// The paper's 100 Hz hyper-parameters (torques, batch 8, 15 epochs).
+    pub fn paper_100hz(model: ModelConfig) -> Self {
+        Self::new(
+            model,
+            0.006521568573744361,
+            0.04043009303925295,
+            0.001156550601353861,
+            0.4982166767495491,
+        )
+    }
+
+    /// The paper's 50 Hz hyper-parameters, also used at 25 and 10 Hz (the paper publishes none).
+    pub fn paper_50hz(model: ModelConfig) -> Self {
+        Self::new(
+            model,
+            0.008813259224734665,
+            0.0872951024190968,
+            0.005259945893092017,
+            0.355919277250694,
+        )
+    }
+
+    /// The preset for a sample rate.
+    pub fn paper_preset(rate_hz: u32, model: ModelConfig) -> Self {
+        if rate_hz >= 100 {
+            Self::paper_100hz(model)
+        } else {
+            Self::paper_50hz(model)
+        }
+    }
+
+    /// MultiStepLR: the learning rate during `epoch` (0-based).
+    pub fn learning_rate_at(&self, epoch: usize) -> f64 {
+        let milestones = [self.epochs / 6, 5 * self.epochs / 6];
+        let passed = milestones.iter().filter(|m| **m <= epoch).count();
+        self.learning_rate * self.gamma.powi(passed as i32)
+    }
+
+    /// The annealed adversarial weight during `epoch` (0-based).
+    pub fn beta_at(&self, epoch: usize) -> f64 {
+        self.max_beta * (1.0 - (-(2.0 / self.epochs as f64) * epoch as f64).exp())
+    }
+}
+
+/// Mean losses of one epoch.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct EpochStats {
+    /// 0-based.
+    pub epoch: usize,
+    /// Learning rate used.
+    pub learning_rate: f64,
+    /// β used.
+    pub beta: f64,
+    /// Generator loss.
+    pub loss_g: f64,
+    /// Its reconstruction part (mean per window of the summed squared error).
+    pub reconstruction: f64,
+    /// Discriminator loss (0 without the adversarial term).
+    pub loss_d: f64,
+    /// Windows seen.
+    pub windows: usize,
+    /// Wall time.
+    pub seconds: f64,
+}
+
+/// A trained generator (on the plain device) and how it got there.
+#[derive(Debug)]
+pub struct TrainOutcome {
+    /// The generator, gradients off.
+    pub generator: Generator,
+    /// One entry per epoch.
+    pub history: Vec<EpochStats>,
+}
+
+/// Trains a generator on the windows of normal samples (`data`), following Algorithm 1.
+/// `device` is the plain device of the backend to use; autodiff is added here.
+pub fn train(
+    config: &TrainingConfig,
+    device: &Device,
+    data: &SampleWindows,
+    progress: &ProgressBar,
+) -> TrainOutcome {
+    let ad = device.clone().autodiff();
+    let mut generator = config.model.init_generator(&ad, config.seed);
+    let mut discriminator = config.model.init_discriminator(&ad, config.seed);
+    let adamw = AdamWConfig::new()
+        .with_weight_decay(config.weight_decay as f32)
+        .with_epsilon(config.adam_epsilon as f32);
+    let mut optim_g = adamw.init();
+    let mut optim_d = adamw.init();
+    let mut rng = StdRng::seed_from_u64(config.seed.wrapping_add(1));
+    let (t, l) = (config.model.window, config.model.latent);
+
+    let batches_per_epoch = data.samples().div_ceil(config.batch_samples.max(1));
+    progress.set_length((config.epochs * batches_per_epoch) as u64);
+    let mut history = Vec::with_capacity(config.epochs);
+    let mut order: Vec<usize> = (0..data.samples()).collect();
+    for epoch in 0..config.epochs {
+        let started = Instant::now();
+        let lr = config.learning_rate_at(epoch);
+        let beta = config.beta_at(epoch);
+        // The "updated prior": this epoch's copy of the encoder's MAF, gradients off.
+        let prior = generator.encoder.maf.valid();
+        order.shuffle(&mut rng);
+        let mut sums = [0f64; 3];
+        let mut windows = 0usize;
+        for (batch_index, chunk) in order.chunks(config.batch_samples.max(1)).enumerate() {
+            let batch = data.gather(chunk);
+            let n = batch.len();
+            if n == 0 {
+                continue;
+            }
+            let x = batch.tensor(0..n, device);
+            let eps_decoder = normal(&mut rng, [n, t, l], device);
+            let eps_adversarial = normal(&mut rng, [n, t, l], device);
+
+            let posterior = generator.encoder.encode(x.clone());
+            let z = generator
+                .encoder
+                .maf
+                .forward(posterior.sample(Some(eps_decoder)));
+            let x_hat = generator.decoder.forward(z);
+            let reconstruction = (x - x_hat).square().sum().div_scalar(n as f64);
+            let mut loss_g =
+                reconstruction.clone() + encoder_l1(&generator).mul_scalar(config.l1_weight);
+            let mut fake = None;
+            if config.adversarial {
+                let z_fake = generator
+                    .encoder
+                    .maf
+                    .forward(posterior.sample(Some(eps_adversarial)));
+                fake = Some(z_fake.clone().inner());
+                let fooled = bce_with_logits(discriminator.logits(z_fake), true);
+                loss_g = loss_g + fooled.mul_scalar(beta);
+            }
+            let grads = GradientsParams::from_grads(loss_g.backward(), &generator);
+            generator = optim_g.step(lr, generator, grads);
+
+            let mut loss_d_value = 0.0;
+            if let Some(fake) = fake {
+                let real = prior.forward(normal(&mut rng, [n, t, l], device));
+                let loss_d = (bce_with_logits(discriminator.logits(real), true)
+                    + bce_with_logits(discriminator.logits(fake), false))
+                .mul_scalar(0.5);
+                let grads = GradientsParams::from_grads(loss_d.backward(), &discriminator);
+                discriminator = optim_d.step(lr, discriminator, grads);
+                loss_d_value = scalar(loss_d);
+            }
+            let (g, r) = (scalar(loss_g), scalar(reconstruction));
+            sums[0] += g * n as f64;
+            sums[1] += r * n as f64;
+            sums[2] += loss_d_value * n as f64;
+            windows += n;
+            progress.inc(1);
+            progress.set_message(format!(
+                "epoch {}/{} batch {}/{} L_G {g:.2} rec {r:.2} L_D {loss_d_value:.3}",
+                epoch + 1,
+                config.epochs,
+                batch_index + 1,
+                batches_per_epoch
+            ));
+        }
+        let w = windows.max(1) as f64;
+        let stats = EpochStats {
+            epoch,
+            learning_rate: lr,
+            beta,
+            loss_g: sums[0] / w,
+            reconstruction: sums[1] / w,
+            loss_d: sums[2] / w,
+            windows,
+            seconds: started.elapsed().as_secs_f64(),
+        };
+        tracing::info!(
+            epoch = epoch + 1,
+            loss_g = stats.loss_g,
+            reconstruction = stats.reconstruction,
+            loss_d = stats.loss_d,
+            seconds = stats.seconds,
+            "epoch done"
+        );
+        history.push(stats);
+    }
+    TrainOutcome {
+        generator: generator.valid(),
+        history,
+    }
+}
+
+/// `Σ |p|` over every encoder parameter (LSTM, heads, MAF, raw as the original sums them).
+pub fn encoder_l1(generator: &Generator) -> Tensor<1> {
+    let e = &generator.encoder;
+    let mut parts: Vec<Tensor<1>> = Vec::new();
+    for layer in &e.lstm.layers {
+        parts.push(layer.weight_ih.val().abs().sum());
+        parts.push(layer.weight_hh.val().abs().sum());
+        parts.push(layer.bias_ih.val().abs().sum());
+        parts.push(layer.bias_hh.val().abs().sum());
+    }
+    for head in [&e.mean, &e.log_var] {
+        parts.push(head.weight.val().abs().sum());
+        if let Some(b) = &head.bias {
+            parts.push(b.val().abs().sum());
+        }
+    }
+    for made in &e.maf.made_layers {
+        parts.push(made.encoder.weight.val().abs().sum());
+        parts.push(made.decoder.weight.val().abs().sum());
+    }
+    Tensor::cat(parts, 0).sum()
+}
+
+/// Mean binary cross-entropy of `sigmoid(logits)` against an all-`target` label.
+fn bce_with_logits(logits: Tensor<2>, target: bool) -> Tensor<1> {
+    let signed = if target { logits } else { logits.neg() };
+    log_sigmoid(signed).mean().neg()
+}
+
+/// Standard normal noise drawn on the host.
+pub fn normal(rng: &mut StdRng, shape: [usize; 3], device: &Device) -> Tensor<3> {
+    let n: usize = shape.iter().product();
+    let values: Vec<f32> = (0..n).map(|_| StandardNormal.sample(rng)).collect();
+    Tensor::from_data(TensorData::new(values, shape), device)
+}
+
+fn scalar(t: Tensor<1>) -> f64 {
+    t.into_data()
+        .try_to_vec::<f32>()
+        .ok()
+        .and_then(|v| v.first().copied())
+        .map_or(f64::NAN, f64::from)
+}

@@ -1,0 +1,128 @@
+#![allow(clippy::unwrap_used)] // tests fail loudly by design
+//! Training on simulated normals: the losses fall, the trained model detects the simulator's
+//! anomalies far better than the same network untrained, and the bundle round trip keeps every
+//! score. Runs at 10 Hz (T = 30) on a small set so the suite stays short.
+
+use indicatif::ProgressBar;
+use rand::rngs::StdRng;
+use rand::SeedableRng;
+use sentinel_model::calibration::ThresholdRule;
+use sentinel_model::cpu_device;
+use sentinel_model::data::{Frame, Windowing};
+use sentinel_model::evaluation::{evaluate, EvalReport};
+use sentinel_model::inference::Sampling;
+use sentinel_model::model::ModelConfig;
+use sentinel_model::pipeline::{fit, FitOptions, TrainedModel};
+use sentinel_model::training::TrainingConfig;
+use sentinel_protocol::bundle::{ModelBundle, VerifyPolicy};
+use sentinel_protocol::ids::RobotId;
+use sentinel_protocol::signing::{TrainerKey, TrustedKeys};
+use sentinel_sim::dataset::{generate, DatasetSpec};
+use sentinel_sim::voraus::{self, VorausSample};
+use sentinel_sim::{RobotProfile, RobotSim, SimOptions};
+
+const RATE: u32 = 10;
+const EPOCHS: usize = 12;
+
+fn dataset() -> Vec<VorausSample> {
+    let id = RobotId::new("arm-test").unwrap();
+    let profile = RobotProfile::sample(id, &mut StdRng::seed_from_u64(11));
+    let mut sim = RobotSim::new(profile, 11, SimOptions::default());
+    let data = generate(
+        &mut sim,
+        &DatasetSpec {
+            train: 32,
+            test_normal: 16,
+            test_per_category: 3,
+            seed: 11,
+        },
+    );
+    // Through a real parquet file, as a user's data arrives.
+    let dir = std::env::temp_dir().join(format!("sentinel-model-detect-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("sim.parquet");
+    voraus::write(&path, &data).unwrap();
+    let samples = voraus::read(&path, RATE).unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+    samples
+}
+
+fn options(epochs: usize) -> FitOptions {
+    let windowing = Windowing::for_rate(RATE).unwrap();
+    let model = ModelConfig::new().with_window(windowing.length);
+    FitOptions {
+        rate_hz: RATE,
+        windowing,
+        // Two samples per step: enough optimizer steps on a small set to train in seconds.
+        training: TrainingConfig::paper_preset(RATE, model)
+            .with_epochs(epochs)
+            .with_batch_samples(2),
+        calibration_fraction: 0.2,
+        threshold: ThresholdRule::default(),
+        backend: "flex".into(),
+    }
+}
+
+fn run(samples: &[VorausSample], epochs: usize) -> (TrainedModel, EvalReport) {
+    let device = cpu_device();
+    let normal: Vec<&[Frame]> = samples
+        .iter()
+        .filter(|s| s.is_train() && !s.anomaly)
+        .map(|s| s.torques.as_slice())
+        .collect();
+    let model = fit(&normal, &options(epochs), &device, &ProgressBar::hidden()).unwrap();
+    let test: Vec<&VorausSample> = samples.iter().filter(|s| !s.is_train()).collect();
+    let report = evaluate(&model, &test, &device, Sampling::Deterministic);
+    (model, report)
+}
+
+#[test]
+fn training_lowers_the_loss_and_lifts_detection_far_above_an_untrained_model() {
+    let samples = dataset();
+    let (untrained, before) = run(&samples, 0);
+    assert!(untrained.history.is_empty());
+    let (trained, after) = run(&samples, EPOCHS);
+    eprintln!("untrained\n{}\ntrained\n{}", before.table(), after.table());
+
+    let h = &trained.history;
+    assert_eq!(h.len(), EPOCHS);
+    assert!(
+        h[EPOCHS - 1].reconstruction < 0.5 * h[0].reconstruction,
+        "reconstruction loss must fall: {h:?}"
+    );
+    assert!(h
+        .iter()
+        .all(|e| e.loss_g.is_finite() && e.loss_d.is_finite()));
+    // Untrained, the score is the input's own L1 size: chance level (0.53 on this set). Trained for
+    // 12 epochs it reaches 0.69 here; the bound, 10 points over untrained, leaves 5 points of room
+    // for float differences between machines (the run is seeded, so it does not vary run to run).
+    assert!(
+        after.mean_auroc >= before.mean_auroc + 0.10,
+        "trained mean AUROC {:.3} vs untrained {:.3}",
+        after.mean_auroc,
+        before.mean_auroc
+    );
+
+    // Bundle round trip: sign, verify, load; every window score is unchanged.
+    let key = TrainerKey::from_seed([9; 32]);
+    let robot = RobotId::new("arm-test").unwrap();
+    let signed = trained.to_bundle(robot.clone(), 1, 0).unwrap().sign(&key);
+    let bytes = signed.to_bytes();
+    let verified = ModelBundle::from_bytes(&bytes)
+        .unwrap()
+        .verify(
+            &TrustedKeys::new([key.public_key()]),
+            &VerifyPolicy {
+                robot: Some(robot),
+                min_version: None,
+            },
+        )
+        .unwrap();
+    let device = cpu_device();
+    let loaded = TrainedModel::from_bundle(&verified, &device).unwrap();
+    let test: Vec<&VorausSample> = samples.iter().filter(|s| !s.is_train()).collect();
+    let again = evaluate(&loaded, &test, &device, Sampling::Deterministic);
+    for (a, b) in after.samples.iter().zip(&again.samples) {
+        assert_eq!(a.score, b.score, "sample {}", a.id);
+    }
+}

@@ -1,0 +1,184 @@
+#![allow(clippy::unwrap_used)] // tests fail loudly by design
+//! The modules against the spec: MADE masks, LSTM semantics, shapes, export round trip.
+
+use burn::module::Param;
+use burn::prelude::*;
+use burn::tensor::TensorData;
+use sentinel_model::cpu_device;
+use sentinel_model::export::{architecture, from_weights, host, to_weights};
+use sentinel_model::model::{Generator, LstmLayer, ModelConfig};
+use sentinel_protocol::bundle::expected_tensors;
+
+fn tensor2(values: Vec<f32>, shape: [usize; 2], device: &Device) -> Tensor<2> {
+    Tensor::from_data(TensorData::new(values, shape), device)
+}
+
+fn generator(window: usize, seed: u64) -> (Generator, Device) {
+    let device = cpu_device();
+    let g = ModelConfig::new()
+        .with_window(window)
+        .init_generator(&device, seed);
+    (g, device)
+}
+
+#[test]
+fn made_output_at_a_step_ignores_that_step_and_all_earlier_ones() {
+    let (g, device) = generator(30, 1);
+    let made = &g.encoder.maf.made_layers[0];
+    let t = 30;
+    let base: Vec<f32> = (0..3 * t)
+        .map(|i| ((i * 37 % 17) as f32 - 8.0) / 4.0)
+        .collect();
+    let out0 = host(made.forward(tensor2(base.clone(), [3, t], &device)));
+    for k in [0, 1, 14, 28, 29] {
+        let mut perturbed = base.clone();
+        for row in 0..3 {
+            perturbed[row * t + k] += 5.0;
+        }
+        let out = host(made.forward(tensor2(perturbed, [3, t], &device)));
+        for row in 0..3 {
+            for step in k..t {
+                assert_eq!(
+                    out[row * t + step],
+                    out0[row * t + step],
+                    "perturbing step {k} changed output step {step}"
+                );
+            }
+            if k > 0 {
+                let changed = (0..k).any(|s| out[row * t + s] != out0[row * t + s]);
+                assert!(changed, "step {k} must influence some earlier output step");
+            }
+        }
+    }
+    // The exported weights carry the masks.
+    let w = to_weights(&g);
+    let e = w.get("encoder.maf.made_layers.0.encoder.weight").unwrap();
+    let d = w.get("encoder.maf.made_layers.0.decoder.weight").unwrap();
+    for o in 0..t {
+        for i in 0..t {
+            if o >= i {
+                assert_eq!(e.data[o * t + i], 0.0);
+            }
+            if o > i {
+                assert_eq!(d.data[o * t + i], 0.0);
+            }
+        }
+    }
+}
+
+fn sigmoid(x: f64) -> f64 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+#[test]
+fn lstm_steps_match_hand_computed_values() {
+    // One input, one hidden unit; gate order i, f, g, o as in torch.nn.LSTM.
+    let device = cpu_device();
+    let w_ih = [0.5f32, -0.25, 0.75, 1.0];
+    let w_hh = [0.1f32, 0.2, -0.3, 0.4];
+    let b_ih = [0.05f32, 0.1, -0.05, 0.0];
+    let b_hh = [0.0f32, 0.3, 0.02, -0.1];
+    let layer = LstmLayer {
+        weight_ih: Param::from_tensor(tensor2(w_ih.to_vec(), [4, 1], &device)),
+        weight_hh: Param::from_tensor(tensor2(w_hh.to_vec(), [4, 1], &device)),
+        bias_ih: Param::from_tensor(Tensor::from_data(
+            TensorData::new(b_ih.to_vec(), [4]),
+            &device,
+        )),
+        bias_hh: Param::from_tensor(Tensor::from_data(
+            TensorData::new(b_hh.to_vec(), [4]),
+            &device,
+        )),
+    };
+    let xs = [0.8f32, -1.2, 0.3];
+    let out = layer.forward(
+        xs.iter()
+            .map(|x| tensor2(vec![*x], [1, 1], &device))
+            .collect(),
+    );
+    let (mut h, mut c) = (0f64, 0f64);
+    for (step, x) in xs.iter().enumerate() {
+        let gate = |k: usize| {
+            f64::from(w_ih[k]) * f64::from(*x)
+                + f64::from(w_hh[k]) * h
+                + f64::from(b_ih[k])
+                + f64::from(b_hh[k])
+        };
+        let (i, f, g, o) = (
+            sigmoid(gate(0)),
+            sigmoid(gate(1)),
+            gate(2).tanh(),
+            sigmoid(gate(3)),
+        );
+        c = f * c + i * g;
+        h = o * c.tanh();
+        let got = f64::from(host(out[step].clone())[0]);
+        assert!((got - h).abs() < 1e-6, "step {step}: {got} vs {h}");
+    }
+    // The first step written out: i = σ(0.45), g = tanh(0.57), o = σ(0.7), c = i·g, h = o·tanh(c).
+    let c1 = sigmoid(0.45) * 0.57f64.tanh();
+    let h1 = sigmoid(0.7) * c1.tanh();
+    assert!((f64::from(host(out[0].clone())[0]) - h1).abs() < 1e-6);
+    assert!((h1 - 0.2807).abs() < 1e-3, "{h1}");
+}
+
+#[test]
+fn shapes_and_exported_tensors_for_every_window_length() {
+    for t in [30, 75, 150] {
+        let (g, device) = generator(t, 2);
+        let x = Tensor::<3>::zeros([2, t, 12], &device);
+        let r = g.forward(x, None);
+        assert_eq!(r.x_hat.dims(), [2, t, 12]);
+        assert_eq!(r.posterior.mean.dims(), [2, t, 24]);
+        assert_eq!(r.posterior.log_var.dims(), [2, t, 24]);
+        let arch = architecture(&g);
+        let w = to_weights(&g);
+        w.check(&arch, 12, t).unwrap();
+        assert_eq!(w.len(), expected_tensors(&arch, 12, t).len());
+        let d = ModelConfig::new()
+            .with_window(t)
+            .init_discriminator(&device, 2);
+        assert_eq!(d.logits(r.posterior.mean).dims(), [2 * t, 1]);
+    }
+}
+
+#[test]
+fn export_then_import_gives_the_same_weights_and_outputs() {
+    let (g, device) = generator(30, 3);
+    let w = to_weights(&g);
+    let back = from_weights(&w, &architecture(&g), 12, 30, &device).unwrap();
+    assert_eq!(to_weights(&back), w);
+    let x = Tensor::<3>::from_data(
+        TensorData::new(
+            (0..2 * 30 * 12)
+                .map(|i| (i as f32 * 0.37).sin())
+                .collect::<Vec<f32>>(),
+            [2, 30, 12],
+        ),
+        &device,
+    );
+    assert_eq!(
+        host(g.forward(x.clone(), None).x_hat),
+        host(back.forward(x, None).x_hat)
+    );
+    // A window length the MAF was not built for is refused with both numbers.
+    let err = from_weights(&w, &architecture(&g), 12, 75, &device).unwrap_err();
+    assert!(err.to_string().contains("75"), "{err}");
+}
+
+#[test]
+fn unmasked_torch_weights_are_masked_on_import() {
+    let (g, device) = generator(30, 4);
+    let mut w = to_weights(&g);
+    // A PyTorch state_dict holds the raw parameters: fill the masked-out triangle.
+    let e = w
+        .get_mut("encoder.maf.made_layers.1.encoder.weight")
+        .unwrap();
+    for v in e.data.iter_mut() {
+        if *v == 0.0 {
+            *v = 0.7;
+        }
+    }
+    let imported = from_weights(&w, &architecture(&g), 12, 30, &device).unwrap();
+    assert_eq!(to_weights(&imported), to_weights(&g));
+}
