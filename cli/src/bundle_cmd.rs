@@ -29,7 +29,7 @@ pub enum BundleCommand {
     },
 }
 
-fn read(file: &PathBuf) -> anyhow::Result<ModelBundle> {
+pub(crate) fn read(file: &PathBuf) -> anyhow::Result<ModelBundle> {
     let bytes = std::fs::read(file).with_context(|| format!("reading {}", file.display()))?;
     ModelBundle::from_bytes(&bytes).with_context(|| format!("parsing {}", file.display()))
 }

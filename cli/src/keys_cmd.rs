@@ -72,3 +72,11 @@ fn write_secret(path: &std::path::Path, text: &str) -> std::io::Result<()> {
     file.write_all(text.as_bytes())?;
     file.sync_all()
 }
+
+/// Reads a secret key written by `sentinel keygen`.
+pub(crate) fn read_key(path: &std::path::Path) -> anyhow::Result<TrainerKey> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    TrainerKey::from_hex_seed(text.trim())
+        .map_err(|e| anyhow::anyhow!("{}: not a trainer key: {e}", path.display()))
+}

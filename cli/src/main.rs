@@ -8,6 +8,7 @@ mod bench_cmd;
 mod bundle_cmd;
 mod keys_cmd;
 mod loopback;
+mod model_cmd;
 mod sim_cmd;
 
 use clap::{Parser, Subcommand};
@@ -40,6 +41,13 @@ enum Command {
     /// Inspect or verify a signed model bundle.
     #[command(subcommand)]
     Bundle(bundle_cmd::BundleCommand),
+    /// Train and calibrate one Sparse MAF-AAE on the normal training samples (setting 72) of a
+    /// voraus-AD-format parquet file and write it as a signed bundle.
+    Train(model_cmd::TrainCmd),
+    /// Run the paper's evaluation on a voraus-AD-format parquet file: train (or load --model),
+    /// calibrate on held-out training normals, print per-category AUROC, AUPRC and false alarms
+    /// per hour, and write a JSON report; --ablations adds no-MAF, no-L1 and no-adversarial runs.
+    Eval(model_cmd::EvalCmd),
 }
 
 fn init_tracing() {
@@ -61,5 +69,7 @@ fn main() -> anyhow::Result<()> {
         Command::Keys(args) => keys_cmd::keys(args),
         Command::Keygen(args) => keys_cmd::keygen(args),
         Command::Bundle(cmd) => bundle_cmd::run(cmd),
+        Command::Train(cmd) => model_cmd::train(cmd),
+        Command::Eval(cmd) => model_cmd::eval(cmd),
     }
 }
