@@ -48,6 +48,14 @@ enum Command {
     /// calibrate on held-out training normals, print per-category AUROC, AUPRC and false alarms
     /// per hour, and write a JSON report; --ablations adds no-MAF, no-L1 and no-adversarial runs.
     Eval(model_cmd::EvalCmd),
+    /// Build a signed bundle from a generator trained by the original PyTorch code (its
+    /// state_dict saved with safetensors): masks applied, normalization and calibration fitted on
+    /// the given normal data.
+    ImportTorch(model_cmd::ImportTorchCmd),
+    /// Score a bundle offline on parquet or normalized safetensors windows: per-window L1 error,
+    /// score, per-joint contributions and reconstructions, with the burn forward or the agent's
+    /// scorer.
+    Score(model_cmd::ScoreCmd),
 }
 
 fn init_tracing() {
@@ -71,5 +79,7 @@ fn main() -> anyhow::Result<()> {
         Command::Bundle(cmd) => bundle_cmd::run(cmd),
         Command::Train(cmd) => model_cmd::train(cmd),
         Command::Eval(cmd) => model_cmd::eval(cmd),
+        Command::ImportTorch(cmd) => model_cmd::import_torch(cmd),
+        Command::Score(cmd) => model_cmd::score(cmd),
     }
 }

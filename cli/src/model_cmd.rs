@@ -389,3 +389,274 @@ pub fn eval(cmd: EvalCmd) -> anyhow::Result<()> {
     println!("report: {}", cmd.report.display());
     Ok(())
 }
+
+/// Options of `sentinel import-torch`.
+#[derive(clap::Args, Debug)]
+pub struct ImportTorchCmd {
+    /// The generator's state_dict saved with safetensors by the original PyTorch code.
+    #[arg(long, value_name = "SAFETENSORS")]
+    weights: PathBuf,
+    /// Normal data (voraus-AD-format parquet) to fit normalization and calibration on: its
+    /// normal training samples (setting 72), or all its normal samples when it has none.
+    #[arg(long, value_name = "PARQUET")]
+    calibrate: PathBuf,
+    /// Rate the model was trained at.
+    #[arg(long, default_value_t = 100)]
+    rate: u32,
+    /// Threshold rule (`far:RATE` or `fixed:AS`).
+    #[arg(long, default_value = "far:0.001", value_parser = parse_rule)]
+    threshold: ThresholdRule,
+    /// Where to write the signed bundle.
+    #[arg(long, value_name = "BUNDLE")]
+    out: PathBuf,
+    /// Trainer secret key that signs the bundle.
+    #[arg(long, value_name = "KEY_FILE")]
+    key: PathBuf,
+    /// Robot the model is for.
+    #[arg(long, default_value = "arm-00")]
+    robot: RobotId,
+    /// Bundle version.
+    #[arg(long, default_value_t = 1)]
+    version: u64,
+}
+
+pub fn import_torch(cmd: ImportTorchCmd) -> anyhow::Result<()> {
+    use sentinel_model::export::{from_weights, read_torch_state_dict};
+    use sentinel_protocol::bundle::Architecture;
+    use sentinel_protocol::channels::N_CHANNELS;
+    let key = crate::keys_cmd::read_key(&cmd.key)?;
+    let Some(windowing) = Windowing::for_rate(cmd.rate) else {
+        bail!("--rate {}: use 100, 50, 25 or 10", cmd.rate);
+    };
+    let bytes = std::fs::read(&cmd.weights)
+        .with_context(|| format!("reading {}", cmd.weights.display()))?;
+    let architecture = Architecture::sparse_maf_aae(N_CHANNELS);
+    let dict = read_torch_state_dict(&bytes, &architecture, N_CHANNELS).with_context(|| {
+        format!(
+            "{} is not a Sparse MAF-AAE generator state_dict",
+            cmd.weights.display()
+        )
+    })?;
+    if !dict.ignored.is_empty() {
+        tracing::info!(ignored = ?dict.ignored, "tensors that are not generator parameters were skipped");
+    }
+    let device = sentinel_model::cpu_device();
+    let generator = from_weights(
+        &dict.weights,
+        &architecture,
+        N_CHANNELS,
+        dict.window,
+        &device,
+    )?;
+    let samples = read_data(&DataArgs {
+        data: cmd.calibrate.clone(),
+        rate: cmd.rate,
+    })?;
+    let mut normal = training_normals(&samples);
+    if normal.is_empty() {
+        normal = samples
+            .iter()
+            .filter(|s| !s.anomaly)
+            .map(|s| s.torques.as_slice())
+            .collect();
+    }
+    let model = TrainedModel::from_generator(
+        generator,
+        &normal,
+        cmd.rate,
+        windowing,
+        cmd.threshold,
+        &device,
+    )?;
+    let bundle = model
+        .to_bundle(cmd.robot, cmd.version, now_ns())?
+        .sign(&key);
+    write_atomically(&cmd.out, &bundle.to_bytes())?;
+    println!(
+        "wrote {}: PyTorch generator (T = {}), calibrated on {} normal samples: mu {:.3}, sigma {:.3}, threshold AS > {:.3}",
+        cmd.out.display(),
+        dict.window,
+        normal.len(),
+        model.calibration.mu,
+        model.calibration.sigma,
+        model.calibration.threshold
+    );
+    Ok(())
+}
+
+/// Which forward computes the reconstructions in `sentinel score`.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Engine {
+    /// The model crate's burn forward (CPU).
+    Burn,
+    /// The agent's allocation-free f32 scorer.
+    Scorer,
+}
+
+/// Options of `sentinel score`.
+#[derive(clap::Args, Debug)]
+pub struct ScoreCmd {
+    /// The signed bundle.
+    #[arg(long, value_name = "BUNDLE")]
+    model: PathBuf,
+    /// Trusted trainer public key (without it the bundle's own signer is used, with a warning).
+    #[arg(long, value_name = "PUBLIC_KEY")]
+    trust: Option<PublicKey>,
+    /// voraus-AD parquet (raw torques, windowed and normalized here) or safetensors with a
+    /// tensor `x` of shape (n, T, 12), already normalized.
+    #[arg(long, value_name = "FILE")]
+    data: PathBuf,
+    /// Output: `.json` (per-window records) or `.safetensors` (tensors `error`, `score`,
+    /// `contributions` (n, 12), `joint_contributions` (n, 6), `reconstruction` (n, T, 12)).
+    #[arg(long, value_name = "FILE")]
+    out: PathBuf,
+    /// Which forward to use.
+    #[arg(long, value_enum, default_value = "scorer")]
+    engine: Engine,
+}
+
+pub fn score(cmd: ScoreCmd) -> anyhow::Result<()> {
+    use sentinel_model::data::Windows;
+    use sentinel_protocol::channels::{joint_of_channel, N_CHANNELS, N_JOINTS};
+    let model = load_model(&cmd.model, cmd.trust)?;
+    let t = model.windowing.length;
+    let is_safetensors = cmd.data.extension().is_some_and(|e| e == "safetensors");
+    let (windows, origin): (Windows, Vec<(i64, usize)>) = if is_safetensors {
+        let bytes =
+            std::fs::read(&cmd.data).with_context(|| format!("reading {}", cmd.data.display()))?;
+        let w = sentinel_protocol::bundle::Weights::from_safetensors(&bytes)?;
+        let Some(x) = w.get("x") else {
+            bail!("{} has no tensor named x", cmd.data.display())
+        };
+        if x.shape.len() != 3 || x.shape[1] != t || x.shape[2] != N_CHANNELS {
+            bail!(
+                "x has shape {:?}; the model needs (n, {t}, {N_CHANNELS})",
+                x.shape
+            );
+        }
+        let n = x.shape[0];
+        (
+            Windows {
+                data: x.data.clone(),
+                length: t,
+            },
+            (0..n).map(|i| (-1, i)).collect(),
+        )
+    } else {
+        let samples = read_data(&DataArgs {
+            data: cmd.data.clone(),
+            rate: model.rate_hz,
+        })?;
+        let mut all = Windows::empty(t);
+        let mut origin = Vec::new();
+        for s in &samples {
+            let w = model.windows_of(&s.torques);
+            origin.extend((0..w.len()).map(|i| (s.id, i)));
+            all.extend(&w);
+        }
+        (all, origin)
+    };
+    let device = sentinel_model::cpu_device();
+    let started = Instant::now();
+    let (errors, scores, contributions, reconstruction) = match cmd.engine {
+        Engine::Burn => {
+            let s = model.score_windows(&windows, &device, Sampling::Deterministic);
+            let rec = sentinel_model::inference::reconstruct(
+                &model.generator,
+                &windows,
+                &device,
+                Sampling::Deterministic,
+            );
+            (s.errors.errors, s.scores, s.errors.contributions, rec.data)
+        }
+        Engine::Scorer => {
+            let verified_weights = sentinel_model::export::to_weights(&model.generator);
+            let m = model.manifest(RobotId::new("offline")?, 1, 0);
+            let generator = sentinel_scorer::Generator::from_weights(
+                &m.architecture,
+                N_CHANNELS,
+                t,
+                &verified_weights,
+            )?;
+            let mut scorer =
+                sentinel_scorer::Scorer::new(generator, &m.normalization, &m.calibration, 1);
+            let (mut e, mut s, mut c, mut r) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+            for i in 0..windows.len() {
+                let rec = scorer.reconstruct_normalized(windows.window(i))?.to_vec();
+                let one = Windows {
+                    data: windows.window(i).to_vec(),
+                    length: t,
+                };
+                let we = sentinel_model::inference::window_errors(
+                    &one,
+                    &Windows {
+                        data: rec.clone(),
+                        length: t,
+                    },
+                );
+                e.push(we.errors[0]);
+                s.push(sentinel_model::calibration::anomaly_score(
+                    &model.calibration,
+                    we.errors[0],
+                ));
+                c.push(we.contributions[0]);
+                r.extend(rec);
+            }
+            (e, s, c, r)
+        }
+    };
+    let elapsed = started.elapsed().as_secs_f64();
+    let joints: Vec<[f32; N_JOINTS]> = contributions
+        .iter()
+        .map(|c| {
+            let mut j = [0f32; N_JOINTS];
+            for (ch, v) in c.iter().enumerate() {
+                j[joint_of_channel(ch)] += v;
+            }
+            j
+        })
+        .collect();
+    let n = errors.len();
+    if cmd.out.extension().is_some_and(|e| e == "safetensors") {
+        let mut w = sentinel_protocol::bundle::Weights::new();
+        w.insert("error", vec![n], errors.clone())?;
+        w.insert("score", vec![n], scores.clone())?;
+        w.insert(
+            "contributions",
+            vec![n, N_CHANNELS],
+            contributions.iter().flatten().copied().collect(),
+        )?;
+        w.insert(
+            "joint_contributions",
+            vec![n, N_JOINTS],
+            joints.iter().flatten().copied().collect(),
+        )?;
+        w.insert("reconstruction", vec![n, t, N_CHANNELS], reconstruction)?;
+        std::fs::write(&cmd.out, w.to_safetensors())?;
+    } else {
+        let records: Vec<_> = (0..n)
+            .map(|i| {
+                serde_json::json!({
+                    "sample": origin[i].0, "window": origin[i].1, "error": errors[i], "score": scores[i],
+                    "alarm": scores[i] > model.calibration.threshold, "joint_contributions": joints[i],
+                    "channel_contributions": contributions[i],
+                    "reconstruction": &reconstruction[i * t * N_CHANNELS..(i + 1) * t * N_CHANNELS],
+                })
+            })
+            .collect();
+        let doc = serde_json::json!({ "threshold": model.calibration.threshold, "engine": format!("{:?}", cmd.engine).to_lowercase(), "windows": records });
+        std::fs::write(&cmd.out, serde_json::to_vec(&doc)?)?;
+    }
+    let alarms = scores
+        .iter()
+        .filter(|s| **s > model.calibration.threshold)
+        .count();
+    println!(
+        "scored {n} windows with {:?} in {elapsed:.2} s ({:.3} ms/window): {alarms} above threshold {:.3}; wrote {}",
+        cmd.engine,
+        1e3 * elapsed / n.max(1) as f64,
+        model.calibration.threshold,
+        cmd.out.display()
+    );
+    Ok(())
+}

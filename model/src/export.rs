@@ -192,3 +192,71 @@ pub fn host<const D: usize>(tensor: Tensor<D>) -> Vec<f32> {
         Err(e) => unreachable!("a float tensor reads back as f32: {e:?}"),
     }
 }
+
+/// A state_dict saved by the original PyTorch code (`safetensors.torch.save_file(
+/// generator.state_dict(), ...)`), reduced to the generator's tensors.
+#[derive(Debug, Clone)]
+pub struct TorchStateDict {
+    /// The generator's tensors (unmasked as PyTorch stores them; [`from_weights`] masks them).
+    pub weights: Weights,
+    /// The window length read off the MAF weights.
+    pub window: usize,
+    /// Names in the file that are not generator parameters (mask buffers, discriminator, ...).
+    pub ignored: Vec<String>,
+}
+
+/// Reads a PyTorch generator state_dict in safetensors form, checking that every tensor the
+/// architecture needs is there as f32.
+pub fn read_torch_state_dict(
+    bytes: &[u8],
+    architecture: &Architecture,
+    channels: usize,
+) -> Result<TorchStateDict, ImportError> {
+    use safetensors::{Dtype, SafeTensors};
+    let file = SafeTensors::deserialize(bytes).map_err(|e| BundleError::Malformed {
+        detail: format!("not a safetensors file: {e}"),
+    })?;
+    let probe = "encoder.maf.made_layers.0.encoder.weight";
+    let window = if architecture.flows == 0 {
+        0
+    } else {
+        file.tensor(probe)
+            .map_err(|_| BundleError::MissingTensor { name: probe.into() })?
+            .shape()
+            .first()
+            .copied()
+            .unwrap_or(0)
+    };
+    let wanted: std::collections::BTreeSet<String> =
+        sentinel_protocol::bundle::expected_tensors(architecture, channels, window)
+            .into_iter()
+            .map(|s| s.name)
+            .collect();
+    let mut weights = Weights::new();
+    let mut ignored = Vec::new();
+    for (name, view) in file.iter() {
+        if !wanted.contains(name) {
+            ignored.push(name.to_owned());
+            continue;
+        }
+        if view.dtype() != Dtype::F32 {
+            return Err(BundleError::WrongDtype {
+                name: name.to_owned(),
+                found: format!("{:?}", view.dtype()),
+            }
+            .into());
+        }
+        let data = view
+            .data()
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        weights.insert(name, view.shape().to_vec(), data)?;
+    }
+    ignored.sort();
+    Ok(TorchStateDict {
+        weights,
+        window,
+        ignored,
+    })
+}

@@ -212,6 +212,48 @@ impl TrainedModel {
         )
     }
 
+    /// Wraps a generator trained elsewhere (e.g. by the original PyTorch code): normalization is
+    /// fitted on all of `normal` and calibration on their windows.
+    pub fn from_generator(
+        generator: Generator,
+        normal: &[&[Frame]],
+        rate_hz: u32,
+        windowing: Windowing,
+        threshold: ThresholdRule,
+        device: &Device,
+    ) -> Result<TrainedModel, FitError> {
+        if normal.is_empty() {
+            return Err(FitError::TooFewSamples(0));
+        }
+        if let Some(t) = generator.window().filter(|t| *t != windowing.length) {
+            return Err(FitError::WindowMismatch {
+                model: t,
+                windowing: windowing.length,
+            });
+        }
+        let normalizer = Normalizer::fit(normal.iter().copied());
+        let cal = SampleWindows::new(normal.iter().copied(), windowing, &normalizer);
+        let rec = reconstruct(&generator, &cal.windows, device, Sampling::Deterministic);
+        let calibration = calibrate(&window_errors(&cal.windows, &rec).errors, threshold);
+        Ok(TrainedModel {
+            generator,
+            normalizer,
+            windowing,
+            rate_hz,
+            calibration,
+            training: TrainingSummary {
+                samples: 0,
+                windows: 0,
+                data_start_ns: 0,
+                data_end_ns: 0,
+                epochs: 0,
+                duration_s: 0.0,
+                backend: "pytorch (imported)".into(),
+            },
+            history: Vec::new(),
+        })
+    }
+
     /// Loads a verified bundle onto `device`.
     pub fn from_bundle(
         bundle: &VerifiedBundle,

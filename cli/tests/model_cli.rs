@@ -1,0 +1,193 @@
+//! `sentinel train`, `eval`, `score` and `import-torch` as a user runs them, on a small
+//! simulated set at 10 Hz.
+
+#![allow(clippy::unwrap_used)] // tests fail loudly by design
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn sentinel(args: &[&str]) -> Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_sentinel"))
+        .env("RUST_LOG", "sentinel=warn")
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "sentinel {args:?}\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn train_score_eval_and_import_a_torch_state_dict() {
+    let dir = std::env::temp_dir().join(format!("sentinel-model-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let data = dir.join("data");
+    sentinel(&[
+        "sim",
+        "--robots",
+        "1",
+        "--train",
+        "10",
+        "--test-normal",
+        "4",
+        "--test-per-category",
+        "1",
+        "--no-baseline",
+        "--out",
+        s(&data),
+    ]);
+    let parquet = data.join("arm-01.parquet");
+    let key = dir.join("trainer.key");
+    let public = String::from_utf8(sentinel(&["keygen", "--out", s(&key)]).stdout).unwrap();
+    let public = public.trim();
+
+    let bundle = dir.join("model.bundle");
+    sentinel(&[
+        "train",
+        "--data",
+        s(&parquet),
+        "--rate",
+        "10",
+        "--epochs",
+        "2",
+        "--batch-samples",
+        "2",
+        "--out",
+        s(&bundle),
+        "--key",
+        s(&key),
+        "--robot",
+        "arm-01",
+    ]);
+    sentinel(&["bundle", "verify", "--trust", public, s(&bundle)]);
+
+    // Both engines give the same scores (within float tolerance) on the same windows.
+    let mut scores = Vec::new();
+    for engine in ["burn", "scorer"] {
+        let out = dir.join(format!("{engine}.json"));
+        sentinel(&[
+            "score",
+            "--model",
+            s(&bundle),
+            "--trust",
+            public,
+            "--data",
+            s(&parquet),
+            "--engine",
+            engine,
+            "--out",
+            s(&out),
+        ]);
+        let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+        let windows = doc["windows"].as_array().unwrap().clone();
+        assert!(!windows.is_empty());
+        assert_eq!(
+            windows[0]["joint_contributions"].as_array().unwrap().len(),
+            6
+        );
+        scores.push(
+            windows
+                .iter()
+                .map(|w| w["score"].as_f64().unwrap())
+                .collect::<Vec<_>>(),
+        );
+    }
+    assert_eq!(scores[0].len(), scores[1].len());
+    for (a, b) in scores[0].iter().zip(&scores[1]) {
+        assert!(
+            (a - b).abs() <= 1e-3 * a.abs().max(1.0),
+            "burn {a} vs scorer {b}"
+        );
+    }
+
+    // Evaluating the bundle prints the per-category table and writes the report.
+    let report = dir.join("report.json");
+    let out = sentinel(&[
+        "eval",
+        "--data",
+        s(&parquet),
+        "--rate",
+        "10",
+        "--model",
+        s(&bundle),
+        "--trust",
+        public,
+        "--report",
+        s(&report),
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("collision_foam") && stdout.contains("mean"),
+        "{stdout}"
+    );
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    assert_eq!(
+        doc["variants"][0]["report"]["per_category"]
+            .as_array()
+            .unwrap()
+            .len(),
+        12
+    );
+
+    // A "PyTorch" state_dict: the bundle's weights, unmasked, plus a buffer that is not a
+    // parameter. import-torch masks, calibrates, signs; the result verifies and scores alike.
+    let verified = sentinel_protocol::ModelBundle::from_bytes(&std::fs::read(&bundle).unwrap())
+        .unwrap()
+        .verify(
+            &sentinel_protocol::TrustedKeys::new([public.parse().unwrap()]),
+            &Default::default(),
+        )
+        .unwrap();
+    let mut weights = verified.weights.clone();
+    let e = weights
+        .get_mut("encoder.maf.made_layers.0.encoder.weight")
+        .unwrap();
+    for v in e.data.iter_mut().filter(|v| **v == 0.0) {
+        *v = 0.5;
+    }
+    weights
+        .insert(
+            "encoder.maf.made_layers.0.encoder.mask",
+            vec![2],
+            vec![1.0, 0.0],
+        )
+        .unwrap();
+    let torch = dir.join("state_dict.safetensors");
+    std::fs::write(&torch, weights.to_safetensors()).unwrap();
+    let imported = dir.join("imported.bundle");
+    sentinel(&[
+        "import-torch",
+        "--weights",
+        s(&torch),
+        "--calibrate",
+        s(&parquet),
+        "--rate",
+        "10",
+        "--out",
+        s(&imported),
+        "--key",
+        s(&key),
+        "--robot",
+        "arm-01",
+    ]);
+    let again = sentinel_protocol::ModelBundle::from_bytes(&std::fs::read(&imported).unwrap())
+        .unwrap()
+        .verify(
+            &sentinel_protocol::TrustedKeys::new([public.parse().unwrap()]),
+            &Default::default(),
+        )
+        .unwrap();
+    assert_eq!(
+        again.weights, verified.weights,
+        "masks re-applied, buffer dropped"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
