@@ -20,7 +20,72 @@ use serde::Serialize;
 #[derive(clap::Subcommand, Debug)]
 pub enum BenchCommand {
     /// Scorer latency per window and throughput.
-    Scorer(ScorerBenchArgs),
+    Scorer(Box<ScorerBenchArgs>),
+    /// Training throughput of the burn model (forward + backward + both AdamW steps) on random
+    /// windows of the paper's shapes.
+    Training(TrainingBenchArgs),
+}
+
+/// Options of `sentinel bench training`.
+#[derive(clap::Args, Debug)]
+pub struct TrainingBenchArgs {
+    /// Windows per step (8 samples of about 20 windows at 100 Hz).
+    #[arg(long, default_value_t = 160)]
+    batch: usize,
+    /// Window length T.
+    #[arg(long, default_value_t = 150)]
+    window: usize,
+    /// Timed steps (after one warm-up step).
+    #[arg(long, default_value_t = 6)]
+    steps: usize,
+    /// Windows per epoch, to print the epoch time (default: the 300-sample simulator set).
+    #[arg(long, default_value_t = 4670)]
+    epoch_windows: usize,
+}
+
+fn bench_training(args: TrainingBenchArgs) -> anyhow::Result<()> {
+    use rand::Rng;
+    use sentinel_model::data::{SampleWindows, Windows};
+    use sentinel_model::model::ModelConfig;
+    use sentinel_model::training::TrainingConfig;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(1);
+    let n = args.batch * (args.steps + 1);
+    let windows = Windows {
+        data: (0..n * args.window * 12)
+            .map(|_| rng.gen_range(-2.0f32..2.0))
+            .collect(),
+        length: args.window,
+    };
+    // One "sample" per step's worth of windows, one sample per batch.
+    let data = SampleWindows {
+        windows,
+        offsets: (0..=args.steps + 1).map(|i| i * args.batch).collect(),
+    };
+    let config = TrainingConfig::paper_100hz(ModelConfig::new().with_window(args.window))
+        .with_epochs(1)
+        .with_batch_samples(1);
+    let started = std::time::Instant::now();
+    let outcome = sentinel_model::training::train(
+        &config,
+        &sentinel_model::cpu_device(),
+        &data,
+        &indicatif::ProgressBar::hidden(),
+    );
+    let total = started.elapsed().as_secs_f64();
+    anyhow::ensure!(outcome.history[0].loss_g.is_finite(), "training diverged");
+    // Includes the warm-up step: (steps + 1) steps in `total`.
+    let per_step = total / (args.steps + 1) as f64;
+    let per_window = per_step / args.batch as f64;
+    println!(
+        "burn flex: {:.0} ms per step of {} windows (T={}), {:.0} windows/s, epoch of {} windows ~ {:.1} s",
+        per_step * 1e3,
+        args.batch,
+        args.window,
+        1.0 / per_window,
+        args.epoch_windows,
+        per_window * args.epoch_windows as f64
+    );
+    Ok(())
 }
 
 /// Options of `sentinel bench scorer`.
@@ -110,7 +175,10 @@ fn measure(
 }
 
 pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
-    let BenchCommand::Scorer(args) = cmd;
+    let args = match cmd {
+        BenchCommand::Scorer(args) => *args,
+        BenchCommand::Training(args) => return bench_training(args),
+    };
     anyhow::ensure!(args.windows >= 100, "--windows must be at least 100");
     let mut reports = Vec::new();
     if let Some(path) = &args.model {
