@@ -119,7 +119,7 @@ fn lstm_steps_match_hand_computed_values() {
     let c1 = sigmoid(0.45) * 0.57f64.tanh();
     let h1 = sigmoid(0.7) * c1.tanh();
     assert!((f64::from(host(out[0].clone())[0]) - h1).abs() < 1e-6);
-    assert!((h1 - 0.2807).abs() < 1e-3, "{h1}");
+    assert!((h1 - 0.2036).abs() < 1e-3, "{h1}");
 }
 
 #[test]
