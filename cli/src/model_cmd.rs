@@ -130,6 +130,13 @@ pub struct TrainCmd {
     data: DataArgs,
     #[command(flatten)]
     train: TrainArgs,
+    #[command(flatten)]
+    bundle: BundleOut,
+}
+
+/// Where and how a new model is written: signed, for one robot, at a version.
+#[derive(clap::Args, Debug)]
+pub struct BundleOut {
     /// Where to write the signed bundle.
     #[arg(long, value_name = "BUNDLE")]
     out: PathBuf,
@@ -142,6 +149,17 @@ pub struct TrainCmd {
     /// Bundle version (agents refuse versions older than the one they run).
     #[arg(long, default_value_t = 1)]
     version: u64,
+}
+
+impl BundleOut {
+    /// Signs the model's bundle with the key file and writes it atomically.
+    fn write(&self, model: &TrainedModel) -> anyhow::Result<()> {
+        let key = crate::keys_cmd::read_key(&self.key)?;
+        let bundle = model
+            .to_bundle(self.robot.clone(), self.version, now_ns())?
+            .sign(&key);
+        write_atomically(&self.out, &bundle.to_bytes())
+    }
 }
 
 /// Options of `sentinel eval`.
@@ -240,18 +258,16 @@ fn now_ns() -> u64 {
 }
 
 pub fn train(cmd: TrainCmd) -> anyhow::Result<()> {
-    let key = crate::keys_cmd::read_key(&cmd.key)?;
+    // Fail on a bad key before training, not after.
+    crate::keys_cmd::read_key(&cmd.bundle.key)?;
     let samples = read_data(&cmd.data)?;
     let model = train_model(&samples, &cmd.train, cmd.data.rate)?;
-    let bundle = model
-        .to_bundle(cmd.robot, cmd.version, now_ns())?
-        .sign(&key);
-    write_atomically(&cmd.out, &bundle.to_bytes())?;
+    cmd.bundle.write(&model)?;
     println!(
         "wrote {} (robot {}, version {}, {} training windows, threshold AS > {:.3} [{}])",
-        cmd.out.display(),
-        bundle.unverified_manifest()?.robot,
-        cmd.version,
+        cmd.bundle.out.display(),
+        cmd.bundle.robot,
+        cmd.bundle.version,
         model.training.windows,
         model.calibration.threshold,
         model.calibration.threshold_rule
@@ -406,25 +422,15 @@ pub struct ImportTorchCmd {
     /// Threshold rule (`far:RATE` or `fixed:AS`).
     #[arg(long, default_value = "far:0.001", value_parser = parse_rule)]
     threshold: ThresholdRule,
-    /// Where to write the signed bundle.
-    #[arg(long, value_name = "BUNDLE")]
-    out: PathBuf,
-    /// Trainer secret key that signs the bundle.
-    #[arg(long, value_name = "KEY_FILE")]
-    key: PathBuf,
-    /// Robot the model is for.
-    #[arg(long, default_value = "arm-00")]
-    robot: RobotId,
-    /// Bundle version.
-    #[arg(long, default_value_t = 1)]
-    version: u64,
+    #[command(flatten)]
+    bundle: BundleOut,
 }
 
 pub fn import_torch(cmd: ImportTorchCmd) -> anyhow::Result<()> {
     use sentinel_model::export::{from_weights, read_torch_state_dict};
     use sentinel_protocol::bundle::Architecture;
     use sentinel_protocol::channels::N_CHANNELS;
-    let key = crate::keys_cmd::read_key(&cmd.key)?;
+    crate::keys_cmd::read_key(&cmd.bundle.key)?;
     let Some(windowing) = Windowing::for_rate(cmd.rate) else {
         bail!("--rate {}: use 100, 50, 25 or 10", cmd.rate);
     };
@@ -468,13 +474,10 @@ pub fn import_torch(cmd: ImportTorchCmd) -> anyhow::Result<()> {
         cmd.threshold,
         &device,
     )?;
-    let bundle = model
-        .to_bundle(cmd.robot, cmd.version, now_ns())?
-        .sign(&key);
-    write_atomically(&cmd.out, &bundle.to_bytes())?;
+    cmd.bundle.write(&model)?;
     println!(
         "wrote {}: PyTorch generator (T = {}), calibrated on {} normal samples: mu {:.3}, sigma {:.3}, threshold AS > {:.3}",
-        cmd.out.display(),
+        cmd.bundle.out.display(),
         dict.window,
         normal.len(),
         model.calibration.mu,

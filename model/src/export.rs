@@ -212,7 +212,7 @@ pub fn read_torch_state_dict(
     architecture: &Architecture,
     channels: usize,
 ) -> Result<TorchStateDict, ImportError> {
-    use safetensors::{Dtype, SafeTensors};
+    use safetensors::SafeTensors;
     let file = SafeTensors::deserialize(bytes).map_err(|e| BundleError::Malformed {
         detail: format!("not a safetensors file: {e}"),
     })?;
@@ -232,28 +232,8 @@ pub fn read_torch_state_dict(
             .into_iter()
             .map(|s| s.name)
             .collect();
-    let mut weights = Weights::new();
-    let mut ignored = Vec::new();
-    for (name, view) in file.iter() {
-        if !wanted.contains(name) {
-            ignored.push(name.to_owned());
-            continue;
-        }
-        if view.dtype() != Dtype::F32 {
-            return Err(BundleError::WrongDtype {
-                name: name.to_owned(),
-                found: format!("{:?}", view.dtype()),
-            }
-            .into());
-        }
-        let data = view
-            .data()
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-            .collect();
-        weights.insert(name, view.shape().to_vec(), data)?;
-    }
-    ignored.sort();
+    let (weights, ignored) =
+        Weights::from_safetensors_selected(bytes, |name| wanted.contains(name))?;
     Ok(TorchStateDict {
         weights,
         window,

@@ -182,3 +182,82 @@ fn unmasked_torch_weights_are_masked_on_import() {
     let imported = from_weights(&w, &architecture(&g), 12, 30, &device).unwrap();
     assert_eq!(to_weights(&imported), to_weights(&g));
 }
+
+#[test]
+fn bad_torch_state_dicts_and_too_little_data_get_typed_errors() {
+    use sentinel_model::export::{read_torch_state_dict, ImportError};
+    use sentinel_model::pipeline::{fit, FitError, FitOptions};
+    use sentinel_protocol::bundle::{Architecture, BundleError};
+    let arch = Architecture::sparse_maf_aae(12);
+    let err = read_torch_state_dict(b"not safetensors", &arch, 12).unwrap_err();
+    assert!(
+        matches!(err, ImportError::Weights(BundleError::Malformed { .. })),
+        "{err}"
+    );
+
+    // A required tensor stored as f16 is refused by name.
+    let (g, _) = generator(30, 5);
+    let mut w = to_weights(&g);
+    w.remove("decoder.reconstruction.bias");
+    let mut views: Vec<(String, safetensors::tensor::TensorView<'_>)> = Vec::new();
+    let half = [0u8; 24];
+    views.push((
+        "decoder.reconstruction.bias".into(),
+        safetensors::tensor::TensorView::new(safetensors::Dtype::F16, vec![12], &half).unwrap(),
+    ));
+    let f16_file = {
+        let owned: Vec<(String, Vec<usize>, Vec<u8>)> = w
+            .iter()
+            .map(|(n, t)| {
+                (
+                    n.to_string(),
+                    t.shape.clone(),
+                    t.data.iter().flat_map(|v| v.to_le_bytes()).collect(),
+                )
+            })
+            .collect();
+        for (n, shape, bytes) in &owned {
+            views.push((
+                n.clone(),
+                safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), bytes)
+                    .unwrap(),
+            ));
+        }
+        safetensors::serialize(views, None).unwrap()
+    };
+    let err = read_torch_state_dict(&f16_file, &arch, 12).unwrap_err();
+    assert!(
+        err.to_string().contains("decoder.reconstruction.bias"),
+        "{err}"
+    );
+
+    // A missing tensor is named when the generator is built.
+    let dict = read_torch_state_dict(&w.to_safetensors(), &arch, 12).unwrap();
+    let err = from_weights(&dict.weights, &arch, 12, dict.window, &cpu_device()).unwrap_err();
+    assert!(
+        err.to_string().contains("decoder.reconstruction.bias"),
+        "{err}"
+    );
+
+    // One normal sample cannot be both trained and calibrated on.
+    let windowing = sentinel_model::data::Windowing::for_rate(10).unwrap();
+    let options = FitOptions {
+        rate_hz: 10,
+        windowing,
+        training: sentinel_model::training::TrainingConfig::paper_50hz(
+            ModelConfig::new().with_window(30),
+        ),
+        calibration_fraction: 0.2,
+        threshold: Default::default(),
+        backend: "flex".into(),
+    };
+    let one = vec![[0f32; 12]; 40];
+    let err = fit(
+        &[one.as_slice()],
+        &options,
+        &cpu_device(),
+        &indicatif::ProgressBar::hidden(),
+    )
+    .unwrap_err();
+    assert!(matches!(err, FitError::TooFewSamples(1)), "{err}");
+}

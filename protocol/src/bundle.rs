@@ -384,11 +384,25 @@ impl Weights {
 
     /// Parses safetensors bytes; every tensor must be f32.
     pub fn from_safetensors(bytes: &[u8]) -> Result<Self, BundleError> {
+        Ok(Self::from_safetensors_selected(bytes, |_| true)?.0)
+    }
+
+    /// Parses the tensors of safetensors bytes whose names `keep` accepts (they must be f32);
+    /// returns them and the sorted names of the others (e.g. a PyTorch state_dict's buffers).
+    pub fn from_safetensors_selected(
+        bytes: &[u8],
+        keep: impl Fn(&str) -> bool,
+    ) -> Result<(Self, Vec<String>), BundleError> {
         let file = SafeTensors::deserialize(bytes).map_err(|e| BundleError::Malformed {
             detail: format!("weights are not valid safetensors: {e}"),
         })?;
         let mut weights = Weights::new();
+        let mut skipped = Vec::new();
         for (name, view) in file.iter() {
+            if !keep(name) {
+                skipped.push(name.to_owned());
+                continue;
+            }
             if view.dtype() != Dtype::F32 {
                 return Err(BundleError::WrongDtype {
                     name: name.to_owned(),
@@ -402,7 +416,8 @@ impl Weights {
                 .collect();
             weights.insert(name, view.shape().to_vec(), data)?;
         }
-        Ok(weights)
+        skipped.sort();
+        Ok((weights, skipped))
     }
 
     /// Checks the tensors against the architecture: names, shapes, finiteness and MADE masks.
