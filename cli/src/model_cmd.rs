@@ -564,13 +564,12 @@ pub fn score(cmd: ScoreCmd) -> anyhow::Result<()> {
     let (errors, scores, contributions, reconstruction) = match cmd.engine {
         Engine::Burn => {
             let s = model.score_windows(&windows, &device, Sampling::Deterministic);
-            let rec = sentinel_model::inference::reconstruct(
-                &model.generator,
-                &windows,
-                &device,
-                Sampling::Deterministic,
-            );
-            (s.errors.errors, s.scores, s.errors.contributions, rec.data)
+            (
+                s.errors.errors,
+                s.scores,
+                s.errors.contributions,
+                s.reconstructions.data,
+            )
         }
         Engine::Scorer => {
             let verified_weights = sentinel_model::export::to_weights(&model.generator);
@@ -583,29 +582,18 @@ pub fn score(cmd: ScoreCmd) -> anyhow::Result<()> {
             )?;
             let mut scorer =
                 sentinel_scorer::Scorer::new(generator, &m.normalization, &m.calibration, 1);
-            let (mut e, mut s, mut c, mut r) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+            let mut rec = Windows::empty(t);
             for i in 0..windows.len() {
-                let rec = scorer.reconstruct_normalized(windows.window(i))?.to_vec();
-                let one = Windows {
-                    data: windows.window(i).to_vec(),
-                    length: t,
-                };
-                let we = sentinel_model::inference::window_errors(
-                    &one,
-                    &Windows {
-                        data: rec.clone(),
-                        length: t,
-                    },
-                );
-                e.push(we.errors[0]);
-                s.push(sentinel_model::calibration::anomaly_score(
-                    &model.calibration,
-                    we.errors[0],
-                ));
-                c.push(we.contributions[0]);
-                r.extend(rec);
+                rec.data
+                    .extend_from_slice(scorer.reconstruct_normalized(windows.window(i))?);
             }
-            (e, s, c, r)
+            let we = sentinel_model::inference::window_errors(&windows, &rec);
+            let scores = we
+                .errors
+                .iter()
+                .map(|e| sentinel_model::calibration::anomaly_score(&model.calibration, *e))
+                .collect();
+            (we.errors, scores, we.contributions, rec.data)
         }
     };
     let elapsed = started.elapsed().as_secs_f64();

@@ -213,14 +213,7 @@ pub fn evaluate(
         window: w - windows.offsets[i],
         score: scored.scores[w],
         input: windows.windows.window(w).to_vec(),
-        reconstruction: {
-            let one = crate::data::Windows {
-                data: windows.windows.window(w).to_vec(),
-                length: windows.windows.length,
-            };
-            crate::inference::reconstruct(&model.generator, &one, device, Sampling::Deterministic)
-                .data
-        },
+        reconstruction: scored.reconstructions.window(w).to_vec(),
     });
     EvalReport {
         rate_hz: model.rate_hz,

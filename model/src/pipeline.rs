@@ -78,6 +78,8 @@ pub struct WindowScores {
     pub errors: WindowErrors,
     /// `AS` per window.
     pub scores: Vec<f32>,
+    /// The reconstructions (normalized), in window order.
+    pub reconstructions: Windows,
 }
 
 /// Trains on `normal` samples (frames at `options.rate_hz`), holding out a part for calibration.
@@ -167,7 +169,11 @@ impl TrainedModel {
             .iter()
             .map(|e| anomaly_score(&self.calibration, *e))
             .collect();
-        WindowScores { errors, scores }
+        WindowScores {
+            errors,
+            scores,
+            reconstructions: rec,
+        }
     }
 
     /// Re-applies a threshold rule to new calibration errors without retraining.
