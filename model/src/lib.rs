@@ -22,7 +22,8 @@ pub mod model;
 pub mod pipeline;
 pub mod training;
 
-use burn::prelude::Device;
+/// The device type model code takes (re-exported so callers need not depend on burn).
+pub use burn::prelude::Device;
 
 /// The default CPU device (burn's `flex` backend).
 pub fn cpu_device() -> Device {

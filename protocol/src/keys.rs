@@ -33,11 +33,16 @@ pub enum Topic {
     ModelAck,
     /// Queryable served by the trainer: the robot's current bundle.
     ModelCurrent,
+    /// Queryable served by the trainer: queue a retraining of the robot (reply: UTF-8 text).
+    ModelRetrain,
+    /// Queryable served by the trainer: republish an earlier version, payload its number in
+    /// decimal (reply: UTF-8 text).
+    ModelRollback,
 }
 
 impl Topic {
     /// Every topic, in table order.
-    pub const ALL: [Topic; 7] = [
+    pub const ALL: [Topic; 9] = [
         Topic::Torque,
         Topic::Alarm,
         Topic::Status,
@@ -45,6 +50,8 @@ impl Topic {
         Topic::ModelBundle,
         Topic::ModelAck,
         Topic::ModelCurrent,
+        Topic::ModelRetrain,
+        Topic::ModelRollback,
     ];
 
     /// The key chunks after `<robot>/`.
@@ -57,6 +64,8 @@ impl Topic {
             Topic::ModelBundle => "model/bundle",
             Topic::ModelAck => "model/ack",
             Topic::ModelCurrent => "model/current",
+            Topic::ModelRetrain => "model/retrain",
+            Topic::ModelRollback => "model/rollback",
         }
     }
 

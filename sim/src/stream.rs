@@ -8,7 +8,7 @@ use sentinel_protocol::N_CHANNELS;
 
 use crate::anomaly::{Anomaly, Category};
 use crate::robot::RobotSim;
-use crate::trajectory::Action;
+use crate::trajectory::{Action, CyclePlan};
 
 /// How fast frames come out.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -34,8 +34,9 @@ pub struct StreamFrame {
     pub category: Category,
 }
 
-/// Decides the anomaly of each upcoming cycle (cycle index from 0).
-pub type AnomalySchedule = Box<dyn FnMut(u64, &RobotSim) -> Option<Anomaly> + Send>;
+/// Decides the anomaly of each upcoming cycle (cycle index from 0), seeing the robot and the
+/// cycle's plan (whose carry segment places contact anomalies, see [`Anomaly::draw`]).
+pub type AnomalySchedule = Box<dyn FnMut(u64, &RobotSim, &CyclePlan) -> Option<Anomaly> + Send>;
 
 /// An endless frame source over a [`RobotSim`].
 pub struct FrameStream {
@@ -75,7 +76,7 @@ impl FrameStream {
 
     /// Only normal cycles.
     pub fn normal(sim: RobotSim, rate_hz: f64, start_ns: u64, pacing: Pacing) -> Self {
-        Self::new(sim, rate_hz, start_ns, pacing, Box::new(|_, _| None))
+        Self::new(sim, rate_hz, start_ns, pacing, Box::new(|_, _, _| None))
     }
 
     /// The simulated robot (e.g. to read its operating hours).
@@ -83,9 +84,14 @@ impl FrameStream {
         &self.sim
     }
 
+    /// The simulated robot, mutable (e.g. to add wear between cycles).
+    pub fn sim_mut(&mut self) -> &mut RobotSim {
+        &mut self.sim
+    }
+
     fn refill(&mut self) {
         let plan = self.sim.next_plan();
-        let anomaly = (self.schedule)(self.cycle, &self.sim);
+        let anomaly = (self.schedule)(self.cycle, &self.sim, &plan);
         let sample = self.sim.run_plan(&plan, anomaly);
         self.cycle += 1;
         for f in &sample.frames {
@@ -154,7 +160,7 @@ mod tests {
     #[test]
     fn the_schedule_decides_each_cycles_category() {
         let schedule: AnomalySchedule =
-            Box::new(|cycle, _| (cycle == 1).then_some(Anomaly::MissCan));
+            Box::new(|cycle, _, _| (cycle == 1).then_some(Anomaly::MissCan));
         let frames: Vec<_> = FrameStream::new(sim(), 100.0, 0, Pacing::AsFastAsPossible, schedule)
             .take(3000)
             .collect();

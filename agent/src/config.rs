@@ -1,0 +1,248 @@
+//! The agent's configuration: a TOML file, overridden by command-line flags.
+
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+
+use sentinel_protocol::{FleetId, RobotId, ZenohArgs};
+use serde::{Deserialize, Serialize};
+
+/// Where frames come from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum SourceConfig {
+    /// The embedded simulator: an endless stream of pick-and-place cycles.
+    Sim {
+        /// Seed of the simulated robot (its profile, plans and noise).
+        #[serde(default = "default_seed")]
+        seed: u64,
+        /// Operating hours the arm starts with (wear).
+        #[serde(default)]
+        wear_hours: f64,
+    },
+    /// Replays the samples of a voraus-AD-format parquet file in order, then stops.
+    Parquet {
+        /// The file.
+        path: PathBuf,
+    },
+    /// Replays the torque frames of an MCAP recording (`sentinel sim --mcap`), then stops.
+    Mcap {
+        /// The file.
+        path: PathBuf,
+    },
+}
+
+fn default_seed() -> u64 {
+    1
+}
+
+impl Default for SourceConfig {
+    fn default() -> Self {
+        SourceConfig::Sim {
+            seed: default_seed(),
+            wear_hours: 0.0,
+        }
+    }
+}
+
+/// Alarm hysteresis: raise after `raise_after` consecutive windows above the threshold, clear
+/// after `clear_after` consecutive windows at or below it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AlarmPolicy {
+    /// Windows above the threshold that raise an alarm (>= 1).
+    pub raise_after: u32,
+    /// Windows below the threshold that clear it (>= 1).
+    pub clear_after: u32,
+}
+
+impl Default for AlarmPolicy {
+    fn default() -> Self {
+        AlarmPolicy {
+            raise_after: 2,
+            clear_after: 4,
+        }
+    }
+}
+
+/// Everything an agent needs to run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AgentConfig {
+    /// Fleet name (the second key segment).
+    pub fleet: FleetId,
+    /// This robot's id.
+    pub robot: RobotId,
+    /// Zenoh role and endpoints.
+    pub zenoh: ZenohArgs,
+    /// Data source.
+    pub source: SourceConfig,
+    /// Frame rate of the source, Hz (100 for voraus-AD and the simulator).
+    pub rate_hz: u32,
+    /// Replay speed relative to real time (1 = live; the simulator and replays are paced).
+    pub speed: f64,
+    /// Alarm hysteresis.
+    pub alarm: AlarmPolicy,
+    /// Address of the `/metrics` endpoint (`None`: no endpoint).
+    pub metrics_addr: Option<SocketAddr>,
+    /// Directory of the model store (the last good bundle).
+    pub model_dir: PathBuf,
+    /// Hex ed25519 public keys of the trainers whose bundles this agent accepts.
+    pub trusted_keys: Vec<String>,
+    /// How many minutes of frames are kept while no trainer is reachable.
+    pub buffer_minutes: f64,
+    /// Seconds between status messages.
+    pub status_interval_s: f64,
+}
+
+impl Default for AgentConfig {
+    fn default() -> Self {
+        AgentConfig {
+            fleet: FleetId::new("demo").expect("a valid literal id"),
+            robot: RobotId::new("arm-01").expect("a valid literal id"),
+            zenoh: ZenohArgs {
+                connect: vec!["tcp/127.0.0.1:7447".into()],
+                ..ZenohArgs::default()
+            },
+            source: SourceConfig::default(),
+            rate_hz: 100,
+            speed: 1.0,
+            alarm: AlarmPolicy::default(),
+            metrics_addr: Some(SocketAddr::from(([127, 0, 0, 1], 9101))),
+            model_dir: PathBuf::from("sentinel-agent-models"),
+            trusted_keys: Vec::new(),
+            buffer_minutes: 10.0,
+            status_interval_s: 2.0,
+        }
+    }
+}
+
+/// Why a configuration was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("reading {path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The file is not a valid agent config.
+    #[error("{path}: {detail}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// The TOML error.
+        detail: String,
+    },
+    /// A value is out of range.
+    #[error("{field}: {detail}")]
+    Invalid {
+        /// The field.
+        field: &'static str,
+        /// What is wrong.
+        detail: String,
+    },
+}
+
+impl AgentConfig {
+    /// Reads a TOML file (missing fields take their defaults).
+    pub fn from_file(path: &Path) -> Result<AgentConfig, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        let config: AgentConfig = toml::from_str(&text).map_err(|e| ConfigError::Parse {
+            path: path.to_owned(),
+            detail: e.to_string(),
+        })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// The window the agent cuts at its rate (the paper's: 150/50 at 100 and 50 Hz, 75/25 at
+    /// 25 Hz, 30/10 at 10 Hz). A bundle with another window is refused as incompatible.
+    pub fn window(&self) -> Option<(usize, usize)> {
+        match self.rate_hz {
+            100 | 50 => Some((150, 50)),
+            25 => Some((75, 25)),
+            10 => Some((30, 10)),
+            _ => None,
+        }
+    }
+
+    /// Checks ranges the type system cannot.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let invalid = |field, detail: String| Err(ConfigError::Invalid { field, detail });
+        if self.window().is_none() {
+            return invalid(
+                "rate_hz",
+                format!("{} Hz; expected 100, 50, 25 or 10", self.rate_hz),
+            );
+        }
+        if !(self.speed.is_finite() && self.speed > 0.0) {
+            return invalid(
+                "speed",
+                format!("{}; expected a factor above 0", self.speed),
+            );
+        }
+        if self.alarm.raise_after == 0 || self.alarm.clear_after == 0 {
+            return invalid("alarm", "raise_after and clear_after must be >= 1".into());
+        }
+        if !(self.buffer_minutes.is_finite() && self.buffer_minutes >= 0.0) {
+            return invalid("buffer_minutes", format!("{}", self.buffer_minutes));
+        }
+        if !(self.status_interval_s.is_finite() && self.status_interval_s > 0.0) {
+            return invalid("status_interval_s", format!("{}", self.status_interval_s));
+        }
+        sentinel_protocol::TrustedKeys::from_hex(&self.trusted_keys).map_err(|e| {
+            ConfigError::Invalid {
+                field: "trusted_keys",
+                detail: e.to_string(),
+            }
+        })?;
+        Ok(())
+    }
+
+    /// Frames the offline buffer holds at most.
+    pub fn buffer_frames(&self) -> usize {
+        (self.buffer_minutes * 60.0 * self.rate_hz as f64).round() as usize
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_partial_file_takes_defaults_and_unknown_keys_are_refused() {
+        let config: AgentConfig = toml::from_str(
+            "robot = \"arm-07\"\n[source]\nkind = \"parquet\"\npath = \"x.parquet\"\n",
+        )
+        .unwrap();
+        assert_eq!(config.robot.as_str(), "arm-07");
+        assert_eq!(config.rate_hz, 100);
+        assert!(matches!(config.source, SourceConfig::Parquet { .. }));
+        assert!(toml::from_str::<AgentConfig>("robt = \"x\"").is_err());
+    }
+
+    #[test]
+    fn bad_values_are_typed_errors() {
+        let config = AgentConfig {
+            rate_hz: 33,
+            ..AgentConfig::default()
+        };
+        assert!(matches!(
+            config.validate(),
+            Err(ConfigError::Invalid {
+                field: "rate_hz",
+                ..
+            })
+        ));
+        let config = AgentConfig {
+            trusted_keys: vec!["zz".into()],
+            ..AgentConfig::default()
+        };
+        assert!(config.validate().is_err());
+    }
+}

@@ -1,0 +1,164 @@
+//! `sentinel-agent`: runs on a robot, scores every window of its joint torques, raises alarms,
+//! streams the data to the trainer and hot-swaps signed models.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+use clap::Parser;
+use sentinel_agent::{AgentConfig, AgentHooks, SourceConfig};
+use sentinel_protocol::zenoh_config::Mode;
+use sentinel_protocol::{FleetId, RobotId};
+
+/// The Sentinel agent: reads the robot's 12 joint torques, cuts sliding windows, scores each
+/// with the robot's signed Sparse MAF-AAE model, raises alarms with hysteresis, publishes the
+/// data over Zenoh for retraining and serves Prometheus metrics. Settings come from a TOML
+/// file (--config) and the flags below, which override it.
+#[derive(Parser, Debug)]
+#[command(name = "sentinel-agent", version)]
+struct Args {
+    /// TOML config file (see deploy/agent.toml); every key is optional.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Fleet name.
+    #[arg(long)]
+    fleet: Option<FleetId>,
+    /// This robot's id.
+    #[arg(long)]
+    robot: Option<RobotId>,
+    /// Zenoh endpoint to connect to (repeat for several), e.g. tcp/127.0.0.1:7447.
+    #[arg(long, value_name = "ENDPOINT")]
+    connect: Vec<String>,
+    /// Zenoh role.
+    #[arg(long, value_enum)]
+    zenoh_mode: Option<Mode>,
+    /// Data source: sim (embedded simulator), parquet or mcap (replay; needs --source-path).
+    #[arg(long, value_parser = ["sim", "parquet", "mcap"])]
+    source: Option<String>,
+    /// File replayed by the parquet or mcap source.
+    #[arg(long, value_name = "FILE")]
+    source_path: Option<PathBuf>,
+    /// Seed of the simulated robot.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Frame rate, Hz (100, 50, 25 or 10).
+    #[arg(long)]
+    rate: Option<u32>,
+    /// Replay speed relative to real time.
+    #[arg(long)]
+    speed: Option<f64>,
+    /// Windows above the threshold that raise an alarm.
+    #[arg(long)]
+    raise_after: Option<u32>,
+    /// Windows below the threshold that clear it.
+    #[arg(long)]
+    clear_after: Option<u32>,
+    /// Address of the /metrics endpoint, e.g. 127.0.0.1:9101.
+    #[arg(long)]
+    metrics_addr: Option<SocketAddr>,
+    /// Serve no /metrics endpoint.
+    #[arg(long, conflicts_with = "metrics_addr")]
+    no_metrics: bool,
+    /// Directory of the model store.
+    #[arg(long, value_name = "DIR")]
+    model_dir: Option<PathBuf>,
+    /// Hex public key of a trusted trainer (repeat for several; adds to the file's list).
+    #[arg(long = "trust", value_name = "HEX")]
+    trust: Vec<String>,
+    /// Minutes of frames kept while no trainer is reachable.
+    #[arg(long)]
+    buffer_minutes: Option<f64>,
+}
+
+fn config(args: Args) -> anyhow::Result<AgentConfig> {
+    let mut c = match &args.config {
+        Some(path) => AgentConfig::from_file(path)?,
+        None => AgentConfig::default(),
+    };
+    if let Some(v) = args.fleet {
+        c.fleet = v;
+    }
+    if let Some(v) = args.robot {
+        c.robot = v;
+    }
+    if !args.connect.is_empty() {
+        c.zenoh.connect = args.connect;
+    }
+    if let Some(v) = args.zenoh_mode {
+        c.zenoh.mode = v;
+    }
+    match args.source.as_deref() {
+        Some("sim") => {
+            c.source = SourceConfig::Sim {
+                seed: args.seed.unwrap_or(1),
+                wear_hours: 0.0,
+            }
+        }
+        Some(kind) => {
+            let path = args
+                .source_path
+                .clone()
+                .ok_or_else(|| anyhow::anyhow!("--source {kind} needs --source-path"))?;
+            c.source = if kind == "parquet" {
+                SourceConfig::Parquet { path }
+            } else {
+                SourceConfig::Mcap { path }
+            };
+        }
+        None => {
+            if let (Some(s), SourceConfig::Sim { seed, .. }) = (args.seed, &mut c.source) {
+                *seed = s;
+            }
+        }
+    }
+    if let Some(v) = args.rate {
+        c.rate_hz = v;
+    }
+    if let Some(v) = args.speed {
+        c.speed = v;
+    }
+    if let Some(v) = args.raise_after {
+        c.alarm.raise_after = v;
+    }
+    if let Some(v) = args.clear_after {
+        c.alarm.clear_after = v;
+    }
+    if args.no_metrics {
+        c.metrics_addr = None;
+    } else if let Some(v) = args.metrics_addr {
+        c.metrics_addr = Some(v);
+    }
+    if let Some(v) = args.model_dir {
+        c.model_dir = v;
+    }
+    c.trusted_keys.extend(args.trust);
+    if let Some(v) = args.buffer_minutes {
+        c.buffer_minutes = v;
+    }
+    c.validate()?;
+    Ok(c)
+}
+
+fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("sentinel_agent=info,zenoh=warn"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .init();
+    let config = config(args)?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    runtime.block_on(async {
+        let (tx, rx) = tokio::sync::watch::channel(false);
+        tokio::spawn(async move {
+            if tokio::signal::ctrl_c().await.is_ok() {
+                tracing::info!("stopping");
+                tx.send(true).ok();
+            }
+        });
+        sentinel_agent::run(config, AgentHooks::default(), rx).await
+    })
+}

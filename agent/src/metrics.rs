@@ -1,0 +1,223 @@
+//! The agent's Prometheus metrics. Every series carries a `robot` label so a fleet's agents
+//! can be told apart however Prometheus discovers them.
+
+use prometheus_client::encoding::EncodeLabelSet;
+use prometheus_client::metrics::counter::Counter;
+use prometheus_client::metrics::family::Family;
+use prometheus_client::metrics::gauge::Gauge;
+use prometheus_client::metrics::histogram::Histogram;
+use prometheus_client::registry::Registry;
+use sentinel_protocol::RobotId;
+use std::sync::atomic::AtomicU64;
+
+/// Bucket bounds of the scoring latency histogram, in seconds. 0.001 is a bound exactly, so
+/// "windows scored in under 1 ms" is one bucket read.
+pub const LATENCY_BUCKETS: [f64; 10] = [
+    0.0001, 0.00025, 0.0005, 0.00075, 0.001, 0.0025, 0.005, 0.01, 0.05, 0.25,
+];
+
+/// A `reason` label.
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct Reason {
+    /// Why.
+    pub reason: String,
+}
+
+/// A `result` label (accepted, or a rejection reason).
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct UpdateResult {
+    /// accepted | malformed | bad_signature | ...
+    pub result: String,
+}
+
+/// A `joint` label, 1..=6.
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct Joint {
+    /// Joint number.
+    pub joint: String,
+}
+
+/// A `version` label.
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct Version {
+    /// Model version.
+    pub version: String,
+}
+
+/// Every metric the agent exports.
+#[derive(Debug, Clone)]
+pub struct AgentMetrics {
+    /// Time to score one window (normalize, reconstruct, error, contributions).
+    pub scoring_latency: Histogram,
+    /// Windows scored.
+    pub windows_scored: Counter,
+    /// Windows not scored because a bad frame broke them or no model was loaded.
+    pub windows_skipped: Family<Reason, Counter>,
+    /// Alarms raised.
+    pub alarms_raised: Counter,
+    /// 1 while an alarm is active.
+    pub alarm_active: Gauge,
+    /// Anomaly score of the last window.
+    pub last_score: Gauge<f64, AtomicU64>,
+    /// Threshold of the model in use.
+    pub threshold: Gauge<f64, AtomicU64>,
+    /// Share of the last window's L1 error per joint.
+    pub joint_contribution: Family<Joint, Gauge<f64, AtomicU64>>,
+    /// Version of the model in use (0: none, learning).
+    pub model_version: Gauge,
+    /// 1 for the version in use.
+    pub model_info: Family<Version, Gauge>,
+    /// Unix time the model in use was created by the trainer.
+    pub model_created: Gauge<f64, AtomicU64>,
+    /// Bundles received, by verdict.
+    pub model_updates: Family<UpdateResult, Counter>,
+    /// Frames read from the source.
+    pub frames_read: Counter,
+    /// Frames rejected at the source, by reason.
+    pub frames_invalid: Family<Reason, Counter>,
+    /// Frames handed to Zenoh.
+    pub frames_published: Counter,
+    /// Frames dropped because the offline buffer was full.
+    pub frames_dropped: Counter,
+    /// Frames waiting in the offline buffer.
+    pub frames_buffered: Gauge,
+    /// 1 while a trainer subscribes to this robot's torque key (through the router).
+    pub zenoh_connected: Gauge,
+    /// 1 while scoring, 0 while learning (no model yet).
+    pub scoring: Gauge,
+}
+
+impl AgentMetrics {
+    /// Registers every metric in `registry` under `sentinel_agent_`, labelled with `robot`.
+    pub fn register(registry: &mut Registry, robot: &RobotId) -> AgentMetrics {
+        let m = AgentMetrics {
+            scoring_latency: Histogram::new(LATENCY_BUCKETS),
+            windows_scored: Counter::default(),
+            windows_skipped: Family::default(),
+            alarms_raised: Counter::default(),
+            alarm_active: Gauge::default(),
+            last_score: Gauge::default(),
+            threshold: Gauge::default(),
+            joint_contribution: Family::default(),
+            model_version: Gauge::default(),
+            model_info: Family::default(),
+            model_created: Gauge::default(),
+            model_updates: Family::default(),
+            frames_read: Counter::default(),
+            frames_invalid: Family::default(),
+            frames_published: Counter::default(),
+            frames_dropped: Counter::default(),
+            frames_buffered: Gauge::default(),
+            zenoh_connected: Gauge::default(),
+            scoring: Gauge::default(),
+        };
+        let labels = [("robot".into(), robot.as_str().to_owned().into())];
+        let r = registry
+            .sub_registry_with_prefix("sentinel_agent")
+            .sub_registry_with_labels(labels.into_iter());
+        r.register_with_unit(
+            "scoring_latency",
+            "Time to score one window",
+            prometheus_client::registry::Unit::Seconds,
+            m.scoring_latency.clone(),
+        );
+        r.register("windows_scored", "Windows scored", m.windows_scored.clone());
+        r.register(
+            "windows_skipped",
+            "Windows not scored (bad frame inside, or no model yet)",
+            m.windows_skipped.clone(),
+        );
+        r.register("alarms_raised", "Alarms raised", m.alarms_raised.clone());
+        r.register(
+            "alarm_active",
+            "1 while an alarm is active",
+            m.alarm_active.clone(),
+        );
+        r.register(
+            "last_score",
+            "Anomaly score of the last window",
+            m.last_score.clone(),
+        );
+        r.register(
+            "threshold",
+            "Alarm threshold of the model in use",
+            m.threshold.clone(),
+        );
+        r.register(
+            "joint_contribution",
+            "Share of the last window's L1 error per joint",
+            m.joint_contribution.clone(),
+        );
+        r.register(
+            "model_version",
+            "Version of the model in use (0 while learning)",
+            m.model_version.clone(),
+        );
+        r.register(
+            "model_info",
+            "1 for the model version in use",
+            m.model_info.clone(),
+        );
+        r.register_with_unit(
+            "model_created_timestamp",
+            "Unix time the model in use was created",
+            prometheus_client::registry::Unit::Seconds,
+            m.model_created.clone(),
+        );
+        r.register(
+            "model_updates",
+            "Model bundles received, by verdict",
+            m.model_updates.clone(),
+        );
+        r.register(
+            "frames_read",
+            "Frames read from the source",
+            m.frames_read.clone(),
+        );
+        r.register(
+            "frames_invalid",
+            "Frames rejected at the source, by reason",
+            m.frames_invalid.clone(),
+        );
+        r.register(
+            "frames_published",
+            "Frames handed to Zenoh",
+            m.frames_published.clone(),
+        );
+        r.register(
+            "frames_dropped",
+            "Frames dropped because the offline buffer was full",
+            m.frames_dropped.clone(),
+        );
+        r.register(
+            "frames_buffered",
+            "Frames waiting in the offline buffer",
+            m.frames_buffered.clone(),
+        );
+        r.register(
+            "zenoh_connected",
+            "1 while a trainer subscribes to this robot's torque key",
+            m.zenoh_connected.clone(),
+        );
+        r.register(
+            "scoring",
+            "1 while scoring, 0 while learning",
+            m.scoring.clone(),
+        );
+        m
+    }
+
+    /// Records that `version` (created at `created_at_ns`, threshold `threshold`) is in use.
+    pub fn model_in_use(&self, version: u64, created_at_ns: u64, threshold: f32) {
+        self.model_info.clear();
+        self.model_info
+            .get_or_create(&Version {
+                version: version.to_string(),
+            })
+            .set(1);
+        self.model_version.set(version as i64);
+        self.model_created.set(created_at_ns as f64 / 1e9);
+        self.threshold.set(threshold as f64);
+        self.scoring.set(1);
+    }
+}

@@ -1,0 +1,726 @@
+//! The running agent: a hot scoring thread plus Zenoh tasks.
+//!
+//! ```text
+//! source ─► validate ─► window ─► score ─► hysteresis ─► alarm task ─► zenoh (express)
+//!              │                    ▲
+//!              └─► chunker ─► uplink task (offline buffer) ─► zenoh torque key
+//!                                   │
+//! zenoh bundle key ─► update task (verify, lay out, persist) ─┘ swap between two windows
+//! ```
+//! The hot thread never waits on the network: it hands chunks and alarms to tasks over
+//! channels and picks up a new scorer with a non-blocking receive before each window, so a
+//! model swap happens between two windows and no window is missed or scored twice.
+
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
+use std::sync::{mpsc as std_mpsc, Arc, Mutex};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use anyhow::{anyhow, Context};
+use prometheus_client::registry::Registry;
+use sentinel_protocol::keys::{robot_key, Topic};
+use sentinel_protocol::{
+    encode, AckVerdict, AgentState, AgentStatus, AlarmEvent, AlarmState, ModelAck, RejectReason,
+    TorqueChunk, TrustedKeys, N_CHANNELS, N_JOINTS,
+};
+use sentinel_telemetry::{MetricsServer, SharedRegistry};
+use tokio::sync::{mpsc, watch};
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::Session;
+
+use crate::alarm::{Hysteresis, Transition};
+use crate::config::AgentConfig;
+use crate::frames::{Chunker, FrameValidator, WindowCutter};
+use crate::metrics::{AgentMetrics, Joint, Reason, UpdateResult};
+use crate::model_store::ModelStore;
+use crate::source::{self, FrameSource, SimControl};
+use crate::update::{self, Compatibility, LoadedModel, Rejection};
+
+/// Bound on each Zenoh setup step.
+const STEP: Duration = Duration::from_secs(10);
+/// How often the uplink re-checks whether a trainer is listening.
+const LINK_CHECK: Duration = Duration::from_millis(100);
+/// Chunks sent this long before the link was seen lost are sent again after it returns (the
+/// trainer drops duplicates), so frames in flight when the router died are not lost.
+const RESEND_GRACE: Duration = Duration::from_secs(3);
+/// Latencies kept for the live p99.
+const LATENCY_RING: usize = 1024;
+
+fn now_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0)
+}
+
+/// What the agent is doing right now, for in-process viewers (the demo's terminal view).
+#[derive(Debug, Default)]
+pub struct LiveView {
+    /// Version of the model in use (0: learning).
+    pub model_version: AtomicU64,
+    /// Last score, f32 bits (NaN before the first).
+    pub last_score: AtomicU32,
+    /// Threshold, f32 bits.
+    pub threshold: AtomicU32,
+    /// Whether an alarm is active.
+    pub alarm_active: AtomicBool,
+    /// Alarms raised.
+    pub alarms_raised: AtomicU64,
+    /// Windows scored.
+    pub windows_scored: AtomicU64,
+    /// Frames waiting in the offline buffer.
+    pub frames_buffered: AtomicU64,
+    /// Whether a trainer listens.
+    pub connected: AtomicBool,
+    /// The metrics URL, once bound.
+    pub metrics_url: Mutex<Option<String>>,
+    latencies: Mutex<VecDeque<f32>>,
+}
+
+impl LiveView {
+    /// The 99th percentile of the last scoring latencies, seconds.
+    pub fn latency_p99(&self) -> Option<f32> {
+        let ring = self.latencies.lock().unwrap_or_else(|p| p.into_inner());
+        if ring.is_empty() {
+            return None;
+        }
+        let mut v: Vec<f32> = ring.iter().copied().collect();
+        v.sort_by(f32::total_cmp);
+        Some(v[((v.len() as f64 * 0.99).ceil() as usize).clamp(1, v.len()) - 1])
+    }
+
+    fn record_latency(&self, seconds: f32) {
+        let mut ring = self.latencies.lock().unwrap_or_else(|p| p.into_inner());
+        if ring.len() == LATENCY_RING {
+            ring.pop_front();
+        }
+        ring.push_back(seconds);
+    }
+
+    /// The last score, if a window was scored.
+    pub fn score(&self) -> Option<f32> {
+        let s = f32::from_bits(self.last_score.load(Ordering::Relaxed));
+        (self.windows_scored.load(Ordering::Relaxed) > 0).then_some(s)
+    }
+}
+
+/// Handles for whoever runs the agent in-process.
+#[derive(Debug, Clone, Default)]
+pub struct AgentHooks {
+    /// Steers the simulated robot (faults, wear).
+    pub sim: SimControl,
+    /// Live figures.
+    pub view: Arc<LiveView>,
+}
+
+/// Runs an agent until `shutdown` turns true or its source ends.
+pub async fn run(
+    config: AgentConfig,
+    hooks: AgentHooks,
+    mut shutdown: watch::Receiver<bool>,
+) -> anyhow::Result<()> {
+    config.validate()?;
+    let trusted = TrustedKeys::from_hex(&config.trusted_keys)?;
+    if trusted.is_empty() {
+        tracing::warn!("no trusted trainer keys: every model bundle will be rejected");
+    }
+    let (length, stride) = config.window().context("rate has no window")?;
+    let compat = Compatibility {
+        robot: config.robot.clone(),
+        window: (length, stride),
+        rate_hz: config.rate_hz,
+    };
+    let store = ModelStore::open(&config.model_dir)?;
+
+    let mut registry = Registry::default();
+    let metrics = AgentMetrics::register(&mut registry, &config.robot);
+    let registry: SharedRegistry = Arc::new(Mutex::new(registry));
+    let _server = match config.metrics_addr {
+        Some(addr) => {
+            let server = MetricsServer::start(addr, registry.clone())
+                .await
+                .with_context(|| format!("binding the metrics endpoint {addr}"))?;
+            *hooks
+                .view
+                .metrics_url
+                .lock()
+                .unwrap_or_else(|p| p.into_inner()) = Some(server.url());
+            Some(server)
+        }
+        None => None,
+    };
+
+    // The last good model, if any: the agent resumes scoring before it reaches anyone.
+    let current_version = Arc::new(AtomicU64::new(0));
+    let (swap_tx, swap_rx) = std_mpsc::channel::<LoadedModel>();
+    if let Some(bytes) = store.load()? {
+        match update::load(&bytes, &trusted, &compat, None) {
+            Ok(model) => {
+                tracing::info!(version = model.version, "resuming with the stored model");
+                current_version.store(model.version, Ordering::SeqCst);
+                swap_tx.send(model).ok();
+            }
+            Err(r) => {
+                tracing::warn!(error = %r, "stored model refused; learning until a new one arrives")
+            }
+        }
+    }
+
+    let session = tokio::time::timeout(STEP, zenoh::open(config.zenoh.to_config()?))
+        .await
+        .map_err(|_| anyhow!("opening the zenoh session took over {STEP:?}"))?
+        .map_err(|e| anyhow!("opening the zenoh session: {e}"))?;
+    let key = |topic| robot_key(&config.fleet, &config.robot, topic);
+    let zerr = |what: &'static str| move |e: zenoh::Error| anyhow!("{what}: {e}");
+    let _token = session
+        .liveliness()
+        .declare_token(key(Topic::Alive))
+        .await
+        .map_err(zerr("declaring the liveliness token"))?;
+
+    let stop = Arc::new(AtomicBool::new(false));
+    let (chunk_tx, chunk_rx) = mpsc::unbounded_channel::<TorqueChunk>();
+    let (alarm_tx, alarm_rx) = mpsc::unbounded_channel::<AlarmEvent>();
+
+    let uplink = tokio::spawn(uplink(
+        session.clone(),
+        key(Topic::Torque),
+        chunk_rx,
+        config.buffer_frames(),
+        metrics.clone(),
+        hooks.view.clone(),
+    ));
+    let alarms = tokio::spawn(publish_alarms(session.clone(), key(Topic::Alarm), alarm_rx));
+    let updates = tokio::spawn(model_updates(UpdateContext {
+        session: session.clone(),
+        bundle_key: key(Topic::ModelBundle),
+        ack_key: key(Topic::ModelAck),
+        current_key: key(Topic::ModelCurrent),
+        trusted,
+        compat,
+        store,
+        current_version: current_version.clone(),
+        swap_tx,
+        metrics: metrics.clone(),
+    }));
+
+    let hot = {
+        let source = source::open(
+            &config.source,
+            &config.robot,
+            config.rate_hz,
+            now_ns(),
+            hooks.sim.clone(),
+        )?;
+        let ctx = HotLoop {
+            config: config.clone(),
+            metrics: metrics.clone(),
+            view: hooks.view.clone(),
+            stop: stop.clone(),
+            chunks: chunk_tx,
+            alarms: alarm_tx,
+            swaps: swap_rx,
+        };
+        std::thread::Builder::new()
+            .name(format!("score-{}", config.robot))
+            .spawn(move || ctx.run(source))?
+    };
+
+    let status = tokio::spawn(publish_status(
+        session.clone(),
+        key(Topic::Status),
+        config.clone(),
+        metrics.clone(),
+        hooks.view.clone(),
+    ));
+
+    // Until asked to stop, or the source ends (the hot thread closes the chunk channel, the
+    // uplink drains it and returns).
+    let mut uplink = uplink;
+    let drained = tokio::select! {
+        _ = shutdown.wait_for(|s| *s) => None,
+        r = &mut uplink => Some(r),
+    };
+    stop.store(true, Ordering::SeqCst);
+    let hot_result = tokio::task::spawn_blocking(move || hot.join()).await;
+    if drained.is_none() {
+        // The hot thread has flushed its last chunk; give the uplink a moment to send it.
+        if tokio::time::timeout(Duration::from_secs(2), &mut uplink)
+            .await
+            .is_err()
+        {
+            uplink.abort();
+        }
+    }
+    status.abort();
+    updates.abort();
+    alarms.abort();
+    if let Err(e) = tokio::time::timeout(STEP, session.close()).await {
+        tracing::warn!(error = %e, "closing the zenoh session timed out");
+    }
+    match hot_result {
+        Ok(Ok(())) => Ok(()),
+        Ok(Err(_)) => Err(anyhow!("the scoring thread panicked")),
+        Err(e) => Err(anyhow!("joining the scoring thread: {e}")),
+    }
+}
+
+/// Everything the scoring thread owns.
+struct HotLoop {
+    config: AgentConfig,
+    metrics: AgentMetrics,
+    view: Arc<LiveView>,
+    stop: Arc<AtomicBool>,
+    chunks: mpsc::UnboundedSender<TorqueChunk>,
+    alarms: mpsc::UnboundedSender<AlarmEvent>,
+    swaps: std_mpsc::Receiver<LoadedModel>,
+}
+
+impl HotLoop {
+    fn run(self, mut source: Box<dyn FrameSource>) {
+        let (length, stride) = self.config.window().unwrap_or((150, 50));
+        let mut validator = FrameValidator::default();
+        let mut cutter = WindowCutter::new(length, stride);
+        let stream: u64 = rand::random();
+        let mut chunker = Chunker::new(
+            self.config.robot.clone(),
+            stream,
+            self.config.rate_hz as f32,
+            stride,
+        );
+        let mut hysteresis = Hysteresis::new(self.config.alarm);
+        let mut model: Option<LoadedModel> = None;
+        let mut values = Vec::with_capacity(N_CHANNELS);
+        let period =
+            Duration::from_secs_f64(1.0 / (self.config.rate_hz as f64 * self.config.speed));
+        let started = Instant::now();
+        let mut index: u64 = 0;
+        tracing::info!(robot = %self.config.robot, stream, "streaming");
+        while !self.stop.load(Ordering::Relaxed) {
+            let Some(timestamp) = source.next_frame(&mut values) else {
+                tracing::info!("source ended");
+                break;
+            };
+            // Pace to the frame's due time: sources produce as fast as they can.
+            let due = started + period.mul_f64(index as f64);
+            if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                std::thread::sleep(wait);
+            }
+            let this = index;
+            index += 1;
+            self.metrics.frames_read.inc();
+            if let Err(e) = validator.check(&values, timestamp) {
+                self.metrics
+                    .frames_invalid
+                    .get_or_create(&Reason {
+                        reason: e.label().into(),
+                    })
+                    .inc();
+                tracing::debug!(frame = this, error = %e, "frame rejected");
+                cutter.restart();
+                continue;
+            }
+            if let Some(chunk) = chunker.push(this, timestamp, &values) {
+                self.chunks.send(chunk).ok();
+            }
+            let Some((window, start_ns, end_ns)) = cutter.push(&values, timestamp) else {
+                continue;
+            };
+            // Between two windows: the only place a new model comes in.
+            while let Ok(next) = self.swaps.try_recv() {
+                tracing::info!(version = next.version, "model swapped in");
+                self.metrics
+                    .model_in_use(next.version, next.created_at_ns, next.threshold);
+                self.view
+                    .model_version
+                    .store(next.version, Ordering::Relaxed);
+                self.view
+                    .threshold
+                    .store(next.threshold.to_bits(), Ordering::Relaxed);
+                model = Some(next);
+            }
+            let Some(m) = model.as_mut() else {
+                self.metrics
+                    .windows_skipped
+                    .get_or_create(&Reason {
+                        reason: "learning".into(),
+                    })
+                    .inc();
+                continue;
+            };
+            let t0 = Instant::now();
+            let scored = m.scorer.score(window);
+            let elapsed = t0.elapsed().as_secs_f64();
+            let s = match scored {
+                Ok(s) => s,
+                Err(e) => {
+                    // Cannot happen for a window cut to the model's verified shape.
+                    tracing::error!(error = %e, "scoring failed");
+                    continue;
+                }
+            };
+            self.metrics.scoring_latency.observe(elapsed);
+            self.metrics.windows_scored.inc();
+            self.metrics.last_score.set(s.score as f64);
+            self.view.record_latency(elapsed as f32);
+            self.view
+                .last_score
+                .store(s.score.to_bits(), Ordering::Relaxed);
+            self.view.windows_scored.fetch_add(1, Ordering::Relaxed);
+            let contributions = m.scorer.contributions();
+            let mut joints = [0f32; N_JOINTS];
+            for (c, share) in contributions.iter().enumerate() {
+                joints[sentinel_protocol::channels::joint_of_channel(c)] += share;
+            }
+            for (j, share) in joints.iter().enumerate() {
+                self.metrics
+                    .joint_contribution
+                    .get_or_create(&Joint {
+                        joint: (j + 1).to_string(),
+                    })
+                    .set(*share as f64);
+            }
+            if let Some(t) = hysteresis.update(s.is_anomalous) {
+                let state = match t {
+                    Transition::Raised => {
+                        self.metrics.alarms_raised.inc();
+                        self.view.alarms_raised.fetch_add(1, Ordering::Relaxed);
+                        AlarmState::Raised
+                    }
+                    Transition::Cleared => AlarmState::Cleared,
+                };
+                let active = hysteresis.active();
+                self.metrics.alarm_active.set(active as i64);
+                self.view.alarm_active.store(active, Ordering::Relaxed);
+                tracing::info!(?state, score = s.score, threshold = m.threshold, "alarm");
+                self.alarms
+                    .send(AlarmEvent {
+                        robot: self.config.robot.clone(),
+                        state,
+                        window_start_ns: start_ns,
+                        window_end_ns: end_ns,
+                        score: s.score,
+                        threshold: m.threshold,
+                        channel_contributions: contributions.to_vec(),
+                        model_version: m.version,
+                    })
+                    .ok();
+            }
+        }
+        if let Some(chunk) = chunker.flush() {
+            self.chunks.send(chunk).ok();
+        }
+    }
+}
+
+/// A chunk waiting to be sent (or sent recently, kept for a resend after a lost link).
+struct Pending {
+    bytes: Vec<u8>,
+    frames: u64,
+    sent_at: Option<Instant>,
+}
+
+/// Sends chunks while a trainer listens; holds up to `max_frames` frames otherwise.
+async fn uplink(
+    session: Session,
+    key: String,
+    mut rx: mpsc::UnboundedReceiver<TorqueChunk>,
+    max_frames: usize,
+    metrics: AgentMetrics,
+    view: Arc<LiveView>,
+) {
+    let publisher = match session
+        .declare_publisher(key.clone())
+        .congestion_control(CongestionControl::Block)
+        .reliability(zenoh::qos::Reliability::Reliable)
+        .await
+    {
+        Ok(p) => p,
+        Err(e) => {
+            tracing::error!(error = %e, "declaring the torque publisher");
+            return;
+        }
+    };
+    let mut pending: VecDeque<Pending> = VecDeque::new();
+    let mut pending_frames: u64 = 0;
+    let mut recent: VecDeque<Pending> = VecDeque::new();
+    let mut connected = false;
+    let mut check = tokio::time::interval(LINK_CHECK);
+    let mut source_done = false;
+    loop {
+        tokio::select! {
+            chunk = rx.recv(), if !source_done => match chunk {
+                Some(chunk) => match encode(&chunk) {
+                    Ok(bytes) => {
+                        pending_frames += chunk.frame_count as u64;
+                        pending.push_back(Pending { bytes, frames: chunk.frame_count as u64, sent_at: None });
+                    }
+                    Err(e) => tracing::error!(error = %e, "a chunk failed validation; not sent"),
+                },
+                None => source_done = true,
+            },
+            _ = check.tick() => {
+                let now = publisher.matching_status().await.map(|s| s.matching()).unwrap_or(false);
+                if now != connected {
+                    connected = now;
+                    metrics.zenoh_connected.set(now as i64);
+                    view.connected.store(now, Ordering::Relaxed);
+                    if now {
+                        // Resend what may have died with the link; the trainer de-duplicates.
+                        let lost = recent.len();
+                        for mut p in recent.drain(..).rev() {
+                            p.sent_at = None;
+                            pending_frames += p.frames;
+                            pending.push_front(p);
+                        }
+                        tracing::info!(buffered = pending.len(), resent = lost, "trainer reachable");
+                    } else {
+                        tracing::warn!("no trainer subscribed (router down?): buffering frames");
+                    }
+                }
+            }
+        }
+        // Bound the buffer: the oldest frames go first.
+        while pending_frames > max_frames as u64 {
+            let Some(p) = pending.pop_front() else { break };
+            pending_frames -= p.frames;
+            metrics.frames_dropped.inc_by(p.frames);
+        }
+        if connected {
+            while let Some(mut p) = pending.pop_front() {
+                if let Err(e) = publisher.put(p.bytes.clone()).await {
+                    tracing::warn!(error = %e, "put failed; keeping the chunk");
+                    pending.push_front(p);
+                    break;
+                }
+                pending_frames -= p.frames;
+                metrics.frames_published.inc_by(p.frames);
+                let now = Instant::now();
+                p.sent_at = Some(now);
+                recent.push_back(p);
+                while recent
+                    .front()
+                    .and_then(|r| r.sent_at)
+                    .is_some_and(|t| now.duration_since(t) > RESEND_GRACE)
+                {
+                    recent.pop_front();
+                }
+            }
+        }
+        metrics.frames_buffered.set(pending_frames as i64);
+        view.frames_buffered
+            .store(pending_frames, Ordering::Relaxed);
+        if source_done && (pending.is_empty() || !connected) {
+            if !pending.is_empty() {
+                tracing::warn!(
+                    frames = pending_frames,
+                    "source ended with frames still buffered"
+                );
+            }
+            return;
+        }
+    }
+}
+
+async fn publish_alarms(
+    session: Session,
+    key: String,
+    mut rx: mpsc::UnboundedReceiver<AlarmEvent>,
+) {
+    let publisher = match session
+        .declare_publisher(key)
+        .congestion_control(CongestionControl::Block)
+        .reliability(zenoh::qos::Reliability::Reliable)
+        .express(true)
+        .priority(Priority::InteractiveHigh)
+        .await
+    {
+        Ok(p) => p,
+        Err(e) => {
+            tracing::error!(error = %e, "declaring the alarm publisher");
+            return;
+        }
+    };
+    while let Some(event) = rx.recv().await {
+        match encode(&event) {
+            Ok(bytes) => {
+                if let Err(e) = publisher.put(bytes).await {
+                    tracing::warn!(error = %e, "publishing an alarm");
+                }
+            }
+            Err(e) => tracing::error!(error = %e, "an alarm failed validation"),
+        }
+    }
+}
+
+async fn publish_status(
+    session: Session,
+    key: String,
+    config: AgentConfig,
+    metrics: AgentMetrics,
+    view: Arc<LiveView>,
+) {
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(config.status_interval_s));
+    loop {
+        tick.tick().await;
+        let version = view.model_version.load(Ordering::Relaxed);
+        let invalid: u64 = ["channels", "non_finite", "time_backwards"]
+            .iter()
+            .map(|r| {
+                metrics
+                    .frames_invalid
+                    .get_or_create(&Reason {
+                        reason: (*r).into(),
+                    })
+                    .get()
+            })
+            .sum();
+        let status = AgentStatus {
+            robot: config.robot.clone(),
+            timestamp_ns: now_ns(),
+            state: if version == 0 {
+                AgentState::Learning
+            } else {
+                AgentState::Scoring
+            },
+            model_version: (version > 0).then_some(version),
+            windows_scored: metrics.windows_scored.get(),
+            alarm_active: view.alarm_active.load(Ordering::Relaxed),
+            last_score: view.score().filter(|s| s.is_finite()),
+            frames_published: metrics.frames_published.get(),
+            frames_invalid: invalid,
+            frames_buffered: view.frames_buffered.load(Ordering::Relaxed),
+            frames_dropped: metrics.frames_dropped.get(),
+            agent_version: env!("CARGO_PKG_VERSION").into(),
+        };
+        if let Ok(bytes) = encode(&status) {
+            if let Err(e) = session.put(&key, bytes).await {
+                tracing::debug!(error = %e, "publishing status");
+            }
+        }
+    }
+}
+
+struct UpdateContext {
+    session: Session,
+    bundle_key: String,
+    ack_key: String,
+    current_key: String,
+    trusted: TrustedKeys,
+    compat: Compatibility,
+    store: ModelStore,
+    current_version: Arc<AtomicU64>,
+    swap_tx: std_mpsc::Sender<LoadedModel>,
+    metrics: AgentMetrics,
+}
+
+impl UpdateContext {
+    /// Verifies, stores and hands over one bundle; returns the ack to send (none for a copy of
+    /// the model already in use, e.g. the current-model reply at start-up).
+    async fn handle(&self, bytes: Vec<u8>) -> Option<ModelAck> {
+        let current = self.current_version.load(Ordering::SeqCst);
+        let trusted = self.trusted.clone();
+        let compat = self.compat.clone();
+        let store = self.store.clone();
+        let min = Some(current + 1);
+        let outcome = tokio::task::spawn_blocking(move || {
+            let model = update::load(&bytes, &trusted, &compat, min)?;
+            store.save(&bytes).map_err(|e| Rejection {
+                version: model.version,
+                reason: RejectReason::Persist,
+                detail: e.to_string(),
+            })?;
+            Ok::<_, Rejection>(model)
+        })
+        .await;
+        let (version, verdict, label) = match outcome {
+            Ok(Ok(model)) => {
+                let version = model.version;
+                self.current_version.store(version, Ordering::SeqCst);
+                self.swap_tx.send(model).ok();
+                tracing::info!(version, "model accepted");
+                (version, AckVerdict::Accepted, "accepted")
+            }
+            Ok(Err(r)) if r.reason == RejectReason::StaleVersion && r.version == current => {
+                return None; // the model in use, seen again
+            }
+            Ok(Err(r)) => {
+                tracing::warn!(error = %r, "model rejected; the previous model keeps scoring");
+                let mut detail = r.detail.clone();
+                detail.truncate(sentinel_protocol::agent_to_trainer::MAX_TEXT_LEN);
+                (
+                    r.version,
+                    AckVerdict::Rejected {
+                        reason: r.reason,
+                        detail,
+                    },
+                    r.reason.as_str(),
+                )
+            }
+            Err(e) => {
+                tracing::error!(error = %e, "model check task failed");
+                return None;
+            }
+        };
+        self.metrics
+            .model_updates
+            .get_or_create(&UpdateResult {
+                result: label.into(),
+            })
+            .inc();
+        Some(ModelAck {
+            robot: self.compat.robot.clone(),
+            version,
+            verdict,
+        })
+    }
+
+    async fn ack(&self, ack: ModelAck) {
+        match encode(&ack) {
+            Ok(bytes) => {
+                if let Err(e) = self
+                    .session
+                    .put(&self.ack_key, bytes)
+                    .congestion_control(CongestionControl::Block)
+                    .await
+                {
+                    tracing::warn!(error = %e, "sending an ack");
+                }
+            }
+            Err(e) => tracing::error!(error = %e, "an ack failed validation"),
+        }
+    }
+}
+
+async fn model_updates(ctx: UpdateContext) {
+    let subscriber = match ctx.session.declare_subscriber(&ctx.bundle_key).await {
+        Ok(s) => s,
+        Err(e) => {
+            tracing::error!(error = %e, "subscribing to model bundles");
+            return;
+        }
+    };
+    // A trainer that published while this agent was away answers with its current model.
+    match ctx
+        .session
+        .get(&ctx.current_key)
+        .timeout(Duration::from_secs(3))
+        .await
+    {
+        Ok(replies) => {
+            while let Ok(reply) = replies.recv_async().await {
+                if let Ok(sample) = reply.result() {
+                    if let Some(ack) = ctx.handle(sample.payload().to_bytes().into_owned()).await {
+                        ctx.ack(ack).await;
+                    }
+                }
+            }
+        }
+        Err(e) => tracing::debug!(error = %e, "asking for the current model"),
+    }
+    while let Ok(sample) = subscriber.recv_async().await {
+        if let Some(ack) = ctx.handle(sample.payload().to_bytes().into_owned()).await {
+            ctx.ack(ack).await;
+        }
+    }
+}

@@ -1,0 +1,104 @@
+//! Model updates: a received bundle becomes a ready [`Scorer`] or a typed rejection.
+//!
+//! Runs off the hot path (the caller uses a blocking task): verify signature and tensors, check
+//! that this agent can run it (window, rate, channels), lay out the scorer. Only a model that
+//! passed every step is stored and swapped in.
+
+use sentinel_protocol::bundle::VerifyPolicy;
+use sentinel_protocol::{ModelBundle, RejectReason, RobotId, TrustedKeys, CHANNEL_NAMES};
+use sentinel_scorer::Scorer;
+
+/// A verified model, ready to score.
+#[derive(Debug)]
+pub struct LoadedModel {
+    /// The scorer, laid out.
+    pub scorer: Scorer,
+    /// Manifest version.
+    pub version: u64,
+    /// When the trainer made it, ns since the Unix epoch.
+    pub created_at_ns: u64,
+    /// The alarm threshold.
+    pub threshold: f32,
+}
+
+/// A refused bundle.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("model v{version} rejected ({}): {detail}", reason.as_str())]
+pub struct Rejection {
+    /// The version it claimed (0 when unreadable).
+    pub version: u64,
+    /// Stable reason code.
+    pub reason: RejectReason,
+    /// The error message.
+    pub detail: String,
+}
+
+/// What a model must match to run on this agent.
+#[derive(Debug, Clone)]
+pub struct Compatibility {
+    /// This robot.
+    pub robot: RobotId,
+    /// Window length and stride, frames.
+    pub window: (usize, usize),
+    /// Frame rate, Hz.
+    pub rate_hz: u32,
+}
+
+/// Verifies and lays out `bytes`. `min_version` is the current version + 1 for live updates,
+/// `None` for the stored model at start-up.
+pub fn load(
+    bytes: &[u8],
+    trusted: &TrustedKeys,
+    compat: &Compatibility,
+    min_version: Option<u64>,
+) -> Result<LoadedModel, Rejection> {
+    let bundle = ModelBundle::from_bytes(bytes).map_err(|e| Rejection {
+        version: 0,
+        reason: e.reason(),
+        detail: e.to_string(),
+    })?;
+    let claimed = bundle.unverified_manifest().map(|m| m.version).unwrap_or(0);
+    let verified = bundle
+        .verify(
+            trusted,
+            &VerifyPolicy {
+                robot: Some(compat.robot.clone()),
+                min_version,
+            },
+        )
+        .map_err(|e| Rejection {
+            version: claimed,
+            reason: e.reason(),
+            detail: e.to_string(),
+        })?;
+    let m = &verified.manifest;
+    let incompatible = |detail: String| Rejection {
+        version: m.version,
+        reason: RejectReason::Incompatible,
+        detail,
+    };
+    let window = (m.window.length as usize, m.window.stride as usize);
+    if window != compat.window || m.window.rate_hz.round() as u32 != compat.rate_hz {
+        return Err(incompatible(format!(
+            "model windows {}x{} at {} Hz, this agent cuts {}x{} at {} Hz",
+            window.0, window.1, m.window.rate_hz, compat.window.0, compat.window.1, compat.rate_hz
+        )));
+    }
+    if m.channels
+        .iter()
+        .map(String::as_str)
+        .ne(CHANNEL_NAMES.iter().copied())
+    {
+        return Err(incompatible(format!(
+            "model channels {:?} are not the standard torque channels",
+            m.channels
+        )));
+    }
+    let scorer = Scorer::from_bundle(&verified).map_err(|e| incompatible(e.to_string()))?;
+    Ok(LoadedModel {
+        version: m.version,
+        created_at_ns: m.created_at_ns,
+        threshold: m.calibration.threshold,
+        scorer,
+    })
+}

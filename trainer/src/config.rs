@@ -1,0 +1,212 @@
+//! The trainer's configuration: a TOML file, overridden by command-line flags.
+
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+
+use sentinel_protocol::{FleetId, ZenohArgs};
+use serde::{Deserialize, Serialize};
+
+/// Which burn backend trains.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Backend {
+    /// burn's `flex` CPU backend.
+    #[default]
+    Cpu,
+    /// burn's `wgpu` backend (built with the `wgpu` feature).
+    Wgpu,
+}
+
+/// When a robot's model is (re)trained.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Triggers {
+    /// Seconds of frames that make one training sample ("cycle"): the continuous stream is cut
+    /// into pieces of this length, like voraus-AD's one-cycle samples.
+    pub cycle_s: f64,
+    /// The first model is trained once this many normal cycles are stored.
+    pub first_model_after_cycles: usize,
+    /// Retrain every this many seconds (`None`: never periodically).
+    pub periodic_s: Option<f64>,
+    /// Drift: retrain when the mean anomaly score of the robot's recent normal windows, scored
+    /// by its current model, exceeds this (calibration normals average 0 by construction).
+    pub drift_bound: f32,
+    /// Recent windows the drift check scores.
+    pub drift_windows: usize,
+    /// Seconds between drift checks of one robot.
+    pub drift_check_s: f64,
+    /// Seconds after a training before the next drift or periodic one may start.
+    pub cooldown_s: f64,
+}
+
+impl Default for Triggers {
+    fn default() -> Self {
+        Triggers {
+            cycle_s: 10.0,
+            first_model_after_cycles: 60,
+            periodic_s: None,
+            drift_bound: 1.5,
+            drift_windows: 120,
+            drift_check_s: 30.0,
+            cooldown_s: 120.0,
+        }
+    }
+}
+
+/// Training hyper-parameters on top of the paper's preset for the rate.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainingSettings {
+    /// Epochs (the paper: 15).
+    pub epochs: usize,
+    /// Samples (cycles) per optimizer step (the paper: 8).
+    pub batch_samples: usize,
+    /// Train on at most this many of the most recent normal cycles.
+    pub max_cycles: usize,
+    /// Share of the cycles held out for calibration.
+    pub calibration_fraction: f64,
+    /// Threshold rule: `far:RATE` or `fixed:AS`.
+    pub threshold: String,
+    /// Seed of the training.
+    pub seed: u64,
+}
+
+impl Default for TrainingSettings {
+    fn default() -> Self {
+        TrainingSettings {
+            epochs: 15,
+            batch_samples: 8,
+            max_cycles: 300,
+            calibration_fraction: 0.2,
+            threshold: "far:0.001".into(),
+            seed: 42,
+        }
+    }
+}
+
+impl TrainingSettings {
+    /// The demo's fast preset: a first model from a minute and a half of data in seconds.
+    pub fn fast() -> TrainingSettings {
+        TrainingSettings {
+            epochs: 8,
+            batch_samples: 1,
+            max_cycles: 40,
+            ..TrainingSettings::default()
+        }
+    }
+}
+
+/// Everything a trainer needs to run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainerConfig {
+    /// Fleet served.
+    pub fleet: FleetId,
+    /// Zenoh role and endpoints.
+    pub zenoh: ZenohArgs,
+    /// Where stores, registry and bundles live.
+    pub data_dir: PathBuf,
+    /// The ed25519 signing key file (`sentinel-trainer keygen` writes one).
+    pub key_file: PathBuf,
+    /// Address of `/metrics` (`None`: no endpoint).
+    pub metrics_addr: Option<SocketAddr>,
+    /// Training backend.
+    pub backend: Backend,
+    /// Frame rate of the fleet's data, Hz.
+    pub rate_hz: u32,
+    /// At most this many trainings at once.
+    pub max_concurrent: usize,
+    /// At most this many robots waiting for a training.
+    pub queue_capacity: usize,
+    /// Chunks per MCAP file before it is finished and a new one started.
+    pub rotate_chunks: usize,
+    /// Retrain triggers.
+    pub triggers: Triggers,
+    /// Hyper-parameters.
+    pub training: TrainingSettings,
+}
+
+impl Default for TrainerConfig {
+    fn default() -> Self {
+        TrainerConfig {
+            fleet: FleetId::new("demo").expect("a valid literal id"),
+            zenoh: ZenohArgs {
+                connect: vec!["tcp/127.0.0.1:7447".into()],
+                ..ZenohArgs::default()
+            },
+            data_dir: PathBuf::from("sentinel-trainer-data"),
+            key_file: PathBuf::from("trainer.key"),
+            metrics_addr: Some(SocketAddr::from(([127, 0, 0, 1], 9100))),
+            backend: Backend::Cpu,
+            rate_hz: 100,
+            max_concurrent: 1,
+            queue_capacity: 1024,
+            rotate_chunks: 1200,
+            triggers: Triggers::default(),
+            training: TrainingSettings::default(),
+        }
+    }
+}
+
+impl TrainerConfig {
+    /// Reads a TOML file (missing fields take their defaults).
+    pub fn from_file(path: &Path) -> anyhow::Result<TrainerConfig> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| anyhow::anyhow!("reading {}: {e}", path.display()))?;
+        let config: TrainerConfig =
+            toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Checks ranges the type system cannot.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        anyhow::ensure!(
+            sentinel_model::data::Windowing::for_rate(self.rate_hz).is_some(),
+            "rate_hz {}: expected 100, 50, 25 or 10",
+            self.rate_hz
+        );
+        anyhow::ensure!(self.max_concurrent >= 1, "max_concurrent must be >= 1");
+        anyhow::ensure!(self.queue_capacity >= 1, "queue_capacity must be >= 1");
+        anyhow::ensure!(self.rotate_chunks >= 1, "rotate_chunks must be >= 1");
+        let t = &self.triggers;
+        anyhow::ensure!(t.cycle_s > 1.0, "triggers.cycle_s must be above 1 s");
+        anyhow::ensure!(
+            t.first_model_after_cycles >= 2,
+            "triggers.first_model_after_cycles must be >= 2 (train and calibrate)"
+        );
+        anyhow::ensure!(self.training.epochs >= 1, "training.epochs must be >= 1");
+        anyhow::ensure!(
+            sentinel_model::calibration::ThresholdRule::parse(&self.training.threshold).is_some(),
+            "training.threshold `{}`: expected far:RATE or fixed:AS",
+            self.training.threshold
+        );
+        Ok(())
+    }
+
+    /// Frames per training cycle.
+    pub fn cycle_frames(&self) -> usize {
+        (self.triggers.cycle_s * self.rate_hz as f64).round() as usize
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_partial_file_takes_defaults_and_bad_values_are_refused() {
+        let c: TrainerConfig =
+            toml::from_str("[triggers]\nfirst_model_after_cycles = 9\n[training]\nepochs = 3\n")
+                .unwrap();
+        assert_eq!(c.triggers.first_model_after_cycles, 9);
+        assert_eq!(c.training.epochs, 3);
+        assert!(c.validate().is_ok());
+        let bad = TrainerConfig {
+            rate_hz: 7,
+            ..TrainerConfig::default()
+        };
+        assert!(bad.validate().is_err());
+        assert!(toml::from_str::<TrainerConfig>("bogus = 1").is_err());
+    }
+}

@@ -1,0 +1,189 @@
+//! The work a trainer does for one robot, without the network: train and sign a version,
+//! re-sign an old version for a rollback, measure drift.
+
+use std::time::{SystemTime, UNIX_EPOCH};
+
+use indicatif::ProgressBar;
+use sentinel_model::calibration::ThresholdRule;
+use sentinel_model::data::{Frame, Windowing};
+use sentinel_model::inference::Sampling;
+use sentinel_model::model::ModelConfig;
+use sentinel_model::pipeline::{fit, FitOptions, TrainedModel};
+use sentinel_model::training::TrainingConfig;
+use sentinel_model::Device;
+use sentinel_protocol::bundle::{UnsignedBundle, VerifyPolicy};
+use sentinel_protocol::{ModelBundle, RobotId, TrainerKey, TrustedKeys};
+
+use crate::config::{Backend, TrainerConfig};
+use crate::registry::VersionRecord;
+
+/// What started a training.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Trigger {
+    /// Enough normal data for a first model.
+    First,
+    /// The periodic schedule.
+    Periodic,
+    /// Recent normal windows drifted past the bound.
+    Drift,
+    /// Someone asked (`sentinel-trainer retrain`).
+    Request,
+}
+
+impl Trigger {
+    /// A fixed word for labels and the registry.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Trigger::First => "first",
+            Trigger::Periodic => "periodic",
+            Trigger::Drift => "drift",
+            Trigger::Request => "request",
+        }
+    }
+}
+
+/// A signed version, ready to publish and register.
+#[derive(Debug)]
+pub struct Published {
+    /// The registry entry.
+    pub record: VersionRecord,
+    /// The signed bundle bytes.
+    pub bundle: Vec<u8>,
+    /// The model, for drift checks.
+    pub model: TrainedModel,
+}
+
+fn now_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0)
+}
+
+/// The burn device of a backend.
+pub fn device(backend: Backend) -> anyhow::Result<Device> {
+    match backend {
+        Backend::Cpu => Ok(sentinel_model::cpu_device()),
+        #[cfg(feature = "wgpu")]
+        Backend::Wgpu => Ok(sentinel_model::gpu_device()),
+        #[cfg(not(feature = "wgpu"))]
+        Backend::Wgpu => anyhow::bail!(
+            "--backend wgpu needs a trainer built with `--features wgpu` (see scripts/check-gpu.sh)"
+        ),
+    }
+}
+
+/// The fit options the config describes.
+pub fn fit_options(config: &TrainerConfig) -> anyhow::Result<FitOptions> {
+    let windowing = Windowing::for_rate(config.rate_hz)
+        .ok_or_else(|| anyhow::anyhow!("no window for {} Hz", config.rate_hz))?;
+    let t = &config.training;
+    let model = ModelConfig::new().with_window(windowing.length);
+    let training = TrainingConfig::paper_preset(config.rate_hz, model)
+        .with_epochs(t.epochs)
+        .with_batch_samples(t.batch_samples.max(1))
+        .with_seed(t.seed);
+    Ok(FitOptions {
+        rate_hz: config.rate_hz,
+        windowing,
+        training,
+        calibration_fraction: t.calibration_fraction,
+        threshold: ThresholdRule::parse(&t.threshold)
+            .ok_or_else(|| anyhow::anyhow!("bad threshold rule {}", t.threshold))?,
+        backend: match config.backend {
+            Backend::Cpu => "flex".into(),
+            Backend::Wgpu => "wgpu".into(),
+        },
+    })
+}
+
+/// Trains, calibrates and signs version `version` of `robot` on `cycles`.
+#[allow(clippy::too_many_arguments)]
+pub fn train_version(
+    robot: &RobotId,
+    version: u64,
+    trigger: Trigger,
+    cycles: &[Vec<Frame>],
+    config: &TrainerConfig,
+    key: &TrainerKey,
+    device: &Device,
+) -> anyhow::Result<Published> {
+    let options = fit_options(config)?;
+    let normal: Vec<&[Frame]> = cycles.iter().map(Vec::as_slice).collect();
+    let model = fit(&normal, &options, device, &ProgressBar::hidden())?;
+    let created_at_ns = now_ns();
+    let unsigned = model.to_bundle(robot.clone(), version, created_at_ns)?;
+    let bundle = unsigned.sign(key).to_bytes();
+    let record = VersionRecord {
+        version,
+        created_at_ns,
+        trigger: trigger.as_str().into(),
+        rollback_of: None,
+        threshold: model.calibration.threshold,
+        calibration_windows: model.calibration.windows,
+        train_windows: model.training.windows,
+        duration_s: model.training.duration_s,
+        ack: None,
+    };
+    Ok(Published {
+        record,
+        bundle,
+        model,
+    })
+}
+
+/// Re-signs the weights and calibration of an earlier bundle as a new `version` (versions stay
+/// monotonic, so agents accept a rollback like any update).
+pub fn rollback_version(
+    old_bundle: &[u8],
+    version: u64,
+    key: &TrainerKey,
+) -> anyhow::Result<(VersionRecord, Vec<u8>)> {
+    let trusted = TrustedKeys::new([key.public_key()]);
+    let old = ModelBundle::from_bytes(old_bundle)?.verify(&trusted, &VerifyPolicy::default())?;
+    let mut manifest = old.manifest.clone();
+    let rollback_of = manifest.version;
+    manifest.version = version;
+    manifest.created_at_ns = now_ns();
+    manifest
+        .metrics
+        .insert("rollback_of_version".into(), rollback_of as f64);
+    let record = VersionRecord {
+        version,
+        created_at_ns: manifest.created_at_ns,
+        trigger: "rollback".into(),
+        rollback_of: Some(rollback_of),
+        threshold: manifest.calibration.threshold,
+        calibration_windows: manifest.calibration.windows,
+        train_windows: manifest.training.windows,
+        duration_s: 0.0,
+        ack: None,
+    };
+    let bundle = UnsignedBundle::new(manifest, old.weights)?
+        .sign(key)
+        .to_bytes();
+    Ok((record, bundle))
+}
+
+/// Mean anomaly score of the last `windows` windows of `recent` under `model` (deterministic).
+pub fn drift_score(
+    model: &TrainedModel,
+    recent: &[Vec<Frame>],
+    windows: usize,
+    device: &Device,
+) -> Option<f32> {
+    let mut all = sentinel_model::data::Windows::empty(model.windowing.length);
+    for cycle in recent.iter().rev() {
+        all.extend(&model.windows_of(cycle));
+        if all.len() >= windows {
+            break;
+        }
+    }
+    if all.is_empty() {
+        return None;
+    }
+    let scores = model
+        .score_windows(&all, device, Sampling::Deterministic)
+        .scores;
+    Some(scores.iter().sum::<f32>() / scores.len() as f32)
+}

@@ -1,0 +1,192 @@
+//! `sentinel-trainer`: stores every robot's torque data, retrains and calibrates each robot's
+//! model, signs it and pushes it to the robot's agent.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::{Parser, Subcommand};
+use sentinel_protocol::keys::{robot_key, Topic};
+use sentinel_protocol::{FleetId, RobotId, ZenohArgs};
+use sentinel_trainer::{Backend, TrainerConfig};
+
+/// The Sentinel trainer: subscribes to the fleet's torque chunks, keeps each robot's normal
+/// data in rotated MCAP files, trains a Sparse MAF-AAE per robot when enough data is stored,
+/// periodically, on drift or on request, signs it with its ed25519 key and publishes it; keeps a
+/// registry of versions and acks and can roll back.
+#[derive(Parser, Debug)]
+#[command(name = "sentinel-trainer", version)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Run the service (settings from --config, overridden by flags).
+    Run(RunArgs),
+    /// Generate a signing key and print its public key (what agents trust).
+    Keygen {
+        /// Where to write the secret key.
+        #[arg(long, default_value = "trainer.key")]
+        out: PathBuf,
+        /// Replace an existing key file.
+        #[arg(long)]
+        force: bool,
+    },
+    /// Ask a running trainer to retrain a robot now.
+    Retrain(ControlArgs),
+    /// Ask a running trainer to republish an earlier version of a robot's model (as a new
+    /// version number, so agents accept it).
+    Rollback {
+        #[command(flatten)]
+        control: ControlArgs,
+        /// The version whose weights to republish.
+        #[arg(long)]
+        to: u64,
+    },
+}
+
+#[derive(clap::Args, Debug)]
+struct RunArgs {
+    /// TOML config file (see deploy/trainer.toml); every key is optional.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Fleet served.
+    #[arg(long)]
+    fleet: Option<FleetId>,
+    /// Zenoh endpoint to connect to (repeat for several).
+    #[arg(long, value_name = "ENDPOINT")]
+    connect: Vec<String>,
+    /// Data directory (stores, registry, bundles).
+    #[arg(long, value_name = "DIR")]
+    data_dir: Option<PathBuf>,
+    /// Signing key file.
+    #[arg(long, value_name = "FILE")]
+    key: Option<PathBuf>,
+    /// Address of /metrics.
+    #[arg(long)]
+    metrics_addr: Option<SocketAddr>,
+    /// Training backend.
+    #[arg(long, value_enum)]
+    backend: Option<Backend>,
+    /// Normal cycles stored before a robot's first model.
+    #[arg(long)]
+    first_model_after_cycles: Option<usize>,
+    /// Epochs per training.
+    #[arg(long)]
+    epochs: Option<usize>,
+    /// Use the fast training preset (the demo's: few epochs, recent cycles only).
+    #[arg(long)]
+    fast: bool,
+}
+
+#[derive(clap::Args, Debug)]
+struct ControlArgs {
+    /// Fleet name.
+    #[arg(long, default_value = "demo")]
+    fleet: FleetId,
+    /// The robot.
+    #[arg(long)]
+    robot: RobotId,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+}
+
+fn run_config(args: RunArgs) -> anyhow::Result<TrainerConfig> {
+    let mut c = match &args.config {
+        Some(path) => TrainerConfig::from_file(path)?,
+        None => TrainerConfig::default(),
+    };
+    if args.fast {
+        c.training = sentinel_trainer::TrainingSettings::fast();
+    }
+    if let Some(v) = args.fleet {
+        c.fleet = v;
+    }
+    if !args.connect.is_empty() {
+        c.zenoh.connect = args.connect;
+    }
+    if let Some(v) = args.data_dir {
+        c.data_dir = v;
+    }
+    if let Some(v) = args.key {
+        c.key_file = v;
+    }
+    if let Some(v) = args.metrics_addr {
+        c.metrics_addr = Some(v);
+    }
+    if let Some(v) = args.backend {
+        c.backend = v;
+    }
+    if let Some(v) = args.first_model_after_cycles {
+        c.triggers.first_model_after_cycles = v;
+    }
+    if let Some(v) = args.epochs {
+        c.training.epochs = v;
+    }
+    c.validate()?;
+    Ok(c)
+}
+
+async fn control(args: ControlArgs, topic: Topic, payload: Option<String>) -> anyhow::Result<()> {
+    let mut zenoh = args.zenoh;
+    if zenoh.connect.is_empty() {
+        zenoh.connect = vec!["tcp/127.0.0.1:7447".into()];
+    }
+    let session = zenoh::open(zenoh.to_config()?)
+        .await
+        .map_err(|e| anyhow::anyhow!("opening zenoh: {e}"))?;
+    let key = robot_key(&args.fleet, &args.robot, topic);
+    let mut get = session.get(&key).timeout(Duration::from_secs(10));
+    if let Some(p) = payload {
+        get = get.payload(p);
+    }
+    let replies = get.await.map_err(|e| anyhow::anyhow!("query {key}: {e}"))?;
+    let mut answered = false;
+    while let Ok(reply) = replies.recv_async().await {
+        if let Ok(sample) = reply.result() {
+            println!("{}", String::from_utf8_lossy(&sample.payload().to_bytes()));
+            answered = true;
+        }
+    }
+    session.close().await.ok();
+    anyhow::ensure!(answered, "no trainer answered on {key}");
+    Ok(())
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("sentinel_trainer=info,zenoh=warn"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .init();
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
+    match cli.command {
+        Command::Keygen { out, force } => {
+            let key = sentinel_trainer::keyfile::generate(&out, force)?;
+            println!("{}", key.public_key());
+            Ok(())
+        }
+        Command::Retrain(args) => runtime.block_on(control(args, Topic::ModelRetrain, None)),
+        Command::Rollback { control: args, to } => {
+            runtime.block_on(control(args, Topic::ModelRollback, Some(to.to_string())))
+        }
+        Command::Run(args) => {
+            let config = run_config(args)?;
+            runtime.block_on(async {
+                let (tx, rx) = tokio::sync::watch::channel(false);
+                tokio::spawn(async move {
+                    if tokio::signal::ctrl_c().await.is_ok() {
+                        tx.send(true).ok();
+                    }
+                });
+                sentinel_trainer::run(config, rx).await
+            })
+        }
+    }
+}

@@ -1,0 +1,167 @@
+//! The trainer's Prometheus metrics (`sentinel_trainer_*`).
+
+use std::sync::atomic::AtomicU64;
+
+use prometheus_client::encoding::EncodeLabelSet;
+use prometheus_client::metrics::counter::Counter;
+use prometheus_client::metrics::family::Family;
+use prometheus_client::metrics::gauge::Gauge;
+use prometheus_client::metrics::histogram::Histogram;
+use prometheus_client::registry::{Registry, Unit};
+
+/// A `result`/`reason` label.
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct Outcome {
+    /// The outcome.
+    pub result: String,
+}
+
+/// A `robot` label.
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct Robot {
+    /// The robot.
+    pub robot: String,
+}
+
+/// A `trigger` label.
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct TriggerLabel {
+    /// first | periodic | drift | request.
+    pub trigger: String,
+}
+
+/// Every metric the trainer exports.
+#[derive(Debug, Clone)]
+pub struct TrainerMetrics {
+    /// Wall time of a training (fit + calibration), seconds.
+    pub training_duration: Histogram,
+    /// Robots waiting for a training.
+    pub queue_length: Gauge,
+    /// Trainings running.
+    pub trainings_running: Gauge,
+    /// Trainings started, by trigger.
+    pub trainings_started: Family<TriggerLabel, Counter>,
+    /// Trainings that failed.
+    pub training_failures: Counter,
+    /// Retrain requests refused because the queue was full.
+    pub queue_rejected: Counter,
+    /// Bundles published.
+    pub models_published: Counter,
+    /// Agent acks, by result (accepted or a rejection reason).
+    pub acks: Family<Outcome, Counter>,
+    /// Chunks stored.
+    pub chunks_stored: Counter,
+    /// Chunks not stored, by reason (duplicate, malformed, channels, rate, store).
+    pub chunks_refused: Family<Outcome, Counter>,
+    /// Frames stored per robot.
+    pub frames_stored: Family<Robot, Gauge>,
+    /// Mean anomaly score of a robot's recent normal windows at the last drift check.
+    pub drift_score: Family<Robot, Gauge<f64, AtomicU64>>,
+    /// Current model version per robot.
+    pub model_version: Family<Robot, Gauge>,
+    /// Unix time the current model of a robot was published.
+    pub model_published: Family<Robot, Gauge<f64, AtomicU64>>,
+}
+
+impl TrainerMetrics {
+    /// Registers every metric in `registry` under `sentinel_trainer_`.
+    pub fn register(registry: &mut Registry) -> TrainerMetrics {
+        let m = TrainerMetrics {
+            training_duration: Histogram::new([
+                1.0, 2.5, 5.0, 10.0, 30.0, 60.0, 120.0, 300.0, 900.0, 1800.0, 3600.0,
+            ]),
+            queue_length: Gauge::default(),
+            trainings_running: Gauge::default(),
+            trainings_started: Family::default(),
+            training_failures: Counter::default(),
+            queue_rejected: Counter::default(),
+            models_published: Counter::default(),
+            acks: Family::default(),
+            chunks_stored: Counter::default(),
+            chunks_refused: Family::default(),
+            frames_stored: Family::default(),
+            drift_score: Family::default(),
+            model_version: Family::default(),
+            model_published: Family::default(),
+        };
+        let r = registry.sub_registry_with_prefix("sentinel_trainer");
+        r.register_with_unit(
+            "training_duration",
+            "Wall time of one training (fit and calibration)",
+            Unit::Seconds,
+            m.training_duration.clone(),
+        );
+        r.register(
+            "queue_length",
+            "Robots waiting for a training",
+            m.queue_length.clone(),
+        );
+        r.register(
+            "trainings_running",
+            "Trainings running",
+            m.trainings_running.clone(),
+        );
+        r.register(
+            "trainings_started",
+            "Trainings started, by trigger",
+            m.trainings_started.clone(),
+        );
+        r.register(
+            "training_failures",
+            "Trainings that failed",
+            m.training_failures.clone(),
+        );
+        r.register(
+            "queue_rejected",
+            "Retrain requests refused because the queue was full",
+            m.queue_rejected.clone(),
+        );
+        r.register(
+            "models_published",
+            "Model bundles published",
+            m.models_published.clone(),
+        );
+        r.register("acks", "Agent acks, by result", m.acks.clone());
+        r.register(
+            "chunks_stored",
+            "Torque chunks stored",
+            m.chunks_stored.clone(),
+        );
+        r.register(
+            "chunks_refused",
+            "Torque chunks not stored, by reason",
+            m.chunks_refused.clone(),
+        );
+        r.register(
+            "frames_stored",
+            "Frames stored per robot",
+            m.frames_stored.clone(),
+        );
+        r.register(
+            "drift_score",
+            "Mean anomaly score of recent normal windows at the last drift check",
+            m.drift_score.clone(),
+        );
+        r.register(
+            "model_version",
+            "Current model version per robot",
+            m.model_version.clone(),
+        );
+        r.register_with_unit(
+            "model_published_timestamp",
+            "Unix time the current model of a robot was published",
+            Unit::Seconds,
+            m.model_published.clone(),
+        );
+        m
+    }
+
+    /// Counts a refused chunk.
+    pub fn refused(&self, reason: &str) {
+        self.chunks_refused
+            .get_or_create(&Outcome {
+                result: reason.into(),
+            })
+            .inc();
+    }
+}

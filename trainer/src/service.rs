@@ -1,0 +1,615 @@
+//! The running trainer: Zenoh subscribers feeding the stores, the retrain scheduler, the
+//! training workers, publishing, acks and the queryables.
+
+use std::collections::{HashMap, VecDeque};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::{anyhow, Context};
+use prometheus_client::registry::Registry as MetricsRegistry;
+use sentinel_model::data::Windowing;
+use sentinel_model::pipeline::TrainedModel;
+use sentinel_model::Device;
+use sentinel_protocol::keys::{fleet_wildcard, parse_key, robot_key, Topic};
+use sentinel_protocol::{
+    decode, AckVerdict, AlarmEvent, ModelAck, ModelBundle, RobotId, TorqueChunk, TrainerKey,
+    TrustedKeys,
+};
+use sentinel_telemetry::{MetricsServer, SharedRegistry};
+use tokio::sync::{watch, Notify, Semaphore};
+use zenoh::qos::CongestionControl;
+use zenoh::Session;
+
+use crate::config::TrainerConfig;
+use crate::jobs::{self, Trigger};
+use crate::metrics::{Outcome, Robot, TrainerMetrics, TriggerLabel};
+use crate::registry::Registry;
+use crate::store::RobotStore;
+
+const STEP: Duration = Duration::from_secs(10);
+const SCHEDULER_TICK: Duration = Duration::from_millis(500);
+
+/// Per-robot scheduling state.
+#[derive(Default)]
+struct Schedule {
+    queued: bool,
+    training: bool,
+    last_trained: Option<Instant>,
+    last_drift_check: Option<Instant>,
+    /// The current model, loaded for drift checks.
+    model: Option<Arc<TrainedModel>>,
+}
+
+struct Shared {
+    config: TrainerConfig,
+    session: Session,
+    key: TrainerKey,
+    device: Device,
+    metrics: TrainerMetrics,
+    stores: Mutex<HashMap<RobotId, RobotStore>>,
+    registry: Mutex<Registry>,
+    schedule: Mutex<HashMap<RobotId, Schedule>>,
+    queue: Mutex<VecDeque<(RobotId, Trigger)>>,
+    work: Notify,
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    // A panic inside a short critical section leaves plain data; keep serving.
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+impl Shared {
+    fn store_dir(&self, robot: &RobotId) -> std::path::PathBuf {
+        self.config.data_dir.join("robots").join(robot.as_str())
+    }
+
+    fn with_store<R>(
+        &self,
+        robot: &RobotId,
+        f: impl FnOnce(&mut RobotStore) -> R,
+    ) -> anyhow::Result<R> {
+        let mut stores = lock(&self.stores);
+        if !stores.contains_key(robot) {
+            let store = RobotStore::open(
+                &self.store_dir(robot),
+                self.config.rate_hz,
+                self.config.rotate_chunks,
+            )?;
+            stores.insert(robot.clone(), store);
+        }
+        Ok(f(stores.get_mut(robot).expect("inserted above")))
+    }
+
+    /// Queues a training of `robot`; false when it is already queued or the queue is full.
+    fn enqueue(&self, robot: &RobotId, trigger: Trigger) -> Result<(), &'static str> {
+        let mut schedule = lock(&self.schedule);
+        let s = schedule.entry(robot.clone()).or_default();
+        if s.queued || s.training {
+            return Err("a training of this robot is already queued or running");
+        }
+        let mut queue = lock(&self.queue);
+        if queue.len() >= self.config.queue_capacity {
+            self.metrics.queue_rejected.inc();
+            return Err("the training queue is full");
+        }
+        s.queued = true;
+        queue.push_back((robot.clone(), trigger));
+        self.metrics.queue_length.set(queue.len() as i64);
+        tracing::info!(%robot, trigger = trigger.as_str(), queued = queue.len(), "training queued");
+        drop(queue);
+        self.work.notify_one();
+        Ok(())
+    }
+
+    async fn publish(&self, robot: &RobotId, bundle: Vec<u8>) -> anyhow::Result<()> {
+        let key = robot_key(&self.config.fleet, robot, Topic::ModelBundle);
+        self.session
+            .put(&key, bundle)
+            .congestion_control(CongestionControl::Block)
+            .await
+            .map_err(|e| anyhow!("publishing on {key}: {e}"))?;
+        self.metrics.models_published.inc();
+        Ok(())
+    }
+
+    fn note_current(&self, robot: &RobotId, version: u64, created_at_ns: u64) {
+        let label = Robot {
+            robot: robot.to_string(),
+        };
+        self.metrics
+            .model_version
+            .get_or_create(&label)
+            .set(version as i64);
+        self.metrics
+            .model_published
+            .get_or_create(&label)
+            .set(created_at_ns as f64 / 1e9);
+    }
+}
+
+/// Runs a trainer until `shutdown` turns true.
+pub async fn run(config: TrainerConfig, mut shutdown: watch::Receiver<bool>) -> anyhow::Result<()> {
+    config.validate()?;
+    let key = crate::keyfile::read(&config.key_file)?;
+    tracing::info!(public_key = %key.public_key(), "signing with this trainer key (agents must trust it)");
+    let device = jobs::device(config.backend)?;
+    let registry = Registry::open(&config.data_dir)?;
+
+    let mut metrics_registry = MetricsRegistry::default();
+    let metrics = TrainerMetrics::register(&mut metrics_registry);
+    let shared_registry: SharedRegistry = Arc::new(Mutex::new(metrics_registry));
+    let _server = match config.metrics_addr {
+        Some(addr) => Some(
+            MetricsServer::start(addr, shared_registry)
+                .await
+                .with_context(|| format!("binding the metrics endpoint {addr}"))?,
+        ),
+        None => None,
+    };
+
+    let session = tokio::time::timeout(STEP, zenoh::open(config.zenoh.to_config()?))
+        .await
+        .map_err(|_| anyhow!("opening the zenoh session took over {STEP:?}"))?
+        .map_err(|e| anyhow!("opening the zenoh session: {e}"))?;
+
+    let shared = Arc::new(Shared {
+        config: config.clone(),
+        session: session.clone(),
+        key,
+        device,
+        metrics,
+        stores: Mutex::new(HashMap::new()),
+        registry: Mutex::new(registry),
+        schedule: Mutex::new(HashMap::new()),
+        queue: Mutex::new(VecDeque::new()),
+        work: Notify::new(),
+    });
+    restore(&shared)?;
+
+    let zerr = |what: &'static str| move |e: zenoh::Error| anyhow!("{what}: {e}");
+    let fleet = &config.fleet;
+    let torque = session
+        .declare_subscriber(fleet_wildcard(fleet, Topic::Torque))
+        .await
+        .map_err(zerr("subscribing to torque chunks"))?;
+    let alarms = session
+        .declare_subscriber(fleet_wildcard(fleet, Topic::Alarm))
+        .await
+        .map_err(zerr("subscribing to alarms"))?;
+    let acks = session
+        .declare_subscriber(fleet_wildcard(fleet, Topic::ModelAck))
+        .await
+        .map_err(zerr("subscribing to acks"))?;
+    let current = session
+        .declare_queryable(fleet_wildcard(fleet, Topic::ModelCurrent))
+        .await
+        .map_err(zerr("declaring the current-model queryable"))?;
+    let retrain = session
+        .declare_queryable(fleet_wildcard(fleet, Topic::ModelRetrain))
+        .await
+        .map_err(zerr("declaring the retrain queryable"))?;
+    let rollback = session
+        .declare_queryable(fleet_wildcard(fleet, Topic::ModelRollback))
+        .await
+        .map_err(zerr("declaring the rollback queryable"))?;
+
+    let mut tasks = tokio::task::JoinSet::new();
+    {
+        let s = shared.clone();
+        tasks.spawn(async move {
+            while let Ok(sample) = torque.recv_async().await {
+                on_chunk(&s, sample.key_expr().as_str(), &sample.payload().to_bytes());
+            }
+        });
+    }
+    {
+        let s = shared.clone();
+        tasks.spawn(async move {
+            while let Ok(sample) = alarms.recv_async().await {
+                on_alarm(&s, sample.key_expr().as_str(), &sample.payload().to_bytes());
+            }
+        });
+    }
+    {
+        let s = shared.clone();
+        tasks.spawn(async move {
+            while let Ok(sample) = acks.recv_async().await {
+                on_ack(&s, &sample.payload().to_bytes());
+            }
+        });
+    }
+    {
+        let s = shared.clone();
+        tasks.spawn(async move {
+            while let Ok(query) = current.recv_async().await {
+                let Ok(parsed) = parse_key(query.key_expr().as_str()) else {
+                    continue;
+                };
+                let bundle = lock(&s.registry).current_bundle(parsed.robot.as_str());
+                if let Some((_, bytes)) = bundle {
+                    if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
+                        tracing::warn!(error = %e, "answering a current-model query");
+                    }
+                }
+            }
+        });
+    }
+    {
+        let s = shared.clone();
+        tasks.spawn(async move {
+            while let Ok(query) = retrain.recv_async().await {
+                let answer = match parse_key(query.key_expr().as_str()) {
+                    Ok(p) => match s.enqueue(&p.robot, Trigger::Request) {
+                        Ok(()) => format!("queued a retraining of {}", p.robot),
+                        Err(why) => format!("not queued: {why}"),
+                    },
+                    Err(e) => format!("bad key: {e}"),
+                };
+                query.reply(query.key_expr().clone(), answer).await.ok();
+            }
+        });
+    }
+    {
+        let s = shared.clone();
+        tasks.spawn(async move {
+            while let Ok(query) = rollback.recv_async().await {
+                let to = query
+                    .payload()
+                    .map(|p| String::from_utf8_lossy(&p.to_bytes()).trim().to_owned())
+                    .unwrap_or_default();
+                let answer = match parse_key(query.key_expr().as_str()) {
+                    Ok(p) => match do_rollback(&s, &p.robot, &to).await {
+                        Ok(v) => format!("published version {v} with the weights of version {to}"),
+                        Err(e) => format!("rollback refused: {e:#}"),
+                    },
+                    Err(e) => format!("bad key: {e}"),
+                };
+                query.reply(query.key_expr().clone(), answer).await.ok();
+            }
+        });
+    }
+    tasks.spawn(scheduler(shared.clone()));
+    let workers = Arc::new(Semaphore::new(config.max_concurrent));
+    tasks.spawn(dispatcher(shared.clone(), workers));
+
+    shutdown.wait_for(|s| *s).await.ok();
+    tracing::info!("stopping");
+    tasks.abort_all();
+    for (_, store) in lock(&shared.stores).iter_mut() {
+        if let Err(e) = store.finish() {
+            tracing::warn!(error = %e, "finishing a store file");
+        }
+    }
+    if tokio::time::timeout(STEP, session.close()).await.is_err() {
+        tracing::warn!("closing the zenoh session timed out");
+    }
+    Ok(())
+}
+
+/// Reopens every robot's store and loads current models (a restarted trainer resumes).
+fn restore(shared: &Shared) -> anyhow::Result<()> {
+    let robots_dir = shared.config.data_dir.join("robots");
+    if let Ok(entries) = std::fs::read_dir(&robots_dir) {
+        for entry in entries.flatten() {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            let Ok(robot) = RobotId::new(name) else {
+                continue;
+            };
+            let frames = shared.with_store(&robot, |s| s.frames())?;
+            tracing::info!(%robot, frames, "store reopened");
+            shared
+                .metrics
+                .frames_stored
+                .get_or_create(&Robot {
+                    robot: robot.to_string(),
+                })
+                .set(frames as i64);
+        }
+    }
+    let trusted = TrustedKeys::new([shared.key.public_key()]);
+    let registry = lock(&shared.registry);
+    let mut schedule = lock(&shared.schedule);
+    for (robot, record) in registry.robots() {
+        let Ok(id) = RobotId::new(robot.clone()) else {
+            continue;
+        };
+        let Some((version, bytes)) = registry.current_bundle(robot) else {
+            continue;
+        };
+        let loaded = ModelBundle::from_bytes(&bytes)
+            .map_err(anyhow::Error::from)
+            .and_then(|b| Ok(b.verify(&trusted, &Default::default())?))
+            .and_then(|v| Ok(TrainedModel::from_bundle(&v, &shared.device)?));
+        match loaded {
+            Ok(model) => {
+                let created = record.versions.last().map_or(0, |v| v.created_at_ns);
+                shared.note_current(&id, version, created);
+                schedule.entry(id).or_default().model = Some(Arc::new(model));
+            }
+            Err(e) => tracing::warn!(robot, error = %e, "current model not loadable"),
+        }
+    }
+    Ok(())
+}
+
+fn on_chunk(shared: &Shared, key: &str, payload: &[u8]) {
+    let chunk: TorqueChunk = match decode(payload) {
+        Ok(c) => c,
+        Err(e) => {
+            tracing::warn!(key, error = %e, "malformed torque chunk");
+            shared.metrics.refused(e.reason());
+            return;
+        }
+    };
+    match parse_key(key) {
+        Ok(p) if p.robot == chunk.robot => {}
+        _ => {
+            tracing::warn!(key, robot = %chunk.robot, "chunk published under another robot's key");
+            shared.metrics.refused("wrong_key");
+            return;
+        }
+    }
+    let robot = chunk.robot.clone();
+    let outcome = shared.with_store(&robot, |s| (s.insert(&chunk, payload), s.frames()));
+    match outcome {
+        Ok((Ok(Ok(())), frames)) => {
+            shared.metrics.chunks_stored.inc();
+            shared
+                .metrics
+                .frames_stored
+                .get_or_create(&Robot {
+                    robot: robot.to_string(),
+                })
+                .set(frames as i64);
+        }
+        Ok((Ok(Err(refused)), _)) => {
+            tracing::debug!(%robot, reason = %refused, "chunk not stored");
+            shared.metrics.refused(refused.label());
+        }
+        Ok((Err(e), _)) => {
+            tracing::error!(%robot, error = %e, "storing a chunk failed");
+            shared.metrics.refused("store");
+        }
+        Err(e) => {
+            tracing::error!(%robot, error = %e, "opening the store failed");
+            shared.metrics.refused("store");
+        }
+    }
+}
+
+fn on_alarm(shared: &Shared, key: &str, payload: &[u8]) {
+    let event: AlarmEvent = match decode(payload) {
+        Ok(e) => e,
+        Err(e) => {
+            tracing::warn!(key, error = %e, "malformed alarm event");
+            return;
+        }
+    };
+    let robot = event.robot.clone();
+    match shared.with_store(&robot, |s| s.record_alarm(&event, payload)) {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => tracing::error!(%robot, error = %e, "storing an alarm failed"),
+        Err(e) => tracing::error!(%robot, error = %e, "opening the store failed"),
+    }
+}
+
+fn on_ack(shared: &Shared, payload: &[u8]) {
+    let ack: ModelAck = match decode(payload) {
+        Ok(a) => a,
+        Err(e) => {
+            tracing::warn!(error = %e, "malformed ack");
+            return;
+        }
+    };
+    let (label, verdict) = match &ack.verdict {
+        AckVerdict::Accepted => ("accepted".to_owned(), "accepted".to_owned()),
+        AckVerdict::Rejected { reason, detail } => (
+            reason.as_str().to_owned(),
+            format!("rejected: {}: {detail}", reason.as_str()),
+        ),
+    };
+    tracing::info!(robot = %ack.robot, version = ack.version, verdict, "ack");
+    shared
+        .metrics
+        .acks
+        .get_or_create(&Outcome { result: label })
+        .inc();
+    if let Err(e) = lock(&shared.registry).record_ack(ack.robot.as_str(), ack.version, verdict) {
+        tracing::error!(error = %e, "recording an ack");
+    }
+}
+
+/// Checks every robot's triggers.
+async fn scheduler(shared: Arc<Shared>) {
+    let mut tick = tokio::time::interval(SCHEDULER_TICK);
+    let t = shared.config.triggers.clone();
+    let cycle_frames = shared.config.cycle_frames();
+    let window = Windowing::for_rate(shared.config.rate_hz).map_or(150, |w| w.length);
+    loop {
+        tick.tick().await;
+        let robots: Vec<RobotId> = lock(&shared.stores).keys().cloned().collect();
+        for robot in robots {
+            let (has_model, busy, last_trained, drift_due, model) = {
+                let mut schedule = lock(&shared.schedule);
+                let s = schedule.entry(robot.clone()).or_default();
+                let drift_due = s
+                    .last_drift_check
+                    .is_none_or(|c| c.elapsed().as_secs_f64() >= t.drift_check_s);
+                (
+                    s.model.is_some(),
+                    s.queued || s.training,
+                    s.last_trained,
+                    drift_due,
+                    s.model.clone(),
+                )
+            };
+            if busy {
+                continue;
+            }
+            if !has_model {
+                let cycles = shared
+                    .with_store(&robot, |s| s.cycles(cycle_frames, cycle_frames).len())
+                    .unwrap_or(0);
+                if cycles >= t.first_model_after_cycles {
+                    shared.enqueue(&robot, Trigger::First).ok();
+                }
+                continue;
+            }
+            let cooled = last_trained.is_none_or(|l| l.elapsed().as_secs_f64() >= t.cooldown_s);
+            if let (Some(period), Some(last)) = (t.periodic_s, last_trained) {
+                if last.elapsed().as_secs_f64() >= period {
+                    shared.enqueue(&robot, Trigger::Periodic).ok();
+                    continue;
+                }
+            }
+            if !(drift_due && cooled) {
+                continue;
+            }
+            let Some(model) = model else { continue };
+            lock(&shared.schedule)
+                .entry(robot.clone())
+                .or_default()
+                .last_drift_check = Some(Instant::now());
+            let recent = shared
+                .with_store(&robot, |s| {
+                    let mut c = s.cycles(cycle_frames, window);
+                    let keep = c.len().saturating_sub(t.drift_windows.div_ceil(8).max(1));
+                    c.split_off(keep)
+                })
+                .unwrap_or_default();
+            let s2 = shared.clone();
+            let windows = t.drift_windows;
+            let score = tokio::task::spawn_blocking(move || {
+                jobs::drift_score(&model, &recent, windows, &s2.device)
+            })
+            .await
+            .ok()
+            .flatten();
+            if let Some(score) = score {
+                shared
+                    .metrics
+                    .drift_score
+                    .get_or_create(&Robot {
+                        robot: robot.to_string(),
+                    })
+                    .set(score as f64);
+                if score > t.drift_bound {
+                    tracing::info!(%robot, score, bound = t.drift_bound, "drift: recent normal windows score high");
+                    shared.enqueue(&robot, Trigger::Drift).ok();
+                }
+            }
+        }
+    }
+}
+
+/// Takes jobs off the queue, at most `max_concurrent` at a time.
+async fn dispatcher(shared: Arc<Shared>, workers: Arc<Semaphore>) {
+    loop {
+        let job = {
+            let mut queue = lock(&shared.queue);
+            let job = queue.pop_front();
+            shared.metrics.queue_length.set(queue.len() as i64);
+            job
+        };
+        let Some((robot, trigger)) = job else {
+            shared.work.notified().await;
+            continue;
+        };
+        let Ok(permit) = workers.clone().acquire_owned().await else {
+            return;
+        };
+        {
+            let mut schedule = lock(&shared.schedule);
+            let s = schedule.entry(robot.clone()).or_default();
+            s.queued = false;
+            s.training = true;
+        }
+        let s = shared.clone();
+        tokio::spawn(async move {
+            let result = train_and_publish(&s, &robot, trigger).await;
+            let mut schedule = lock(&s.schedule);
+            let entry = schedule.entry(robot.clone()).or_default();
+            entry.training = false;
+            entry.last_trained = Some(Instant::now());
+            match result {
+                Ok(model) => entry.model = Some(model),
+                Err(e) => {
+                    s.metrics.training_failures.inc();
+                    tracing::error!(%robot, error = %format!("{e:#}"), "training failed");
+                }
+            }
+            drop(permit);
+        });
+    }
+}
+
+async fn train_and_publish(
+    shared: &Arc<Shared>,
+    robot: &RobotId,
+    trigger: Trigger,
+) -> anyhow::Result<Arc<TrainedModel>> {
+    let config = &shared.config;
+    let cycle_frames = config.cycle_frames();
+    let mut cycles = shared.with_store(robot, |s| s.cycles(cycle_frames, cycle_frames))?;
+    let keep = cycles.len().saturating_sub(config.training.max_cycles);
+    let cycles = cycles.split_off(keep);
+    let version = lock(&shared.registry).next_version(robot.as_str());
+    shared
+        .metrics
+        .trainings_started
+        .get_or_create(&TriggerLabel {
+            trigger: trigger.as_str().into(),
+        })
+        .inc();
+    shared.metrics.trainings_running.inc();
+    tracing::info!(%robot, version, cycles = cycles.len(), trigger = trigger.as_str(), "training");
+    let started = Instant::now();
+    let s = shared.clone();
+    let r = robot.clone();
+    let published = tokio::task::spawn_blocking(move || {
+        jobs::train_version(&r, version, trigger, &cycles, &s.config, &s.key, &s.device)
+    })
+    .await;
+    shared.metrics.trainings_running.dec();
+    let published = published.map_err(|e| anyhow!("training task: {e}"))??;
+    shared
+        .metrics
+        .training_duration
+        .observe(started.elapsed().as_secs_f64());
+    lock(&shared.registry).add(robot.as_str(), published.record.clone(), &published.bundle)?;
+    shared.note_current(robot, version, published.record.created_at_ns);
+    shared.publish(robot, published.bundle).await?;
+    tracing::info!(
+        %robot,
+        version,
+        seconds = started.elapsed().as_secs_f32(),
+        threshold = published.record.threshold,
+        "model published"
+    );
+    Ok(Arc::new(published.model))
+}
+
+async fn do_rollback(shared: &Arc<Shared>, robot: &RobotId, to: &str) -> anyhow::Result<u64> {
+    let to: u64 = to
+        .parse()
+        .map_err(|_| anyhow!("`{to}` is not a version number"))?;
+    let (version, record, bundle) = {
+        let mut registry = lock(&shared.registry);
+        let old = registry.bundle(robot.as_str(), to)?;
+        let version = registry.next_version(robot.as_str());
+        let (record, bundle) = jobs::rollback_version(&old, version, &shared.key)?;
+        registry.add(robot.as_str(), record.clone(), &bundle)?;
+        (version, record, bundle)
+    };
+    let trusted = TrustedKeys::new([shared.key.public_key()]);
+    let verified = ModelBundle::from_bytes(&bundle)?.verify(&trusted, &Default::default())?;
+    let model = TrainedModel::from_bundle(&verified, &shared.device)?;
+    lock(&shared.schedule)
+        .entry(robot.clone())
+        .or_default()
+        .model = Some(Arc::new(model));
+    shared.note_current(robot, version, record.created_at_ns);
+    shared.publish(robot, bundle).await?;
+    tracing::info!(%robot, version, rollback_of = to, "rollback published");
+    Ok(version)
+}

@@ -1,0 +1,508 @@
+//! Per-robot data store: every accepted torque chunk and alarm event, in rotated MCAP files.
+//!
+//! Each record is the message's protocol encoding on its own MCAP channel (`torque`, `alarm`),
+//! written unchunked and flushed at once, so a killed trainer loses nothing it accepted: at
+//! start-up every file is read back (an unfinished last file up to its last whole record) and
+//! the in-memory index, including the de-duplication set, is rebuilt from it.
+
+use std::collections::{BTreeMap, HashSet};
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use mcap::records::MessageHeader;
+use sentinel_model::data::Frame;
+use sentinel_protocol::{decode, AlarmEvent, AlarmState, ChannelLayout, TorqueChunk, N_CHANNELS};
+
+/// A store operation failed.
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    /// The file system refused (e.g. a full disk).
+    #[error("store {path}: {source}")]
+    Io {
+        /// The file or directory.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The MCAP writer failed.
+    #[error("store {path}: {detail}")]
+    Mcap {
+        /// The file.
+        path: PathBuf,
+        /// mcap's message.
+        detail: String,
+    },
+}
+
+/// Why a chunk was not stored.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum Refused {
+    /// Seen before (a resend after a reconnect).
+    #[error("duplicate chunk (stream {stream:x}, seq {seq})")]
+    Duplicate {
+        /// Stream id.
+        stream: u64,
+        /// Sequence number.
+        seq: u64,
+    },
+    /// Not the 12 standard channels.
+    #[error("chunk has {0} named channels; the model needs the 12 standard torques")]
+    Channels(usize),
+    /// Another rate than the fleet's.
+    #[error("chunk at {found} Hz, the fleet runs at {expected} Hz")]
+    Rate {
+        /// The chunk's rate.
+        found: f32,
+        /// The configured rate.
+        expected: u32,
+    },
+}
+
+impl Refused {
+    /// A fixed word for metric labels.
+    pub fn label(&self) -> &'static str {
+        match self {
+            Refused::Duplicate { .. } => "duplicate",
+            Refused::Channels(_) => "channels",
+            Refused::Rate { .. } => "rate",
+        }
+    }
+}
+
+/// A stored chunk, decoded.
+#[derive(Debug, Clone)]
+struct StoredChunk {
+    stream: u64,
+    first_frame: u64,
+    timestamp_ns: u64,
+    frames: Vec<Frame>,
+}
+
+const TORQUE: &str = "torque";
+const ALARM: &str = "alarm";
+
+struct OpenFile {
+    path: PathBuf,
+    writer: mcap::Writer<BufWriter<File>>,
+    torque: u16,
+    alarm: u16,
+    records: usize,
+    sequence: u32,
+}
+
+/// One robot's store.
+pub struct RobotStore {
+    dir: PathBuf,
+    rate_hz: u32,
+    rotate_after: usize,
+    file: Option<OpenFile>,
+    next_file: u32,
+    seen: HashSet<(u64, u64)>,
+    chunks: Vec<StoredChunk>,
+    /// Alarm intervals (start, end) in robot-clock ns; an open alarm ends at `u64::MAX`.
+    alarms: Vec<(u64, u64)>,
+    recovered_partial: usize,
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> StoreError + '_ {
+    move |source| StoreError::Io {
+        path: path.to_owned(),
+        source,
+    }
+}
+
+fn mcap_err(path: &Path) -> impl FnOnce(mcap::McapError) -> StoreError + '_ {
+    move |e| StoreError::Mcap {
+        path: path.to_owned(),
+        detail: e.to_string(),
+    }
+}
+
+impl RobotStore {
+    /// Opens (or creates) the store in `dir`, reading back every file already there.
+    pub fn open(dir: &Path, rate_hz: u32, rotate_after: usize) -> Result<RobotStore, StoreError> {
+        std::fs::create_dir_all(dir).map_err(io(dir))?;
+        let mut files: BTreeMap<u32, PathBuf> = BTreeMap::new();
+        for entry in std::fs::read_dir(dir).map_err(io(dir))? {
+            let path = entry.map_err(io(dir))?.path();
+            let number = path
+                .file_name()
+                .and_then(|n| n.to_str())
+                .and_then(|n| n.strip_prefix("data-"))
+                .and_then(|n| n.strip_suffix(".mcap"))
+                .and_then(|n| n.parse::<u32>().ok());
+            if let Some(n) = number {
+                files.insert(n, path);
+            }
+        }
+        let mut store = RobotStore {
+            dir: dir.to_owned(),
+            rate_hz,
+            rotate_after: rotate_after.max(1),
+            file: None,
+            next_file: files.keys().next_back().map_or(0, |n| n + 1),
+            seen: HashSet::new(),
+            chunks: Vec::new(),
+            alarms: Vec::new(),
+            recovered_partial: 0,
+        };
+        for path in files.values() {
+            store.read_back(path)?;
+        }
+        Ok(store)
+    }
+
+    fn read_back(&mut self, path: &Path) -> Result<(), StoreError> {
+        let bytes = std::fs::read(path).map_err(io(path))?;
+        let options = mcap::read::Options::IgnoreEndMagic.into();
+        let stream = match mcap::MessageStream::new_with_options(&bytes, options) {
+            Ok(s) => s,
+            Err(e) => {
+                tracing::warn!(path = %path.display(), error = %e, "unreadable store file skipped");
+                return Ok(());
+            }
+        };
+        for message in stream {
+            let message = match message {
+                Ok(m) => m,
+                Err(e) => {
+                    // The tail a killed process left: every whole record before it is kept.
+                    self.recovered_partial += 1;
+                    tracing::info!(path = %path.display(), error = %e, "store file ends in a partial record");
+                    break;
+                }
+            };
+            match message.channel.topic.as_str() {
+                TORQUE => match decode::<TorqueChunk>(&message.data) {
+                    Ok(chunk) => {
+                        self.index_chunk(&chunk);
+                    }
+                    Err(e) => tracing::warn!(error = %e, "stored chunk unreadable; skipped"),
+                },
+                ALARM => match decode::<AlarmEvent>(&message.data) {
+                    Ok(event) => self.index_alarm(&event),
+                    Err(e) => tracing::warn!(error = %e, "stored alarm unreadable; skipped"),
+                },
+                _ => {}
+            }
+        }
+        Ok(())
+    }
+
+    fn index_chunk(&mut self, chunk: &TorqueChunk) -> bool {
+        if !self.seen.insert((chunk.stream, chunk.seq)) {
+            return false;
+        }
+        let frames = chunk
+            .frames
+            .chunks_exact(N_CHANNELS)
+            .map(|f| {
+                let mut frame = [0f32; N_CHANNELS];
+                frame.copy_from_slice(f);
+                frame
+            })
+            .collect();
+        self.chunks.push(StoredChunk {
+            stream: chunk.stream,
+            first_frame: chunk.first_frame,
+            timestamp_ns: chunk.timestamp_ns,
+            frames,
+        });
+        true
+    }
+
+    fn index_alarm(&mut self, event: &AlarmEvent) {
+        match event.state {
+            AlarmState::Raised => self.alarms.push((event.window_start_ns, u64::MAX)),
+            AlarmState::Cleared => {
+                if let Some(open) = self.alarms.iter_mut().rev().find(|a| a.1 == u64::MAX) {
+                    open.1 = event.window_end_ns;
+                }
+            }
+        }
+    }
+
+    fn writer(&mut self) -> Result<&mut OpenFile, StoreError> {
+        if self
+            .file
+            .as_ref()
+            .is_some_and(|f| f.records >= self.rotate_after)
+        {
+            self.finish()?;
+        }
+        if self.file.is_none() {
+            let path = self.dir.join(format!("data-{:06}.mcap", self.next_file));
+            self.next_file += 1;
+            let file = File::create(&path).map_err(io(&path))?;
+            let mut writer = mcap::WriteOptions::new()
+                .use_chunks(false)
+                .profile("sentinel")
+                .create(BufWriter::new(file))
+                .map_err(mcap_err(&path))?;
+            let meta = BTreeMap::new();
+            let torque = writer
+                .add_channel(0, TORQUE, "sentinel/v1", &meta)
+                .map_err(mcap_err(&path))?;
+            let alarm = writer
+                .add_channel(0, ALARM, "sentinel/v1", &meta)
+                .map_err(mcap_err(&path))?;
+            writer.flush().map_err(mcap_err(&path))?;
+            self.file = Some(OpenFile {
+                path,
+                writer,
+                torque,
+                alarm,
+                records: 0,
+                sequence: 0,
+            });
+        }
+        Ok(self.file.as_mut().expect("opened just above"))
+    }
+
+    fn append(&mut self, alarm: bool, log_time: u64, raw: &[u8]) -> Result<(), StoreError> {
+        let f = self.writer()?;
+        let header = MessageHeader {
+            channel_id: if alarm { f.alarm } else { f.torque },
+            sequence: f.sequence,
+            log_time,
+            publish_time: log_time,
+        };
+        f.writer
+            .write_to_known_channel(&header, raw)
+            .map_err(mcap_err(&f.path))?;
+        // Unchunked: flush puts the record in the file now, not at the next rotation.
+        f.writer.flush().map_err(mcap_err(&f.path))?;
+        f.sequence += 1;
+        f.records += 1;
+        Ok(())
+    }
+
+    /// Stores a chunk (its encoded bytes `raw`); refuses duplicates and foreign shapes.
+    pub fn insert(
+        &mut self,
+        chunk: &TorqueChunk,
+        raw: &[u8],
+    ) -> Result<Result<(), Refused>, StoreError> {
+        if chunk.channels != ChannelLayout::Standard {
+            return Ok(Err(Refused::Channels(chunk.channels.len())));
+        }
+        if chunk.sample_rate_hz.round() as u32 != self.rate_hz {
+            return Ok(Err(Refused::Rate {
+                found: chunk.sample_rate_hz,
+                expected: self.rate_hz,
+            }));
+        }
+        if self.seen.contains(&(chunk.stream, chunk.seq)) {
+            return Ok(Err(Refused::Duplicate {
+                stream: chunk.stream,
+                seq: chunk.seq,
+            }));
+        }
+        // Disk first: a chunk is accepted only once it is in the file.
+        self.append(false, chunk.timestamp_ns, raw)?;
+        self.index_chunk(chunk);
+        Ok(Ok(()))
+    }
+
+    /// Stores an alarm event: the windows it covers never train.
+    pub fn record_alarm(&mut self, event: &AlarmEvent, raw: &[u8]) -> Result<(), StoreError> {
+        self.append(true, event.window_start_ns, raw)?;
+        self.index_alarm(event);
+        Ok(())
+    }
+
+    /// Finishes the open file (writes its summary), e.g. at rotation or shutdown.
+    pub fn finish(&mut self) -> Result<(), StoreError> {
+        if let Some(mut f) = self.file.take() {
+            f.writer.finish().map_err(mcap_err(&f.path))?;
+        }
+        Ok(())
+    }
+
+    /// Chunks stored.
+    pub fn chunks(&self) -> usize {
+        self.chunks.len()
+    }
+
+    /// Frames stored.
+    pub fn frames(&self) -> usize {
+        self.chunks.iter().map(|c| c.frames.len()).sum()
+    }
+
+    /// Files that ended in a partial record when read back.
+    pub fn recovered_partial(&self) -> usize {
+        self.recovered_partial
+    }
+
+    /// Whether any (stream, seq) is stored.
+    pub fn contains(&self, stream: u64, seq: u64) -> bool {
+        self.seen.contains(&(stream, seq))
+    }
+
+    fn alarmed(&self, t: u64) -> bool {
+        self.alarms.iter().any(|(a, b)| t >= *a && t <= *b)
+    }
+
+    /// The trainable data as cycles of `cycle_frames` frames, oldest first: runs of consecutive
+    /// frames (same stream, no index gap), cut where an alarm covered a frame, then split into
+    /// cycles; a run's tail shorter than `min_frames` is left out.
+    pub fn cycles(&self, cycle_frames: usize, min_frames: usize) -> Vec<Vec<Frame>> {
+        let mut order: Vec<&StoredChunk> = self.chunks.iter().collect();
+        order.sort_by_key(|c| (c.timestamp_ns, c.first_frame));
+        let period_ns = 1e9 / self.rate_hz as f64;
+        let mut out = Vec::new();
+        let mut run: Vec<Frame> = Vec::new();
+        let mut expect: Option<(u64, u64)> = None;
+        let close = |run: &mut Vec<Frame>, out: &mut Vec<Vec<Frame>>| {
+            if run.len() >= min_frames {
+                out.push(std::mem::take(run));
+            } else {
+                run.clear();
+            }
+        };
+        for c in order {
+            if expect != Some((c.stream, c.first_frame)) {
+                close(&mut run, &mut out);
+            }
+            for (i, frame) in c.frames.iter().enumerate() {
+                let t = c.timestamp_ns + (i as f64 * period_ns) as u64;
+                if self.alarmed(t) {
+                    close(&mut run, &mut out);
+                    continue;
+                }
+                run.push(*frame);
+                if run.len() == cycle_frames {
+                    close(&mut run, &mut out);
+                }
+            }
+            expect = Some((c.stream, c.first_frame + c.frames.len() as u64));
+        }
+        close(&mut run, &mut out);
+        out
+    }
+}
+
+impl Drop for RobotStore {
+    fn drop(&mut self) {
+        if let Err(e) = self.finish() {
+            tracing::warn!(error = %e, "finishing a store file");
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sentinel_protocol::{encode, RobotId};
+
+    fn chunk(stream: u64, seq: u64, first: u64, n: u32) -> TorqueChunk {
+        TorqueChunk {
+            robot: RobotId::new("arm-01").unwrap(),
+            stream,
+            seq,
+            first_frame: first,
+            timestamp_ns: first * 10_000_000,
+            sample_rate_hz: 100.0,
+            channels: ChannelLayout::Standard,
+            frame_count: n,
+            frames: (0..n as usize * N_CHANNELS)
+                .map(|i| (first as usize * N_CHANNELS + i) as f32)
+                .collect(),
+        }
+    }
+
+    fn put(store: &mut RobotStore, c: &TorqueChunk) -> Result<(), Refused> {
+        store.insert(c, &encode(c).unwrap()).unwrap()
+    }
+
+    #[test]
+    fn survives_a_kill_and_deduplicates_across_restarts() {
+        let dir = tempfile::tempdir().unwrap();
+        {
+            let mut store = RobotStore::open(dir.path(), 100, 3).unwrap();
+            for seq in 0..5 {
+                assert_eq!(put(&mut store, &chunk(1, seq, seq * 50, 50)), Ok(()));
+            }
+            assert!(matches!(
+                put(&mut store, &chunk(1, 2, 100, 50)),
+                Err(Refused::Duplicate { .. })
+            ));
+            // A kill: no finish(), no Drop.
+            std::mem::forget(store);
+        }
+        let mut store = RobotStore::open(dir.path(), 100, 3).unwrap();
+        assert_eq!(store.chunks(), 5, "every accepted chunk is back");
+        assert!(matches!(
+            put(&mut store, &chunk(1, 4, 200, 50)),
+            Err(Refused::Duplicate { .. })
+        ));
+        assert_eq!(put(&mut store, &chunk(1, 5, 250, 50)), Ok(()));
+        drop(store);
+        let store = RobotStore::open(dir.path(), 100, 3).unwrap();
+        assert_eq!(store.frames(), 300);
+    }
+
+    #[test]
+    fn a_truncated_file_keeps_its_whole_records() {
+        let dir = tempfile::tempdir().unwrap();
+        {
+            let mut store = RobotStore::open(dir.path(), 100, 100).unwrap();
+            for seq in 0..4 {
+                put(&mut store, &chunk(1, seq, seq * 50, 50)).unwrap();
+            }
+            std::mem::forget(store);
+        }
+        let file = dir.path().join("data-000000.mcap");
+        let len = std::fs::metadata(&file).unwrap().len();
+        let f = std::fs::OpenOptions::new().write(true).open(&file).unwrap();
+        f.set_len(len - 100).unwrap(); // cut into the last record
+        let store = RobotStore::open(dir.path(), 100, 100).unwrap();
+        assert_eq!(store.chunks(), 3);
+        assert_eq!(store.recovered_partial(), 1);
+    }
+
+    #[test]
+    fn cycles_split_at_gaps_and_skip_alarmed_frames() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut store = RobotStore::open(dir.path(), 100, 100).unwrap();
+        for seq in 0..8 {
+            put(&mut store, &chunk(1, seq, seq * 50, 50)).unwrap();
+        }
+        // A gap (frames 400..450 rejected at the agent), then 4 more chunks.
+        for seq in 8..12 {
+            put(&mut store, &chunk(1, seq, seq * 50 + 50, 50)).unwrap();
+        }
+        assert_eq!(
+            store
+                .cycles(150, 150)
+                .iter()
+                .map(Vec::len)
+                .collect::<Vec<_>>(),
+            vec![150, 150, 150]
+        );
+        let alarm = AlarmEvent {
+            robot: RobotId::new("arm-01").unwrap(),
+            state: AlarmState::Raised,
+            window_start_ns: 0,
+            window_end_ns: 1_490_000_000,
+            score: 9.0,
+            threshold: 3.0,
+            channel_contributions: vec![1.0 / 12.0; 12],
+            model_version: 1,
+        };
+        store
+            .record_alarm(&alarm, &encode(&alarm).unwrap())
+            .unwrap();
+        let cleared = AlarmEvent {
+            state: AlarmState::Cleared,
+            ..alarm
+        };
+        store
+            .record_alarm(&cleared, &encode(&cleared).unwrap())
+            .unwrap();
+        // Frames 0..=149 were under the alarm: the first run restarts at frame 150.
+        let lens: Vec<usize> = store.cycles(150, 150).iter().map(Vec::len).collect();
+        assert_eq!(lens, vec![150, 150]);
+    }
+}
