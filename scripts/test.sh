@@ -47,6 +47,9 @@ else
 fi
 
 # ---- 4. Build and test: one profile, the whole workspace (see the PROFILE NOTE in Cargo.toml)
+# The fleet test runs the real binaries as separate processes: build them first.
+echo "==> cargo build --workspace --release --bins"
+cargo build --workspace --release --locked --bins
 echo "==> cargo test --workspace --release"
 cargo test --workspace --release --locked
 

@@ -18,6 +18,10 @@ pub enum SourceConfig {
         /// Operating hours the arm starts with (wear).
         #[serde(default)]
         wear_hours: f64,
+        /// Run an anomaly every this many cycles (none: only normal cycles, unless the demo
+        /// injects some).
+        #[serde(default)]
+        anomaly_every_cycles: Option<u64>,
     },
     /// Replays the samples of a voraus-AD-format parquet file in order, then stops.
     Parquet {
@@ -40,6 +44,7 @@ impl Default for SourceConfig {
         SourceConfig::Sim {
             seed: default_seed(),
             wear_hours: 0.0,
+            anomaly_every_cycles: None,
         }
     }
 }
@@ -92,6 +97,9 @@ pub struct AgentConfig {
     pub buffer_minutes: f64,
     /// Seconds between status messages.
     pub status_interval_s: f64,
+    /// Stop after this many frames (`None`: run until the source ends or the process is
+    /// stopped). Tests and benchmarks use it to stream an exact amount.
+    pub max_frames: Option<u64>,
 }
 
 impl Default for AgentConfig {
@@ -112,6 +120,7 @@ impl Default for AgentConfig {
             trusted_keys: Vec::new(),
             buffer_minutes: 10.0,
             status_interval_s: 2.0,
+            max_frames: None,
         }
     }
 }

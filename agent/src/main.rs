@@ -67,6 +67,12 @@ struct Args {
     /// Minutes of frames kept while no trainer is reachable.
     #[arg(long)]
     buffer_minutes: Option<f64>,
+    /// Simulator: run an anomaly every N cycles (collisions and weight faults in turn).
+    #[arg(long, value_name = "N")]
+    anomaly_every: Option<u64>,
+    /// Stop after this many frames.
+    #[arg(long)]
+    max_frames: Option<u64>,
 }
 
 fn config(args: Args) -> anyhow::Result<AgentConfig> {
@@ -91,6 +97,7 @@ fn config(args: Args) -> anyhow::Result<AgentConfig> {
             c.source = SourceConfig::Sim {
                 seed: args.seed.unwrap_or(1),
                 wear_hours: 0.0,
+                anomaly_every_cycles: args.anomaly_every,
             }
         }
         Some(kind) => {
@@ -105,8 +112,14 @@ fn config(args: Args) -> anyhow::Result<AgentConfig> {
             };
         }
         None => {
-            if let (Some(s), SourceConfig::Sim { seed, .. }) = (args.seed, &mut c.source) {
-                *seed = s;
+            if let SourceConfig::Sim {
+                seed,
+                anomaly_every_cycles,
+                ..
+            } = &mut c.source
+            {
+                *seed = args.seed.unwrap_or(*seed);
+                *anomaly_every_cycles = args.anomaly_every.or(*anomaly_every_cycles);
             }
         }
     }
@@ -134,6 +147,9 @@ fn config(args: Args) -> anyhow::Result<AgentConfig> {
     if let Some(v) = args.buffer_minutes {
         c.buffer_minutes = v;
     }
+    if args.max_frames.is_some() {
+        c.max_frames = args.max_frames;
+    }
     c.validate()?;
     Ok(c)
 }
@@ -153,12 +169,7 @@ fn main() -> anyhow::Result<()> {
         .build()?;
     runtime.block_on(async {
         let (tx, rx) = tokio::sync::watch::channel(false);
-        tokio::spawn(async move {
-            if tokio::signal::ctrl_c().await.is_ok() {
-                tracing::info!("stopping");
-                tx.send(true).ok();
-            }
-        });
+        sentinel_telemetry::stop_on_signal(tx);
         sentinel_agent::run(config, AgentHooks::default(), rx).await
     })
 }

@@ -43,6 +43,8 @@ const LINK_CHECK: Duration = Duration::from_millis(100);
 /// Chunks sent this long before the link was seen lost are sent again after it returns (the
 /// trainer drops duplicates), so frames in flight when the router died are not lost.
 const RESEND_GRACE: Duration = Duration::from_secs(3);
+/// After the source ends, how long buffered frames wait for a trainer before the agent exits.
+const FINAL_DRAIN: Duration = Duration::from_secs(30);
 /// Latencies kept for the live p99.
 const LATENCY_RING: usize = 1024;
 
@@ -297,6 +299,10 @@ impl HotLoop {
         let mut index: u64 = 0;
         tracing::info!(robot = %self.config.robot, stream, "streaming");
         while !self.stop.load(Ordering::Relaxed) {
+            if self.config.max_frames.is_some_and(|max| index >= max) {
+                tracing::info!(frames = index, "frame limit reached");
+                break;
+            }
             let Some(timestamp) = source.next_frame(&mut values) else {
                 tracing::info!("source ended");
                 break;
@@ -447,6 +453,7 @@ async fn uplink(
     let mut connected = false;
     let mut check = tokio::time::interval(LINK_CHECK);
     let mut source_done = false;
+    let mut done_at: Option<Instant> = None;
     loop {
         tokio::select! {
             chunk = rx.recv(), if !source_done => match chunk {
@@ -510,14 +517,18 @@ async fn uplink(
         metrics.frames_buffered.set(pending_frames as i64);
         view.frames_buffered
             .store(pending_frames, Ordering::Relaxed);
-        if source_done && (pending.is_empty() || !connected) {
-            if !pending.is_empty() {
+        if source_done {
+            let waited = *done_at.get_or_insert_with(Instant::now);
+            if pending.is_empty() {
+                return;
+            }
+            if waited.elapsed() > FINAL_DRAIN {
                 tracing::warn!(
                     frames = pending_frames,
-                    "source ended with frames still buffered"
+                    "source ended; no trainer reachable, frames still buffered"
                 );
+                return;
             }
-            return;
         }
     }
 }

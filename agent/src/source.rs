@@ -90,10 +90,12 @@ pub struct SimSource {
 impl SimSource {
     /// A simulated robot `robot` (profile drawn from `seed`) at `rate_hz`, its clock starting
     /// at `start_ns`.
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         robot: &RobotId,
         seed: u64,
         wear_hours: f64,
+        anomaly_every_cycles: Option<u64>,
         rate_hz: u32,
         start_ns: u64,
         control: SimControl,
@@ -111,11 +113,17 @@ impl SimSource {
         sim.set_operating_hours(wear_hours);
         let commands = control.clone();
         let mut anomaly_rng = StdRng::seed_from_u64(seed ^ 0x5eed);
-        let schedule = Box::new(move |_cycle: u64, _sim: &RobotSim, plan: &_| {
+        let schedule = Box::new(move |cycle: u64, _sim: &RobotSim, plan: &_| {
             let mut c = commands.lock();
-            let category = c.next_anomaly.take()?;
+            let scheduled = anomaly_every_cycles
+                .filter(|every| *every > 0 && cycle > 0 && cycle % every == 0)
+                .map(|every| (Category::ANOMALIES[((cycle / every) as usize) % 4 + 1], 1.0));
+            let (category, severity) = match c.next_anomaly.take() {
+                Some(category) => (category, c.severity),
+                None => scheduled?,
+            };
             let carry = sentinel_sim::trajectory::CyclePlan::window_of(plan, Action::Carry)?;
-            Anomaly::draw(category, c.severity, carry, &mut anomaly_rng)
+            Anomaly::draw(category, severity, carry, &mut anomaly_rng)
         });
         let stream = FrameStream::new(sim, 100.0, start_ns, Pacing::AsFastAsPossible, schedule);
         Ok(SimSource {
@@ -236,10 +244,15 @@ pub fn open(
     control: SimControl,
 ) -> Result<Box<dyn FrameSource>, SourceError> {
     Ok(match config {
-        SourceConfig::Sim { seed, wear_hours } => Box::new(SimSource::new(
+        SourceConfig::Sim {
+            seed,
+            wear_hours,
+            anomaly_every_cycles,
+        } => Box::new(SimSource::new(
             robot,
             *seed,
             *wear_hours,
+            *anomaly_every_cycles,
             rate_hz,
             start_ns,
             control,

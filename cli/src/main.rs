@@ -1,14 +1,15 @@
 //! `sentinel`: the command line for operators and developers.
 //!
-//! Today: simulate a fleet (`sim`), inspect the key space, make trainer keys, inspect and verify model bundles, and check
-//! the wire end to end on loopback. The simulator, training, evaluation, benchmarks and the fleet
-//! demo arrive with their issues as further subcommands.
+//! The fleet demo (`demo`), a router, the simulator (`sim`), training and evaluation, offline
+//! scoring, benchmarks, trainer keys, bundle inspection and the key space.
 
 mod bench_cmd;
 mod bundle_cmd;
+mod demo;
 mod keys_cmd;
 mod loopback;
 mod model_cmd;
+mod router_cmd;
 mod sim_cmd;
 
 use clap::{Parser, Subcommand};
@@ -25,6 +26,12 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// The main job: an in-process Zenoh router, a trainer and N simulated robots with their
+    /// agents; first models are trained and pushed, then anomalies and drift are injected. A
+    /// live table shows every robot; --duration or Ctrl-C ends it cleanly.
+    Demo(demo::DemoArgs),
+    /// Run a Zenoh router (scouting off) on the given endpoints until Ctrl-C.
+    Router(router_cmd::RouterArgs),
     /// Stream synthetic torque chunks from N robots through an in-process Zenoh router on
     /// 127.0.0.1 and report delivery, loss, latency and wire overhead.
     Loopback(loopback::LoopbackArgs),
@@ -71,6 +78,8 @@ fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     init_tracing();
     match cli.command {
+        Command::Demo(args) => demo::run(args),
+        Command::Router(args) => router_cmd::run(args),
         Command::Loopback(args) => loopback::run(args),
         Command::Sim(args) => sim_cmd::run(args),
         Command::Bench(cmd) => bench_cmd::run(cmd),

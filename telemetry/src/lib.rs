@@ -124,3 +124,29 @@ mod tests {
         assert!(body.contains("# EOF"), "{body}");
     }
 }
+
+/// Sets `stop` to true on Ctrl-C or SIGTERM (what systemd sends), so a service ends cleanly:
+/// stores finished, sessions closed.
+pub fn stop_on_signal(stop: tokio::sync::watch::Sender<bool>) {
+    tokio::spawn(async move {
+        #[cfg(unix)]
+        {
+            use tokio::signal::unix::{signal, SignalKind};
+            match signal(SignalKind::terminate()) {
+                Ok(mut term) => {
+                    tokio::select! {
+                        _ = tokio::signal::ctrl_c() => {}
+                        _ = term.recv() => {}
+                    }
+                }
+                Err(_) => {
+                    tokio::signal::ctrl_c().await.ok();
+                }
+            }
+        }
+        #[cfg(not(unix))]
+        tokio::signal::ctrl_c().await.ok();
+        tracing::info!("stop signal received");
+        stop.send(true).ok();
+    });
+}

@@ -180,11 +180,7 @@ fn main() -> anyhow::Result<()> {
             let config = run_config(args)?;
             runtime.block_on(async {
                 let (tx, rx) = tokio::sync::watch::channel(false);
-                tokio::spawn(async move {
-                    if tokio::signal::ctrl_c().await.is_ok() {
-                        tx.send(true).ok();
-                    }
-                });
+                sentinel_telemetry::stop_on_signal(tx);
                 sentinel_trainer::run(config, rx).await
             })
         }

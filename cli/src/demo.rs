@@ -1,0 +1,374 @@
+//! `sentinel demo`: the whole system on this machine, one command.
+//!
+//! An in-process Zenoh router on 127.0.0.1, a trainer and N simulated robots, each with its own
+//! agent (every one a real Zenoh client session, scouting off). Robots run normal cycles; the
+//! trainer trains their first models with the fast preset; agents verify, swap and score; then
+//! the demo injects anomalies on some robots and wear (drift) on one, which triggers a retrain.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{anyhow, Context};
+use sentinel_agent::{AgentConfig, AgentHooks, LiveView, SourceConfig};
+use sentinel_protocol::session::bound_loopback_endpoint;
+use sentinel_protocol::zenoh_config::{router_config, LOOPBACK_ANY_PORT};
+use sentinel_protocol::{FleetId, RobotId, ZenohArgs};
+use sentinel_sim::Category;
+use sentinel_trainer::{TrainerConfig, TrainingSettings, Triggers};
+use tokio::sync::watch;
+
+/// Options of `sentinel demo`.
+#[derive(clap::Args, Debug)]
+pub struct DemoArgs {
+    /// Simulated robots, each with its own agent.
+    #[arg(long, default_value_t = 4)]
+    robots: usize,
+    /// Stop after this many seconds (default: run until Ctrl-C).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Normal 10 s cycles each robot streams before its first model is trained.
+    #[arg(long, default_value_t = 12)]
+    first_model_after_cycles: usize,
+    /// Epochs of each training (fast preset).
+    #[arg(long, default_value_t = 8)]
+    epochs: usize,
+    /// Seconds of scoring after the last first model before anomalies are injected.
+    #[arg(long, default_value_t = 20.0)]
+    settle_s: f64,
+    /// Port of the trainer's /metrics; agent i serves on this port + i (0: ports picked by the OS).
+    #[arg(long, default_value_t = 9100)]
+    metrics_port: u16,
+    /// Directory for the trainer's stores and registry and the agents' model stores
+    /// (default: a fresh directory under the system temp dir).
+    #[arg(long)]
+    data_dir: Option<PathBuf>,
+    /// Print log lines instead of the live table.
+    #[arg(long)]
+    no_view: bool,
+    /// Fleet name.
+    #[arg(long, default_value = "demo")]
+    fleet: FleetId,
+}
+
+struct Robot {
+    id: RobotId,
+    hooks: AgentHooks,
+}
+
+/// What the scenario has done so far, for the view.
+#[derive(Default)]
+struct Scenario {
+    events: Vec<String>,
+    injected: bool,
+}
+
+pub fn run(args: DemoArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(args.robots >= 1, "--robots must be at least 1");
+    tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?
+        .block_on(run_async(args))
+}
+
+fn metrics_addr(port: u16, offset: usize) -> Option<std::net::SocketAddr> {
+    let port = if port == 0 {
+        0
+    } else {
+        port.checked_add(offset as u16)?
+    };
+    Some(std::net::SocketAddr::from(([127, 0, 0, 1], port)))
+}
+
+async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
+    let started = Instant::now();
+    let data_dir = match &args.data_dir {
+        Some(d) => d.clone(),
+        None => std::env::temp_dir().join(format!("sentinel-demo-{}", std::process::id())),
+    };
+    std::fs::create_dir_all(&data_dir)
+        .with_context(|| format!("creating {}", data_dir.display()))?;
+    let key_file = data_dir.join("trainer.key");
+    let key = if key_file.exists() {
+        sentinel_trainer::keyfile::read(&key_file)?
+    } else {
+        sentinel_trainer::keyfile::generate(&key_file, false)?
+    };
+
+    let router = zenoh::open(router_config(&[LOOPBACK_ANY_PORT.to_owned()])?)
+        .await
+        .map_err(|e| anyhow!("starting the router: {e}"))?;
+    let endpoint = bound_loopback_endpoint(&router)
+        .await
+        .ok_or_else(|| anyhow!("the router bound no loopback endpoint"))?;
+    let zenoh = ZenohArgs {
+        connect: vec![endpoint.clone()],
+        ..ZenohArgs::default()
+    };
+    let (stop_tx, stop_rx) = watch::channel(false);
+
+    let trainer_config = TrainerConfig {
+        fleet: args.fleet.clone(),
+        zenoh: zenoh.clone(),
+        data_dir: data_dir.join("trainer"),
+        key_file: key_file.clone(),
+        metrics_addr: metrics_addr(args.metrics_port, 0),
+        triggers: Triggers {
+            first_model_after_cycles: args.first_model_after_cycles,
+            drift_check_s: 15.0,
+            drift_bound: 1.0,
+            cooldown_s: 60.0,
+            ..Triggers::default()
+        },
+        training: TrainingSettings {
+            epochs: args.epochs,
+            ..TrainingSettings::fast()
+        },
+        ..TrainerConfig::default()
+    };
+    let trainer = tokio::spawn(sentinel_trainer::run(trainer_config, stop_rx.clone()));
+
+    let mut robots = Vec::new();
+    let mut agents = tokio::task::JoinSet::new();
+    for i in 1..=args.robots {
+        let id = RobotId::new(format!("arm-{i:02}"))?;
+        let hooks = AgentHooks::default();
+        let config = AgentConfig {
+            fleet: args.fleet.clone(),
+            robot: id.clone(),
+            zenoh: zenoh.clone(),
+            source: SourceConfig::Sim {
+                seed: i as u64,
+                wear_hours: 0.0,
+                anomaly_every_cycles: None,
+            },
+            metrics_addr: metrics_addr(args.metrics_port, i),
+            model_dir: data_dir.join("agents").join(id.as_str()),
+            trusted_keys: vec![key.public_key().to_string()],
+            ..AgentConfig::default()
+        };
+        agents.spawn(sentinel_agent::run(config, hooks.clone(), stop_rx.clone()));
+        robots.push(Robot { id, hooks });
+    }
+
+    let trainer_url = metrics_addr(args.metrics_port, 0)
+        .map(|a| format!("http://{a}/metrics"))
+        .unwrap_or_default();
+    print_intro(&args, &endpoint, &trainer_url, &data_dir);
+
+    let ctrl_c = tokio::signal::ctrl_c();
+    tokio::pin!(ctrl_c);
+    let mut tick = tokio::time::interval(Duration::from_secs(1));
+    let mut scenario = Scenario::default();
+    let mut all_scoring_at: Option<Instant> = None;
+    let mut next_injection = 0usize;
+    let mut last_injection = Instant::now();
+    let deadline = args.duration.map(|d| started + Duration::from_secs_f64(d));
+    loop {
+        tokio::select! {
+            _ = &mut ctrl_c => break,
+            _ = tick.tick() => {}
+        }
+        if deadline.is_some_and(|d| Instant::now() >= d) {
+            break;
+        }
+        if trainer.is_finished() {
+            return Err(anyhow!("the trainer stopped: {:?}", trainer.await));
+        }
+        let scoring = robots
+            .iter()
+            .all(|r| r.hooks.view.model_version.load(Ordering::Relaxed) > 0);
+        if scoring && all_scoring_at.is_none() {
+            all_scoring_at = Some(Instant::now());
+            scenario.events.push(format!(
+                "{:>5.0} s  every robot scores with its first model",
+                started.elapsed().as_secs_f64()
+            ));
+        }
+        // The scenario: anomalies on every other robot from the second on, wear on the first.
+        if let Some(t0) = all_scoring_at {
+            if t0.elapsed().as_secs_f64() >= args.settle_s
+                && last_injection.elapsed() >= Duration::from_secs(15)
+            {
+                last_injection = Instant::now();
+                scenario.injected = true;
+                let faults = [
+                    Category::CollisionFoam,
+                    Category::AxisWeight,
+                    Category::CanWeight,
+                    Category::LosingCan,
+                ];
+                let targets: Vec<&Robot> = robots.iter().skip(1).step_by(2).collect();
+                if let Some(r) = targets.get(next_injection % targets.len().max(1)) {
+                    let fault = faults[next_injection % faults.len()];
+                    r.hooks.sim.inject(fault, 1.0);
+                    scenario.events.push(format!(
+                        "{:>5.0} s  injected {} on {} (next cycle)",
+                        started.elapsed().as_secs_f64(),
+                        fault.name(),
+                        r.id
+                    ));
+                }
+                next_injection += 1;
+                robots[0].hooks.sim.add_wear(15.0);
+                scenario.events.push(format!(
+                    "{:>5.0} s  {} wears by 15 operating hours (+~15 % friction: drift)",
+                    started.elapsed().as_secs_f64(),
+                    robots[0].id
+                ));
+            }
+        }
+        if args.no_view {
+            for e in scenario.events.drain(..) {
+                tracing::info!("{e}");
+            }
+        } else {
+            draw(&robots, &scenario, started, &trainer_url)?;
+        }
+    }
+
+    stop_tx.send(true).ok();
+    while let Some(r) = agents.join_next().await {
+        if let Ok(Err(e)) = r {
+            tracing::warn!(error = %e, "an agent ended with an error");
+        }
+    }
+    match tokio::time::timeout(Duration::from_secs(15), trainer).await {
+        Ok(Ok(Err(e))) => tracing::warn!(error = %e, "the trainer ended with an error"),
+        Err(_) => tracing::warn!("the trainer did not stop within 15 s"),
+        _ => {}
+    }
+    router.close().await.ok();
+    summary(&robots, started);
+    println!("data kept in {}", data_dir.display());
+    Ok(())
+}
+
+fn print_intro(args: &DemoArgs, endpoint: &str, trainer_url: &str, data_dir: &std::path::Path) {
+    println!(
+        "Sentinel demo: router {endpoint}, {} robots, data in {}",
+        args.robots,
+        data_dir.display()
+    );
+    println!("trainer metrics: {trainer_url}");
+    if args.metrics_port != 0 {
+        println!(
+            "agent metrics:   http://127.0.0.1:{}/metrics .. :{}/metrics",
+            args.metrics_port + 1,
+            args.metrics_port as usize + args.robots
+        );
+    }
+    println!(
+        "first models after {} normal cycles (~{} s), then anomalies and drift; Ctrl-C ends it",
+        args.first_model_after_cycles,
+        args.first_model_after_cycles * 10
+    );
+    println!(
+        "Prometheus: prometheus --config.file=deploy/prometheus/prometheus.yml  (scrapes these ports)"
+    );
+}
+
+fn state(view: &LiveView) -> &'static str {
+    if view.model_version.load(Ordering::Relaxed) == 0 {
+        "learning"
+    } else if view.alarm_active.load(Ordering::Relaxed) {
+        "ALARM"
+    } else {
+        "scoring"
+    }
+}
+
+fn draw(
+    robots: &[Robot],
+    scenario: &Scenario,
+    started: Instant,
+    trainer_url: &str,
+) -> anyhow::Result<()> {
+    let mut out = String::new();
+    out.push_str("\x1b[2J\x1b[H");
+    out.push_str(&format!(
+        "Sentinel demo  {:>5.0} s   trainer {trainer_url}   Ctrl-C to stop\n\n",
+        started.elapsed().as_secs_f64()
+    ));
+    out.push_str(&format!(
+        "{:<8} {:<9} {:>5} {:>8} {:>9} {:>7} {:>10} {:>9} {:>6}  {}\n",
+        "robot",
+        "state",
+        "model",
+        "score",
+        "threshold",
+        "alarms",
+        "windows",
+        "p99 ms",
+        "buffer",
+        "metrics"
+    ));
+    let shown = robots.len().min(40);
+    for r in &robots[..shown] {
+        let v = &r.hooks.view;
+        let score = v.score().map_or("-".into(), |s| format!("{s:.2}"));
+        let version = v.model_version.load(Ordering::Relaxed);
+        let threshold = if version > 0 {
+            format!("{:.2}", f32::from_bits(v.threshold.load(Ordering::Relaxed)))
+        } else {
+            "-".into()
+        };
+        let p99 = v
+            .latency_p99()
+            .map_or("-".into(), |s| format!("{:.3}", s * 1e3));
+        let url = v
+            .metrics_url
+            .lock()
+            .map(|u| u.clone().unwrap_or_default())
+            .unwrap_or_default();
+        out.push_str(&format!(
+            "{:<8} {:<9} {:>5} {:>8} {:>9} {:>7} {:>10} {:>9} {:>6}  {}\n",
+            r.id.as_str(),
+            state(v),
+            if version > 0 {
+                format!("v{version}")
+            } else {
+                "-".into()
+            },
+            score,
+            threshold,
+            v.alarms_raised.load(Ordering::Relaxed),
+            v.windows_scored.load(Ordering::Relaxed),
+            p99,
+            v.frames_buffered.load(Ordering::Relaxed),
+            url
+        ));
+    }
+    if robots.len() > shown {
+        out.push_str(&format!("... and {} more robots\n", robots.len() - shown));
+    }
+    out.push_str("\nevents\n");
+    for e in scenario.events.iter().rev().take(8).rev() {
+        out.push_str(&format!("  {e}\n"));
+    }
+    if !scenario.injected {
+        out.push_str("  (anomalies start once every robot scores)\n");
+    }
+    let mut stdout = std::io::stdout().lock();
+    stdout.write_all(out.as_bytes())?;
+    stdout.flush()?;
+    Ok(())
+}
+
+fn summary(robots: &[Robot], started: Instant) {
+    println!("\nafter {:.0} s:", started.elapsed().as_secs_f64());
+    for r in robots {
+        let v: &Arc<LiveView> = &r.hooks.view;
+        println!(
+            "  {}: model v{}, {} windows scored, {} alarms, scoring p99 {}",
+            r.id,
+            v.model_version.load(Ordering::Relaxed),
+            v.windows_scored.load(Ordering::Relaxed),
+            v.alarms_raised.load(Ordering::Relaxed),
+            v.latency_p99()
+                .map_or("-".into(), |s| format!("{:.3} ms", s * 1e3)),
+        );
+    }
+}
