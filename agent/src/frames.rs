@@ -103,7 +103,7 @@ impl WindowCutter {
         self.ring[slot * N_CHANNELS..(slot + 1) * N_CHANNELS].copy_from_slice(frame);
         self.times[slot] = timestamp_ns;
         self.filled += 1;
-        if self.filled < self.length || (self.filled - self.length) % self.stride != 0 {
+        if self.filled < self.length || !(self.filled - self.length).is_multiple_of(self.stride) {
             return None;
         }
         // The oldest frame sits right after the newest one in the ring.

@@ -116,7 +116,7 @@ impl SimSource {
         let schedule = Box::new(move |cycle: u64, _sim: &RobotSim, plan: &_| {
             let mut c = commands.lock();
             let scheduled = anomaly_every_cycles
-                .filter(|every| *every > 0 && cycle > 0 && cycle % every == 0)
+                .filter(|every| *every > 0 && cycle > 0 && cycle.is_multiple_of(*every))
                 .map(|every| (Category::ANOMALIES[((cycle / every) as usize) % 4 + 1], 1.0));
             let (category, severity) = match c.next_anomaly.take() {
                 Some(category) => (category, c.severity),
@@ -156,7 +156,7 @@ impl FrameSource for SimSource {
         }
         loop {
             let frame = self.stream.next()?;
-            if frame.index % self.divider != 0 {
+            if !frame.index.is_multiple_of(self.divider) {
                 continue;
             }
             self.last_category = frame.category;

@@ -102,29 +102,6 @@ pub async fn fetch(
         .map_err(|_| std::io::Error::new(std::io::ErrorKind::TimedOut, "metrics fetch timed out"))?
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use prometheus_client::metrics::counter::Counter;
-
-    #[tokio::test]
-    async fn serves_the_registry_as_openmetrics() {
-        let mut registry = Registry::default();
-        let counter: Counter = Counter::default();
-        registry.register("demo_things", "Things", counter.clone());
-        counter.inc_by(3);
-        let shared = Arc::new(Mutex::new(registry));
-        let server = MetricsServer::start("127.0.0.1:0".parse().unwrap(), shared)
-            .await
-            .unwrap();
-        let body = fetch(server.addr, "/metrics", std::time::Duration::from_secs(5))
-            .await
-            .unwrap();
-        assert!(body.contains("demo_things_total 3"), "{body}");
-        assert!(body.contains("# EOF"), "{body}");
-    }
-}
-
 /// Sets `stop` to true on Ctrl-C or SIGTERM (what systemd sends), so a service ends cleanly:
 /// stores finished, sessions closed.
 pub fn stop_on_signal(stop: tokio::sync::watch::Sender<bool>) {
@@ -149,4 +126,27 @@ pub fn stop_on_signal(stop: tokio::sync::watch::Sender<bool>) {
         tracing::info!("stop signal received");
         stop.send(true).ok();
     });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use prometheus_client::metrics::counter::Counter;
+
+    #[tokio::test]
+    async fn serves_the_registry_as_openmetrics() {
+        let mut registry = Registry::default();
+        let counter: Counter = Counter::default();
+        registry.register("demo_things", "Things", counter.clone());
+        counter.inc_by(3);
+        let shared = Arc::new(Mutex::new(registry));
+        let server = MetricsServer::start("127.0.0.1:0".parse().unwrap(), shared)
+            .await
+            .unwrap();
+        let body = fetch(server.addr, "/metrics", std::time::Duration::from_secs(5))
+            .await
+            .unwrap();
+        assert!(body.contains("demo_things_total 3"), "{body}");
+        assert!(body.contains("# EOF"), "{body}");
+    }
 }
