@@ -47,9 +47,10 @@ else
 fi
 
 # ---- 4. Build and test: one profile, the whole workspace (see the PROFILE NOTE in Cargo.toml)
-# The fleet test runs the real binaries as separate processes: build them first.
-echo "==> cargo build --workspace --release --bins"
-cargo build --workspace --release --locked --bins
+# The fleet test runs the real binaries as separate processes: build them first, with
+# --all-targets so features unify exactly as in `cargo test` and nothing is built twice.
+echo "==> cargo build --workspace --release --all-targets"
+cargo build --workspace --release --locked --all-targets
 echo "==> cargo test --workspace --release"
 cargo test --workspace --release --locked
 

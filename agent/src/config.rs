@@ -255,3 +255,15 @@ mod tests {
         assert!(config.validate().is_err());
     }
 }
+
+#[cfg(test)]
+mod deploy_files {
+    /// The example in deploy/ is what the docs point to: it must keep loading.
+    #[test]
+    fn the_deploy_example_loads() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/agent.toml");
+        let config = super::AgentConfig::from_file(&path).unwrap();
+        assert_eq!(config.robot.as_str(), "arm-07");
+        assert_eq!(config.trusted_keys.len(), 1);
+    }
+}

@@ -265,9 +265,6 @@ fn print_intro(args: &DemoArgs, endpoint: &str, trainer_url: &str, data_dir: &st
         args.first_model_after_cycles,
         args.first_model_after_cycles * 10
     );
-    println!(
-        "Prometheus: prometheus --config.file=deploy/prometheus/prometheus.yml  (scrapes these ports)"
-    );
 }
 
 fn state(view: &LiveView) -> &'static str {

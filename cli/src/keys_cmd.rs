@@ -3,7 +3,6 @@
 use std::io::Write;
 use std::path::PathBuf;
 
-use anyhow::{bail, Context};
 use sentinel_protocol::keys::{fleet_wildcard, robot_key, Topic};
 use sentinel_protocol::{FleetId, RobotId, TrainerKey};
 
@@ -45,38 +44,14 @@ pub struct KeygenArgs {
 }
 
 pub fn keygen(args: KeygenArgs) -> anyhow::Result<()> {
-    if args.out.exists() && !args.force {
-        bail!(
-            "{} exists; pass --force to replace it (agents trusting the old key will reject new bundles)",
-            args.out.display()
-        );
-    }
-    let key = TrainerKey::generate()?;
-    write_secret(&args.out, &format!("{}\n", key.to_hex_seed()))
-        .with_context(|| format!("writing {}", args.out.display()))?;
+    let key = sentinel_trainer::keyfile::generate(&args.out, args.force)?;
     tracing::info!(path = %args.out.display(), "wrote trainer secret key");
     // The public key is the one line agents need: print it alone on stdout for scripts.
     println!("{}", key.public_key());
     Ok(())
 }
 
-fn write_secret(path: &std::path::Path, text: &str) -> std::io::Result<()> {
-    let mut options = std::fs::OpenOptions::new();
-    options.write(true).create(true).truncate(true);
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::OpenOptionsExt;
-        options.mode(0o600);
-    }
-    let mut file = options.open(path)?;
-    file.write_all(text.as_bytes())?;
-    file.sync_all()
-}
-
 /// Reads a secret key written by `sentinel keygen`.
 pub(crate) fn read_key(path: &std::path::Path) -> anyhow::Result<TrainerKey> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    TrainerKey::from_hex_seed(text.trim())
-        .map_err(|e| anyhow::anyhow!("{}: not a trainer key: {e}", path.display()))
+    sentinel_trainer::keyfile::read(path)
 }

@@ -210,3 +210,14 @@ mod tests {
         assert!(toml::from_str::<TrainerConfig>("bogus = 1").is_err());
     }
 }
+
+#[cfg(test)]
+mod deploy_files {
+    /// The example in deploy/ is what the docs point to: it must keep loading.
+    #[test]
+    fn the_deploy_example_loads() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/trainer.toml");
+        let config = super::TrainerConfig::from_file(&path).unwrap();
+        assert_eq!(config.triggers.first_model_after_cycles, 60);
+    }
+}
