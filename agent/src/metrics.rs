@@ -204,6 +204,26 @@ impl AgentMetrics {
             "1 while scoring, 0 while learning",
             m.scoring.clone(),
         );
+        // Series exist from the start (at 0), so rules and dashboards see them before the
+        // first event, and `increase()` counts the first one.
+        for reason in ["channels", "non_finite", "time_backwards"] {
+            drop(m.frames_invalid.get_or_create(&Reason {
+                reason: reason.into(),
+            }));
+        }
+        drop(m.windows_skipped.get_or_create(&Reason {
+            reason: "learning".into(),
+        }));
+        for result in ["accepted", "bad_signature", "untrusted_key", "incompatible"] {
+            drop(m.model_updates.get_or_create(&UpdateResult {
+                result: result.into(),
+            }));
+        }
+        for joint in 1..=6 {
+            drop(m.joint_contribution.get_or_create(&Joint {
+                joint: joint.to_string(),
+            }));
+        }
         m
     }
 

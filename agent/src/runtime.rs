@@ -72,6 +72,8 @@ pub struct LiveView {
     pub windows_scored: AtomicU64,
     /// Frames waiting in the offline buffer.
     pub frames_buffered: AtomicU64,
+    /// Valid frames handed to the uplink (each is sent once; what a trainer should store).
+    pub frames_valid: AtomicU64,
     /// Whether a trainer listens.
     pub connected: AtomicBool,
     /// The metrics URL, once bound.
@@ -326,6 +328,7 @@ impl HotLoop {
                 cutter.restart();
                 continue;
             }
+            self.view.frames_valid.fetch_add(1, Ordering::Relaxed);
             if let Some(chunk) = chunker.push(this, timestamp, &values) {
                 self.chunks.send(chunk).ok();
             }

@@ -45,12 +45,20 @@ pub struct DemoArgs {
     /// (default: a fresh directory under the system temp dir).
     #[arg(long)]
     data_dir: Option<PathBuf>,
+    /// Simulated time per wall-clock second (1 = real time; tests use more to get to first
+    /// models sooner).
+    #[arg(long, default_value_t = 1.0)]
+    speed: f64,
     /// Print log lines instead of the live table.
     #[arg(long)]
     no_view: bool,
     /// Fleet name.
     #[arg(long, default_value = "demo")]
     fleet: FleetId,
+    /// At the end, measure a fleet-wide model push (every robot's model republished at once)
+    /// and write the run's figures (frame loss, push time, CPU per robot) as JSON to this file.
+    #[arg(long, value_name = "FILE")]
+    report: Option<PathBuf>,
 }
 
 struct Robot {
@@ -107,7 +115,9 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
         connect: vec![endpoint.clone()],
         ..ZenohArgs::default()
     };
+    // Agents stop first (they flush their buffers), the trainer after the final count.
     let (stop_tx, stop_rx) = watch::channel(false);
+    let (trainer_stop_tx, trainer_stop_rx) = watch::channel(false);
 
     let trainer_config = TrainerConfig {
         fleet: args.fleet.clone(),
@@ -128,7 +138,7 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
         },
         ..TrainerConfig::default()
     };
-    let trainer = tokio::spawn(sentinel_trainer::run(trainer_config, stop_rx.clone()));
+    let trainer = tokio::spawn(sentinel_trainer::run(trainer_config, trainer_stop_rx));
 
     let mut robots = Vec::new();
     let mut agents = tokio::task::JoinSet::new();
@@ -147,6 +157,7 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
             metrics_addr: metrics_addr(args.metrics_port, i),
             model_dir: data_dir.join("agents").join(id.as_str()),
             trusted_keys: vec![key.public_key().to_string()],
+            speed: args.speed,
             ..AgentConfig::default()
         };
         agents.spawn(sentinel_agent::run(config, hooks.clone(), stop_rx.clone()));
@@ -229,12 +240,27 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
         }
     }
 
+    let push = match &args.report {
+        Some(_) => measure_push(&router, &args.fleet, &robots).await,
+        None => None,
+    };
+    let cpu = crate::demo_report::thread_cpu_seconds();
+    let wall = started.elapsed().as_secs_f64();
     stop_tx.send(true).ok();
     while let Some(r) = agents.join_next().await {
         if let Ok(Err(e)) = r {
             tracing::warn!(error = %e, "an agent ended with an error");
         }
     }
+    if let Some(path) = &args.report {
+        let trainer_addr = metrics_addr(args.metrics_port, 0);
+        let report =
+            crate::demo_report::build(&robots_view(&robots), trainer_addr, push, cpu, wall).await;
+        std::fs::write(path, serde_json::to_vec_pretty(&report)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+        println!("{}", crate::demo_report::describe(&report));
+    }
+    trainer_stop_tx.send(true).ok();
     match tokio::time::timeout(Duration::from_secs(15), trainer).await {
         Ok(Ok(Err(e))) => tracing::warn!(error = %e, "the trainer ended with an error"),
         Err(_) => tracing::warn!("the trainer did not stop within 15 s"),
@@ -244,6 +270,59 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
     summary(&robots, started);
     println!("data kept in {}", data_dir.display());
     Ok(())
+}
+
+fn robots_view(robots: &[Robot]) -> Vec<(RobotId, Arc<LiveView>)> {
+    robots
+        .iter()
+        .map(|r| (r.id.clone(), r.hooks.view.clone()))
+        .collect()
+}
+
+/// Republishes the model of every robot that has one at once (a rollback to version 1, which
+/// the trainer re-signs as a new version) and times until each of those agents scores with
+/// its new version. Returns (robots pushed to, seconds).
+async fn measure_push(
+    session: &zenoh::Session,
+    fleet: &FleetId,
+    robots: &[Robot],
+) -> Option<(usize, f64)> {
+    let targets: Vec<(&Robot, u64)> = robots
+        .iter()
+        .map(|r| (r, r.hooks.view.model_version.load(Ordering::Relaxed)))
+        .filter(|(_, v)| *v > 0)
+        .collect();
+    if targets.is_empty() {
+        tracing::warn!("no robot has a model yet: no push measured");
+        return None;
+    }
+    let started = Instant::now();
+    for (r, _) in &targets {
+        let key = sentinel_protocol::keys::robot_key(
+            fleet,
+            &r.id,
+            sentinel_protocol::keys::Topic::ModelRollback,
+        );
+        if let Err(e) = session
+            .get(&key)
+            .payload("1")
+            .timeout(Duration::from_secs(10))
+            .await
+        {
+            tracing::warn!(error = %e, "rollback query");
+        }
+    }
+    let deadline = started + Duration::from_secs(60);
+    while Instant::now() < deadline {
+        let done = targets
+            .iter()
+            .all(|(r, b)| r.hooks.view.model_version.load(Ordering::Relaxed) > *b);
+        if done {
+            return Some((targets.len(), started.elapsed().as_secs_f64()));
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    None
 }
 
 fn print_intro(args: &DemoArgs, endpoint: &str, trainer_url: &str, data_dir: &std::path::Path) {
@@ -264,6 +343,11 @@ fn print_intro(args: &DemoArgs, endpoint: &str, trainer_url: &str, data_dir: &st
         "first models after {} normal cycles (~{} s), then anomalies and drift; Ctrl-C ends it",
         args.first_model_after_cycles,
         args.first_model_after_cycles * 10
+    );
+    println!(
+        "Prometheus (rules + alerts, scrapes these default ports):\n  \
+         prometheus --config.file=deploy/prometheus/prometheus.yml --storage.tsdb.path=/tmp/sentinel-prometheus\n\
+         Grafana: provision dashboards/provisioning (datasource http://127.0.0.1:9090), see dashboards/README.md"
     );
 }
 

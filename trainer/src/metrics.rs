@@ -153,6 +153,23 @@ impl TrainerMetrics {
             Unit::Seconds,
             m.model_published.clone(),
         );
+        // Series exist from the start (at 0), so rules and dashboards see them before the
+        // first event, and `increase()` counts the first one.
+        for trigger in ["first", "periodic", "drift", "request"] {
+            drop(m.trainings_started.get_or_create(&TriggerLabel {
+                trigger: trigger.into(),
+            }));
+        }
+        for result in ["accepted", "bad_signature", "incompatible", "persist"] {
+            drop(m.acks.get_or_create(&Outcome {
+                result: result.into(),
+            }));
+        }
+        for result in ["duplicate", "malformed", "store"] {
+            drop(m.chunks_refused.get_or_create(&Outcome {
+                result: result.into(),
+            }));
+        }
         m
     }
 

@@ -462,7 +462,9 @@ async fn scheduler(shared: Arc<Shared>) {
                     continue;
                 }
             }
-            if !(drift_due && cooled) {
+            // The score is measured whenever due (the dashboard shows it); only the trigger
+            // waits for the cooldown.
+            if !drift_due {
                 continue;
             }
             let Some(model) = model else { continue };
@@ -493,7 +495,7 @@ async fn scheduler(shared: Arc<Shared>) {
                         robot: robot.to_string(),
                     })
                     .set(score as f64);
-                if score > t.drift_bound {
+                if score > t.drift_bound && cooled {
                     tracing::info!(%robot, score, bound = t.drift_bound, "drift: recent normal windows score high");
                     shared.enqueue(&robot, Trigger::Drift).ok();
                 }

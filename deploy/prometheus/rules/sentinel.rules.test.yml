@@ -1,0 +1,163 @@
+# promtool test rules rules/sentinel.rules.test.yml  (run by scripts/test.sh)
+rule_files:
+  - sentinel.rules.yml
+evaluation_interval: 5s
+
+tests:
+  - name: robot in alarm
+    interval: 5s
+    input_series:
+      - series: 'sentinel_agent_alarm_active{robot="arm-01",instance="a:9101",job="sentinel-agent"}'
+        values: '0 0 1 1 1 1'
+      - series: 'sentinel_agent_alarm_active{robot="arm-02",instance="a:9102",job="sentinel-agent"}'
+        values: '0 0 0 0 0 0'
+    alert_rule_test:
+      - eval_time: 5s
+        alertname: SentinelRobotInAlarm
+        exp_alerts: []
+      - eval_time: 20s
+        alertname: SentinelRobotInAlarm
+        exp_alerts:
+          - exp_labels: { severity: critical, robot: arm-01 }
+            exp_annotations:
+              summary: "Robot arm-01 is in alarm"
+              description: "Its anomaly score stayed above the model threshold; check the per-joint contributions on the robot dashboard."
+
+  - name: agent down
+    interval: 15s
+    input_series:
+      - series: 'up{job="sentinel-agent",instance="a:9101"}'
+        values: '1 0 0 0 0 0 0'
+    alert_rule_test:
+      - eval_time: 30s
+        alertname: SentinelAgentDown
+        exp_alerts: []
+      - eval_time: 90s
+        alertname: SentinelAgentDown
+        exp_alerts:
+          - exp_labels: { severity: critical, job: sentinel-agent, instance: "a:9101" }
+            exp_annotations:
+              summary: "Agent a:9101 is not scraped"
+              description: "Prometheus cannot reach the agent's /metrics for a minute: the robot is not watched."
+
+  - name: stale model
+    interval: 1m
+    input_series:
+      # created 7 days and 2 hours before the test's t=0: stale from the start, firing after 1h
+      - series: 'sentinel_agent_model_created_timestamp_seconds{robot="arm-01",instance="a:9101",job="sentinel-agent"}'
+        values: '-612000+0x180'
+      - series: 'sentinel_agent_scoring{robot="arm-01",instance="a:9101",job="sentinel-agent"}'
+        values: '1+0x180'
+      # a fresh model on arm-02 never fires
+      - series: 'sentinel_agent_model_created_timestamp_seconds{robot="arm-02",instance="a:9102",job="sentinel-agent"}'
+        values: '0+0x180'
+      - series: 'sentinel_agent_scoring{robot="arm-02",instance="a:9102",job="sentinel-agent"}'
+        values: '1+0x180'
+    alert_rule_test:
+      - eval_time: 30m
+        alertname: SentinelModelStale
+        exp_alerts: []
+      - eval_time: 2h
+        alertname: SentinelModelStale
+        exp_alerts:
+          - exp_labels: { severity: warning, robot: arm-01 }
+            exp_annotations:
+              summary: "Robot arm-01 runs a model older than 7 days"
+              description: "Retraining has not produced a newer model for a week."
+
+  - name: rejected model
+    interval: 1m
+    input_series:
+      - series: 'sentinel_agent_model_updates_total{robot="arm-02",result="bad_signature",instance="a:9102",job="sentinel-agent"}'
+        values: '0 0 0 1 1 1'
+      - series: 'sentinel_agent_model_updates_total{robot="arm-02",result="accepted",instance="a:9102",job="sentinel-agent"}'
+        values: '1 2 3 4 5 6'
+    alert_rule_test:
+      - eval_time: 2m
+        alertname: SentinelModelRejected
+        exp_alerts: []
+      - eval_time: 4m
+        alertname: SentinelModelRejected
+        exp_alerts:
+          - exp_labels: { severity: warning, robot: arm-02, result: bad_signature }
+            exp_annotations:
+              summary: "Robot arm-02 rejected a model (bad_signature)"
+              description: "The agent refused a bundle and keeps scoring with its previous model."
+
+  - name: slow scoring
+    interval: 15s
+    input_series:
+      # 2 windows/s per robot; arm-01 scores everything between 2.5 and 5 ms, arm-02 under 0.25 ms
+      - series: 'sentinel_agent_scoring_latency_seconds_bucket{robot="arm-01",le="0.00025",instance="a:9101",job="sentinel-agent"}'
+        values: '0+0x60'
+      - series: 'sentinel_agent_scoring_latency_seconds_bucket{robot="arm-01",le="0.001",instance="a:9101",job="sentinel-agent"}'
+        values: '0+0x60'
+      - series: 'sentinel_agent_scoring_latency_seconds_bucket{robot="arm-01",le="0.005",instance="a:9101",job="sentinel-agent"}'
+        values: '0+30x60'
+      - series: 'sentinel_agent_scoring_latency_seconds_bucket{robot="arm-01",le="+Inf",instance="a:9101",job="sentinel-agent"}'
+        values: '0+30x60'
+      - series: 'sentinel_agent_scoring_latency_seconds_bucket{robot="arm-02",le="0.00025",instance="a:9102",job="sentinel-agent"}'
+        values: '0+30x60'
+      - series: 'sentinel_agent_scoring_latency_seconds_bucket{robot="arm-02",le="0.001",instance="a:9102",job="sentinel-agent"}'
+        values: '0+30x60'
+      - series: 'sentinel_agent_scoring_latency_seconds_bucket{robot="arm-02",le="0.005",instance="a:9102",job="sentinel-agent"}'
+        values: '0+30x60'
+      - series: 'sentinel_agent_scoring_latency_seconds_bucket{robot="arm-02",le="+Inf",instance="a:9102",job="sentinel-agent"}'
+        values: '0+30x60'
+    alert_rule_test:
+      - eval_time: 3m
+        alertname: SentinelScoringSlow
+        exp_alerts: []
+      - eval_time: 10m
+        alertname: SentinelScoringSlow
+        exp_alerts:
+          - exp_labels: { severity: warning, robot: arm-01 }
+            exp_annotations:
+              summary: "Scoring p99 on arm-01 is over 1 ms"
+              description: "The agent's CPU is contended or the model does not fit the robot's computer."
+
+  - name: failing retraining
+    interval: 5m
+    input_series:
+      - series: 'sentinel_trainer_training_failures_total{instance="t:9100",job="sentinel-trainer"}'
+        values: '0 0 0 1 1 1'
+    alert_rule_test:
+      - eval_time: 10m
+        alertname: SentinelRetrainingFailing
+        exp_alerts: []
+      - eval_time: 20m
+        alertname: SentinelRetrainingFailing
+        exp_alerts:
+          - exp_labels: { severity: warning, instance: "t:9100", job: sentinel-trainer }
+            exp_annotations:
+              summary: "Trainer t:9100 has failing trainings"
+              description: "At least one training failed in the last hour; see the trainer's log."
+
+  - name: growing queue
+    interval: 1m
+    input_series:
+      - series: 'sentinel_trainer_queue_length{instance="t:9100",job="sentinel-trainer"}'
+        values: '0+1x60'
+    alert_rule_test:
+      - eval_time: 10m
+        alertname: SentinelTrainingQueueGrowing
+        exp_alerts: []
+      - eval_time: 40m
+        alertname: SentinelTrainingQueueGrowing
+        exp_alerts:
+          - exp_labels: { severity: warning, instance: "t:9100", job: sentinel-trainer }
+            exp_annotations:
+              summary: "Trainer t:9100 queue keeps growing"
+              description: "More robots wait for a training than the trainer finishes; add capacity or raise max_concurrent."
+
+  - name: recording rules
+    interval: 1m
+    input_series:
+      - series: 'sentinel_agent_alarms_raised_total{robot="arm-01",instance="a:9101",job="sentinel-agent"}'
+        values: '0+6x10'
+    promql_expr_test:
+      - expr: sentinel:alarms_raised:rate5m_by_robot
+        eval_time: 10m
+        exp_samples:
+          - labels: 'sentinel:alarms_raised:rate5m_by_robot{robot="arm-01"}'
+            value: 0.1
