@@ -5,10 +5,8 @@ set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 
 # ---- 1. What the suite needs beyond the Rust toolchain -------------------------------------
-# Debian packages and Python packages, installed only when missing. Later issues add theirs
-# here (e.g. prometheus for the observability test, the `mcap` reader for the simulator's MCAP
-# interoperability test).
-DEB_PACKAGES=()
+# Debian packages and Python packages, installed only when missing.
+DEB_PACKAGES=(prometheus)   # prometheus + promtool: rule tests and tests/tests/observability.rs
 PIP_PACKAGES=(mcap)   # the independent MCAP reader of sim/tests/mcap_recording.rs
 
 missing_debs=()
@@ -29,6 +27,12 @@ if ((${#missing_pips[@]})); then
   echo "==> installing Python packages: ${missing_pips[*]}"
   python3 -m pip install --quiet --disable-pip-version-check --root-user-action=ignore "${missing_pips[@]}"
 fi
+
+# ---- Prometheus config and rules (promtool ships with the prometheus package) ---------------
+echo "==> promtool check config / check rules / test rules"
+promtool check config deploy/prometheus/prometheus.yml
+promtool check rules deploy/prometheus/rules/sentinel.rules.yml
+(cd deploy/prometheus/rules && promtool test rules sentinel.rules.test.yml)
 
 # ---- 2. Formatting (rustfmt ships with the default rustup profile) --------------------------
 if cargo fmt --version >/dev/null 2>&1; then

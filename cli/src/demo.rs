@@ -90,6 +90,17 @@ fn metrics_addr(port: u16, offset: usize) -> Option<std::net::SocketAddr> {
     Some(std::net::SocketAddr::from(([127, 0, 0, 1], port)))
 }
 
+/// With `--metrics-port 0` agents take OS-picked ports, but the trainer needs a known one (the
+/// report and the intro print it): take a free port now.
+fn trainer_port(port: u16) -> u16 {
+    if port != 0 {
+        return port;
+    }
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map_or(0, |a| a.port())
+}
+
 async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
     let started = Instant::now();
     let data_dir = match &args.data_dir {
@@ -119,12 +130,13 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
     let (stop_tx, stop_rx) = watch::channel(false);
     let (trainer_stop_tx, trainer_stop_rx) = watch::channel(false);
 
+    let trainer_metrics_port = trainer_port(args.metrics_port);
     let trainer_config = TrainerConfig {
         fleet: args.fleet.clone(),
         zenoh: zenoh.clone(),
         data_dir: data_dir.join("trainer"),
         key_file: key_file.clone(),
-        metrics_addr: metrics_addr(args.metrics_port, 0),
+        metrics_addr: metrics_addr(trainer_metrics_port, 0),
         triggers: Triggers {
             first_model_after_cycles: args.first_model_after_cycles,
             drift_check_s: 15.0,
@@ -164,7 +176,7 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
         robots.push(Robot { id, hooks });
     }
 
-    let trainer_url = metrics_addr(args.metrics_port, 0)
+    let trainer_url = metrics_addr(trainer_metrics_port, 0)
         .map(|a| format!("http://{a}/metrics"))
         .unwrap_or_default();
     print_intro(&args, &endpoint, &trainer_url, &data_dir);
@@ -253,7 +265,7 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
         }
     }
     if let Some(path) = &args.report {
-        let trainer_addr = metrics_addr(args.metrics_port, 0);
+        let trainer_addr = metrics_addr(trainer_metrics_port, 0);
         let report =
             crate::demo_report::build(&robots_view(&robots), trainer_addr, push, cpu, wall).await;
         std::fs::write(path, serde_json::to_vec_pretty(&report)?)

@@ -221,3 +221,20 @@ mod deploy_files {
         assert_eq!(config.triggers.first_model_after_cycles, 60);
     }
 }
+
+#[cfg(test)]
+mod router_config {
+    /// deploy/zenoh/router.json5 is zenohd's format: it must load with the zenoh we build
+    /// against, and keep scouting off.
+    #[test]
+    fn the_deploy_router_config_loads_with_scouting_off() {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/zenoh/router.json5");
+        let config = zenoh::Config::from_file(&path).unwrap();
+        assert!(sentinel_protocol::zenoh_config::is_scouting_disabled(
+            &config
+        ));
+        assert_eq!(config.get_json("mode").unwrap(), "\"router\"");
+        assert_eq!(config.get_json("access_control/enabled").unwrap(), "true");
+    }
+}
