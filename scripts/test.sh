@@ -6,7 +6,7 @@ cd "$(dirname "${BASH_SOURCE[0]}")/.."
 
 # ---- 1. What the suite needs beyond the Rust toolchain -------------------------------------
 # Debian packages and Python packages, installed only when missing.
-DEB_PACKAGES=(prometheus)   # prometheus + promtool: rule tests and tests/tests/observability.rs
+DEB_PACKAGES=(prometheus fonts-dejavu-core)   # prometheus + promtool: rule tests, observability test; the eval plots' font
 PIP_PACKAGES=(mcap)   # the independent MCAP reader of sim/tests/mcap_recording.rs
 
 missing_debs=()

@@ -10,6 +10,7 @@ mod demo_report;
 mod keys_cmd;
 mod loopback;
 mod model_cmd;
+mod plots;
 mod router_cmd;
 mod sim_cmd;
 

@@ -185,6 +185,10 @@ pub struct EvalCmd {
     /// Where to write the JSON report.
     #[arg(long, default_value = "eval-report.json")]
     report: PathBuf,
+    /// Skip the PNG plots (written next to the report: `<report>-roc.png`, `-scores.png`,
+    /// `-reconstruction.png`, and one set per ablation).
+    #[arg(long)]
+    no_plots: bool,
 }
 
 fn read_data(args: &DataArgs) -> anyhow::Result<Vec<VorausSample>> {
@@ -403,6 +407,29 @@ pub fn eval(cmd: EvalCmd) -> anyhow::Result<()> {
     std::fs::write(&cmd.report, serde_json::to_vec_pretty(&json)?)
         .with_context(|| format!("writing {}", cmd.report.display()))?;
     println!("report: {}", cmd.report.display());
+    if !cmd.no_plots {
+        for (i, (name, report, _)) in variants.iter().enumerate() {
+            let stem = cmd.report.with_extension("");
+            let prefix = if i == 0 {
+                stem
+            } else {
+                let slug: String = name
+                    .chars()
+                    .map(|c| if c.is_ascii_alphanumeric() { c } else { '-' })
+                    .collect();
+                PathBuf::from(format!("{}-{slug}", stem.display()))
+            };
+            match crate::plots::write_all(report, &prefix, name) {
+                Ok(files) => {
+                    for f in files {
+                        println!("plot: {}", f.display());
+                    }
+                }
+                // The report is written; a missing font must not throw the evaluation away.
+                Err(e) => tracing::warn!(error = %format!("{e:#}"), "plots not written"),
+            }
+        }
+    }
     Ok(())
 }
 

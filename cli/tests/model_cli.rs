@@ -136,6 +136,18 @@ fn train_score_eval_and_import_a_torch_state_dict() {
             .len(),
         12
     );
+    // The three PNG plots sit next to the report.
+    for suffix in ["roc", "scores", "reconstruction"] {
+        let png = dir.join(format!("report-{suffix}.png"));
+        let bytes = std::fs::read(&png).unwrap_or_else(|e| panic!("{}: {e}", png.display()));
+        assert_eq!(
+            &bytes[..8],
+            b"\x89PNG\r\n\x1a\n",
+            "{} is a PNG",
+            png.display()
+        );
+        assert!(bytes.len() > 10_000, "{} has content", png.display());
+    }
 
     // A "PyTorch" state_dict: the bundle's weights, unmasked, plus a buffer that is not a
     // parameter. import-torch masks, calibrates, signs; the result verifies and scores alike.
