@@ -72,7 +72,7 @@ fi
 # No Zenoh session may ever scout: configs come only from protocol::zenoh_config, which
 # switches multicast and gossip scouting off. Any other file naming zenoh and building a
 # default Config is a bug.
-for f in $(grep -rl --include='*.rs' 'zenoh' protocol model sim agent trainer cli tests 2>/dev/null); do
+for f in $(grep -rl --include='*.rs' 'zenoh' protocol model sim telemetry agent trainer cli tests 2>/dev/null); do
   case "$f" in protocol/src/zenoh_config.rs) continue ;; esac
   if grep -nE '(^|[^A-Za-z_])Config::(default|from_file|from_env|from_json5)\(' "$f"; then
     echo "FAIL: $f builds a zenoh Config outside protocol/src/zenoh_config.rs"; fail=1

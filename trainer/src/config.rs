@@ -225,16 +225,24 @@ mod deploy_files {
 #[cfg(test)]
 mod router_config {
     /// deploy/zenoh/router.json5 is zenohd's format: it must load with the zenoh we build
-    /// against, and keep scouting off.
+    /// against (through the one place configs are built), and say scouting off itself.
     #[test]
     fn the_deploy_router_config_loads_with_scouting_off() {
         let path =
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/zenoh/router.json5");
-        let config = zenoh::Config::from_file(&path).unwrap();
-        assert!(sentinel_protocol::zenoh_config::is_scouting_disabled(
-            &config
-        ));
-        assert_eq!(config.get_json("mode").unwrap(), "\"router\"");
+        let args = sentinel_protocol::ZenohArgs {
+            mode: sentinel_protocol::zenoh_config::Mode::Router,
+            listen: vec!["tcp/127.0.0.1:7447".into()],
+            connect: Vec::new(),
+            config_file: Some(path.clone()),
+        };
+        let config = args.to_config().unwrap();
         assert_eq!(config.get_json("access_control/enabled").unwrap(), "true");
+        let text: String = std::fs::read_to_string(&path)
+            .unwrap()
+            .split_whitespace()
+            .collect();
+        assert!(text.contains("multicast:{enabled:false}"), "{text}");
+        assert!(text.contains("gossip:{enabled:false}"), "{text}");
     }
 }
