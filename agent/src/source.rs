@@ -50,8 +50,10 @@ pub struct SimCommands {
     pub next_anomaly: Option<Category>,
     /// Severity of that anomaly, 0 < s <= 1.
     pub severity: f64,
-    /// Hours of wear to add to the arm before the next cycle (taken once): gradual drift.
+    /// Hours of wear to add to the arm before the next cycle (taken once): more friction.
     pub add_wear_hours: f64,
+    /// Torque sensor gain error, as a fraction (0.05 = every reading 5 % high): sensor drift.
+    pub sensor_gain_error: f64,
 }
 
 /// A shared handle to a simulated robot's [`SimCommands`].
@@ -69,6 +71,11 @@ impl SimControl {
     /// Ages the arm by `hours` before its next cycle.
     pub fn add_wear(&self, hours: f64) {
         self.lock().add_wear_hours += hours;
+    }
+
+    /// Lets the torque sensors' gain drift by `fraction` more (0.03 = 3 % more).
+    pub fn drift_sensor_gain(&self, fraction: f64) {
+        self.lock().sensor_gain_error += fraction;
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, SimCommands> {
@@ -148,7 +155,13 @@ impl SimSource {
 
 impl FrameSource for SimSource {
     fn next_frame(&mut self, out: &mut Vec<f32>) -> Option<u64> {
-        let wear = std::mem::take(&mut self.control.lock().add_wear_hours);
+        let (wear, gain) = {
+            let mut c = self.control.lock();
+            (
+                std::mem::take(&mut c.add_wear_hours),
+                1.0 + c.sensor_gain_error as f32,
+            )
+        };
         if wear > 0.0 {
             let sim = self.stream.sim_mut();
             let hours = sim.operating_hours() + wear;
@@ -162,7 +175,7 @@ impl FrameSource for SimSource {
             self.last_category = frame.category;
             self.last_action = frame.action;
             out.clear();
-            out.extend_from_slice(&frame.torques);
+            out.extend(frame.torques.iter().map(|t| t * gain));
             return Some(frame.timestamp_ns);
         }
     }

@@ -3,7 +3,7 @@
 //! An in-process Zenoh router on 127.0.0.1, a trainer and N simulated robots, each with its own
 //! agent (every one a real Zenoh client session, scouting off). Robots run normal cycles; the
 //! trainer trains their first models with the fast preset; agents verify, swap and score; then
-//! the demo injects anomalies on some robots and wear (drift) on one, which triggers a retrain.
+//! the demo injects anomalies on some robots and drift on one, which triggers a retrain.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -60,6 +60,13 @@ pub struct DemoArgs {
     #[arg(long, value_name = "FILE")]
     report: Option<PathBuf>,
 }
+
+/// Drift of the first robot at each scenario step: its torque sensors' gain creeps up and its
+/// arm wears (+1 % friction per hour), so its scores rise until the trainer's drift check
+/// retrains it. (Friction alone moves this model's scores little, as its AUROC on the
+/// friction category says.)
+const GAIN_STEP: f64 = 0.03;
+const WEAR_STEP_HOURS: f64 = 5.0;
 
 struct Robot {
     id: RobotId,
@@ -187,6 +194,7 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
     let mut scenario = Scenario::default();
     let mut all_scoring_at: Option<Instant> = None;
     let mut next_injection = 0usize;
+    let mut drift_steps = 0u32;
     let mut last_injection = Instant::now();
     let deadline = args.duration.map(|d| started + Duration::from_secs_f64(d));
     loop {
@@ -235,11 +243,14 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
                     ));
                 }
                 next_injection += 1;
-                robots[0].hooks.sim.add_wear(15.0);
+                robots[0].hooks.sim.add_wear(WEAR_STEP_HOURS);
+                robots[0].hooks.sim.drift_sensor_gain(GAIN_STEP);
+                drift_steps += 1;
                 scenario.events.push(format!(
-                    "{:>5.0} s  {} wears by 15 operating hours (+~15 % friction: drift)",
+                    "{:>5.0} s  {}: torque sensor gain now +{:.0} %, wear +{WEAR_STEP_HOURS} h (drift)",
                     started.elapsed().as_secs_f64(),
-                    robots[0].id
+                    robots[0].id,
+                    100.0 * GAIN_STEP * drift_steps as f64,
                 ));
             }
         }

@@ -1,7 +1,8 @@
-# Prometheus for a Sentinel fleet. Targets come from files (file-based discovery), so a fleet
-# grows by editing targets/*.json, without a restart. The shipped target files point at the
-# demo's default ports (trainer :9100, agents :9101-9104).
+# Prometheus for a Sentinel fleet.
 #   prometheus --config.file=deploy/prometheus/prometheus.yml --storage.tsdb.path=/tmp/sentinel-prometheus
+# Static targets are the demo's default ports (trainer :9100, agents :9101-9104). A fleet lists
+# its trainers and agents in targets/*.json (file-based discovery: edits are picked up without
+# a restart); see deploy/README.md.
 global:
   scrape_interval: 5s
   evaluation_interval: 5s
@@ -11,10 +12,16 @@ rule_files:
 
 scrape_configs:
   - job_name: sentinel-trainer
+    static_configs:
+      - targets: ["127.0.0.1:9100"]
+        labels: { fleet: demo }
     file_sd_configs:
       - files: [targets/trainers.json]
         refresh_interval: 30s
   - job_name: sentinel-agent
+    static_configs:
+      - targets: ["127.0.0.1:9101", "127.0.0.1:9102", "127.0.0.1:9103", "127.0.0.1:9104"]
+        labels: { fleet: demo }
     file_sd_configs:
       - files: [targets/agents.json]
         refresh_interval: 30s

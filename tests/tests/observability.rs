@@ -259,7 +259,8 @@ fn dashboards_and_rules_work_against_a_real_prometheus_scraping_the_demo() {
             .unwrap(),
     );
 
-    // Both agents scoring, all three targets up, and a minute's rate has data.
+    // Both agents scoring, all three targets up (the config's static demo targets on
+    // 9100-9104 are down here: this demo is in the file targets), and a minute's rate has data.
     wait_for("three targets up", || {
         query(prom, "sum(up)")
             .ok()

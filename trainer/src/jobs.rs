@@ -165,7 +165,9 @@ pub fn rollback_version(
     Ok((record, bundle))
 }
 
-/// Mean anomaly score of the last `windows` windows of `recent` under `model` (deterministic).
+/// Median anomaly score of the last `windows` windows of `recent` under `model`
+/// (deterministic). The median, not the mean: a short fault burst that slipped below the alarm
+/// moves it little, persistent drift moves it fully.
 pub fn drift_score(
     model: &TrainedModel,
     recent: &[Vec<Frame>],

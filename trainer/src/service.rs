@@ -474,7 +474,7 @@ async fn scheduler(shared: Arc<Shared>) {
                 .last_drift_check = Some(Instant::now());
             let recent = shared
                 .with_store(&robot, |s| {
-                    let mut c = s.cycles(cycle_frames, window);
+                    let mut c = s.recent_cycles(cycle_frames, window);
                     let keep = c.len().saturating_sub(t.drift_windows.div_ceil(8).max(1));
                     c.split_off(keep)
                 })

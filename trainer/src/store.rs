@@ -348,6 +348,16 @@ impl RobotStore {
     /// frames (same stream, no index gap), cut where an alarm covered a frame, then split into
     /// cycles; a run's tail shorter than `min_frames` is left out.
     pub fn cycles(&self, cycle_frames: usize, min_frames: usize) -> Vec<Vec<Frame>> {
+        self.cut(cycle_frames, min_frames, true)
+    }
+
+    /// Like [`RobotStore::cycles`] but keeping alarmed frames: what the robot really did lately,
+    /// for drift checks (a persistent shift alarms too; it must still count as drift).
+    pub fn recent_cycles(&self, cycle_frames: usize, min_frames: usize) -> Vec<Vec<Frame>> {
+        self.cut(cycle_frames, min_frames, false)
+    }
+
+    fn cut(&self, cycle_frames: usize, min_frames: usize, skip_alarmed: bool) -> Vec<Vec<Frame>> {
         let mut order: Vec<&StoredChunk> = self.chunks.iter().collect();
         order.sort_by_key(|c| (c.timestamp_ns, c.first_frame));
         let period_ns = 1e9 / self.rate_hz as f64;
@@ -367,7 +377,7 @@ impl RobotStore {
             }
             for (i, frame) in c.frames.iter().enumerate() {
                 let t = c.timestamp_ns + (i as f64 * period_ns) as u64;
-                if self.alarmed(t) {
+                if skip_alarmed && self.alarmed(t) {
                     close(&mut run, &mut out);
                     continue;
                 }
@@ -504,5 +514,7 @@ mod tests {
         // Frames 0..=149 were under the alarm: the first run restarts at frame 150.
         let lens: Vec<usize> = store.cycles(150, 150).iter().map(Vec::len).collect();
         assert_eq!(lens, vec![150, 150]);
+        // Drift checks see them all.
+        assert_eq!(store.recent_cycles(150, 150).len(), 3);
     }
 }
