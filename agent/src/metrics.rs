@@ -75,8 +75,10 @@ pub struct AgentMetrics {
     pub frames_read: Counter,
     /// Frames rejected at the source, by reason.
     pub frames_invalid: Family<Reason, Counter>,
-    /// Frames handed to Zenoh.
+    /// Frames handed to Zenoh (each once).
     pub frames_published: Counter,
+    /// Frames sent again after a lost link (the trainer drops the duplicates).
+    pub frames_resent: Counter,
     /// Frames dropped because the offline buffer was full.
     pub frames_dropped: Counter,
     /// Frames waiting in the offline buffer.
@@ -106,6 +108,7 @@ impl AgentMetrics {
             frames_read: Counter::default(),
             frames_invalid: Family::default(),
             frames_published: Counter::default(),
+            frames_resent: Counter::default(),
             frames_dropped: Counter::default(),
             frames_buffered: Gauge::default(),
             zenoh_connected: Gauge::default(),
@@ -183,6 +186,11 @@ impl AgentMetrics {
             "frames_published",
             "Frames handed to Zenoh",
             m.frames_published.clone(),
+        );
+        r.register(
+            "frames_resent",
+            "Frames sent again after a lost link (the trainer drops duplicates)",
+            m.frames_resent.clone(),
         );
         r.register(
             "frames_dropped",

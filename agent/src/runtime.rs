@@ -427,6 +427,8 @@ struct Pending {
     bytes: Vec<u8>,
     frames: u64,
     sent_at: Option<Instant>,
+    /// Sent before the link was lost; sent again in case it died with it.
+    resend: bool,
 }
 
 /// Sends chunks while a trainer listens; holds up to `max_frames` frames otherwise.
@@ -463,7 +465,7 @@ async fn uplink(
                 Some(chunk) => match encode(&chunk) {
                     Ok(bytes) => {
                         pending_frames += chunk.frame_count as u64;
-                        pending.push_back(Pending { bytes, frames: chunk.frame_count as u64, sent_at: None });
+                        pending.push_back(Pending { bytes, frames: chunk.frame_count as u64, sent_at: None, resend: false });
                     }
                     Err(e) => tracing::error!(error = %e, "a chunk failed validation; not sent"),
                 },
@@ -480,6 +482,7 @@ async fn uplink(
                         let lost = recent.len();
                         for mut p in recent.drain(..).rev() {
                             p.sent_at = None;
+                            p.resend = true;
                             pending_frames += p.frames;
                             pending.push_front(p);
                         }
@@ -504,7 +507,11 @@ async fn uplink(
                     break;
                 }
                 pending_frames -= p.frames;
-                metrics.frames_published.inc_by(p.frames);
+                if p.resend {
+                    metrics.frames_resent.inc_by(p.frames);
+                } else {
+                    metrics.frames_published.inc_by(p.frames);
+                }
                 let now = Instant::now();
                 p.sent_at = Some(now);
                 recent.push_back(p);

@@ -70,10 +70,18 @@ impl Shared {
     ) -> anyhow::Result<R> {
         let mut stores = lock(&self.stores);
         if !stores.contains_key(robot) {
+            // Memory holds what training and drift checks read: the newest cycles.
+            let cycles = self
+                .config
+                .training
+                .max_cycles
+                .max(self.config.triggers.first_model_after_cycles);
+            let memory_frames = (cycles + 2) * self.config.cycle_frames();
             let store = RobotStore::open(
                 &self.store_dir(robot),
                 self.config.rate_hz,
                 self.config.rotate_chunks,
+                memory_frames,
             )?;
             stores.insert(robot.clone(), store);
         }

@@ -5,7 +5,7 @@
 //! start-up every file is read back (an unfinished last file up to its last whole record) and
 //! the in-memory index, including the de-duplication set, is rebuilt from it.
 
-use std::collections::{BTreeMap, HashSet};
+use std::collections::{BTreeMap, BTreeSet, HashMap, VecDeque};
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
@@ -98,12 +98,23 @@ pub struct RobotStore {
     rotate_after: usize,
     file: Option<OpenFile>,
     next_file: u32,
-    seen: HashSet<(u64, u64)>,
-    chunks: Vec<StoredChunk>,
+    /// Per stream, the sequence numbers of its last [`DEDUP_WINDOW`] chunks.
+    seen: HashMap<u64, BTreeSet<u64>>,
+    /// The most recent chunks, at most `memory_frames` frames (older ones stay on disk only).
+    chunks: VecDeque<StoredChunk>,
+    memory_frames: usize,
+    frames_in_memory: usize,
+    chunks_total: usize,
+    frames_total: usize,
     /// Alarm intervals (start, end) in robot-clock ns; an open alarm ends at `u64::MAX`.
     alarms: Vec<(u64, u64)>,
     recovered_partial: usize,
 }
+
+/// Chunks per stream remembered for de-duplication: resends only repeat the last seconds or the
+/// agent's offline buffer (minutes), so 100,000 chunks (about 14 h at 100 Hz) is ample, and
+/// memory stays bounded however long a trainer runs.
+pub const DEDUP_WINDOW: usize = 100_000;
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> StoreError + '_ {
     move |source| StoreError::Io {
@@ -120,8 +131,14 @@ fn mcap_err(path: &Path) -> impl FnOnce(mcap::McapError) -> StoreError + '_ {
 }
 
 impl RobotStore {
-    /// Opens (or creates) the store in `dir`, reading back every file already there.
-    pub fn open(dir: &Path, rate_hz: u32, rotate_after: usize) -> Result<RobotStore, StoreError> {
+    /// Opens (or creates) the store in `dir`, reading back every file already there. At most
+    /// `memory_frames` of the newest frames are kept in memory for training and drift checks.
+    pub fn open(
+        dir: &Path,
+        rate_hz: u32,
+        rotate_after: usize,
+        memory_frames: usize,
+    ) -> Result<RobotStore, StoreError> {
         std::fs::create_dir_all(dir).map_err(io(dir))?;
         let mut files: BTreeMap<u32, PathBuf> = BTreeMap::new();
         for entry in std::fs::read_dir(dir).map_err(io(dir))? {
@@ -142,8 +159,12 @@ impl RobotStore {
             rotate_after: rotate_after.max(1),
             file: None,
             next_file: files.keys().next_back().map_or(0, |n| n + 1),
-            seen: HashSet::new(),
-            chunks: Vec::new(),
+            seen: HashMap::new(),
+            chunks: VecDeque::new(),
+            memory_frames,
+            frames_in_memory: 0,
+            chunks_total: 0,
+            frames_total: 0,
             alarms: Vec::new(),
             recovered_partial: 0,
         };
@@ -190,9 +211,23 @@ impl RobotStore {
         Ok(())
     }
 
+    /// Whether `(stream, seq)` was stored. A seq older than everything remembered of a full
+    /// window counts as seen: it can only be a very late resend.
+    fn is_seen(&self, stream: u64, seq: u64) -> bool {
+        self.seen.get(&stream).is_some_and(|set| {
+            set.contains(&seq)
+                || (set.len() >= DEDUP_WINDOW && set.first().is_some_and(|first| seq < *first))
+        })
+    }
+
     fn index_chunk(&mut self, chunk: &TorqueChunk) -> bool {
-        if !self.seen.insert((chunk.stream, chunk.seq)) {
+        if self.is_seen(chunk.stream, chunk.seq) {
             return false;
+        }
+        let set = self.seen.entry(chunk.stream).or_default();
+        set.insert(chunk.seq);
+        if set.len() > DEDUP_WINDOW {
+            set.pop_first();
         }
         let frames = chunk
             .frames
@@ -203,12 +238,26 @@ impl RobotStore {
                 frame
             })
             .collect();
-        self.chunks.push(StoredChunk {
+        let frames: Vec<Frame> = frames;
+        self.chunks_total += 1;
+        self.frames_total += frames.len();
+        self.frames_in_memory += frames.len();
+        self.chunks.push_back(StoredChunk {
             stream: chunk.stream,
             first_frame: chunk.first_frame,
             timestamp_ns: chunk.timestamp_ns,
             frames,
         });
+        while self.frames_in_memory > self.memory_frames {
+            let Some(old) = self.chunks.pop_front() else {
+                break;
+            };
+            self.frames_in_memory -= old.frames.len();
+        }
+        // Alarms that ended before the oldest frame in memory no longer cut anything.
+        if let Some(oldest) = self.chunks.front().map(|c| c.timestamp_ns) {
+            self.alarms.retain(|(_, end)| *end >= oldest);
+        }
         true
     }
 
@@ -293,7 +342,7 @@ impl RobotStore {
                 expected: self.rate_hz,
             }));
         }
-        if self.seen.contains(&(chunk.stream, chunk.seq)) {
+        if self.is_seen(chunk.stream, chunk.seq) {
             return Ok(Err(Refused::Duplicate {
                 stream: chunk.stream,
                 seq: chunk.seq,
@@ -320,14 +369,19 @@ impl RobotStore {
         Ok(())
     }
 
-    /// Chunks stored.
+    /// Chunks stored (on disk; read back at start-up).
     pub fn chunks(&self) -> usize {
-        self.chunks.len()
+        self.chunks_total
     }
 
-    /// Frames stored.
+    /// Frames stored (on disk; read back at start-up).
     pub fn frames(&self) -> usize {
-        self.chunks.iter().map(|c| c.frames.len()).sum()
+        self.frames_total
+    }
+
+    /// Frames held in memory for training and drift checks (the newest).
+    pub fn frames_in_memory(&self) -> usize {
+        self.frames_in_memory
     }
 
     /// Files that ended in a partial record when read back.
@@ -335,9 +389,9 @@ impl RobotStore {
         self.recovered_partial
     }
 
-    /// Whether any (stream, seq) is stored.
+    /// Whether `(stream, seq)` is stored (within the de-duplication window).
     pub fn contains(&self, stream: u64, seq: u64) -> bool {
-        self.seen.contains(&(stream, seq))
+        self.is_seen(stream, seq)
     }
 
     fn alarmed(&self, t: u64) -> bool {
@@ -430,7 +484,7 @@ mod tests {
     fn survives_a_kill_and_deduplicates_across_restarts() {
         let dir = tempfile::tempdir().unwrap();
         {
-            let mut store = RobotStore::open(dir.path(), 100, 3).unwrap();
+            let mut store = RobotStore::open(dir.path(), 100, 3, usize::MAX).unwrap();
             for seq in 0..5 {
                 assert_eq!(put(&mut store, &chunk(1, seq, seq * 50, 50)), Ok(()));
             }
@@ -441,7 +495,7 @@ mod tests {
             // A kill: no finish(), no Drop.
             std::mem::forget(store);
         }
-        let mut store = RobotStore::open(dir.path(), 100, 3).unwrap();
+        let mut store = RobotStore::open(dir.path(), 100, 3, usize::MAX).unwrap();
         assert_eq!(store.chunks(), 5, "every accepted chunk is back");
         assert!(matches!(
             put(&mut store, &chunk(1, 4, 200, 50)),
@@ -449,7 +503,7 @@ mod tests {
         ));
         assert_eq!(put(&mut store, &chunk(1, 5, 250, 50)), Ok(()));
         drop(store);
-        let store = RobotStore::open(dir.path(), 100, 3).unwrap();
+        let store = RobotStore::open(dir.path(), 100, 3, usize::MAX).unwrap();
         assert_eq!(store.frames(), 300);
     }
 
@@ -457,7 +511,7 @@ mod tests {
     fn a_truncated_file_keeps_its_whole_records() {
         let dir = tempfile::tempdir().unwrap();
         {
-            let mut store = RobotStore::open(dir.path(), 100, 100).unwrap();
+            let mut store = RobotStore::open(dir.path(), 100, 100, usize::MAX).unwrap();
             for seq in 0..4 {
                 put(&mut store, &chunk(1, seq, seq * 50, 50)).unwrap();
             }
@@ -467,15 +521,31 @@ mod tests {
         let len = std::fs::metadata(&file).unwrap().len();
         let f = std::fs::OpenOptions::new().write(true).open(&file).unwrap();
         f.set_len(len - 100).unwrap(); // cut into the last record
-        let store = RobotStore::open(dir.path(), 100, 100).unwrap();
+        let store = RobotStore::open(dir.path(), 100, 100, usize::MAX).unwrap();
         assert_eq!(store.chunks(), 3);
         assert_eq!(store.recovered_partial(), 1);
     }
 
     #[test]
+    fn memory_keeps_the_newest_frames_while_the_disk_keeps_all() {
+        let dir = tempfile::tempdir().unwrap();
+        {
+            let mut store = RobotStore::open(dir.path(), 100, 100, 200).unwrap();
+            for seq in 0..10 {
+                put(&mut store, &chunk(1, seq, seq * 50, 50)).unwrap();
+            }
+            assert_eq!((store.frames(), store.frames_in_memory()), (500, 200));
+            // The newest 200 frames: 300..500.
+            assert_eq!(store.cycles(200, 200)[0][0][0], (300 * N_CHANNELS) as f32);
+        }
+        let store = RobotStore::open(dir.path(), 100, 100, 200).unwrap();
+        assert_eq!((store.frames(), store.frames_in_memory()), (500, 200));
+    }
+
+    #[test]
     fn cycles_split_at_gaps_and_skip_alarmed_frames() {
         let dir = tempfile::tempdir().unwrap();
-        let mut store = RobotStore::open(dir.path(), 100, 100).unwrap();
+        let mut store = RobotStore::open(dir.path(), 100, 100, usize::MAX).unwrap();
         for seq in 0..8 {
             put(&mut store, &chunk(1, seq, seq * 50, 50)).unwrap();
         }
