@@ -259,7 +259,13 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
                 tracing::info!("{e}");
             }
         } else {
-            draw(&robots, &scenario, started, &trainer_url)?;
+            draw(
+                &robots,
+                &scenario,
+                started,
+                &trainer_url,
+                args.first_model_after_cycles,
+            )?;
         }
     }
 
@@ -374,13 +380,19 @@ fn print_intro(args: &DemoArgs, endpoint: &str, trainer_url: &str, data_dir: &st
     );
 }
 
-fn state(view: &LiveView) -> &'static str {
+/// The robot's state; while learning, how many of the cycles its first model needs it has
+/// streamed (10 s cycles at 100 Hz, the trainer's default).
+fn state(view: &LiveView, first_model_after_cycles: usize) -> String {
     if view.model_version.load(Ordering::Relaxed) == 0 {
-        "learning"
+        let cycles = view.frames_valid.load(Ordering::Relaxed) / 1000;
+        format!(
+            "learn {}/{first_model_after_cycles}",
+            cycles.min(first_model_after_cycles as u64)
+        )
     } else if view.alarm_active.load(Ordering::Relaxed) {
-        "ALARM"
+        "ALARM".into()
     } else {
-        "scoring"
+        "scoring".into()
     }
 }
 
@@ -389,6 +401,7 @@ fn draw(
     scenario: &Scenario,
     started: Instant,
     trainer_url: &str,
+    first_model_after_cycles: usize,
 ) -> anyhow::Result<()> {
     let mut out = String::new();
     out.push_str("\x1b[2J\x1b[H");
@@ -397,7 +410,7 @@ fn draw(
         started.elapsed().as_secs_f64()
     ));
     out.push_str(&format!(
-        "{:<8} {:<9} {:>5} {:>8} {:>9} {:>7} {:>10} {:>9} {:>6}  {}\n",
+        "{:<8} {:<11} {:>5} {:>8} {:>9} {:>7} {:>10} {:>9} {:>6}  {}\n",
         "robot",
         "state",
         "model",
@@ -428,9 +441,9 @@ fn draw(
             .map(|u| u.clone().unwrap_or_default())
             .unwrap_or_default();
         out.push_str(&format!(
-            "{:<8} {:<9} {:>5} {:>8} {:>9} {:>7} {:>10} {:>9} {:>6}  {}\n",
+            "{:<8} {:<11} {:>5} {:>8} {:>9} {:>7} {:>10} {:>9} {:>6}  {}\n",
             r.id.as_str(),
-            state(v),
+            state(v, first_model_after_cycles),
             if version > 0 {
                 format!("v{version}")
             } else {
