@@ -1,8 +1,9 @@
 //! `sentinel bench scorer`: per-window latency of the agent's scorer (single thread) for the four
 //! rate configurations, the streaming cost, and batch throughput.
 //!
-//! Side by side with burn's CPU forward and PyTorch arrives with the model issue; until then
-//! this reports the scorer alone, on random PyTorch-initialized weights (or `--model`).
+//! Side by side (`--burn`, `--torch`, or scripts/bench-scorer.sh): burn's CPU forward and a
+//! PyTorch forward of the same weights at batch 1, on random PyTorch-initialized weights (or
+//! `--model`), with the ratios.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -103,6 +104,158 @@ pub struct ScorerBenchArgs {
     /// Write the figures as JSON here.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
+    /// Also time burn's CPU forward (the model crate's default backend) of the same weights at
+    /// batch 1.
+    #[arg(long)]
+    burn: bool,
+    /// Windows timed for burn (it is far slower than the scorer).
+    #[arg(long, default_value_t = 300)]
+    burn_windows: usize,
+    /// Also time a PyTorch CPU forward of the same weights (one thread, inference mode) with
+    /// scripts/torch_forward_bench.py; needs python3 with torch and safetensors
+    /// (scripts/bench-scorer.sh installs them).
+    #[arg(long)]
+    torch: bool,
+}
+
+/// Another engine's latency on the same weights, batch 1.
+#[derive(Debug, Serialize)]
+struct EngineLatency {
+    engine: String,
+    windows: usize,
+    mean_ms: f64,
+    median_ms: f64,
+    p99_ms: f64,
+    /// Its median over the scorer's median.
+    slower_than_scorer: f64,
+}
+
+fn burn_latency(bundle: &VerifiedBundle, n: usize) -> anyhow::Result<(f64, f64, f64)> {
+    let device = sentinel_model::cpu_device();
+    let m = &bundle.manifest;
+    let t = m.window.length as usize;
+    let generator = sentinel_model::export::from_weights(
+        &bundle.weights,
+        &m.architecture,
+        m.channels.len(),
+        t,
+        &device,
+    )?;
+    let mut rng = StdRng::seed_from_u64(7);
+    let len = t * m.channels.len();
+    let pool: Vec<sentinel_model::data::Windows> = (0..16)
+        .map(|_| sentinel_model::data::Windows {
+            data: (0..len).map(|_| rng.gen_range(-3.0..3.0)).collect(),
+            length: t,
+        })
+        .collect();
+    let run = |w| {
+        sentinel_model::inference::reconstruct(
+            &generator,
+            w,
+            &device,
+            sentinel_model::inference::Sampling::Deterministic,
+        )
+    };
+    for w in pool.iter().take(5) {
+        run(w);
+    }
+    let mut ms: Vec<f64> = pool
+        .iter()
+        .cycle()
+        .take(n)
+        .map(|w| {
+            let t0 = Instant::now();
+            let out = run(w);
+            let elapsed = t0.elapsed().as_secs_f64() * 1e3;
+            std::hint::black_box(out);
+            elapsed
+        })
+        .collect();
+    Ok(summarize(&mut ms))
+}
+
+/// (mean, median, p99) of latencies in ms.
+fn summarize(ms: &mut [f64]) -> (f64, f64, f64) {
+    ms.sort_by(f64::total_cmp);
+    let pick = |q: f64| ms[((ms.len() - 1) as f64 * q).round() as usize];
+    (
+        ms.iter().sum::<f64>() / ms.len() as f64,
+        pick(0.5),
+        pick(0.99),
+    )
+}
+
+fn torch_latency(bundle: &VerifiedBundle, n: usize) -> anyhow::Result<(String, f64, f64, f64)> {
+    let dir = std::env::temp_dir().join(format!("sentinel-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let weights = dir.join(format!(
+        "weights-{}.safetensors",
+        bundle.manifest.window.length
+    ));
+    std::fs::write(&weights, bundle.weights.to_safetensors())?;
+    let script =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/torch_forward_bench.py");
+    let out = std::process::Command::new("python3")
+        .arg(&script)
+        .arg("--weights")
+        .arg(&weights)
+        .args([
+            "--t",
+            &bundle.manifest.window.length.to_string(),
+            "--windows",
+            &n.to_string(),
+        ])
+        .output()
+        .context("running python3 (install torch with scripts/bench-scorer.sh)")?;
+    std::fs::remove_dir_all(&dir).ok();
+    anyhow::ensure!(
+        out.status.success(),
+        "{} failed: {}",
+        script.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout)?;
+    let f = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
+    // Parity: PyTorch's own LSTM/GELU on our exported weights reconstructs the probe window
+    // as our scorer does.
+    let theirs: Vec<f32> = v["probe_reconstruction"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|x| x.as_f64())
+                .map(|x| x as f32)
+                .collect()
+        })
+        .unwrap_or_default();
+    let t = bundle.manifest.window.length as usize;
+    let probe: Vec<f32> = (0..t)
+        .flat_map(|i| (0..12).map(move |c| (0.1 * i as f32 + c as f32).sin()))
+        .collect();
+    let mut scorer = Scorer::from_bundle(bundle)?;
+    let ours = scorer.reconstruct_normalized(&probe)?.to_vec();
+    anyhow::ensure!(
+        theirs.len() == ours.len(),
+        "pytorch returned {} values, expected {}",
+        theirs.len(),
+        ours.len()
+    );
+    let scale = ours.iter().fold(0f32, |m, x| m.max(x.abs())).max(1e-6);
+    let worst = ours
+        .iter()
+        .zip(&theirs)
+        .fold(0f32, |m, (a, b)| m.max((a - b).abs()))
+        / scale;
+    anyhow::ensure!(
+        worst < 1e-4,
+        "the scorer and PyTorch disagree on the probe window: max relative difference {worst:e}"
+    );
+    Ok((
+        format!("pytorch {}", v["torch"].as_str().unwrap_or("?")),
+        f("mean_ms"),
+        f("median_ms"),
+        f("p99_ms"),
+    ))
 }
 
 #[derive(Debug, Serialize)]
@@ -118,6 +271,8 @@ struct LatencyReport {
     streaming_core_share: f64,
     /// Windows per second scoring back to back on one thread (many robots' windows).
     batch_windows_per_s: f64,
+    /// burn and PyTorch on the same weights, when asked for.
+    side_by_side: Vec<EngineLatency>,
 }
 
 fn random_bundle(steps: u32, seed: u64) -> VerifiedBundle {
@@ -171,7 +326,38 @@ fn measure(
         max_ms: pick(1.0),
         streaming_core_share: pick(0.5) / 1e3 / stride_s,
         batch_windows_per_s: n as f64 / batch_s,
+        side_by_side: Vec::new(),
     })
+}
+
+fn side_by_side(
+    r: &mut LatencyReport,
+    bundle: &VerifiedBundle,
+    args: &ScorerBenchArgs,
+) -> anyhow::Result<()> {
+    if args.burn {
+        let (mean, median, p99) = burn_latency(bundle, args.burn_windows)?;
+        r.side_by_side.push(EngineLatency {
+            engine: "burn flex".into(),
+            windows: args.burn_windows,
+            mean_ms: mean,
+            median_ms: median,
+            p99_ms: p99,
+            slower_than_scorer: median / r.median_ms,
+        });
+    }
+    if args.torch {
+        let (engine, mean, median, p99) = torch_latency(bundle, args.windows.min(5000))?;
+        r.side_by_side.push(EngineLatency {
+            engine,
+            windows: args.windows.min(5000),
+            mean_ms: mean,
+            median_ms: median,
+            p99_ms: p99,
+            slower_than_scorer: median / r.median_ms,
+        });
+    }
+    Ok(())
 }
 
 pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
@@ -189,12 +375,14 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
         let bundle = ModelBundle::from_bytes(&bytes)?
             .verify(&TrustedKeys::new([key]), &Default::default())?;
         let w = bundle.manifest.window;
-        reports.push(measure(
+        let mut r = measure(
             &path.display().to_string(),
             &bundle,
             args.windows,
             w.stride as f64 / w.rate_hz as f64,
-        )?);
+        )?;
+        side_by_side(&mut r, &bundle, &args)?;
+        reports.push(r);
     } else {
         // The four published configurations: (name, T_W, stride in seconds).
         for (i, (name, steps, stride_s)) in [
@@ -206,12 +394,10 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
         .into_iter()
         .enumerate()
         {
-            reports.push(measure(
-                name,
-                &random_bundle(steps, i as u64),
-                args.windows,
-                stride_s,
-            )?);
+            let bundle = random_bundle(steps, i as u64);
+            let mut r = measure(name, &bundle, args.windows, stride_s)?;
+            side_by_side(&mut r, &bundle, &args)?;
+            reports.push(r);
         }
     }
     println!(
@@ -235,6 +421,21 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
         "single thread, {} windows each; core/robot = median latency / stride",
         args.windows
     );
+    if args.burn || args.torch {
+        println!("\nsame weights, batch 1, one thread (PyTorch's reconstruction of a probe window matches the scorer's within 1e-4 relative):");
+        println!(
+            "{:<8} {:<22} {:>9} {:>10} {:>8} {:>14}",
+            "config", "engine", "mean ms", "median ms", "p99 ms", "vs scorer"
+        );
+        for r in &reports {
+            for e in &r.side_by_side {
+                println!(
+                    "{:<8} {:<22} {:>9.3} {:>10.3} {:>8.3} {:>13.1}x",
+                    r.config, e.engine, e.mean_ms, e.median_ms, e.p99_ms, e.slower_than_scorer
+                );
+            }
+        }
+    }
     if let Some(path) = &args.json {
         std::fs::write(path, serde_json::to_string_pretty(&reports)? + "\n")
             .with_context(|| format!("writing {}", path.display()))?;
