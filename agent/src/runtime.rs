@@ -299,6 +299,7 @@ impl HotLoop {
             Duration::from_secs_f64(1.0 / (self.config.rate_hz as f64 * self.config.speed));
         let started = Instant::now();
         let mut index: u64 = 0;
+        let mut invalid: u64 = 0;
         tracing::info!(robot = %self.config.robot, stream, "streaming");
         while !self.stop.load(Ordering::Relaxed) {
             if self.config.max_frames.is_some_and(|max| index >= max) {
@@ -324,7 +325,11 @@ impl HotLoop {
                         reason: e.label().into(),
                     })
                     .inc();
-                tracing::debug!(frame = this, error = %e, "frame rejected");
+                invalid += 1;
+                // The first few and then every 1000th: a broken sensor must not flood the log.
+                if invalid <= 5 || invalid.is_multiple_of(1000) {
+                    tracing::warn!(frame = this, error = %e, rejected = invalid, "frame rejected");
+                }
                 cutter.restart();
                 continue;
             }
