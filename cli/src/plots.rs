@@ -4,6 +4,7 @@
 use std::error::Error;
 use std::path::{Path, PathBuf};
 
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use sentinel_model::evaluation::EvalReport;
 use sentinel_protocol::CHANNEL_NAMES;
@@ -90,6 +91,20 @@ pub fn write_all(report: &EvalReport, prefix: &Path, title: &str) -> anyhow::Res
     Ok(written)
 }
 
+type Chart<'a> = ChartContext<'a, BitMapBackend<'a>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// The legend box every plot uses.
+fn legend(chart: &mut Chart<'_>, position: SeriesLabelPosition) -> PlotResult {
+    chart
+        .configure_series_labels()
+        .position(position)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()?;
+    Ok(())
+}
+
 fn scores_of(report: &EvalReport, category: i64) -> Vec<f32> {
     report
         .samples
@@ -131,13 +146,7 @@ fn plot_roc(report: &EvalReport, path: &Path, title: &str) -> PlotResult {
                 PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
             });
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()?;
+    legend(&mut chart, SeriesLabelPosition::LowerRight)?;
     root.present()?;
     Ok(())
 }
@@ -209,13 +218,7 @@ fn plot_histogram(report: &EvalReport, path: &Path, title: &str) -> PlotResult {
         ))?
         .label(format!("threshold {t:.2}"))
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()?;
+    legend(&mut chart, SeriesLabelPosition::UpperRight)?;
     root.present()?;
     Ok(())
 }

@@ -174,32 +174,13 @@ pub async fn run(config: TrainerConfig, mut shutdown: watch::Receiver<bool>) -> 
     });
     restore(&shared)?;
 
-    let zerr = |what: &'static str| move |e: zenoh::Error| anyhow!("{what}: {e}");
     let fleet = &config.fleet;
-    let torque = session
-        .declare_subscriber(fleet_wildcard(fleet, Topic::Torque))
-        .await
-        .map_err(zerr("subscribing to torque chunks"))?;
-    let alarms = session
-        .declare_subscriber(fleet_wildcard(fleet, Topic::Alarm))
-        .await
-        .map_err(zerr("subscribing to alarms"))?;
-    let acks = session
-        .declare_subscriber(fleet_wildcard(fleet, Topic::ModelAck))
-        .await
-        .map_err(zerr("subscribing to acks"))?;
-    let current = session
-        .declare_queryable(fleet_wildcard(fleet, Topic::ModelCurrent))
-        .await
-        .map_err(zerr("declaring the current-model queryable"))?;
-    let retrain = session
-        .declare_queryable(fleet_wildcard(fleet, Topic::ModelRetrain))
-        .await
-        .map_err(zerr("declaring the retrain queryable"))?;
-    let rollback = session
-        .declare_queryable(fleet_wildcard(fleet, Topic::ModelRollback))
-        .await
-        .map_err(zerr("declaring the rollback queryable"))?;
+    let torque = subscribe(&session, fleet, Topic::Torque).await?;
+    let alarms = subscribe(&session, fleet, Topic::Alarm).await?;
+    let acks = subscribe(&session, fleet, Topic::ModelAck).await?;
+    let current = serve(&session, fleet, Topic::ModelCurrent).await?;
+    let retrain = serve(&session, fleet, Topic::ModelRetrain).await?;
+    let rollback = serve(&session, fleet, Topic::ModelRollback).await?;
 
     let mut tasks = tokio::task::JoinSet::new();
     {
@@ -292,6 +273,36 @@ pub async fn run(config: TrainerConfig, mut shutdown: watch::Receiver<bool>) -> 
         tracing::warn!("closing the zenoh session timed out");
     }
     Ok(())
+}
+
+type Samples =
+    zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>;
+type Queries = zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<zenoh::query::Query>>;
+
+/// Subscribes to `topic` of every robot of the fleet.
+async fn subscribe(
+    session: &Session,
+    fleet: &sentinel_protocol::FleetId,
+    topic: Topic,
+) -> anyhow::Result<Samples> {
+    let key = fleet_wildcard(fleet, topic);
+    session
+        .declare_subscriber(&key)
+        .await
+        .map_err(|e| anyhow!("subscribing to {key}: {e}"))
+}
+
+/// Declares the queryable of `topic` for every robot of the fleet.
+async fn serve(
+    session: &Session,
+    fleet: &sentinel_protocol::FleetId,
+    topic: Topic,
+) -> anyhow::Result<Queries> {
+    let key = fleet_wildcard(fleet, topic);
+    session
+        .declare_queryable(&key)
+        .await
+        .map_err(|e| anyhow!("declaring the queryable {key}: {e}"))
 }
 
 /// Reopens every robot's store and loads current models (a restarted trainer resumes).
