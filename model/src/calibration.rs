@@ -10,7 +10,8 @@ use sentinel_protocol::bundle::Calibration;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum ThresholdRule {
     /// The smallest threshold that at most `rate` of the calibration windows exceed: a target
-    /// per-window false-alarm rate on normal data held out from training.
+    /// per-window false-alarm rate on normal data held out from training. With fewer than
+    /// `1 / rate` calibration windows, at least the standard normal's `1 - rate` quantile.
     FalseAlarmRate(f64),
     /// A fixed value of `AS`.
     Fixed(f32),
@@ -93,13 +94,70 @@ pub fn calibrate(errors: &[f32], rule: ThresholdRule) -> Calibration {
             scores.sort_by(f32::total_cmp);
             // At most floor(rate · n) calibration windows lie strictly above the threshold.
             let above = (rate * scores.len() as f64).floor() as usize;
-            scores
+            let empirical = scores
                 .len()
                 .checked_sub(above + 1)
-                .map_or(0.0, |i| scores[i])
+                .map_or(0.0, |i| scores[i]);
+            // With fewer than 1/rate windows the rate cannot be resolved (the rule would just
+            // pick the maximum): then AS, standardized on these windows, is held at least to
+            // the standard normal's (1 - rate) quantile, e.g. 3.09 for 0.001.
+            if (scores.len() as f64) * rate < 1.0 {
+                empirical.max(normal_quantile(1.0 - rate) as f32)
+            } else {
+                empirical
+            }
         }
     };
     calibration
+}
+
+/// The standard normal quantile function (Acklam's rational approximation, relative error
+/// below 1.2e-9), for 0 < p < 1.
+pub fn normal_quantile(p: f64) -> f64 {
+    const A: [f64; 6] = [
+        -3.969683028665376e1,
+        2.209460984245205e2,
+        -2.759285104469687e2,
+        1.383_577_518_672_69e2,
+        -3.066479806614716e1,
+        2.506628277459239,
+    ];
+    const B: [f64; 5] = [
+        -5.447609879822406e1,
+        1.615858368580409e2,
+        -1.556989798598866e2,
+        6.680131188771972e1,
+        -1.328068155288572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784894002430293e-3,
+        -3.223964580411365e-1,
+        -2.400758277161838,
+        -2.549732539343734,
+        4.374664141464968,
+        2.938163982698783,
+    ];
+    const D: [f64; 4] = [
+        7.784695709041462e-3,
+        3.224671290700398e-1,
+        2.445134137142996,
+        3.754408661907416,
+    ];
+    let p = p.clamp(1e-300, 1.0 - 1e-16);
+    let tail = |q: f64| {
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+    };
+    if p < 0.02425 {
+        tail((-2.0 * p.ln()).sqrt())
+    } else if p > 1.0 - 0.02425 {
+        -tail((-2.0 * (1.0 - p).ln()).sqrt())
+    } else {
+        let q = p - 0.5;
+        let r = q * q;
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+    }
 }
 
 /// `AS = (e - mu) / sigma`.
@@ -122,6 +180,17 @@ mod tests {
         assert_eq!(above, 10);
         assert!((c.mu - 499.5).abs() < 1e-3);
         assert_eq!(c.threshold_rule, "far:0.01");
+    }
+
+    #[test]
+    fn too_few_windows_for_the_rate_fall_back_to_the_normal_quantile() {
+        assert!((normal_quantile(0.999) - 3.090_232).abs() < 1e-5);
+        assert!((normal_quantile(0.5)).abs() < 1e-12);
+        assert!((normal_quantile(0.025) + 1.959_964).abs() < 1e-5);
+        // 30 windows cannot resolve 0.1 %: their maximum AS (about 2) would alarm far too often.
+        let errors: Vec<f32> = (0..30).map(|i| i as f32).collect();
+        let c = calibrate(&errors, ThresholdRule::FalseAlarmRate(0.001));
+        assert!((c.threshold - 3.0902).abs() < 1e-3, "{}", c.threshold);
     }
 
     #[test]
