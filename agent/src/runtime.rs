@@ -21,7 +21,7 @@ use prometheus_client::registry::Registry;
 use sentinel_protocol::keys::{robot_key, Topic};
 use sentinel_protocol::{
     encode, AckVerdict, AgentState, AgentStatus, AlarmEvent, AlarmState, ModelAck, RejectReason,
-    TorqueChunk, TrustedKeys, N_CHANNELS, N_JOINTS,
+    TorqueChunk, TrustedKeys, N_CHANNELS,
 };
 use sentinel_telemetry::{MetricsServer, SharedRegistry};
 use tokio::sync::{mpsc, watch};
@@ -382,10 +382,7 @@ impl HotLoop {
                 .store(s.score.to_bits(), Ordering::Relaxed);
             self.view.windows_scored.fetch_add(1, Ordering::Relaxed);
             let contributions = m.scorer.contributions();
-            let mut joints = [0f32; N_JOINTS];
-            for (c, share) in contributions.iter().enumerate() {
-                joints[sentinel_protocol::channels::joint_of_channel(c)] += share;
-            }
+            let joints = sentinel_protocol::channels::joint_shares(contributions);
             for (j, share) in joints.iter().enumerate() {
                 self.metrics
                     .joint_contribution

@@ -102,3 +102,57 @@ pub fn load(
         scorer,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::rngs::StdRng;
+    use rand::SeedableRng;
+    use sentinel_protocol::bundle::UnsignedBundle;
+    use sentinel_protocol::{test_util, TrainerKey};
+
+    fn bundle(window: u32, key: &TrainerKey) -> Vec<u8> {
+        let robot = RobotId::new("arm-01").unwrap();
+        let manifest = test_util::manifest(robot, 3, window);
+        let weights = test_util::random_weights(&manifest, &mut StdRng::seed_from_u64(1));
+        UnsignedBundle::new(manifest, weights)
+            .unwrap()
+            .sign(key)
+            .to_bytes()
+    }
+
+    fn compat() -> Compatibility {
+        Compatibility {
+            robot: RobotId::new("arm-01").unwrap(),
+            window: (30, 10),
+            // test_util's manifests say 100 Hz whatever their window.
+            rate_hz: 100,
+        }
+    }
+
+    #[test]
+    fn every_bad_bundle_is_a_typed_rejection_and_a_good_one_loads() {
+        let key = TrainerKey::from_seed([7; 32]);
+        let trusted = TrustedKeys::new([key.public_key()]);
+        let reason = |bytes: &[u8], min| load(bytes, &trusted, &compat(), min).unwrap_err().reason;
+        assert_eq!(reason(b"not a bundle", None), RejectReason::Malformed);
+        let stranger = TrainerKey::from_seed([8; 32]);
+        assert_eq!(
+            reason(&bundle(30, &stranger), None),
+            RejectReason::UntrustedKey
+        );
+        let mut tampered = bundle(30, &key);
+        let n = tampered.len();
+        tampered[n - 10] ^= 1;
+        assert_eq!(reason(&tampered, None), RejectReason::BadSignature);
+        assert_eq!(
+            reason(&bundle(30, &key), Some(4)),
+            RejectReason::StaleVersion
+        );
+        let wrong_window = load(&bundle(75, &key), &trusted, &compat(), None).unwrap_err();
+        assert_eq!(wrong_window.reason, RejectReason::Incompatible);
+        assert_eq!(wrong_window.version, 3, "the claimed version is named");
+        let model = load(&bundle(30, &key), &trusted, &compat(), Some(3)).unwrap();
+        assert_eq!(model.version, 3);
+    }
+}

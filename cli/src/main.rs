@@ -67,18 +67,9 @@ enum Command {
     Score(model_cmd::ScoreCmd),
 }
 
-fn init_tracing() {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("sentinel=info,zenoh=warn"));
-    tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .init();
-}
-
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    init_tracing();
+    sentinel_telemetry::init_tracing("sentinel=info,zenoh=warn");
     match cli.command {
         Command::Demo(args) => demo::run(args),
         Command::Router(args) => router_cmd::run(args),

@@ -150,11 +150,7 @@ pub struct AlarmEvent {
 impl AlarmEvent {
     /// Each joint's share of the error (its A and B channels added).
     pub fn joint_contributions(&self) -> [f32; N_JOINTS] {
-        let mut joints = [0.0; N_JOINTS];
-        for (c, share) in self.channel_contributions.iter().enumerate() {
-            joints[crate::channels::joint_of_channel(c)] += share;
-        }
-        joints
+        crate::channels::joint_shares(&self.channel_contributions)
     }
 }
 

@@ -32,6 +32,17 @@ pub fn joint_of_channel(channel: usize) -> usize {
     channel / 2
 }
 
+/// Each joint's share from per-channel shares (its A and B channels added).
+pub fn joint_shares(channel_shares: &[f32]) -> [f32; N_JOINTS] {
+    let mut joints = [0.0; N_JOINTS];
+    for (c, share) in channel_shares.iter().enumerate() {
+        if let Some(j) = joints.get_mut(joint_of_channel(c)) {
+            *j += share;
+        }
+    }
+    joints
+}
+
 /// The standard channel names as owned strings, e.g. for a bundle manifest.
 pub fn standard_channel_names() -> Vec<String> {
     CHANNEL_NAMES.iter().map(|s| (*s).to_owned()).collect()

@@ -102,6 +102,17 @@ pub async fn fetch(
         .map_err(|_| std::io::Error::new(std::io::ErrorKind::TimedOut, "metrics fetch timed out"))?
 }
 
+/// Logs to stderr through `tracing`, filtered by `RUST_LOG` or else `default_filter`
+/// (e.g. `"sentinel_agent=info,zenoh=warn"`). Every binary calls it once at start.
+pub fn init_tracing(default_filter: &str) {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_filter));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .init();
+}
+
 /// Sets `stop` to true on Ctrl-C or SIGTERM (what systemd sends), so a service ends cleanly:
 /// stores finished, sessions closed.
 pub fn stop_on_signal(stop: tokio::sync::watch::Sender<bool>) {

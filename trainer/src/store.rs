@@ -527,6 +527,31 @@ mod tests {
     }
 
     #[test]
+    fn foreign_channels_and_rates_are_refused_and_not_stored() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut store = RobotStore::open(dir.path(), 100, 100, usize::MAX).unwrap();
+        let named = TorqueChunk {
+            channels: ChannelLayout::Named(vec!["x".into()]),
+            frames: vec![0.0; 50],
+            ..chunk(1, 0, 0, 50)
+        };
+        assert_eq!(put(&mut store, &named), Err(Refused::Channels(1)));
+        let slow = TorqueChunk {
+            sample_rate_hz: 50.0,
+            ..chunk(1, 1, 50, 50)
+        };
+        assert!(matches!(
+            put(&mut store, &slow),
+            Err(Refused::Rate { expected: 100, .. })
+        ));
+        assert_eq!(store.chunks(), 0);
+        assert!(
+            !dir.path().join("data-000000.mcap").exists(),
+            "nothing was written"
+        );
+    }
+
+    #[test]
     fn memory_keeps_the_newest_frames_while_the_disk_keeps_all() {
         let dir = tempfile::tempdir().unwrap();
         {
