@@ -1,6 +1,6 @@
 //! Weights laid out once, at load time, for the hot loops: every matrix transposed to
 //! `(in, out)` so the inner loops run over contiguous outputs and vectorize, LSTM biases summed,
-//! MAF matrices kept dense but only their allowed triangle is ever read.
+//! MAF matrices stored as blocks of rows over their allowed triangle.
 
 use sentinel_protocol::bundle::MadeMask;
 use sentinel_protocol::{Architecture, Tensor, VerifiedBundle, Weights};
@@ -55,13 +55,78 @@ pub struct Linear {
     pub bias: Vec<f32>,
 }
 
-/// One MADE flow over the time axis: two `T x T` maps in PyTorch `(out, in)` layout.
+/// How many rows of a MADE map the kernel computes at once (3 divides every published window
+/// length; each latent step read then feeds `3 x L / 8` independent FMA chains).
+pub const MADE_ROWS: usize = 3;
+
+/// A masked `T x T` map laid out for the kernel: rows in blocks of [`MADE_ROWS`], and within a
+/// block, column by column from the block's first allowed column, the block's weights side by
+/// side. The zero triangle is not stored, except the few masked entries inside a block (stored
+/// as 0.0, so they add nothing); rows past `T` in the last block are zero too.
+#[derive(Debug, Clone)]
+pub struct TriangularBlocks {
+    /// `T`.
+    pub steps: usize,
+    /// First column stored for each block.
+    pub first_column: Vec<usize>,
+    /// Where each block starts in `data`.
+    pub offset: Vec<usize>,
+    /// The weights, `(T - first_column) x MADE_ROWS` per block.
+    pub data: Vec<f32>,
+}
+
+impl TriangularBlocks {
+    /// Lays out a `(out, in)` row-major map whose row `o` may be non-zero from column
+    /// `o + skip` on (`skip` = 1 for a strictly upper mask, 0 for upper); the mask is applied.
+    fn new(t: &Tensor, mask: MadeMask) -> TriangularBlocks {
+        let steps = t.shape[0];
+        let skip = usize::from(mask == MadeMask::StrictlyUpper);
+        let blocks = steps.div_ceil(MADE_ROWS);
+        let (mut first_column, mut offset, mut data) = (vec![], vec![], vec![]);
+        for b in 0..blocks {
+            let row0 = b * MADE_ROWS;
+            let first = (row0 + skip).min(steps);
+            first_column.push(first);
+            offset.push(data.len());
+            for i in first..steps {
+                for o in row0..row0 + MADE_ROWS {
+                    let allowed = o < steps && mask.allows(o, i);
+                    data.push(if allowed { t.data[o * steps + i] } else { 0.0 });
+                }
+            }
+        }
+        TriangularBlocks {
+            steps,
+            first_column,
+            offset,
+            data,
+        }
+    }
+
+    /// Block `b`: its first column and its weights.
+    #[inline(always)]
+    pub fn block(&self, b: usize) -> (usize, &[f32]) {
+        let first = self.first_column[b];
+        let start = self.offset[b];
+        (
+            first,
+            &self.data[start..start + (self.steps - first) * MADE_ROWS],
+        )
+    }
+
+    /// Number of row blocks.
+    pub fn blocks(&self) -> usize {
+        self.first_column.len()
+    }
+}
+
+/// One MADE flow over the time axis: two `T x T` maps (PyTorch `(out, in)` weights).
 #[derive(Debug, Clone)]
 pub struct MadeFlow {
     /// First map, non-zero only where `out < in`.
-    pub e: Vec<f32>,
+    pub e: TriangularBlocks,
     /// Second map, non-zero only where `out <= in`.
-    pub d: Vec<f32>,
+    pub d: TriangularBlocks,
 }
 
 /// The generator, ready to run.
@@ -140,16 +205,6 @@ fn lstm(w: &Weights, prefix: &str, layers: usize) -> Result<Vec<LstmLayer>, Scor
         .collect()
 }
 
-/// Zeroes what a MADE mask forbids (verified bundles already are; hand-built weights may not be).
-fn masked(t: &Tensor, mask: MadeMask) -> Vec<f32> {
-    let n = t.shape[1];
-    t.data
-        .iter()
-        .enumerate()
-        .map(|(k, v)| if mask.allows(k / n, k % n) { *v } else { 0.0 })
-        .collect()
-}
-
 impl Generator {
     /// Lays out the weights of a verified bundle.
     pub fn from_bundle(bundle: &VerifiedBundle) -> Result<Generator, ScorerError> {
@@ -174,8 +229,8 @@ impl Generator {
                 let e = tensor(w, &format!("encoder.maf.made_layers.{k}.encoder.weight"))?;
                 let d = tensor(w, &format!("encoder.maf.made_layers.{k}.decoder.weight"))?;
                 Ok(MadeFlow {
-                    e: masked(e, MadeMask::StrictlyUpper),
-                    d: masked(d, MadeMask::Upper),
+                    e: TriangularBlocks::new(e, MadeMask::StrictlyUpper),
+                    d: TriangularBlocks::new(d, MadeMask::Upper),
                 })
             })
             .collect::<Result<_, ScorerError>>()?;

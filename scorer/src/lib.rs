@@ -12,6 +12,7 @@
 //! (batch scoring and calibration checks) and the workspace parity tests against burn.
 
 pub mod activations;
+pub mod arith;
 pub mod layout;
 pub mod scorer;
 

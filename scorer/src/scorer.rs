@@ -5,35 +5,10 @@
 use sentinel_protocol::{Calibration, Normalization, VerifiedBundle};
 
 use crate::activations::{apply, gelu, sigmoid, tanh};
-use crate::layout::{Generator, Linear, LstmLayer, ScorerError};
-
-/// How the kernels multiply-add: `acc + a * b` rounded twice ([`Plain`], the portable build) or
-/// once ([`Fused`], the AVX2+FMA build, where `mul_add` is one instruction).
-trait MulAdd {
-    fn mul_add(acc: f32, a: f32, b: f32) -> f32;
-}
-
-/// Separate multiply and add (any CPU).
-struct Plain;
-
-impl MulAdd for Plain {
-    #[inline(always)]
-    fn mul_add(acc: f32, a: f32, b: f32) -> f32 {
-        acc + a * b
-    }
-}
-
-/// Fused multiply-add (only used where the CPU has FMA; elsewhere `f32::mul_add` is a slow call).
 #[cfg(target_arch = "x86_64")]
-struct Fused;
-
-#[cfg(target_arch = "x86_64")]
-impl MulAdd for Fused {
-    #[inline(always)]
-    fn mul_add(acc: f32, a: f32, b: f32) -> f32 {
-        a.mul_add(b, acc)
-    }
-}
+use crate::arith::Fused;
+use crate::arith::{MulAdd, Plain};
+use crate::layout::{Generator, Linear, LstmLayer, MadeFlow, ScorerError, MADE_ROWS};
 
 /// `y += a * x`, the one kernel everything reduces to (vectorizes over the contiguous outputs).
 #[inline(always)]
@@ -43,65 +18,89 @@ fn axpy<M: MulAdd>(y: &mut [f32], a: f32, x: &[f32]) {
     }
 }
 
-/// One MADE flow for latent width `L` known at compile time.
+/// `acc[r] += Σ_i w[i][r] · v[i]` over one row block of a MADE map: every latent step read
+/// feeds all `R` rows, so `R · L / lanes` independent FMA chains hide the FMA latency (one row
+/// alone would wait on three chains).
 #[inline(always)]
-fn made_flow<M: MulAdd, const L: usize>(
-    t: usize,
-    e: &[f32],
-    d: &[f32],
-    z: &mut [f32],
-    a: &mut [f32],
+fn block_product<M: MulAdd, const L: usize, const R: usize>(
+    w: &[f32],
+    v: &[[f32; L]],
+    acc: &mut [[f32; L]; R],
 ) {
+    let (w, _) = w.as_chunks::<R>();
+    let mut local = *acc;
+    for (wi, vi) in w.iter().zip(v) {
+        for r in 0..R {
+            for k in 0..L {
+                local[r][k] = M::mul_add(local[r][k], wi[r], vi[k]);
+            }
+        }
+    }
+    *acc = local;
+}
+
+/// One MADE flow for latent width `L` known at compile time:
+/// `z <- z + (D · gelu(E · zᵀ))ᵀ` over the stored triangles only.
+#[inline(always)]
+fn made_flow<M: MulAdd, const L: usize>(t: usize, flow: &MadeFlow, z: &mut [f32], a: &mut [f32]) {
     let (zc, _) = z.as_chunks_mut::<L>();
     let (ac, _) = a.as_chunks_mut::<L>();
-    for o in 0..t {
-        let mut acc = [0.0f32; L];
-        // Only the strictly upper triangle: E[o][i], i > o.
-        for (w, zi) in e[o * t + o + 1..(o + 1) * t].iter().zip(&zc[o + 1..t]) {
-            for k in 0..L {
-                acc[k] = M::mul_add(acc[k], *w, zi[k]);
-            }
+    let (zc, ac) = (&mut zc[..t], &mut ac[..t]);
+    for b in 0..flow.e.blocks() {
+        let (first, w) = flow.e.block(b);
+        let mut acc = [[0.0f32; L]; MADE_ROWS];
+        block_product::<M, L, MADE_ROWS>(w, &zc[first..], &mut acc);
+        for (out, acc) in ac.iter_mut().skip(b * MADE_ROWS).zip(&acc) {
+            *out = *acc;
         }
-        for v in &mut acc {
-            *v = gelu(*v);
-        }
-        ac[o] = acc;
     }
-    for o in 0..t {
-        let mut acc = zc[o];
-        // Only the upper triangle: D[o][i], i >= o.
-        for (w, ai) in d[o * t + o..(o + 1) * t].iter().zip(&ac[o..t]) {
+    // GELU in its own pass: its constants would otherwise take the registers the product needs.
+    apply(&mut a[..t * L], gelu::<M>);
+    let (ac, _) = a.as_chunks::<L>();
+    for b in 0..flow.d.blocks() {
+        let (first, w) = flow.d.block(b);
+        let rows = &mut zc[b * MADE_ROWS..];
+        let mut acc: [[f32; L]; MADE_ROWS] = [[0.0; L]; MADE_ROWS];
+        block_product::<M, L, MADE_ROWS>(w, &ac[first..t], &mut acc);
+        for (z, acc) in rows.iter_mut().zip(&acc) {
             for k in 0..L {
-                acc[k] = M::mul_add(acc[k], *w, ai[k]);
+                z[k] += acc[k];
             }
         }
-        zc[o] = acc;
     }
 }
 
 /// The same for any latent width (slower: the accumulators live in memory).
 #[inline(always)]
-fn made_flow_any<M: MulAdd>(
-    t: usize,
-    l: usize,
-    e: &[f32],
-    d: &[f32],
-    z: &mut [f32],
-    a: &mut [f32],
-) {
+fn made_flow_any<M: MulAdd>(t: usize, l: usize, flow: &MadeFlow, z: &mut [f32], a: &mut [f32]) {
     a.fill(0.0);
-    for o in 0..t {
-        let (row_e, acc) = (&e[o * t..(o + 1) * t], &mut a[o * l..(o + 1) * l]);
-        for (w, zi) in row_e[o + 1..].iter().zip(z[(o + 1) * l..].chunks_exact(l)) {
-            axpy::<M>(acc, *w, zi);
+    for b in 0..flow.e.blocks() {
+        let (first, w) = flow.e.block(b);
+        for (wi, zi) in w
+            .chunks_exact(MADE_ROWS)
+            .zip(z[first * l..t * l].chunks_exact(l))
+        {
+            for (r, w) in wi.iter().enumerate() {
+                let o = b * MADE_ROWS + r;
+                if o < t {
+                    axpy::<M>(&mut a[o * l..(o + 1) * l], *w, zi);
+                }
+            }
         }
     }
-    apply(a, gelu);
-    for o in 0..t {
-        let row_d = &d[o * t..(o + 1) * t];
-        let zo = &mut z[o * l..(o + 1) * l];
-        for (w, ai) in row_d[o..].iter().zip(a[o * l..].chunks_exact(l)) {
-            axpy::<M>(zo, *w, ai);
+    apply(&mut a[..t * l], gelu::<M>);
+    for b in 0..flow.d.blocks() {
+        let (first, w) = flow.d.block(b);
+        for (wi, ai) in w
+            .chunks_exact(MADE_ROWS)
+            .zip(a[first * l..t * l].chunks_exact(l))
+        {
+            for (r, w) in wi.iter().enumerate() {
+                let o = b * MADE_ROWS + r;
+                if o < t {
+                    axpy::<M>(&mut z[o * l..(o + 1) * l], *w, ai);
+                }
+            }
         }
     }
 }
@@ -183,7 +182,7 @@ fn run_lstm<M: MulAdd>(
     let g4 = 4 * hid;
     // Input projections of all steps at once, before the sequential part.
     if g4 == 96 {
-        project::<M, 96>(layer, steps, input, s_proj);
+        affine::<M, 96>(&layer.w_ih_t, &layer.bias, n_in, steps, input, s_proj);
     } else {
         for t in 0..steps {
             let row = &mut s_proj[t * g4..(t + 1) * g4];
@@ -211,16 +210,16 @@ fn run_lstm<M: MulAdd>(
         let (i, rest) = gates.split_at_mut(hid);
         let (f, rest) = rest.split_at_mut(hid);
         let (g, o) = rest.split_at_mut(hid);
-        apply(i, sigmoid);
-        apply(f, sigmoid);
-        apply(g, tanh);
-        apply(o, sigmoid);
+        apply(i, sigmoid::<M>);
+        apply(f, sigmoid::<M>);
+        apply(g, tanh::<M>);
+        apply(o, sigmoid::<M>);
         for k in 0..hid {
             c[k] = f[k] * c[k] + i[k] * g[k];
         }
         let h_out = &mut out[t * hid..(t + 1) * hid];
         h_out.copy_from_slice(c);
-        apply(h_out, tanh);
+        apply(h_out, tanh::<M>);
         for k in 0..hid {
             h_out[k] *= o[k];
         }
@@ -250,31 +249,28 @@ fn run_stack<M: MulAdd>(
     }
 }
 
-/// Input projections `x_t W_ih^T + b` for `G = 4H` known at compile time: one step's gates
-/// accumulate in a local array instead of memory.
+/// `y_t = x_t W^T + b` for every step, output width `O` known at compile time: one step's
+/// outputs accumulate in a local array (registers) instead of memory. `w_t` is `(n_in, O)`.
 #[inline(always)]
-fn project<M: MulAdd, const G: usize>(
-    layer: &LstmLayer,
+fn affine<M: MulAdd, const O: usize>(
+    w_t: &[f32],
+    bias: &[f32],
+    n_in: usize,
     steps: usize,
     input: &[f32],
-    proj: &mut [f32],
+    out: &mut [f32],
 ) {
-    let n_in = layer.input;
-    let (w_ih, _) = layer.w_ih_t.as_chunks::<G>();
-    let (proj, _) = proj.as_chunks_mut::<G>();
-    let bias: &[f32; G] = layer
-        .bias
-        .as_slice()
-        .try_into()
-        .expect("bias has 4H entries");
-    for t in 0..steps {
+    let (w, _) = w_t.as_chunks::<O>();
+    let (out, _) = out.as_chunks_mut::<O>();
+    let bias: &[f32; O] = bias.try_into().expect("bias has O entries");
+    for (x, y) in input.chunks_exact(n_in).zip(out).take(steps) {
         let mut acc = *bias;
-        for (x, w) in input[t * n_in..(t + 1) * n_in].iter().zip(w_ih) {
-            for j in 0..G {
+        for (x, w) in x.iter().zip(w) {
+            for j in 0..O {
                 acc[j] = M::mul_add(acc[j], *x, w[j]);
             }
         }
-        proj[t] = acc;
+        *y = acc;
     }
 }
 
@@ -292,37 +288,46 @@ fn recur<M: MulAdd, const H: usize, const G: usize>(
     let (out, _) = out.as_chunks_mut::<H>();
     let mut h = [0.0f32; H];
     let mut cell = [0.0f32; H];
-    for t in 0..steps {
-        let mut g = proj[t];
+    for (p, out) in proj.iter().zip(out).take(steps) {
+        // The recurrent part starts from zero (free in registers) and the input projection is
+        // added with the activations: copying `p` into the accumulators first cost a memcpy.
+        let mut g = [0.0f32; G];
         for (hk, w) in h.iter().zip(w_hh) {
             for j in 0..G {
                 g[j] = M::mul_add(g[j], *hk, w[j]);
             }
         }
         for j in 0..H {
-            let i = sigmoid(g[j]);
-            let f = sigmoid(g[H + j]);
-            let gg = tanh(g[2 * H + j]);
-            let o = sigmoid(g[3 * H + j]);
-            cell[j] = f * cell[j] + i * gg;
-            h[j] = o * tanh(cell[j]);
+            let i = sigmoid::<M>(g[j] + p[j]);
+            let f = sigmoid::<M>(g[H + j] + p[H + j]);
+            let gg = tanh::<M>(g[2 * H + j] + p[2 * H + j]);
+            let o = sigmoid::<M>(g[3 * H + j] + p[3 * H + j]);
+            cell[j] = M::mul_add(f * cell[j], i, gg);
+            h[j] = o * tanh::<M>(cell[j]);
         }
-        out[t] = h;
+        *out = h;
     }
     c[..H].copy_from_slice(&cell);
 }
 
 #[inline(always)]
 fn run_linear<M: MulAdd>(l: &Linear, steps: usize, input: &[f32], out: &mut [f32]) {
-    for t in 0..steps {
-        let row = &mut out[t * l.output..(t + 1) * l.output];
-        row.copy_from_slice(&l.bias);
-        for k in 0..l.input {
-            axpy::<M>(
-                row,
-                input[t * l.input + k],
-                &l.w_t[k * l.output..(k + 1) * l.output],
-            );
+    match l.output {
+        // The published mean head (H -> L = 24) and output layer (H -> N = 12).
+        24 => affine::<M, 24>(&l.w_t, &l.bias, l.input, steps, input, out),
+        12 => affine::<M, 12>(&l.w_t, &l.bias, l.input, steps, input, out),
+        _ => {
+            for t in 0..steps {
+                let row = &mut out[t * l.output..(t + 1) * l.output];
+                row.copy_from_slice(&l.bias);
+                for k in 0..l.input {
+                    axpy::<M>(
+                        row,
+                        input[t * l.input + k],
+                        &l.w_t[k * l.output..(k + 1) * l.output],
+                    );
+                }
+            }
         }
     }
 }
@@ -505,8 +510,8 @@ fn forward_impl<M: MulAdd>(g: &Generator, s: &mut Scratch) {
         match l {
             // The published model: a fixed-width kernel whose 24 accumulators stay in
             // registers across the whole triangle.
-            24 => made_flow::<M, 24>(t, &flow.e, &flow.d, &mut s.z, &mut s.a),
-            _ => made_flow_any::<M>(t, l, &flow.e, &flow.d, &mut s.z, &mut s.a),
+            24 => made_flow::<M, 24>(t, flow, &mut s.z, &mut s.a),
+            _ => made_flow_any::<M>(t, l, flow, &mut s.z, &mut s.a),
         }
     }
     // Decoder: z -> seq_a.
@@ -514,8 +519,9 @@ fn forward_impl<M: MulAdd>(g: &Generator, s: &mut Scratch) {
     run_linear::<M>(&g.reconstruction, t, &s.seq_a[..t * h], &mut s.x_hat);
 }
 
-/// The forward pass compiled for AVX2 (8 lanes instead of SSE2's 4); same operations in the
-/// same order, so results are bit-identical to the portable path.
+/// The forward pass compiled for AVX2 (8 lanes instead of SSE2's 4) with fused multiply-adds;
+/// same operations in the same order as the portable path, one rounding fewer per multiply-add
+/// (the two agree within f32 noise, which a test checks).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn forward_avx2(g: &Generator, s: &mut Scratch) {
