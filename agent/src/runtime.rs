@@ -331,6 +331,9 @@ impl HotLoop {
                     tracing::warn!(frame = this, error = %e, rejected = invalid, "frame rejected");
                 }
                 cutter.restart();
+                if let Some(m) = model.as_mut() {
+                    m.scorer.reset_stream();
+                }
                 continue;
             }
             self.view.frames_valid.fetch_add(1, Ordering::Relaxed);

@@ -5,7 +5,7 @@ use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
-use sentinel_model::calibration::ThresholdRule;
+use sentinel_model::calibration::{ScoringOptions, ThresholdRule};
 use sentinel_model::data::{Frame, Windowing};
 use sentinel_model::evaluation::{evaluate, EvalReport};
 use sentinel_model::inference::Sampling;
@@ -69,6 +69,32 @@ pub struct TrainArgs {
     /// Ablation: no adversarial term (the discriminator is not trained).
     #[arg(long)]
     no_adversarial: bool,
+    #[command(flatten)]
+    scoring: ScoringArgs,
+}
+
+/// How window errors become anomaly scores (stored in the bundle's calibration; the agent
+/// scores the same way).
+#[derive(clap::Args, Debug, Clone)]
+pub struct ScoringArgs {
+    /// Scoring option: each channel's L1 error against its own calibration, worst channel
+    /// wins (default: the paper's total error over all channels).
+    #[arg(long)]
+    worst_channel: bool,
+    /// Scoring option: average the scores of N consecutive windows before the threshold and
+    /// the per-sample maximum (1 = off, the paper).
+    #[arg(long, default_value_t = 1, value_name = "N",
+          value_parser = clap::value_parser!(u32).range(1..=16))]
+    smooth: u32,
+}
+
+impl ScoringArgs {
+    fn options(&self) -> ScoringOptions {
+        ScoringOptions {
+            worst_channel: self.worst_channel,
+            smoothing_windows: self.smooth,
+        }
+    }
 }
 
 fn parse_rule(text: &str) -> Result<ThresholdRule, String> {
@@ -108,6 +134,7 @@ impl TrainArgs {
             training: t,
             calibration_fraction: self.calibration_fraction,
             threshold: self.threshold,
+            scoring: self.scoring.options(),
             backend: "flex".into(),
         })
     }
@@ -172,6 +199,11 @@ pub struct EvalCmd {
     /// Evaluate this bundle instead of training one.
     #[arg(long, value_name = "BUNDLE")]
     model: Option<PathBuf>,
+    /// With `--model`: refit its calibration with the scoring options given here, on the
+    /// training normals that training with the same `--seed` and `--calibration-fraction`
+    /// held out (compare scoring options on one trained model without retraining).
+    #[arg(long, requires = "model")]
+    recalibrate: bool,
     /// Trusted trainer public key for `--model` (without it the bundle's own signer is used,
     /// with a warning).
     #[arg(long, value_name = "PUBLIC_KEY")]
@@ -353,9 +385,28 @@ pub fn eval(cmd: EvalCmd) -> anyhow::Result<()> {
         Vec<sentinel_model::training::EpochStats>,
     )> = Vec::new();
     if let Some(path) = &cmd.model {
-        let model = load_model(path, cmd.trust)?;
+        let mut model = load_model(path, cmd.trust)?;
+        let scoring = cmd.train.scoring.options();
+        if cmd.recalibrate {
+            model.recalibrate(
+                &training_normals(&samples),
+                cmd.train.calibration_fraction,
+                cmd.train.seed,
+                cmd.train.threshold,
+                scoring,
+                &device,
+            )?;
+        }
         variants.push((
-            format!("bundle {}", path.display()),
+            format!(
+                "bundle {}, scoring {}",
+                path.display(),
+                if cmd.recalibrate {
+                    scoring.describe()
+                } else {
+                    model.calibration.error_score.name().to_string()
+                }
+            ),
             evaluate(&model, &test, &device, sampling),
             Vec::new(),
         ));
@@ -450,6 +501,8 @@ pub struct ImportTorchCmd {
     #[arg(long, default_value = "far:0.001", value_parser = parse_rule)]
     threshold: ThresholdRule,
     #[command(flatten)]
+    scoring: ScoringArgs,
+    #[command(flatten)]
     bundle: BundleOut,
 }
 
@@ -499,6 +552,7 @@ pub fn import_torch(cmd: ImportTorchCmd) -> anyhow::Result<()> {
         cmd.rate,
         windowing,
         cmd.threshold,
+        cmd.scoring.options(),
         &device,
     )?;
     cmd.bundle.write(&model)?;
@@ -615,11 +669,7 @@ pub fn score(cmd: ScoreCmd) -> anyhow::Result<()> {
                     .extend_from_slice(scorer.reconstruct_normalized(windows.window(i))?);
             }
             let we = sentinel_model::inference::window_errors(&windows, &rec);
-            let scores = we
-                .errors
-                .iter()
-                .map(|e| sentinel_model::calibration::anomaly_score(&model.calibration, *e))
-                .collect();
+            let scores = sentinel_model::calibration::window_scores(&model.calibration, &we);
             (we.errors, scores, we.contributions, rec.data)
         }
     };

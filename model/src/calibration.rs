@@ -1,10 +1,58 @@
 //! Calibration on held-out TRAINING normals (never the test set): `mu`, `sigma` of the window
 //! L1 error, the anomaly score `AS = (e - mu) / sigma`, and a threshold chosen without labels.
+//!
+//! Two documented options change how errors become scores ([`ScoringOptions`]); both off is
+//! the paper. The rules themselves live in the protocol ([`ErrorScore`], [`ScoreSmoother`]) so
+//! that the agent scores exactly as calibrated here.
+
+use std::ops::Range;
 
 use rand::rngs::StdRng;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use sentinel_protocol::bundle::Calibration;
+use sentinel_protocol::channels::N_CHANNELS;
+use sentinel_protocol::scoring::{ErrorScore, ScoreSmoother, MAX_SMOOTHING_WINDOWS};
+
+use crate::inference::WindowErrors;
+
+/// How window errors become anomaly scores, beyond the paper's total-error score.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ScoringOptions {
+    /// Score each channel's error against its own calibration and keep the worst channel
+    /// ([`ErrorScore::WorstChannel`]).
+    pub worst_channel: bool,
+    /// Average the scores of this many consecutive windows of a stream (1 = off).
+    pub smoothing_windows: u32,
+}
+
+impl ScoringOptions {
+    /// The paper: total error, no smoothing.
+    pub const PAPER: ScoringOptions = ScoringOptions {
+        worst_channel: false,
+        smoothing_windows: 1,
+    };
+
+    /// A short name, e.g. `worst-channel+smooth3`.
+    pub fn describe(&self) -> String {
+        let base = if self.worst_channel {
+            "worst-channel"
+        } else {
+            "total"
+        };
+        if self.smoothing_windows > 1 {
+            format!("{base}+smooth{}", self.smoothing_windows)
+        } else {
+            base.to_string()
+        }
+    }
+}
+
+impl Default for ScoringOptions {
+    fn default() -> Self {
+        Self::PAPER
+    }
+}
 
 /// How the alarm threshold on `AS` is chosen.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -67,30 +115,82 @@ pub fn holdout_split(n: usize, fraction: f64, seed: u64) -> (Vec<usize>, Vec<usi
     (order, calibration)
 }
 
-/// Fits `mu` and `sigma` (population) on calibration window errors and applies `rule`.
-pub fn calibrate(errors: &[f32], rule: ThresholdRule) -> Calibration {
-    let n = errors.len().max(1) as f64;
-    let mu = errors.iter().map(|e| f64::from(*e)).sum::<f64>() / n;
-    let var = errors
-        .iter()
-        .map(|e| (f64::from(*e) - mu).powi(2))
-        .sum::<f64>()
-        / n;
-    let sigma = var.sqrt().max(1e-6);
+/// Population mean and standard deviation (floored at 1e-6 so scores stay finite).
+fn mean_std(values: impl Iterator<Item = f64> + Clone) -> (f32, f32) {
+    let n = values.clone().count().max(1) as f64;
+    let mu = values.clone().sum::<f64>() / n;
+    let var = values.map(|v| (v - mu).powi(2)).sum::<f64>() / n;
+    (mu as f32, var.sqrt().max(1e-6) as f32)
+}
+
+/// Channel `c`'s L1 error in window `w` (shares times total).
+fn channel_errors(errors: &WindowErrors, w: usize) -> [f32; N_CHANNELS] {
+    errors.contributions[w].map(|share| share * errors.errors[w])
+}
+
+/// Each window's score (before smoothing) under `calibration`.
+pub fn window_scores(calibration: &Calibration, errors: &WindowErrors) -> Vec<f32> {
+    (0..errors.errors.len())
+        .map(|w| calibration.window_score(&channel_errors(errors, w), errors.errors[w]))
+        .collect()
+}
+
+/// Window scores as a stream sees them: smoothed over `calibration.smoothing_windows`
+/// consecutive windows, restarting at every sample (one range of windows per sample).
+pub fn stream_scores(
+    calibration: &Calibration,
+    scores: &[f32],
+    samples: &[Range<usize>],
+) -> Vec<f32> {
+    let mut out = vec![0.0; scores.len()];
+    for range in samples {
+        let smoothed = ScoreSmoother::smooth(calibration.smoothing_windows, &scores[range.clone()]);
+        out[range.clone()].copy_from_slice(&smoothed);
+    }
+    out
+}
+
+/// Fits the calibration on held-out normal windows (`samples`: the windows of each calibration
+/// sample, so smoothing never spans two samples) and applies the threshold `rule` to their
+/// stream scores.
+pub fn calibrate(
+    errors: &WindowErrors,
+    samples: &[Range<usize>],
+    rule: ThresholdRule,
+    scoring: ScoringOptions,
+) -> Calibration {
+    let (mu, sigma) = mean_std(errors.errors.iter().map(|e| f64::from(*e)));
+    let error_score = if scoring.worst_channel {
+        let stats: Vec<(f32, f32)> = (0..N_CHANNELS)
+            .map(|c| {
+                let (m, s) = mean_std(
+                    (0..errors.errors.len()).map(|w| f64::from(channel_errors(errors, w)[c])),
+                );
+                // A channel that barely varies must not turn rounding noise into alarms.
+                (m, s.max(1e-3 * m.abs()))
+            })
+            .collect();
+        ErrorScore::WorstChannel {
+            mu: stats.iter().map(|s| s.0).collect(),
+            sigma: stats.iter().map(|s| s.1).collect(),
+        }
+    } else {
+        ErrorScore::Total
+    };
     let mut calibration = Calibration {
-        mu: mu as f32,
-        sigma: sigma as f32,
+        mu,
+        sigma,
         threshold: 0.0,
         threshold_rule: rule.describe(),
-        windows: errors.len() as u64,
+        windows: errors.errors.len() as u64,
+        error_score,
+        smoothing_windows: scoring.smoothing_windows.clamp(1, MAX_SMOOTHING_WINDOWS),
     };
     calibration.threshold = match rule {
         ThresholdRule::Fixed(v) => v,
         ThresholdRule::FalseAlarmRate(rate) => {
-            let mut scores: Vec<f32> = errors
-                .iter()
-                .map(|e| anomaly_score(&calibration, *e))
-                .collect();
+            let raw = window_scores(&calibration, errors);
+            let mut scores = stream_scores(&calibration, &raw, samples);
             scores.sort_by(f32::total_cmp);
             // At most floor(rate · n) calibration windows lie strictly above the threshold.
             let above = (rate * scores.len() as f64).floor() as usize;
@@ -169,10 +269,25 @@ pub fn anomaly_score(calibration: &Calibration, error: f32) -> f32 {
 mod tests {
     use super::*;
 
+    /// Window errors spread evenly over the channels, one sample holding all windows.
+    fn even(errors: &[f32]) -> (WindowErrors, Vec<Range<usize>>) {
+        let w = WindowErrors {
+            errors: errors.to_vec(),
+            contributions: vec![[1.0 / N_CHANNELS as f32; N_CHANNELS]; errors.len()],
+        };
+        (w, vec![0..errors.len()])
+    }
+
     #[test]
     fn the_threshold_meets_its_false_alarm_rate() {
         let errors: Vec<f32> = (0..1000).map(|i| i as f32).collect();
-        let c = calibrate(&errors, ThresholdRule::FalseAlarmRate(0.01));
+        let (w, samples) = even(&errors);
+        let c = calibrate(
+            &w,
+            &samples,
+            ThresholdRule::FalseAlarmRate(0.01),
+            ScoringOptions::PAPER,
+        );
         let above = errors
             .iter()
             .filter(|e| anomaly_score(&c, **e) > c.threshold)
@@ -189,8 +304,73 @@ mod tests {
         assert!((normal_quantile(0.025) + 1.959_964).abs() < 1e-5);
         // 30 windows cannot resolve 0.1 %: their maximum AS (about 2) would alarm far too often.
         let errors: Vec<f32> = (0..30).map(|i| i as f32).collect();
-        let c = calibrate(&errors, ThresholdRule::FalseAlarmRate(0.001));
+        let (w, samples) = even(&errors);
+        let c = calibrate(
+            &w,
+            &samples,
+            ThresholdRule::FalseAlarmRate(0.001),
+            ScoringOptions::PAPER,
+        );
         assert!((c.threshold - 3.0902).abs() < 1e-3, "{}", c.threshold);
+    }
+
+    #[test]
+    fn worst_channel_calibrates_every_channel_and_flags_a_quiet_one() {
+        // Channel 0 carries most of the error and varies; channel 11 is small and steady.
+        let n = 200;
+        let mut w = WindowErrors::default();
+        for i in 0..n {
+            let mut e = [1.0f32; N_CHANNELS];
+            e[0] = 50.0 + (i % 10) as f32;
+            e[11] = 0.5 + 0.01 * (i % 5) as f32;
+            let total: f32 = e.iter().sum();
+            w.errors.push(total);
+            w.contributions.push(e.map(|v| v / total));
+        }
+        let options = ScoringOptions {
+            worst_channel: true,
+            smoothing_windows: 1,
+        };
+        let c = calibrate(&w, &[0..n], ThresholdRule::FalseAlarmRate(0.01), options);
+        let ErrorScore::WorstChannel { mu, sigma } = &c.error_score else {
+            panic!("worst-channel rule expected, got {:?}", c.error_score);
+        };
+        assert!((mu[0] - 54.5).abs() < 1e-3 && (mu[11] - 0.52).abs() < 1e-3);
+        assert!(sigma.iter().all(|s| *s > 0.0));
+        // Doubling the quiet channel's error is a huge channel score and a small total change.
+        let mut e = [1.0f32; N_CHANNELS];
+        e[0] = 54.5;
+        e[11] = 1.04;
+        let total: f32 = e.iter().sum();
+        assert!(c.window_score(&e, total) > 10.0 * c.threshold.max(1.0));
+        assert!((total - c.mu) / c.sigma < 1.0);
+    }
+
+    #[test]
+    fn smoothing_is_calibrated_per_sample_as_the_stream_sees_it() {
+        // Two samples; a lone spike in each is halved by 2-window smoothing.
+        let errors = [1.0, 1.0, 9.0, 1.0, 1.0, 9.0];
+        let (w, _) = even(&errors);
+        let samples = [0..3, 3..6];
+        let smooth = ScoringOptions {
+            worst_channel: false,
+            smoothing_windows: 2,
+        };
+        let c = calibrate(&w, &samples, ThresholdRule::Fixed(1.0), smooth);
+        assert_eq!(c.smoothing_windows, 2);
+        let raw = window_scores(&c, &w);
+        let streamed = stream_scores(&c, &raw, &samples);
+        // The first window of the second sample is not averaged with the last of the first.
+        assert_eq!(streamed[3], raw[3]);
+        assert!((streamed[2] - (raw[1] + raw[2]) / 2.0).abs() < 1e-6);
+        assert_eq!(
+            ScoringOptions {
+                worst_channel: true,
+                smoothing_windows: 3
+            }
+            .describe(),
+            "worst-channel+smooth3"
+        );
     }
 
     #[test]

@@ -207,6 +207,11 @@ impl SampleWindows {
         self.offsets[i]..self.offsets[i + 1]
     }
 
+    /// The window range of every sample, in order.
+    pub fn sample_ranges(&self) -> Vec<std::ops::Range<usize>> {
+        (0..self.samples()).map(|i| self.range(i)).collect()
+    }
+
     /// The windows of the samples at `indices`, concatenated: one training batch.
     pub fn gather(&self, indices: &[usize]) -> Windows {
         let w = self.windows.length * N_CHANNELS;

@@ -1,5 +1,5 @@
 //! The paper's evaluation protocol on voraus-AD-format data: a sample's score is the maximum
-//! `AS` over its windows; per anomaly category, AUROC of its samples against all normal test
+//! `AS` over its windows (smoothed first where the calibration asks for it); per anomaly category, AUROC of its samples against all normal test
 //! samples; plus AUPRC and false alarms per hour of normal operation at the model's threshold.
 
 use burn::prelude::*;
@@ -8,6 +8,7 @@ use sentinel_sim::baseline::auroc;
 use sentinel_sim::voraus::VorausSample;
 use serde::Serialize;
 
+use crate::calibration::stream_scores;
 use crate::data::{Frame, SampleWindows};
 use crate::inference::Sampling;
 use crate::pipeline::TrainedModel;
@@ -125,6 +126,8 @@ pub fn evaluate(
     let frames: Vec<&[Frame]> = test.iter().map(|s| s.torques.as_slice()).collect();
     let windows = SampleWindows::new(frames.iter().copied(), model.windowing, &model.normalizer);
     let scored = model.score_windows(&windows.windows, device, sampling);
+    // What an agent would have seen: smoothed within each sample where the calibration says so.
+    let streamed = stream_scores(&model.calibration, &scored.scores, &windows.sample_ranges());
     let threshold = model.calibration.threshold;
 
     let mut samples = Vec::with_capacity(test.len());
@@ -133,13 +136,13 @@ pub fn evaluate(
     let mut normal_frames = 0usize;
     for (i, sample) in test.iter().enumerate() {
         let range = windows.range(i);
-        let scores = &scored.scores[range.clone()];
+        let scores = &streamed[range.clone()];
         let max = scores.iter().copied().fold(f32::NEG_INFINITY, f32::max);
         if let Some(best) = range
             .clone()
-            .max_by(|a, b| scored.scores[*a].total_cmp(&scored.scores[*b]))
+            .max_by(|a, b| streamed[*a].total_cmp(&streamed[*b]))
         {
-            if top.is_none_or(|(_, w)| scored.scores[best] > scored.scores[w]) {
+            if top.is_none_or(|(_, w)| streamed[best] > streamed[w]) {
                 top = Some((i, best));
             }
         }
@@ -211,7 +214,7 @@ pub fn evaluate(
         sample: test[i].id,
         category: test[i].category,
         window: w - windows.offsets[i],
-        score: scored.scores[w],
+        score: streamed[w],
         input: windows.windows.window(w).to_vec(),
         reconstruction: scored.reconstructions.window(w).to_vec(),
     });

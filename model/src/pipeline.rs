@@ -12,7 +12,7 @@ use sentinel_protocol::bundle::{
 use sentinel_protocol::channels::{CHANNEL_NAMES, N_CHANNELS};
 use sentinel_protocol::ids::RobotId;
 
-use crate::calibration::{anomaly_score, calibrate, holdout_split, ThresholdRule};
+use crate::calibration::{calibrate, holdout_split, window_scores, ScoringOptions, ThresholdRule};
 use crate::data::{Frame, Normalizer, SampleWindows, Windowing, Windows};
 use crate::export::{architecture, from_weights, to_weights, ImportError};
 use crate::inference::{reconstruct, window_errors, Sampling, WindowErrors};
@@ -32,6 +32,8 @@ pub struct FitOptions {
     pub calibration_fraction: f64,
     /// How the threshold is chosen.
     pub threshold: ThresholdRule,
+    /// How window errors become scores (the paper: [`ScoringOptions::PAPER`]).
+    pub scoring: ScoringOptions,
     /// Backend name recorded in the bundle.
     pub backend: String,
 }
@@ -120,14 +122,13 @@ pub fn fit(
         options.windowing,
         &normalizer,
     );
-    let rec = reconstruct(
+    let calibration = calibrate_on(
         &outcome.generator,
-        &cal.windows,
+        &cal,
+        options.threshold,
+        options.scoring,
         device,
-        Sampling::Deterministic,
     );
-    let cal_errors = window_errors(&cal.windows, &rec);
-    let calibration = calibrate(&cal_errors.errors, options.threshold);
     Ok(TrainedModel {
         generator: outcome.generator,
         normalizer,
@@ -147,7 +148,49 @@ pub fn fit(
     })
 }
 
+/// Scores the calibration samples' windows deterministically and fits the calibration.
+fn calibrate_on(
+    generator: &Generator,
+    cal: &SampleWindows,
+    threshold: ThresholdRule,
+    scoring: ScoringOptions,
+    device: &Device,
+) -> Calibration {
+    let rec = reconstruct(generator, &cal.windows, device, Sampling::Deterministic);
+    calibrate(
+        &window_errors(&cal.windows, &rec),
+        &cal.sample_ranges(),
+        threshold,
+        scoring,
+    )
+}
+
 impl TrainedModel {
+    /// Refits the calibration with other scoring options, without retraining, on the samples
+    /// that [`fit`] held out of `normal` with the same `fraction` and `seed` (so a model trained
+    /// on these normals is still calibrated on windows it never trained on).
+    pub fn recalibrate(
+        &mut self,
+        normal: &[&[Frame]],
+        fraction: f64,
+        seed: u64,
+        threshold: ThresholdRule,
+        scoring: ScoringOptions,
+        device: &Device,
+    ) -> Result<(), FitError> {
+        if normal.len() < 2 {
+            return Err(FitError::TooFewSamples(normal.len()));
+        }
+        let (_, cal_idx) = holdout_split(normal.len(), fraction, seed);
+        let cal = SampleWindows::new(
+            cal_idx.iter().map(|i| normal[*i]),
+            self.windowing,
+            &self.normalizer,
+        );
+        self.calibration = calibrate_on(&self.generator, &cal, threshold, scoring, device);
+        Ok(())
+    }
+
     /// Cuts and normalizes the windows of one sample.
     pub fn windows_of(&self, frames: &[Frame]) -> Windows {
         let mut w = Windows::empty(self.windowing.length);
@@ -155,7 +198,8 @@ impl TrainedModel {
         w
     }
 
-    /// Scores already-normalized windows.
+    /// Scores already-normalized windows, each on its own (smoothing over consecutive windows,
+    /// where the calibration asks for it, is [`crate::calibration::stream_scores`]).
     pub fn score_windows(
         &self,
         windows: &Windows,
@@ -164,11 +208,7 @@ impl TrainedModel {
     ) -> WindowScores {
         let rec = reconstruct(&self.generator, windows, device, sampling);
         let errors = window_errors(windows, &rec);
-        let scores = errors
-            .errors
-            .iter()
-            .map(|e| anomaly_score(&self.calibration, *e))
-            .collect();
+        let scores = window_scores(&self.calibration, &errors);
         WindowScores {
             errors,
             scores,
@@ -226,6 +266,7 @@ impl TrainedModel {
         rate_hz: u32,
         windowing: Windowing,
         threshold: ThresholdRule,
+        scoring: ScoringOptions,
         device: &Device,
     ) -> Result<TrainedModel, FitError> {
         if normal.is_empty() {
@@ -239,8 +280,7 @@ impl TrainedModel {
         }
         let normalizer = Normalizer::fit(normal.iter().copied());
         let cal = SampleWindows::new(normal.iter().copied(), windowing, &normalizer);
-        let rec = reconstruct(&generator, &cal.windows, device, Sampling::Deterministic);
-        let calibration = calibrate(&window_errors(&cal.windows, &rec).errors, threshold);
+        let calibration = calibrate_on(&generator, &cal, threshold, scoring, device);
         Ok(TrainedModel {
             generator,
             normalizer,

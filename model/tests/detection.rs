@@ -59,6 +59,7 @@ fn options(epochs: usize) -> FitOptions {
             .with_batch_samples(2),
         calibration_fraction: 0.2,
         threshold: ThresholdRule::default(),
+        scoring: sentinel_model::calibration::ScoringOptions::PAPER,
         backend: "flex".into(),
     }
 }

@@ -249,6 +249,7 @@ fn bad_torch_state_dicts_and_too_little_data_get_typed_errors() {
         ),
         calibration_fraction: 0.2,
         threshold: Default::default(),
+        scoring: Default::default(),
         backend: "flex".into(),
     };
     let one = vec![[0f32; 12]; 40];

@@ -25,6 +25,7 @@ use crate::codec::{
     MessageKind,
 };
 use crate::ids::RobotId;
+use crate::scoring::{ErrorScore, MAX_SMOOTHING_WINDOWS};
 use crate::signing::{PublicKey, TrainerKey, TrustedKeys};
 
 /// Domain separation for bundle signatures: a signature made for anything else (another message
@@ -94,6 +95,20 @@ pub struct Calibration {
     pub threshold_rule: String,
     /// Number of calibration windows.
     pub windows: u64,
+    /// How a window's errors become its score (the paper: [`ErrorScore::Total`]).
+    pub error_score: ErrorScore,
+    /// Consecutive windows whose scores are averaged before the threshold (1 = none, the
+    /// paper; at most [`MAX_SMOOTHING_WINDOWS`]).
+    pub smoothing_windows: u32,
+}
+
+impl Calibration {
+    /// The anomaly score of one window from its per-channel L1 errors (before smoothing).
+    #[inline]
+    pub fn window_score(&self, channel_errors: &[f32], total: f32) -> f32 {
+        self.error_score
+            .score(channel_errors, total, self.mu, self.sigma)
+    }
 }
 
 /// What the model was trained on.
@@ -198,6 +213,27 @@ impl Manifest {
             ));
         }
         check_text("calibration.threshold_rule", &c.threshold_rule, 256)?;
+        if let ErrorScore::WorstChannel { mu, sigma } = &c.error_score {
+            check_len("calibration.error_score.mu", n, mu.len())?;
+            check_len("calibration.error_score.sigma", n, sigma.len())?;
+            check_finite("calibration.error_score.mu", mu)?;
+            check_finite("calibration.error_score.sigma", sigma)?;
+            if let Some(s) = sigma.iter().find(|s| **s <= 0.0) {
+                return Err(bad_manifest(
+                    "calibration.error_score.sigma",
+                    format!("{s}, expected > 0"),
+                ));
+            }
+        }
+        if !(1..=MAX_SMOOTHING_WINDOWS).contains(&c.smoothing_windows) {
+            return Err(bad_manifest(
+                "calibration.smoothing_windows",
+                format!(
+                    "{}, expected 1..={MAX_SMOOTHING_WINDOWS}",
+                    c.smoothing_windows
+                ),
+            ));
+        }
         check_text("training.backend", &self.training.backend, 64)?;
         check_finite("training.duration_s", &[self.training.duration_s])?;
         for (name, value) in &self.metrics {

@@ -23,7 +23,9 @@ pub const MAGIC: [u8; 2] = *b"SN";
 
 /// Version of the payload format. Bump it on any change to a message's fields or their
 /// encoding; the golden vectors in `tests/wire_format.rs` fail first to remind you.
-pub const FORMAT_VERSION: u8 = 1;
+/// History: 2 — the bundle manifest's calibration gained `error_score` and
+/// `smoothing_windows` (how window errors become scores).
+pub const FORMAT_VERSION: u8 = 2;
 
 /// Length of the header before the postcard body.
 pub const HEADER_LEN: usize = 4;

@@ -6,6 +6,8 @@
 //! - [`agent_to_trainer`]: [`TorqueChunk`], [`AlarmEvent`], [`AgentStatus`], [`ModelAck`].
 //! - [`bundle`]: the signed [`ModelBundle`] (trainer → agent): manifest, safetensors weights with
 //!   the PyTorch state_dict names, ed25519 signature.
+//! - [`scoring`]: how window errors become anomaly scores ([`ErrorScore`], [`ScoreSmoother`]),
+//!   as calibrated by the trainer and applied by every agent.
 //! - [`codec`]: [`encode`] / [`decode`], a versioned, strict binary format.
 //! - [`zenoh_config`]: router/peer/client configs with scouting off, and [`ZenohArgs`];
 //!   [`session`]: helpers on open sessions (bound endpoint, waiting for a subscriber).
@@ -37,6 +39,7 @@ pub mod channels;
 pub mod codec;
 pub mod ids;
 pub mod keys;
+pub mod scoring;
 pub mod session;
 pub mod signing;
 #[cfg(feature = "test-util")]
@@ -54,5 +57,6 @@ pub use bundle::{
 pub use channels::{CHANNEL_NAMES, N_CHANNELS, N_JOINTS};
 pub use codec::{decode, decode_with_limits, encode, DecodeError, DecodeLimits, Message};
 pub use ids::{FleetId, IdError, RobotId};
+pub use scoring::{ErrorScore, ScoreSmoother};
 pub use signing::{KeyError, PublicKey, TrainerKey, TrustedKeys};
 pub use zenoh_config::{ConfigError, ZenohArgs};

@@ -211,6 +211,8 @@ pub fn manifest(robot: RobotId, version: u64, window_len: u32) -> Manifest {
             threshold: 3.0,
             threshold_rule: "0.1 % false alarms on calibration windows".into(),
             windows: 400,
+            error_score: Default::default(),
+            smoothing_windows: 1,
         },
         training: TrainingSummary {
             samples: 300,

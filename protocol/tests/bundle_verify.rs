@@ -6,6 +6,7 @@ use rand::rngs::StdRng;
 use rand::SeedableRng;
 use sentinel_protocol::bundle::MadeMask;
 use sentinel_protocol::test_util;
+use sentinel_protocol::ErrorScore;
 use sentinel_protocol::{
     expected_tensors, Architecture, BundleError, Manifest, ModelBundle, RejectReason, RobotId,
     TrainerKey, TrustedKeys, UnsignedBundle, VerifyPolicy, Weights,
@@ -279,11 +280,63 @@ fn nan_weights_extra_tensors_and_bad_manifests_are_refused() {
     ));
 
     let (_, w) = parts(30);
-    let mut bad = m;
+    let mut bad = m.clone();
     bad.calibration.sigma = 0.0;
     let err = verify(&signed(bad, w), &VerifyPolicy::default()).unwrap_err();
     assert!(matches!(err, BundleError::BadManifest(_)), "{err:?}");
     assert_eq!(err.reason(), RejectReason::BadManifest);
+
+    // Scoring rules an agent could not apply: per-channel statistics of the wrong length, a
+    // zero channel sigma, smoothing outside 1..=16.
+    let n = m.channels.len();
+    let bad_rules = [
+        (
+            ErrorScore::WorstChannel {
+                mu: vec![1.0; n - 1],
+                sigma: vec![1.0; n - 1],
+            },
+            1,
+        ),
+        (
+            ErrorScore::WorstChannel {
+                mu: vec![1.0; n],
+                sigma: vec![0.0; n],
+            },
+            1,
+        ),
+        (
+            ErrorScore::WorstChannel {
+                mu: vec![f32::NAN; n],
+                sigma: vec![1.0; n],
+            },
+            1,
+        ),
+        (ErrorScore::Total, 0),
+        (ErrorScore::Total, 17),
+    ];
+    for (rule, smoothing) in bad_rules {
+        let (_, w) = parts(30);
+        let mut bad = m.clone();
+        bad.calibration.error_score = rule.clone();
+        bad.calibration.smoothing_windows = smoothing;
+        let err = verify(&signed(bad, w), &VerifyPolicy::default()).unwrap_err();
+        assert!(
+            matches!(err, BundleError::BadManifest(_)),
+            "{rule:?} smoothing {smoothing}: {err:?}"
+        );
+    }
+    let (_, w) = parts(30);
+    let mut good = m;
+    good.calibration.error_score = ErrorScore::WorstChannel {
+        mu: vec![1.0; n],
+        sigma: vec![0.5; n],
+    };
+    good.calibration.smoothing_windows = 16;
+    let verified = ModelBundle::from_bytes(&signed(good.clone(), w))
+        .unwrap()
+        .verify(&trusted(), &VerifyPolicy::default())
+        .unwrap();
+    assert_eq!(verified.manifest.calibration, good.calibration);
 }
 
 #[test]

@@ -2,7 +2,7 @@
 //! LSTM, reconstruction, L1 error, anomaly score and per-channel attribution. Every buffer is
 //! allocated in [`Scorer::new`]; [`Scorer::score`] allocates nothing.
 
-use sentinel_protocol::{Calibration, Normalization, VerifiedBundle};
+use sentinel_protocol::{Calibration, Normalization, ScoreSmoother, VerifiedBundle};
 
 use crate::activations::{apply, gelu, sigmoid, tanh};
 #[cfg(target_arch = "x86_64")]
@@ -121,7 +121,10 @@ fn cpu_has_avx2() -> bool {
 pub struct WindowScore {
     /// L1 reconstruction error `e = Σ |x - x̂|` over all steps and channels (normalized units).
     pub error: f32,
-    /// Anomaly score `(e - mu) / sigma`.
+    /// This window's anomaly score under the bundle's error rule (the paper: `(e - mu) / sigma`).
+    pub window_score: f32,
+    /// The score the threshold applies to: `window_score` averaged over the bundle's
+    /// smoothing windows of this stream (equal to `window_score` without smoothing).
     pub score: f32,
     /// Whether `score > threshold`.
     pub is_anomalous: bool,
@@ -155,9 +158,8 @@ pub struct Scorer {
     generator: Generator,
     mean: Vec<f32>,
     inv_std: Vec<f32>,
-    mu: f32,
-    sigma: f32,
-    threshold: f32,
+    calibration: Calibration,
+    smoother: ScoreSmoother,
     version: u64,
     /// Whether the CPU runs the AVX2 build of the kernels (checked once, at load).
     avx2: bool,
@@ -376,9 +378,8 @@ impl Scorer {
         Scorer {
             mean: norm.mean.clone(),
             inv_std: norm.std.iter().map(|s| 1.0 / s).collect(),
-            mu: cal.mu,
-            sigma: cal.sigma,
-            threshold: cal.threshold,
+            calibration: cal.clone(),
+            smoother: ScoreSmoother::new(cal.smoothing_windows),
             version,
             generator,
             avx2: cpu_has_avx2(),
@@ -403,12 +404,18 @@ impl Scorer {
 
     /// The alarm threshold on the score.
     pub fn threshold(&self) -> f32 {
-        self.threshold
+        self.calibration.threshold
     }
 
     /// Changes the threshold without reloading (operators tune it; the model stays).
     pub fn set_threshold(&mut self, threshold: f32) {
-        self.threshold = threshold;
+        self.calibration.threshold = threshold;
+    }
+
+    /// Forgets the stream's recent scores: call it when the windows stop being consecutive
+    /// (a gap, a rejected frame), so smoothing never averages across the gap.
+    pub fn reset_stream(&mut self) {
+        self.smoother.reset();
     }
 
     fn check(&self, window: &[f32]) -> Result<(), ScorerError> {
@@ -447,16 +454,18 @@ impl Scorer {
             self.s.contributions[k % n] += (x - y).abs();
         }
         let error: f32 = self.s.contributions.iter().sum();
+        let window_score = self.calibration.window_score(&self.s.contributions, error);
+        let score = self.smoother.push(window_score);
         if error > 0.0 {
             for c in &mut self.s.contributions {
                 *c /= error;
             }
         }
-        let score = (error - self.mu) / self.sigma;
         Ok(WindowScore {
             error,
+            window_score,
             score,
-            is_anomalous: score > self.threshold,
+            is_anomalous: score > self.calibration.threshold,
         })
     }
 

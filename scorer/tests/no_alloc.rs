@@ -43,7 +43,13 @@ static GLOBAL: Counting = Counting;
 #[test]
 fn scoring_allocates_nothing_after_load() {
     let mut rng = StdRng::seed_from_u64(1);
-    let m = test_util::manifest(RobotId::new("arm-01").unwrap(), 1, 150);
+    let mut m = test_util::manifest(RobotId::new("arm-01").unwrap(), 1, 150);
+    // The costliest scoring options: every channel scored on its own, smoothed over 4 windows.
+    m.calibration.error_score = sentinel_protocol::ErrorScore::WorstChannel {
+        mu: vec![10.0; 12],
+        sigma: vec![2.0; 12],
+    };
+    m.calibration.smoothing_windows = 4;
     let w = test_util::random_weights(&m, &mut rng);
     let key = TrainerKey::from_seed([4; 32]);
     let verified = UnsignedBundle::new(m, w)

@@ -182,6 +182,44 @@ fn score_error_and_contributions_follow_their_definitions() {
 }
 
 #[test]
+fn worst_channel_and_smoothing_score_as_the_bundle_says() {
+    let mut b = bundle(30, 12);
+    let (mu, sigma) = (vec![2.0f32; 12], vec![0.5f32; 12]);
+    b.manifest.calibration.error_score = sentinel_protocol::ErrorScore::WorstChannel {
+        mu: mu.clone(),
+        sigma: sigma.clone(),
+    };
+    b.manifest.calibration.smoothing_windows = 2;
+    let mut scorer = Scorer::from_bundle(&b).unwrap();
+    let mut rng = StdRng::seed_from_u64(13);
+    let windows: Vec<Vec<f32>> = (0..3)
+        .map(|_| (0..30 * 12).map(|_| rng.gen_range(-40.0..40.0)).collect())
+        .collect();
+    let mut previous = None;
+    for (i, raw) in windows.iter().enumerate() {
+        let s = scorer.score(raw).unwrap();
+        // The worst channel's own score, from the contributions the scorer reports.
+        let want = scorer
+            .contributions()
+            .iter()
+            .enumerate()
+            .map(|(c, share)| (share * s.error - mu[c]) / sigma[c])
+            .fold(f32::NEG_INFINITY, f32::max);
+        assert!((s.window_score - want).abs() < 1e-3 * want.abs().max(1.0));
+        let smoothed = previous.map_or(s.window_score, |p: f32| (p + s.window_score) / 2.0);
+        assert!(
+            (s.score - smoothed).abs() < 1e-4 * smoothed.abs().max(1.0),
+            "window {i}"
+        );
+        previous = Some(s.window_score);
+    }
+    // After a gap the stream starts over: no averaging with the window before it.
+    scorer.reset_stream();
+    let s = scorer.score(&windows[0]).unwrap();
+    assert_eq!(s.score, s.window_score);
+}
+
+#[test]
 fn a_window_of_the_wrong_shape_is_a_typed_error() {
     let mut scorer = Scorer::from_bundle(&bundle(30, 1)).unwrap();
     let err = scorer.score(&[0.0; 11 * 30]).unwrap_err();

@@ -101,6 +101,7 @@ fn scorer_matches_burn_for_trained_models() {
             .with_batch_samples(2),
             calibration_fraction: 0.2,
             threshold: ThresholdRule::default(),
+            scoring: sentinel_model::calibration::ScoringOptions::PAPER,
             backend: "flex".into(),
         };
         let slices: Vec<&[Frame]> = normal.iter().map(|s| s.as_slice()).collect();

@@ -90,6 +90,7 @@ pub fn fit_options(config: &TrainerConfig) -> anyhow::Result<FitOptions> {
         calibration_fraction: t.calibration_fraction,
         threshold: ThresholdRule::parse(&t.threshold)
             .ok_or_else(|| anyhow::anyhow!("bad threshold rule {}", t.threshold))?,
+        scoring: sentinel_model::calibration::ScoringOptions::PAPER,
         backend: match config.backend {
             Backend::Cpu => "flex".into(),
             Backend::Wgpu => "wgpu".into(),
