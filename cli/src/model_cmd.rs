@@ -5,7 +5,7 @@ use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
-use sentinel_model::calibration::{ScoringOptions, ThresholdRule};
+use sentinel_model::calibration::{ErrorRule, ScoringOptions, ThresholdRule};
 use sentinel_model::data::{Frame, Windowing};
 use sentinel_model::evaluation::{evaluate, EvalReport};
 use sentinel_model::inference::Sampling;
@@ -77,10 +77,12 @@ pub struct TrainArgs {
 /// scores the same way).
 #[derive(clap::Args, Debug, Clone)]
 pub struct ScoringArgs {
-    /// Scoring option: each channel's L1 error against its own calibration, worst channel
-    /// wins (default: the paper's total error over all channels).
-    #[arg(long)]
-    worst_channel: bool,
+    /// Scoring option: `total` (the paper: the window's L1 error), `worst-channel` (each
+    /// channel's L1 error against its own calibration) or `worst-channel+ripple` (also each
+    /// channel's high-frequency residual energy; chosen on a validation set)
+    #[arg(long, value_name = "RULE", default_value = "worst-channel+ripple",
+          value_parser = parse_error_rule)]
+    error: ErrorRule,
     /// Scoring option: average the scores of N consecutive windows before the threshold and
     /// the per-sample maximum (1 = off, the paper).
     #[arg(long, default_value_t = 1, value_name = "N",
@@ -88,10 +90,15 @@ pub struct ScoringArgs {
     smooth: u32,
 }
 
+fn parse_error_rule(text: &str) -> Result<ErrorRule, String> {
+    ErrorRule::parse(text)
+        .ok_or_else(|| format!("`{text}`: expected total, worst-channel or worst-channel+ripple"))
+}
+
 impl ScoringArgs {
     fn options(&self) -> ScoringOptions {
         ScoringOptions {
-            worst_channel: self.worst_channel,
+            error: self.error,
             smoothing_windows: self.smooth,
         }
     }
@@ -591,7 +598,8 @@ pub struct ScoreCmd {
     #[arg(long, value_name = "FILE")]
     data: PathBuf,
     /// Output: `.json` (per-window records) or `.safetensors` (tensors `error`, `score`,
-    /// `contributions` (n, 12), `joint_contributions` (n, 6), `reconstruction` (n, T, 12)).
+    /// `contributions` (n, 12), `joint_contributions` (n, 6), `reconstruction` (n, T, 12),
+    /// `input` (n, T, 12, normalized), `sample` and `window` (n, ids)).
     #[arg(long, value_name = "FILE")]
     out: PathBuf,
     /// Which forward to use.
@@ -669,7 +677,8 @@ pub fn score(cmd: ScoreCmd) -> anyhow::Result<()> {
                     .extend_from_slice(scorer.reconstruct_normalized(windows.window(i))?);
             }
             let we = sentinel_model::inference::window_errors(&windows, &rec);
-            let scores = sentinel_model::calibration::window_scores(&model.calibration, &we);
+            let scores =
+                sentinel_model::calibration::window_scores(&model.calibration, &windows, &rec);
             (we.errors, scores, we.contributions, rec.data)
         }
     };
@@ -700,6 +709,19 @@ pub fn score(cmd: ScoreCmd) -> anyhow::Result<()> {
             joints.iter().flatten().copied().collect(),
         )?;
         w.insert("reconstruction", vec![n, t, N_CHANNELS], reconstruction)?;
+        // What was scored, so the file stands on its own: the normalized input windows and
+        // where each came from (sample id, -1 for safetensors input, and window index).
+        w.insert("input", vec![n, t, N_CHANNELS], windows.data.clone())?;
+        w.insert(
+            "sample",
+            vec![n],
+            origin.iter().map(|o| o.0 as f32).collect(),
+        )?;
+        w.insert(
+            "window",
+            vec![n],
+            origin.iter().map(|o| o.1 as f32).collect(),
+        )?;
         std::fs::write(&cmd.out, w.to_safetensors())?;
     } else {
         let records: Vec<_> = (0..n)

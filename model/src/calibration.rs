@@ -12,16 +12,51 @@ use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use sentinel_protocol::bundle::Calibration;
 use sentinel_protocol::channels::N_CHANNELS;
-use sentinel_protocol::scoring::{ErrorScore, ScoreSmoother, MAX_SMOOTHING_WINDOWS};
+use sentinel_protocol::scoring::{
+    channel_l1, channel_ripple, ChannelStats, ErrorScore, ScoreSmoother, MAX_SMOOTHING_WINDOWS,
+};
 
-use crate::inference::WindowErrors;
+use crate::data::Windows;
 
-/// How window errors become anomaly scores, beyond the paper's total-error score.
+/// Which [`ErrorScore`] a calibration fits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ErrorRule {
+    /// The paper: the window's total L1 error.
+    Total,
+    /// Each channel's L1 error against its own calibration; the worst channel.
+    WorstChannel,
+    /// The worst channel of L1 error or ripple energy (the residual's fast part).
+    WorstChannelOrRipple,
+}
+
+impl ErrorRule {
+    /// Every rule, the paper's first.
+    pub const ALL: [ErrorRule; 3] = [
+        ErrorRule::Total,
+        ErrorRule::WorstChannel,
+        ErrorRule::WorstChannelOrRipple,
+    ];
+
+    /// The rule of that [`ErrorRule::name`].
+    pub fn parse(text: &str) -> Option<ErrorRule> {
+        Self::ALL.into_iter().find(|r| r.name() == text)
+    }
+
+    /// Its name on the command line and in reports.
+    pub fn name(&self) -> &'static str {
+        match self {
+            ErrorRule::Total => "total",
+            ErrorRule::WorstChannel => "worst-channel",
+            ErrorRule::WorstChannelOrRipple => "worst-channel+ripple",
+        }
+    }
+}
+
+/// How window errors become anomaly scores.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ScoringOptions {
-    /// Score each channel's error against its own calibration and keep the worst channel
-    /// ([`ErrorScore::WorstChannel`]).
-    pub worst_channel: bool,
+    /// What is standardized and compared.
+    pub error: ErrorRule,
     /// Average the scores of this many consecutive windows of a stream (1 = off).
     pub smoothing_windows: u32,
 }
@@ -29,28 +64,31 @@ pub struct ScoringOptions {
 impl ScoringOptions {
     /// The paper: total error, no smoothing.
     pub const PAPER: ScoringOptions = ScoringOptions {
-        worst_channel: false,
+        error: ErrorRule::Total,
+        smoothing_windows: 1,
+    };
+
+    /// The default of `sentinel train`, `sentinel eval` and the trainer service, chosen on a
+    /// validation set simulated with another seed than the reported test set (see the model
+    /// crate's README for the figures).
+    pub const RECOMMENDED: ScoringOptions = ScoringOptions {
+        error: ErrorRule::WorstChannelOrRipple,
         smoothing_windows: 1,
     };
 
     /// A short name, e.g. `worst-channel+smooth3`.
     pub fn describe(&self) -> String {
-        let base = if self.worst_channel {
-            "worst-channel"
-        } else {
-            "total"
-        };
         if self.smoothing_windows > 1 {
-            format!("{base}+smooth{}", self.smoothing_windows)
+            format!("{}+smooth{}", self.error.name(), self.smoothing_windows)
         } else {
-            base.to_string()
+            self.error.name().to_string()
         }
     }
 }
 
 impl Default for ScoringOptions {
     fn default() -> Self {
-        Self::PAPER
+        Self::RECOMMENDED
     }
 }
 
@@ -123,15 +161,44 @@ fn mean_std(values: impl Iterator<Item = f64> + Clone) -> (f32, f32) {
     (mu as f32, var.sqrt().max(1e-6) as f32)
 }
 
-/// Channel `c`'s L1 error in window `w` (shares times total).
-fn channel_errors(errors: &WindowErrors, w: usize) -> [f32; N_CHANNELS] {
-    errors.contributions[w].map(|share| share * errors.errors[w])
+/// `x - x̂` of every window.
+fn residuals(windows: &Windows, reconstructions: &Windows) -> Vec<Vec<f32>> {
+    (0..windows.len())
+        .map(|i| {
+            windows
+                .window(i)
+                .iter()
+                .zip(reconstructions.window(i))
+                .map(|(x, y)| x - y)
+                .collect()
+        })
+        .collect()
+}
+
+/// Per-channel statistics of `value(residual, channel)` over the windows.
+fn channel_stats(residuals: &[Vec<f32>], value: fn(&[f32], usize, usize) -> f32) -> ChannelStats {
+    let (mu, sigma) = (0..N_CHANNELS)
+        .map(|c| {
+            let (m, s) = mean_std(residuals.iter().map(|r| f64::from(value(r, N_CHANNELS, c))));
+            // A channel that barely varies must not turn rounding noise into alarms.
+            (m, s.max(1e-3 * m.abs()))
+        })
+        .unzip();
+    ChannelStats { mu, sigma }
 }
 
 /// Each window's score (before smoothing) under `calibration`.
-pub fn window_scores(calibration: &Calibration, errors: &WindowErrors) -> Vec<f32> {
-    (0..errors.errors.len())
-        .map(|w| calibration.window_score(&channel_errors(errors, w), errors.errors[w]))
+pub fn window_scores(
+    calibration: &Calibration,
+    windows: &Windows,
+    reconstructions: &Windows,
+) -> Vec<f32> {
+    residuals(windows, reconstructions)
+        .iter()
+        .map(|r| {
+            let total = r.iter().map(|v| v.abs()).sum();
+            calibration.window_score(r, N_CHANNELS, total)
+        })
         .collect()
 }
 
@@ -150,46 +217,47 @@ pub fn stream_scores(
     out
 }
 
-/// Fits the calibration on held-out normal windows (`samples`: the windows of each calibration
-/// sample, so smoothing never spans two samples) and applies the threshold `rule` to their
-/// stream scores.
+/// Fits the calibration on held-out normal windows and their reconstructions (`samples`: the
+/// windows of each calibration sample, so smoothing never spans two samples) and applies the
+/// threshold `rule` to their stream scores.
 pub fn calibrate(
-    errors: &WindowErrors,
+    windows: &Windows,
+    reconstructions: &Windows,
     samples: &[Range<usize>],
     rule: ThresholdRule,
     scoring: ScoringOptions,
 ) -> Calibration {
-    let (mu, sigma) = mean_std(errors.errors.iter().map(|e| f64::from(*e)));
-    let error_score = if scoring.worst_channel {
-        let stats: Vec<(f32, f32)> = (0..N_CHANNELS)
-            .map(|c| {
-                let (m, s) = mean_std(
-                    (0..errors.errors.len()).map(|w| f64::from(channel_errors(errors, w)[c])),
-                );
-                // A channel that barely varies must not turn rounding noise into alarms.
-                (m, s.max(1e-3 * m.abs()))
-            })
-            .collect();
-        ErrorScore::WorstChannel {
-            mu: stats.iter().map(|s| s.0).collect(),
-            sigma: stats.iter().map(|s| s.1).collect(),
-        }
-    } else {
-        ErrorScore::Total
+    let residuals = residuals(windows, reconstructions);
+    let totals: Vec<f32> = residuals
+        .iter()
+        .map(|r| r.iter().map(|v| v.abs()).sum())
+        .collect();
+    let (mu, sigma) = mean_std(totals.iter().map(|e| f64::from(*e)));
+    let error_score = match scoring.error {
+        ErrorRule::Total => ErrorScore::Total,
+        ErrorRule::WorstChannel => ErrorScore::WorstChannel(channel_stats(&residuals, channel_l1)),
+        ErrorRule::WorstChannelOrRipple => ErrorScore::WorstChannelOrRipple {
+            l1: channel_stats(&residuals, channel_l1),
+            ripple: channel_stats(&residuals, channel_ripple),
+        },
     };
     let mut calibration = Calibration {
         mu,
         sigma,
         threshold: 0.0,
         threshold_rule: rule.describe(),
-        windows: errors.errors.len() as u64,
+        windows: totals.len() as u64,
         error_score,
         smoothing_windows: scoring.smoothing_windows.clamp(1, MAX_SMOOTHING_WINDOWS),
     };
     calibration.threshold = match rule {
         ThresholdRule::Fixed(v) => v,
         ThresholdRule::FalseAlarmRate(rate) => {
-            let raw = window_scores(&calibration, errors);
+            let raw: Vec<f32> = residuals
+                .iter()
+                .zip(&totals)
+                .map(|(r, total)| calibration.window_score(r, N_CHANNELS, *total))
+                .collect();
             let mut scores = stream_scores(&calibration, &raw, samples);
             scores.sort_by(f32::total_cmp);
             // At most floor(rate · n) calibration windows lie strictly above the threshold.
@@ -269,21 +337,27 @@ pub fn anomaly_score(calibration: &Calibration, error: f32) -> f32 {
 mod tests {
     use super::*;
 
-    /// Window errors spread evenly over the channels, one sample holding all windows.
-    fn even(errors: &[f32]) -> (WindowErrors, Vec<Range<usize>>) {
-        let w = WindowErrors {
-            errors: errors.to_vec(),
-            contributions: vec![[1.0 / N_CHANNELS as f32; N_CHANNELS]; errors.len()],
+    /// One-step windows whose residual is `errors[i]` spread evenly over the channels, and
+    /// all-zero reconstructions; one sample holding all windows.
+    fn even(errors: &[f32]) -> (Windows, Windows, Vec<Range<usize>>) {
+        let mut x = Windows::empty(1);
+        for e in errors {
+            x.data.extend([e / N_CHANNELS as f32; N_CHANNELS]);
+        }
+        let zero = Windows {
+            data: vec![0.0; x.data.len()],
+            length: 1,
         };
-        (w, vec![0..errors.len()])
+        (x, zero, vec![0..errors.len()])
     }
 
     #[test]
     fn the_threshold_meets_its_false_alarm_rate() {
         let errors: Vec<f32> = (0..1000).map(|i| i as f32).collect();
-        let (w, samples) = even(&errors);
+        let (x, rec, samples) = even(&errors);
         let c = calibrate(
-            &w,
+            &x,
+            &rec,
             &samples,
             ThresholdRule::FalseAlarmRate(0.01),
             ScoringOptions::PAPER,
@@ -304,9 +378,10 @@ mod tests {
         assert!((normal_quantile(0.025) + 1.959_964).abs() < 1e-5);
         // 30 windows cannot resolve 0.1 %: their maximum AS (about 2) would alarm far too often.
         let errors: Vec<f32> = (0..30).map(|i| i as f32).collect();
-        let (w, samples) = even(&errors);
+        let (x, rec, samples) = even(&errors);
         let c = calibrate(
-            &w,
+            &x,
+            &rec,
             &samples,
             ThresholdRule::FalseAlarmRate(0.001),
             ScoringOptions::PAPER,
@@ -318,54 +393,84 @@ mod tests {
     fn worst_channel_calibrates_every_channel_and_flags_a_quiet_one() {
         // Channel 0 carries most of the error and varies; channel 11 is small and steady.
         let n = 200;
-        let mut w = WindowErrors::default();
+        let mut x = Windows::empty(1);
         for i in 0..n {
             let mut e = [1.0f32; N_CHANNELS];
             e[0] = 50.0 + (i % 10) as f32;
             e[11] = 0.5 + 0.01 * (i % 5) as f32;
-            let total: f32 = e.iter().sum();
-            w.errors.push(total);
-            w.contributions.push(e.map(|v| v / total));
+            x.data.extend(e);
         }
+        let rec = Windows {
+            data: vec![0.0; x.data.len()],
+            length: 1,
+        };
         let options = ScoringOptions {
-            worst_channel: true,
+            error: ErrorRule::WorstChannel,
             smoothing_windows: 1,
         };
-        let c = calibrate(&w, &[0..n], ThresholdRule::FalseAlarmRate(0.01), options);
-        let ErrorScore::WorstChannel { mu, sigma } = &c.error_score else {
+        let c = calibrate(&x, &rec, &[0..n], ThresholdRule::FalseAlarmRate(0.01), options);
+        let ErrorScore::WorstChannel(stats) = &c.error_score else {
             panic!("worst-channel rule expected, got {:?}", c.error_score);
         };
-        assert!((mu[0] - 54.5).abs() < 1e-3 && (mu[11] - 0.52).abs() < 1e-3);
-        assert!(sigma.iter().all(|s| *s > 0.0));
+        assert!((stats.mu[0] - 54.5).abs() < 1e-3 && (stats.mu[11] - 0.52).abs() < 1e-3);
+        assert!(stats.sigma.iter().all(|s| *s > 0.0));
         // Doubling the quiet channel's error is a huge channel score and a small total change.
         let mut e = [1.0f32; N_CHANNELS];
         e[0] = 54.5;
         e[11] = 1.04;
         let total: f32 = e.iter().sum();
-        assert!(c.window_score(&e, total) > 10.0 * c.threshold.max(1.0));
+        assert!(c.window_score(&e, N_CHANNELS, total) > 10.0 * c.threshold.max(1.0));
         assert!((total - c.mu) / c.sigma < 1.0);
+    }
+
+    #[test]
+    fn ripple_rule_fits_both_statistics() {
+        // Ten-step windows with a little alternating ripple on channel 3 only.
+        let mut x = Windows::empty(10);
+        for i in 0..50 {
+            for t in 0..10 {
+                let mut f = [0.1f32; N_CHANNELS];
+                f[3] = if t % 2 == 0 { 0.2 } else { -0.2 } * (1.0 + 0.01 * i as f32);
+                x.data.extend(f);
+            }
+        }
+        let rec = Windows {
+            data: vec![0.0; x.data.len()],
+            length: 10,
+        };
+        let options = ScoringOptions {
+            error: ErrorRule::WorstChannelOrRipple,
+            smoothing_windows: 1,
+        };
+        let c = calibrate(&x, &rec, &[0..50], ThresholdRule::Fixed(4.0), options);
+        let ErrorScore::WorstChannelOrRipple { l1, ripple } = &c.error_score else {
+            panic!("ripple rule expected, got {:?}", c.error_score);
+        };
+        assert!(ripple.mu[3] > 100.0 * ripple.mu[0].abs().max(1e-6));
+        assert!((l1.mu[0] - 1.0).abs() < 1e-4);
+        assert_eq!(c.threshold, 4.0);
     }
 
     #[test]
     fn smoothing_is_calibrated_per_sample_as_the_stream_sees_it() {
         // Two samples; a lone spike in each is halved by 2-window smoothing.
         let errors = [1.0, 1.0, 9.0, 1.0, 1.0, 9.0];
-        let (w, _) = even(&errors);
+        let (x, rec, _) = even(&errors);
         let samples = [0..3, 3..6];
         let smooth = ScoringOptions {
-            worst_channel: false,
+            error: ErrorRule::Total,
             smoothing_windows: 2,
         };
-        let c = calibrate(&w, &samples, ThresholdRule::Fixed(1.0), smooth);
+        let c = calibrate(&x, &rec, &samples, ThresholdRule::Fixed(1.0), smooth);
         assert_eq!(c.smoothing_windows, 2);
-        let raw = window_scores(&c, &w);
+        let raw = window_scores(&c, &x, &rec);
         let streamed = stream_scores(&c, &raw, &samples);
         // The first window of the second sample is not averaged with the last of the first.
         assert_eq!(streamed[3], raw[3]);
         assert!((streamed[2] - (raw[1] + raw[2]) / 2.0).abs() < 1e-6);
         assert_eq!(
             ScoringOptions {
-                worst_channel: true,
+                error: ErrorRule::WorstChannel,
                 smoothing_windows: 3
             }
             .describe(),

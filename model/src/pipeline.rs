@@ -157,12 +157,7 @@ fn calibrate_on(
     device: &Device,
 ) -> Calibration {
     let rec = reconstruct(generator, &cal.windows, device, Sampling::Deterministic);
-    calibrate(
-        &window_errors(&cal.windows, &rec),
-        &cal.sample_ranges(),
-        threshold,
-        scoring,
-    )
+    calibrate(&cal.windows, &rec, &cal.sample_ranges(), threshold, scoring)
 }
 
 impl TrainedModel {
@@ -208,7 +203,7 @@ impl TrainedModel {
     ) -> WindowScores {
         let rec = reconstruct(&self.generator, windows, device, sampling);
         let errors = window_errors(windows, &rec);
-        let scores = window_scores(&self.calibration, &errors);
+        let scores = window_scores(&self.calibration, windows, &rec);
         WindowScores {
             errors,
             scores,

@@ -103,11 +103,12 @@ pub struct Calibration {
 }
 
 impl Calibration {
-    /// The anomaly score of one window from its per-channel L1 errors (before smoothing).
+    /// The anomaly score of one window from its residual `x - x̂` (`T x n`, step-major) and
+    /// the residual's L1 norm `total`, before smoothing.
     #[inline]
-    pub fn window_score(&self, channel_errors: &[f32], total: f32) -> f32 {
+    pub fn window_score(&self, residual: &[f32], n: usize, total: f32) -> f32 {
         self.error_score
-            .score(channel_errors, total, self.mu, self.sigma)
+            .score(residual, n, total, self.mu, self.sigma)
     }
 }
 
@@ -213,16 +214,20 @@ impl Manifest {
             ));
         }
         check_text("calibration.threshold_rule", &c.threshold_rule, 256)?;
-        if let ErrorScore::WorstChannel { mu, sigma } = &c.error_score {
-            check_len("calibration.error_score.mu", n, mu.len())?;
-            check_len("calibration.error_score.sigma", n, sigma.len())?;
-            check_finite("calibration.error_score.mu", mu)?;
-            check_finite("calibration.error_score.sigma", sigma)?;
-            if let Some(s) = sigma.iter().find(|s| **s <= 0.0) {
-                return Err(bad_manifest(
-                    "calibration.error_score.sigma",
-                    format!("{s}, expected > 0"),
-                ));
+        for (name, stats) in c.error_score.channel_stats() {
+            let (mu, sigma) = match name {
+                "l1" => ("calibration.error_score.l1.mu", "calibration.error_score.l1.sigma"),
+                _ => (
+                    "calibration.error_score.ripple.mu",
+                    "calibration.error_score.ripple.sigma",
+                ),
+            };
+            check_len(mu, n, stats.mu.len())?;
+            check_len(sigma, n, stats.sigma.len())?;
+            check_finite(mu, &stats.mu)?;
+            check_finite(sigma, &stats.sigma)?;
+            if let Some(s) = stats.sigma.iter().find(|s| **s <= 0.0) {
+                return Err(bad_manifest(sigma, format!("{s}, expected > 0")));
             }
         }
         if !(1..=MAX_SMOOTHING_WINDOWS).contains(&c.smoothing_windows) {

@@ -57,6 +57,6 @@ pub use bundle::{
 pub use channels::{CHANNEL_NAMES, N_CHANNELS, N_JOINTS};
 pub use codec::{decode, decode_with_limits, encode, DecodeError, DecodeLimits, Message};
 pub use ids::{FleetId, IdError, RobotId};
-pub use scoring::{ErrorScore, ScoreSmoother};
+pub use scoring::{ChannelStats, ErrorScore, ScoreSmoother};
 pub use signing::{KeyError, PublicKey, TrainerKey, TrustedKeys};
 pub use zenoh_config::{ConfigError, ZenohArgs};

@@ -16,33 +16,90 @@ use serde::{Deserialize, Serialize};
 /// Longest smoothing a bundle may ask for, in windows (the smoother's fixed capacity).
 pub const MAX_SMOOTHING_WINDOWS: u32 = 16;
 
-/// How a window's per-channel L1 errors combine into one anomaly score.
+/// Per-channel calibration statistics (manifest channel order).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ChannelStats {
+    /// Mean over the calibration windows.
+    pub mu: Vec<f32>,
+    /// Standard deviation (> 0).
+    pub sigma: Vec<f32>,
+}
+
+impl ChannelStats {
+    /// The worst channel's standardized value, `value(c)` giving channel `c`'s raw value.
+    #[inline]
+    fn worst(&self, value: impl Fn(usize) -> f32) -> f32 {
+        (0..self.mu.len())
+            .map(|c| (value(c) - self.mu[c]) / self.sigma[c])
+            .fold(f32::NEG_INFINITY, f32::max)
+    }
+}
+
+/// Steps of the centered moving average that [`channel_ripple`] subtracts: what varies faster
+/// than about 9 steps (0.09 s at 100 Hz) counts as ripple.
+pub const RIPPLE_SPAN: usize = 9;
+
+/// Channel `c`'s L1 error in a residual window (`x - x̂`, `T x n` step-major).
+#[inline]
+pub fn channel_l1(residual: &[f32], n: usize, c: usize) -> f32 {
+    residual.iter().skip(c).step_by(n).map(|r| r.abs()).sum()
+}
+
+/// Channel `c`'s ripple energy: the mean square of the residual minus its centered
+/// [`RIPPLE_SPAN`]-step moving average, over the steps where the average is complete. It
+/// measures what the reconstruction misses at high frequency (contact impacts, commutation
+/// ripple, vibration) and ignores slow offsets, which [`channel_l1`] sees. No allocation: one
+/// running sum.
+#[inline]
+pub fn channel_ripple(residual: &[f32], n: usize, c: usize) -> f32 {
+    let steps = residual.len() / n;
+    if steps < RIPPLE_SPAN {
+        return 0.0;
+    }
+    let at = |t: usize| residual[t * n + c];
+    let half = RIPPLE_SPAN / 2;
+    let mut sum: f32 = (0..RIPPLE_SPAN).map(at).sum();
+    let mut energy = 0.0;
+    for t in half..steps - half {
+        if t > half {
+            sum += at(t + half) - at(t - half - 1);
+        }
+        let high = at(t) - sum / RIPPLE_SPAN as f32;
+        energy += high * high;
+    }
+    energy / (steps - 2 * half) as f32
+}
+
+/// How a window's residual (`x - x̂`) becomes one anomaly score.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub enum ErrorScore {
     /// The paper: the window's total L1 error against the calibration's `mu`, `sigma`.
     #[default]
     Total,
     /// Each channel's L1 error against its own calibration; the worst channel's score.
-    WorstChannel {
-        /// Mean L1 error of each channel on the calibration windows, manifest channel order.
-        mu: Vec<f32>,
-        /// Its standard deviation (> 0).
-        sigma: Vec<f32>,
+    WorstChannel(ChannelStats),
+    /// [`ErrorScore::WorstChannel`], and each channel's [`channel_ripple`] against its own
+    /// calibration: the worst of all 2n standardized values.
+    WorstChannelOrRipple {
+        /// Per-channel L1 statistics.
+        l1: ChannelStats,
+        /// Per-channel ripple statistics.
+        ripple: ChannelStats,
     },
 }
 
 impl ErrorScore {
-    /// The anomaly score of one window from its per-channel L1 errors; `total` is their sum and
-    /// (`mu`, `sigma`) the calibration of the total, used by [`ErrorScore::Total`].
+    /// The anomaly score of one window from its residual `x - x̂` (`T x n`, step-major);
+    /// `total` is its L1 norm and (`mu`, `sigma`) the calibration of the total, used by
+    /// [`ErrorScore::Total`].
     #[inline]
-    pub fn score(&self, channel_errors: &[f32], total: f32, mu: f32, sigma: f32) -> f32 {
+    pub fn score(&self, residual: &[f32], n: usize, total: f32, mu: f32, sigma: f32) -> f32 {
         match self {
             ErrorScore::Total => (total - mu) / sigma,
-            ErrorScore::WorstChannel { mu, sigma } => channel_errors
-                .iter()
-                .zip(mu.iter().zip(sigma))
-                .map(|(e, (m, s))| (e - m) / s)
-                .fold(f32::NEG_INFINITY, f32::max),
+            ErrorScore::WorstChannel(l1) => l1.worst(|c| channel_l1(residual, n, c)),
+            ErrorScore::WorstChannelOrRipple { l1, ripple } => l1
+                .worst(|c| channel_l1(residual, n, c))
+                .max(ripple.worst(|c| channel_ripple(residual, n, c))),
         }
     }
 
@@ -50,7 +107,19 @@ impl ErrorScore {
     pub fn name(&self) -> &'static str {
         match self {
             ErrorScore::Total => "total",
-            ErrorScore::WorstChannel { .. } => "worst-channel",
+            ErrorScore::WorstChannel(_) => "worst-channel",
+            ErrorScore::WorstChannelOrRipple { .. } => "worst-channel+ripple",
+        }
+    }
+
+    /// The per-channel statistics it carries (to validate against the channel count).
+    pub fn channel_stats(&self) -> Vec<(&'static str, &ChannelStats)> {
+        match self {
+            ErrorScore::Total => vec![],
+            ErrorScore::WorstChannel(l1) => vec![("l1", l1)],
+            ErrorScore::WorstChannelOrRipple { l1, ripple } => {
+                vec![("l1", l1), ("ripple", ripple)]
+            }
         }
     }
 }
@@ -102,19 +171,50 @@ mod tests {
 
     #[test]
     fn total_is_the_paper_score() {
-        let s = ErrorScore::Total.score(&[1.0, 2.0, 3.0], 6.0, 4.0, 0.5);
-        assert_eq!(s, 4.0);
+        let residual = [1.0, -2.0, 3.0];
+        assert_eq!(ErrorScore::Total.score(&residual, 3, 6.0, 4.0, 0.5), 4.0);
     }
 
     #[test]
     fn worst_channel_takes_the_channel_furthest_above_its_own_normal() {
-        let rule = ErrorScore::WorstChannel {
+        let rule = ErrorScore::WorstChannel(ChannelStats {
             mu: vec![10.0, 1.0],
             sigma: vec![5.0, 0.5],
+        });
+        // Two steps of two channels: channel 0 has L1 20 (2 sigma above), channel 1 has L1 3
+        // (4 sigma above): 4 wins although its error is the smaller one.
+        let residual = [10.0, -1.0, -10.0, 2.0];
+        assert_eq!(rule.score(&residual, 2, 23.0, 0.0, 1.0), 4.0);
+    }
+
+    #[test]
+    fn ripple_sees_fast_oscillation_and_ignores_offsets_and_slopes() {
+        let n = 2;
+        let steps = 60;
+        // Channel 0: an offset plus a slow ramp; channel 1: an alternating ripple of amplitude 1.
+        let residual: Vec<f32> = (0..steps)
+            .flat_map(|t| [5.0 + 0.1 * t as f32, if t % 2 == 0 { 1.0 } else { -1.0 }])
+            .collect();
+        assert!(channel_ripple(&residual, n, 0).abs() < 1e-5);
+        let r = channel_ripple(&residual, n, 1);
+        // The 9-step average of ±1 is ±1/9, so the high part is ±8/9: energy 64/81.
+        assert!((r - 64.0 / 81.0).abs() < 1e-4, "{r}");
+        assert!((channel_l1(&residual, n, 1) - steps as f32).abs() < 1e-4);
+        // Too short a window for the average: no ripple, never a panic.
+        assert_eq!(channel_ripple(&residual[..8], n, 1), 0.0);
+        let rule = ErrorScore::WorstChannelOrRipple {
+            l1: ChannelStats {
+                mu: vec![1000.0, 1000.0],
+                sigma: vec![1.0, 1.0],
+            },
+            ripple: ChannelStats {
+                mu: vec![0.0, 0.1],
+                sigma: vec![1.0, 0.1],
+            },
         };
-        // Channel 0 is 2 sigma above, channel 1 is 4 sigma above: 4 wins although its error
-        // is the smaller one.
-        assert_eq!(rule.score(&[20.0, 3.0], 23.0, 0.0, 1.0), 4.0);
+        // L1 is far below normal; channel 1's ripple is (64/81 - 0.1) / 0.1 ~ 6.9 sigma.
+        let s = rule.score(&residual, n, 0.0, 0.0, 1.0);
+        assert!((s - (64.0 / 81.0 - 0.1) / 0.1).abs() < 1e-3, "{s}");
     }
 
     #[test]

@@ -6,7 +6,7 @@ use rand::rngs::StdRng;
 use rand::SeedableRng;
 use sentinel_protocol::bundle::MadeMask;
 use sentinel_protocol::test_util;
-use sentinel_protocol::ErrorScore;
+use sentinel_protocol::{ChannelStats, ErrorScore};
 use sentinel_protocol::{
     expected_tensors, Architecture, BundleError, Manifest, ModelBundle, RejectReason, RobotId,
     TrainerKey, TrustedKeys, UnsignedBundle, VerifyPolicy, Weights,
@@ -259,6 +259,13 @@ fn unmasked_maf_weights_are_refused() {
     );
 }
 
+fn stats(n: usize, mu: f32, sigma: f32) -> ChannelStats {
+    ChannelStats {
+        mu: vec![mu; n],
+        sigma: vec![sigma; n],
+    }
+}
+
 #[test]
 fn nan_weights_extra_tensors_and_bad_manifests_are_refused() {
     let (m, mut w) = parts(30);
@@ -290,24 +297,13 @@ fn nan_weights_extra_tensors_and_bad_manifests_are_refused() {
     // zero channel sigma, smoothing outside 1..=16.
     let n = m.channels.len();
     let bad_rules = [
+        (ErrorScore::WorstChannel(stats(n - 1, 1.0, 1.0)), 1),
+        (ErrorScore::WorstChannel(stats(n, 1.0, 0.0)), 1),
+        (ErrorScore::WorstChannel(stats(n, f32::NAN, 1.0)), 1),
         (
-            ErrorScore::WorstChannel {
-                mu: vec![1.0; n - 1],
-                sigma: vec![1.0; n - 1],
-            },
-            1,
-        ),
-        (
-            ErrorScore::WorstChannel {
-                mu: vec![1.0; n],
-                sigma: vec![0.0; n],
-            },
-            1,
-        ),
-        (
-            ErrorScore::WorstChannel {
-                mu: vec![f32::NAN; n],
-                sigma: vec![1.0; n],
+            ErrorScore::WorstChannelOrRipple {
+                l1: stats(n, 1.0, 1.0),
+                ripple: stats(n, 1.0, -1.0),
             },
             1,
         ),
@@ -327,9 +323,9 @@ fn nan_weights_extra_tensors_and_bad_manifests_are_refused() {
     }
     let (_, w) = parts(30);
     let mut good = m;
-    good.calibration.error_score = ErrorScore::WorstChannel {
-        mu: vec![1.0; n],
-        sigma: vec![0.5; n],
+    good.calibration.error_score = ErrorScore::WorstChannelOrRipple {
+        l1: stats(n, 1.0, 0.5),
+        ripple: stats(n, 0.1, 0.05),
     };
     good.calibration.smoothing_windows = 16;
     let verified = ModelBundle::from_bytes(&signed(good.clone(), w))

@@ -149,6 +149,8 @@ struct Scratch {
     a: Vec<f32>,
     lstm: LstmScratch,
     x_hat: Vec<f32>,
+    /// `x - x̂`, what the bundle's error rule scores.
+    residual: Vec<f32>,
     contributions: Vec<f32>,
 }
 
@@ -373,6 +375,7 @@ impl Scorer {
                 gates: vec![0.0; 4 * h],
             },
             x_hat: vec![0.0; t * n],
+            residual: vec![0.0; t * n],
             contributions: vec![0.0; n],
         };
         Scorer {
@@ -450,11 +453,19 @@ impl Scorer {
         }
         self.forward();
         self.s.contributions.fill(0.0);
-        for (k, (x, y)) in self.s.x.iter().zip(&self.s.x_hat).enumerate() {
-            self.s.contributions[k % n] += (x - y).abs();
+        for (k, ((x, y), r)) in self
+            .s
+            .x
+            .iter()
+            .zip(&self.s.x_hat)
+            .zip(&mut self.s.residual)
+            .enumerate()
+        {
+            *r = x - y;
+            self.s.contributions[k % n] += r.abs();
         }
         let error: f32 = self.s.contributions.iter().sum();
-        let window_score = self.calibration.window_score(&self.s.contributions, error);
+        let window_score = self.calibration.window_score(&self.s.residual, n, error);
         let score = self.smoother.push(window_score);
         if error > 0.0 {
             for c in &mut self.s.contributions {

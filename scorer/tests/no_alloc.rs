@@ -45,9 +45,13 @@ fn scoring_allocates_nothing_after_load() {
     let mut rng = StdRng::seed_from_u64(1);
     let mut m = test_util::manifest(RobotId::new("arm-01").unwrap(), 1, 150);
     // The costliest scoring options: every channel scored on its own, smoothed over 4 windows.
-    m.calibration.error_score = sentinel_protocol::ErrorScore::WorstChannel {
-        mu: vec![10.0; 12],
-        sigma: vec![2.0; 12],
+    let stats = |mu: f32, sigma: f32| sentinel_protocol::ChannelStats {
+        mu: vec![mu; 12],
+        sigma: vec![sigma; 12],
+    };
+    m.calibration.error_score = sentinel_protocol::ErrorScore::WorstChannelOrRipple {
+        l1: stats(10.0, 2.0),
+        ripple: stats(0.1, 0.05),
     };
     m.calibration.smoothing_windows = 4;
     let w = test_util::random_weights(&m, &mut rng);

@@ -184,13 +184,18 @@ fn score_error_and_contributions_follow_their_definitions() {
 #[test]
 fn worst_channel_and_smoothing_score_as_the_bundle_says() {
     let mut b = bundle(30, 12);
-    let (mu, sigma) = (vec![2.0f32; 12], vec![0.5f32; 12]);
-    b.manifest.calibration.error_score = sentinel_protocol::ErrorScore::WorstChannel {
-        mu: mu.clone(),
-        sigma: sigma.clone(),
+    let stats = |mu: f32, sigma: f32| sentinel_protocol::ChannelStats {
+        mu: vec![mu; 12],
+        sigma: vec![sigma; 12],
     };
+    let rule = sentinel_protocol::ErrorScore::WorstChannelOrRipple {
+        l1: stats(2.0, 0.5),
+        ripple: stats(0.01, 0.02),
+    };
+    b.manifest.calibration.error_score = rule.clone();
     b.manifest.calibration.smoothing_windows = 2;
     let mut scorer = Scorer::from_bundle(&b).unwrap();
+    let m = b.manifest.clone();
     let mut rng = StdRng::seed_from_u64(13);
     let windows: Vec<Vec<f32>> = (0..3)
         .map(|_| (0..30 * 12).map(|_| rng.gen_range(-40.0..40.0)).collect())
@@ -198,19 +203,25 @@ fn worst_channel_and_smoothing_score_as_the_bundle_says() {
     let mut previous = None;
     for (i, raw) in windows.iter().enumerate() {
         let s = scorer.score(raw).unwrap();
-        // The worst channel's own score, from the contributions the scorer reports.
-        let want = scorer
-            .contributions()
+        // The rule applied by hand to the residual of the scorer's own reconstruction.
+        let residual: Vec<f32> = raw
             .iter()
+            .zip(scorer.reconstruction())
             .enumerate()
-            .map(|(c, share)| (share * s.error - mu[c]) / sigma[c])
+            .map(|(k, (v, y))| {
+                (v - m.normalization.mean[k % 12]) / m.normalization.std[k % 12] - y
+            })
+            .collect();
+        let l1 = (0..12)
+            .map(|c| (sentinel_protocol::scoring::channel_l1(&residual, 12, c) - 2.0) / 0.5)
             .fold(f32::NEG_INFINITY, f32::max);
+        let ripple = (0..12)
+            .map(|c| (sentinel_protocol::scoring::channel_ripple(&residual, 12, c) - 0.01) / 0.02)
+            .fold(f32::NEG_INFINITY, f32::max);
+        let want = l1.max(ripple);
         assert!((s.window_score - want).abs() < 1e-3 * want.abs().max(1.0));
         let smoothed = previous.map_or(s.window_score, |p: f32| (p + s.window_score) / 2.0);
-        assert!(
-            (s.score - smoothed).abs() < 1e-4 * smoothed.abs().max(1.0),
-            "window {i}"
-        );
+        assert!((s.score - smoothed).abs() < 1e-4 * smoothed.abs().max(1.0), "window {i}");
         previous = Some(s.window_score);
     }
     // After a gap the stream starts over: no averaging with the window before it.

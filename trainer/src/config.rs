@@ -3,6 +3,8 @@
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
+use sentinel_model::calibration::{ErrorRule, ScoringOptions};
+use sentinel_protocol::scoring::MAX_SMOOTHING_WINDOWS;
 use sentinel_protocol::{FleetId, ZenohArgs};
 use serde::{Deserialize, Serialize};
 
@@ -67,6 +69,10 @@ pub struct TrainingSettings {
     pub calibration_fraction: f64,
     /// Threshold rule: `far:RATE` or `fixed:AS`.
     pub threshold: String,
+    /// Scoring option: `total` (the paper), `worst-channel` or `worst-channel+ripple`.
+    pub error_score: String,
+    /// Scoring option: windows averaged per score (1 = off, the paper).
+    pub smoothing_windows: u32,
     /// Seed of the training.
     pub seed: u64,
 }
@@ -79,6 +85,8 @@ impl Default for TrainingSettings {
             max_cycles: 300,
             calibration_fraction: 0.2,
             threshold: "far:0.001".into(),
+            error_score: ScoringOptions::RECOMMENDED.error.name().into(),
+            smoothing_windows: ScoringOptions::RECOMMENDED.smoothing_windows,
             seed: 42,
         }
     }
@@ -180,6 +188,15 @@ impl TrainerConfig {
             sentinel_model::calibration::ThresholdRule::parse(&self.training.threshold).is_some(),
             "training.threshold `{}`: expected far:RATE or fixed:AS",
             self.training.threshold
+        );
+        anyhow::ensure!(
+            ErrorRule::parse(&self.training.error_score).is_some(),
+            "training.error_score `{}`: expected total, worst-channel or worst-channel+ripple",
+            self.training.error_score
+        );
+        anyhow::ensure!(
+            (1..=MAX_SMOOTHING_WINDOWS).contains(&self.training.smoothing_windows),
+            "training.smoothing_windows must be 1..={MAX_SMOOTHING_WINDOWS}"
         );
         Ok(())
     }

@@ -90,7 +90,11 @@ pub fn fit_options(config: &TrainerConfig) -> anyhow::Result<FitOptions> {
         calibration_fraction: t.calibration_fraction,
         threshold: ThresholdRule::parse(&t.threshold)
             .ok_or_else(|| anyhow::anyhow!("bad threshold rule {}", t.threshold))?,
-        scoring: sentinel_model::calibration::ScoringOptions::PAPER,
+        scoring: sentinel_model::calibration::ScoringOptions {
+            error: sentinel_model::calibration::ErrorRule::parse(&t.error_score)
+                .ok_or_else(|| anyhow::anyhow!("bad error score rule {}", t.error_score))?,
+            smoothing_windows: t.smoothing_windows,
+        },
         backend: match config.backend {
             Backend::Cpu => "flex".into(),
             Backend::Wgpu => "wgpu".into(),
