@@ -29,13 +29,19 @@ pub struct DataArgs {
     rate: u32,
 }
 
-/// Hyper-parameters; unset ones take the paper's preset for the rate.
+/// Hyper-parameters; unset ones take the paper's preset for the rate, except the two defaults
+/// chosen on a validation set (2 samples per batch, worst-channel+ripple scoring); `--paper`
+/// restores the paper exactly.
 #[derive(clap::Args, Debug, Clone)]
 pub struct TrainArgs {
+    /// The paper-faithful configuration: its batch of 8 samples and its total-error score
+    /// (overrides --batch-samples, --error and --smooth).
+    #[arg(long)]
+    paper: bool,
     /// Epochs (paper: 15).
     #[arg(long)]
     epochs: Option<usize>,
-    /// Samples per batch; all their windows form one step (paper: 8).
+    /// Samples per batch; all their windows form one step (default 2; paper: 8).
     #[arg(long)]
     batch_samples: Option<usize>,
     /// Learning rate of both AdamW optimizers.
@@ -118,11 +124,16 @@ impl TrainArgs {
         if self.no_maf {
             model = model.with_flows(0);
         }
-        let mut t = TrainingConfig::paper_preset(rate_hz, model).with_seed(self.seed);
+        let mut t = if self.paper {
+            TrainingConfig::paper_preset(rate_hz, model)
+        } else {
+            TrainingConfig::recommended(rate_hz, model)
+        }
+        .with_seed(self.seed);
         if let Some(v) = self.epochs {
             t = t.with_epochs(v);
         }
-        if let Some(v) = self.batch_samples {
+        if let Some(v) = self.batch_samples.filter(|_| !self.paper) {
             t = t.with_batch_samples(v.max(1));
         }
         t.learning_rate = self.lr.unwrap_or(t.learning_rate);
@@ -141,14 +152,24 @@ impl TrainArgs {
             training: t,
             calibration_fraction: self.calibration_fraction,
             threshold: self.threshold,
-            scoring: self.scoring.options(),
+            scoring: self.scoring(),
             backend: "flex".into(),
         })
     }
 
+    /// The scoring options, the paper's under `--paper`.
+    fn scoring(&self) -> ScoringOptions {
+        if self.paper {
+            ScoringOptions::PAPER
+        } else {
+            self.scoring.options()
+        }
+    }
+
     fn variant(&self) -> &'static str {
         match (self.no_maf, self.no_l1, self.no_adversarial) {
-            (false, false, false) => "faithful",
+            (false, false, false) if self.paper => "faithful",
+            (false, false, false) => "default",
             (true, false, false) => "no MAF",
             (false, true, false) => "no L1",
             (false, false, true) => "no adversarial",
@@ -393,7 +414,7 @@ pub fn eval(cmd: EvalCmd) -> anyhow::Result<()> {
     )> = Vec::new();
     if let Some(path) = &cmd.model {
         let mut model = load_model(path, cmd.trust)?;
-        let scoring = cmd.train.scoring.options();
+        let scoring = cmd.train.scoring();
         if cmd.recalibrate {
             model.recalibrate(
                 &training_normals(&samples),

@@ -334,6 +334,8 @@ pub fn anomaly_score(calibration: &Calibration, error: f32) -> f32 {
 }
 
 #[cfg(test)]
+// One sample holding every window is the case most tests need: a one-range list is meant.
+#[allow(clippy::single_range_in_vec_init)]
 mod tests {
     use super::*;
 
@@ -408,7 +410,13 @@ mod tests {
             error: ErrorRule::WorstChannel,
             smoothing_windows: 1,
         };
-        let c = calibrate(&x, &rec, &[0..n], ThresholdRule::FalseAlarmRate(0.01), options);
+        let c = calibrate(
+            &x,
+            &rec,
+            &[0..n],
+            ThresholdRule::FalseAlarmRate(0.01),
+            options,
+        );
         let ErrorScore::WorstChannel(stats) = &c.error_score else {
             panic!("worst-channel rule expected, got {:?}", c.error_score);
         };

@@ -86,6 +86,18 @@ impl TrainingConfig {
         )
     }
 
+    /// Samples per batch of [`TrainingConfig::recommended`]: with a few hundred training
+    /// cycles (not the paper's 948) batches of 8 give only about 450 optimizer steps in 15
+    /// epochs; batches of 2 give four times as many at about the same cost per epoch, and
+    /// reconstruct and detect better on the validation set (see the model crate's README).
+    pub const RECOMMENDED_BATCH_SAMPLES: usize = 2;
+
+    /// Our default: the paper's hyper-parameters for the rate with
+    /// [`TrainingConfig::RECOMMENDED_BATCH_SAMPLES`] samples per batch.
+    pub fn recommended(rate_hz: u32, model: ModelConfig) -> Self {
+        Self::paper_preset(rate_hz, model).with_batch_samples(Self::RECOMMENDED_BATCH_SAMPLES)
+    }
+
     /// The preset for a sample rate.
     pub fn paper_preset(rate_hz: u32, model: ModelConfig) -> Self {
         if rate_hz >= 100 {

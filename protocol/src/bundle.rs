@@ -216,7 +216,10 @@ impl Manifest {
         check_text("calibration.threshold_rule", &c.threshold_rule, 256)?;
         for (name, stats) in c.error_score.channel_stats() {
             let (mu, sigma) = match name {
-                "l1" => ("calibration.error_score.l1.mu", "calibration.error_score.l1.sigma"),
+                "l1" => (
+                    "calibration.error_score.l1.mu",
+                    "calibration.error_score.l1.sigma",
+                ),
                 _ => (
                     "calibration.error_score.ripple.mu",
                     "calibration.error_score.ripple.sigma",

@@ -6,11 +6,11 @@ use rand::rngs::StdRng;
 use rand::SeedableRng;
 use sentinel_protocol::bundle::MadeMask;
 use sentinel_protocol::test_util;
-use sentinel_protocol::{ChannelStats, ErrorScore};
 use sentinel_protocol::{
     expected_tensors, Architecture, BundleError, Manifest, ModelBundle, RejectReason, RobotId,
     TrainerKey, TrustedKeys, UnsignedBundle, VerifyPolicy, Weights,
 };
+use sentinel_protocol::{ChannelStats, ErrorScore};
 
 fn key() -> TrainerKey {
     TrainerKey::from_seed([1; 32])

@@ -208,9 +208,7 @@ fn worst_channel_and_smoothing_score_as_the_bundle_says() {
             .iter()
             .zip(scorer.reconstruction())
             .enumerate()
-            .map(|(k, (v, y))| {
-                (v - m.normalization.mean[k % 12]) / m.normalization.std[k % 12] - y
-            })
+            .map(|(k, (v, y))| (v - m.normalization.mean[k % 12]) / m.normalization.std[k % 12] - y)
             .collect();
         let l1 = (0..12)
             .map(|c| (sentinel_protocol::scoring::channel_l1(&residual, 12, c) - 2.0) / 0.5)
@@ -221,7 +219,10 @@ fn worst_channel_and_smoothing_score_as_the_bundle_says() {
         let want = l1.max(ripple);
         assert!((s.window_score - want).abs() < 1e-3 * want.abs().max(1.0));
         let smoothed = previous.map_or(s.window_score, |p: f32| (p + s.window_score) / 2.0);
-        assert!((s.score - smoothed).abs() < 1e-4 * smoothed.abs().max(1.0), "window {i}");
+        assert!(
+            (s.score - smoothed).abs() < 1e-4 * smoothed.abs().max(1.0),
+            "window {i}"
+        );
         previous = Some(s.window_score);
     }
     // After a gap the stream starts over: no averaging with the window before it.

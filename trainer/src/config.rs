@@ -81,7 +81,7 @@ impl Default for TrainingSettings {
     fn default() -> Self {
         TrainingSettings {
             epochs: 15,
-            batch_samples: 8,
+            batch_samples: sentinel_model::training::TrainingConfig::RECOMMENDED_BATCH_SAMPLES,
             max_cycles: 300,
             calibration_fraction: 0.2,
             threshold: "far:0.001".into(),
