@@ -268,15 +268,28 @@ pub fn calibrate(
                 .map_or(0.0, |i| scores[i]);
             // With fewer than 1/rate windows the rate cannot be resolved (the rule would just
             // pick the maximum): then AS, standardized on these windows, is held at least to
-            // the standard normal's (1 - rate) quantile, e.g. 3.09 for 0.001.
+            // the standard normal's (1 - rate / k) quantile, where k standardized values are
+            // compared per window (the union bound for the worst of k): 3.09 for the paper's
+            // single score at 0.001, 3.93 for the worst of 24.
             if (scores.len() as f64) * rate < 1.0 {
-                empirical.max(normal_quantile(1.0 - rate) as f32)
+                let k = compared_values(&calibration.error_score) as f64;
+                empirical.max(normal_quantile(1.0 - rate / k) as f32)
             } else {
                 empirical
             }
         }
     };
     calibration
+}
+
+/// How many standardized values a rule takes the worst of.
+fn compared_values(score: &ErrorScore) -> usize {
+    score
+        .channel_stats()
+        .iter()
+        .map(|(_, s)| s.mu.len())
+        .sum::<usize>()
+        .max(1)
 }
 
 /// The standard normal quantile function (Acklam's rational approximation, relative error
@@ -389,6 +402,24 @@ mod tests {
             ScoringOptions::PAPER,
         );
         assert!((c.threshold - 3.0902).abs() < 1e-3, "{}", c.threshold);
+        // The worst of 12 channel scores is held to the 1 - rate/12 quantile.
+        let worst = ScoringOptions {
+            error: ErrorRule::WorstChannel,
+            smoothing_windows: 1,
+        };
+        let c = calibrate(
+            &x,
+            &rec,
+            &samples,
+            ThresholdRule::FalseAlarmRate(0.001),
+            worst,
+        );
+        let want = normal_quantile(1.0 - 0.001 / 12.0) as f32;
+        assert!(
+            c.threshold >= want - 1e-4 && want > 3.7,
+            "{} < {want}",
+            c.threshold
+        );
     }
 
     #[test]

@@ -94,11 +94,14 @@ impl Default for TrainingSettings {
 
 impl TrainingSettings {
     /// The demo's fast preset: a first model from a minute and a half of data in seconds.
+    /// Its calibration sets are small (a few cycles), too small to standardize 24 per-channel
+    /// statistics reliably, so it keeps the paper's single total-error score.
     pub fn fast() -> TrainingSettings {
         TrainingSettings {
             epochs: 8,
             batch_samples: 1,
             max_cycles: 40,
+            error_score: ErrorRule::Total.name().into(),
             ..TrainingSettings::default()
         }
     }
