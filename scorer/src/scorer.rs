@@ -528,8 +528,8 @@ fn forward_impl<M: MulAdd>(g: &Generator, s: &mut Scratch) {
     // MAF over time: z <- z + D · gelu(E · z), E strictly upper, D upper triangular.
     for flow in &g.flows {
         match l {
-            // The published model: a fixed-width kernel whose 24 accumulators stay in
-            // registers across the whole triangle.
+            // The published model: a fixed-width kernel, 3 rows x 24 latent values of
+            // accumulators in registers over each row block's triangle.
             24 => made_flow::<M, 24>(t, flow, &mut s.z, &mut s.a),
             _ => made_flow_any::<M>(t, l, flow, &mut s.z, &mut s.a),
         }
