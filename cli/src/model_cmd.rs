@@ -5,7 +5,7 @@ use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
-use sentinel_model::calibration::{ErrorRule, ScoringOptions, ThresholdRule};
+use sentinel_model::calibration::{ErrorRule, HoldOut, ScoringOptions, ThresholdRule};
 use sentinel_model::data::{Frame, Windowing};
 use sentinel_model::evaluation::{evaluate, EvalReport};
 use sentinel_model::inference::Sampling;
@@ -34,8 +34,8 @@ pub struct DataArgs {
 /// restores the paper exactly.
 #[derive(clap::Args, Debug, Clone)]
 pub struct TrainArgs {
-    /// The paper-faithful configuration: its batch of 8 samples and its total-error score
-    /// (overrides --batch-samples, --error and --smooth).
+    /// The paper-faithful configuration: its batch of 8 samples and its total-error score, with
+    /// a random calibration hold-out (overrides --batch-samples, --error, --smooth, --holdout).
     #[arg(long)]
     paper: bool,
     /// Epochs (paper: 15).
@@ -62,6 +62,10 @@ pub struct TrainArgs {
     /// Share of the training normals held out for calibration.
     #[arg(long, default_value_t = 0.2)]
     calibration_fraction: f64,
+    /// Which training normals are held out: `random` (seeded, spread over the period) or
+    /// `newest` (the last ones in the file: the robot's latest state, as the data to come)
+    #[arg(long, default_value = "random", value_parser = parse_holdout)]
+    holdout: HoldOut,
     /// Threshold rule: `far:RATE` (per-window false-alarm rate on calibration windows) or
     /// `fixed:AS`.
     #[arg(long, default_value = "far:0.001", value_parser = parse_rule)]
@@ -94,6 +98,10 @@ pub struct ScoringArgs {
     #[arg(long, default_value_t = 1, value_name = "N",
           value_parser = clap::value_parser!(u32).range(1..=16))]
     smooth: u32,
+}
+
+fn parse_holdout(text: &str) -> Result<HoldOut, String> {
+    HoldOut::parse(text).ok_or_else(|| format!("`{text}`: expected newest or random"))
 }
 
 fn parse_error_rule(text: &str) -> Result<ErrorRule, String> {
@@ -151,10 +159,21 @@ impl TrainArgs {
             windowing,
             training: t,
             calibration_fraction: self.calibration_fraction,
+            holdout: self.holdout(),
             threshold: self.threshold,
             scoring: self.scoring(),
             backend: "flex".into(),
         })
+    }
+
+    /// The calibration hold-out, random under `--paper` (the paper itself calibrates on the
+    /// test normals, which we never do).
+    fn holdout(&self) -> HoldOut {
+        if self.paper {
+            HoldOut::Random
+        } else {
+            self.holdout
+        }
     }
 
     /// The scoring options, the paper's under `--paper`.
@@ -418,10 +437,7 @@ pub fn eval(cmd: EvalCmd) -> anyhow::Result<()> {
         if cmd.recalibrate {
             model.recalibrate(
                 &training_normals(&samples),
-                cmd.train.calibration_fraction,
-                cmd.train.seed,
-                cmd.train.threshold,
-                scoring,
+                &cmd.train.options(cmd.data.rate)?,
                 &device,
             )?;
         }

@@ -139,11 +139,42 @@ impl ThresholdRule {
     }
 }
 
-/// Splits `n` samples into (fit, calibration) index sets, `fraction` of them (at least one when
-/// `n >= 2`) held out for calibration, seeded.
-pub fn holdout_split(n: usize, fraction: f64, seed: u64) -> (Vec<usize>, Vec<usize>) {
+/// Which training samples are held out for calibration.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum HoldOut {
+    /// A seeded random share, spread over the whole training period (the default: better on
+    /// the validation set, see the model crate's README).
+    #[default]
+    Random,
+    /// The newest share (samples are in time order): the calibration then sees the latest
+    /// state of the robot (its wear, its sensors' drift), as the windows to come will.
+    Newest,
+}
+
+impl HoldOut {
+    /// Its name on the command line and in config files.
+    pub fn name(&self) -> &'static str {
+        match self {
+            HoldOut::Random => "random",
+            HoldOut::Newest => "newest",
+        }
+    }
+
+    /// The hold-out of that [`HoldOut::name`].
+    pub fn parse(text: &str) -> Option<HoldOut> {
+        [HoldOut::Random, HoldOut::Newest]
+            .into_iter()
+            .find(|h| h.name() == text)
+    }
+}
+
+/// Splits `n` samples (in time order) into (fit, calibration) index sets, `fraction` of them (at
+/// least one when `n >= 2`) held out for calibration as `how` says (the random split is seeded).
+pub fn holdout_split(n: usize, fraction: f64, seed: u64, how: HoldOut) -> (Vec<usize>, Vec<usize>) {
     let mut order: Vec<usize> = (0..n).collect();
-    order.shuffle(&mut StdRng::seed_from_u64(seed ^ 0xCA11_B8A7));
+    if how == HoldOut::Random {
+        order.shuffle(&mut StdRng::seed_from_u64(seed ^ 0xCA11_B8A7));
+    }
     let held =
         ((n as f64 * fraction).round() as usize).clamp(usize::from(n >= 2), n.saturating_sub(1));
     let calibration = order.split_off(n - held);
@@ -532,11 +563,20 @@ mod tests {
 
     #[test]
     fn holdout_is_disjoint_and_covers_everything() {
-        let (fit, cal) = holdout_split(10, 0.2, 7);
+        let (fit, cal) = holdout_split(10, 0.2, 7, HoldOut::Random);
         assert_eq!(cal.len(), 2);
         let mut all: Vec<usize> = fit.iter().chain(&cal).copied().collect();
         all.sort_unstable();
         assert_eq!(all, (0..10).collect::<Vec<_>>());
-        assert_eq!(holdout_split(10, 0.2, 7), (fit, cal), "seeded");
+        assert_eq!(
+            holdout_split(10, 0.2, 7, HoldOut::Random),
+            (fit, cal),
+            "seeded"
+        );
+        // The newest share: the last samples in time.
+        let (fit, cal) = holdout_split(10, 0.2, 7, HoldOut::Newest);
+        assert_eq!((fit, cal), ((0..8).collect(), vec![8, 9]));
+        assert_eq!(HoldOut::parse("newest"), Some(HoldOut::Newest));
+        assert_eq!(HoldOut::parse("oldest"), None);
     }
 }

@@ -12,7 +12,9 @@ use sentinel_protocol::bundle::{
 use sentinel_protocol::channels::{CHANNEL_NAMES, N_CHANNELS};
 use sentinel_protocol::ids::RobotId;
 
-use crate::calibration::{calibrate, holdout_split, window_scores, ScoringOptions, ThresholdRule};
+use crate::calibration::{
+    calibrate, holdout_split, window_scores, HoldOut, ScoringOptions, ThresholdRule,
+};
 use crate::data::{Frame, Normalizer, SampleWindows, Windowing, Windows};
 use crate::export::{architecture, from_weights, to_weights, ImportError};
 use crate::inference::{reconstruct, window_errors, Sampling, WindowErrors};
@@ -30,6 +32,8 @@ pub struct FitOptions {
     pub training: TrainingConfig,
     /// Part of the training samples held out for calibration (default 0.2).
     pub calibration_fraction: f64,
+    /// Which of them (default: the newest).
+    pub holdout: HoldOut,
     /// How the threshold is chosen.
     pub threshold: ThresholdRule,
     /// How window errors become scores (the paper: [`ScoringOptions::PAPER`]).
@@ -105,6 +109,7 @@ pub fn fit(
         normal.len(),
         options.calibration_fraction,
         options.training.seed,
+        options.holdout,
     );
     let fit_samples: Vec<&[Frame]> = fit_idx.iter().map(|i| normal[*i]).collect();
     let normalizer = Normalizer::fit(fit_samples.iter().copied());
@@ -161,28 +166,37 @@ fn calibrate_on(
 }
 
 impl TrainedModel {
-    /// Refits the calibration with other scoring options, without retraining, on the samples
-    /// that [`fit`] held out of `normal` with the same `fraction` and `seed` (so a model trained
-    /// on these normals is still calibrated on windows it never trained on).
+    /// Refits the calibration with `options`' threshold rule and scoring options, without
+    /// retraining, on the samples that [`fit`] with the same `options` (fraction, seed,
+    /// hold-out) held out of `normal`, so a model trained on these normals is still calibrated
+    /// on windows it never trained on.
     pub fn recalibrate(
         &mut self,
         normal: &[&[Frame]],
-        fraction: f64,
-        seed: u64,
-        threshold: ThresholdRule,
-        scoring: ScoringOptions,
+        options: &FitOptions,
         device: &Device,
     ) -> Result<(), FitError> {
         if normal.len() < 2 {
             return Err(FitError::TooFewSamples(normal.len()));
         }
-        let (_, cal_idx) = holdout_split(normal.len(), fraction, seed);
+        let (_, cal_idx) = holdout_split(
+            normal.len(),
+            options.calibration_fraction,
+            options.training.seed,
+            options.holdout,
+        );
         let cal = SampleWindows::new(
             cal_idx.iter().map(|i| normal[*i]),
             self.windowing,
             &self.normalizer,
         );
-        self.calibration = calibrate_on(&self.generator, &cal, threshold, scoring, device);
+        self.calibration = calibrate_on(
+            &self.generator,
+            &cal,
+            options.threshold,
+            options.scoring,
+            device,
+        );
         Ok(())
     }
 

@@ -58,6 +58,7 @@ fn options(epochs: usize) -> FitOptions {
             .with_epochs(epochs)
             .with_batch_samples(2),
         calibration_fraction: 0.2,
+        holdout: Default::default(),
         threshold: ThresholdRule::default(),
         scoring: sentinel_model::calibration::ScoringOptions::PAPER,
         backend: "flex".into(),

@@ -248,6 +248,7 @@ fn bad_torch_state_dicts_and_too_little_data_get_typed_errors() {
             ModelConfig::new().with_window(30),
         ),
         calibration_fraction: 0.2,
+        holdout: Default::default(),
         threshold: Default::default(),
         scoring: Default::default(),
         backend: "flex".into(),

@@ -100,6 +100,7 @@ fn scorer_matches_burn_for_trained_models() {
             .with_epochs(1)
             .with_batch_samples(2),
             calibration_fraction: 0.2,
+            holdout: Default::default(),
             threshold: ThresholdRule::default(),
             scoring: sentinel_model::calibration::ScoringOptions::PAPER,
             backend: "flex".into(),

@@ -3,7 +3,7 @@
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
-use sentinel_model::calibration::{ErrorRule, ScoringOptions};
+use sentinel_model::calibration::{ErrorRule, HoldOut, ScoringOptions};
 use sentinel_protocol::scoring::MAX_SMOOTHING_WINDOWS;
 use sentinel_protocol::{FleetId, ZenohArgs};
 use serde::{Deserialize, Serialize};
@@ -67,6 +67,8 @@ pub struct TrainingSettings {
     pub max_cycles: usize,
     /// Share of the cycles held out for calibration.
     pub calibration_fraction: f64,
+    /// Which cycles: `random` (seeded) or `newest` (the latest state of the robot).
+    pub calibration_holdout: String,
     /// Threshold rule: `far:RATE` or `fixed:AS`.
     pub threshold: String,
     /// Scoring option: `total` (the paper), `worst-channel` or `worst-channel+ripple`.
@@ -84,6 +86,7 @@ impl Default for TrainingSettings {
             batch_samples: sentinel_model::training::TrainingConfig::RECOMMENDED_BATCH_SAMPLES,
             max_cycles: 300,
             calibration_fraction: 0.2,
+            calibration_holdout: HoldOut::default().name().into(),
             threshold: "far:0.001".into(),
             error_score: ScoringOptions::RECOMMENDED.error.name().into(),
             smoothing_windows: ScoringOptions::RECOMMENDED.smoothing_windows,
@@ -191,6 +194,11 @@ impl TrainerConfig {
             sentinel_model::calibration::ThresholdRule::parse(&self.training.threshold).is_some(),
             "training.threshold `{}`: expected far:RATE or fixed:AS",
             self.training.threshold
+        );
+        anyhow::ensure!(
+            HoldOut::parse(&self.training.calibration_holdout).is_some(),
+            "training.calibration_holdout `{}`: expected newest or random",
+            self.training.calibration_holdout
         );
         anyhow::ensure!(
             ErrorRule::parse(&self.training.error_score).is_some(),

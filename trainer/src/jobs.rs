@@ -88,6 +88,8 @@ pub fn fit_options(config: &TrainerConfig) -> anyhow::Result<FitOptions> {
         windowing,
         training,
         calibration_fraction: t.calibration_fraction,
+        holdout: sentinel_model::calibration::HoldOut::parse(&t.calibration_holdout)
+            .ok_or_else(|| anyhow::anyhow!("bad calibration hold-out {}", t.calibration_holdout))?,
         threshold: ThresholdRule::parse(&t.threshold)
             .ok_or_else(|| anyhow::anyhow!("bad threshold rule {}", t.threshold))?,
         scoring: sentinel_model::calibration::ScoringOptions {
