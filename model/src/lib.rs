@@ -7,7 +7,8 @@
 //! - [`model`]: the modules (LSTMs with PyTorch semantics, heads, time-axis MAF, discriminator).
 //! - [`data`]: windowing and input normalization.
 //! - [`training`]: Algorithm 1 (our own loop, AdamW, MultiStepLR, β annealing, updated prior).
-//! - [`calibration`]: held-out `mu`/`sigma` and the label-free threshold.
+//! - [`calibration`]: held-out `mu`/`sigma`, the scoring options (worst channel, ripple,
+//!   smoothing; the defaults chosen on a validation set) and the label-free threshold.
 //! - [`inference`]: batched reconstruction and window errors.
 //! - [`export`]: the generator to and from PyTorch-named weights.
 //! - [`pipeline`]: [`pipeline::fit`] (train + calibrate) and bundles.
