@@ -2,7 +2,7 @@
 //! evaluation and export to the protocol's model bundle.
 //!
 //! Model code takes a `&Device` and never names a backend: the CPU default is burn's `flex`
-//! ([`cpu_device`]); the `wgpu` feature adds [`gpu_device`].
+//! ([`cpu_device`]); the `wgpu` feature adds `gpu_device()`.
 //!
 //! - [`model`]: the modules (LSTMs with PyTorch semantics, heads, time-axis MAF, discriminator).
 //! - [`data`]: windowing and input normalization.
