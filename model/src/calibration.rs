@@ -383,6 +383,14 @@ pub fn anomaly_score(calibration: &Calibration, error: f32) -> f32 {
 mod tests {
     use super::*;
 
+    /// All-zero reconstructions of `x`, so the residual is `x` itself.
+    fn zeros_like(x: &Windows) -> Windows {
+        Windows {
+            data: vec![0.0; x.data.len()],
+            length: x.length,
+        }
+    }
+
     /// One-step windows whose residual is `errors[i]` spread evenly over the channels, and
     /// all-zero reconstructions; one sample holding all windows.
     fn even(errors: &[f32]) -> (Windows, Windows, Vec<Range<usize>>) {
@@ -390,10 +398,7 @@ mod tests {
         for e in errors {
             x.data.extend([e / N_CHANNELS as f32; N_CHANNELS]);
         }
-        let zero = Windows {
-            data: vec![0.0; x.data.len()],
-            length: 1,
-        };
+        let zero = zeros_like(&x);
         (x, zero, vec![0..errors.len()])
     }
 
@@ -464,10 +469,7 @@ mod tests {
             e[11] = 0.5 + 0.01 * (i % 5) as f32;
             x.data.extend(e);
         }
-        let rec = Windows {
-            data: vec![0.0; x.data.len()],
-            length: 1,
-        };
+        let rec = zeros_like(&x);
         let options = ScoringOptions {
             error: ErrorRule::WorstChannel,
             smoothing_windows: 1,
@@ -504,10 +506,7 @@ mod tests {
                 x.data.extend(f);
             }
         }
-        let rec = Windows {
-            data: vec![0.0; x.data.len()],
-            length: 10,
-        };
+        let rec = zeros_like(&x);
         let options = ScoringOptions {
             error: ErrorRule::WorstChannelOrRipple,
             smoothing_windows: 1,

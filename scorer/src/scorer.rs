@@ -8,7 +8,9 @@ use crate::activations::{apply, gelu, sigmoid, tanh};
 #[cfg(target_arch = "x86_64")]
 use crate::arith::Fused;
 use crate::arith::{MulAdd, Plain};
-use crate::layout::{Generator, Linear, LstmLayer, MadeFlow, ScorerError, MADE_ROWS};
+use crate::layout::{
+    Generator, Linear, LstmLayer, MadeFlow, ScorerError, TriangularBlocks, MADE_ROWS,
+};
 
 /// `y += a * x`, the one kernel everything reduces to (vectorizes over the contiguous outputs).
 #[inline(always)]
@@ -70,39 +72,39 @@ fn made_flow<M: MulAdd, const L: usize>(t: usize, flow: &MadeFlow, z: &mut [f32]
     }
 }
 
-/// The same for any latent width (slower: the accumulators live in memory).
+/// `dst[o] += Σ_i map[o][i] · src[i]` over a row-blocked map's stored triangle, rows of width
+/// `l` in memory (the slow path for latent widths without a fixed-size kernel).
+#[inline(always)]
+fn triangular_axpy<M: MulAdd>(
+    map: &TriangularBlocks,
+    t: usize,
+    l: usize,
+    src: &[f32],
+    dst: &mut [f32],
+) {
+    for b in 0..map.blocks() {
+        let (first, w) = map.block(b);
+        for (wi, si) in w
+            .chunks_exact(MADE_ROWS)
+            .zip(src[first * l..t * l].chunks_exact(l))
+        {
+            for (r, w) in wi.iter().enumerate() {
+                let o = b * MADE_ROWS + r;
+                if o < t {
+                    axpy::<M>(&mut dst[o * l..(o + 1) * l], *w, si);
+                }
+            }
+        }
+    }
+}
+
+/// The same as [`made_flow`] for any latent width (slower: the accumulators live in memory).
 #[inline(always)]
 fn made_flow_any<M: MulAdd>(t: usize, l: usize, flow: &MadeFlow, z: &mut [f32], a: &mut [f32]) {
     a.fill(0.0);
-    for b in 0..flow.e.blocks() {
-        let (first, w) = flow.e.block(b);
-        for (wi, zi) in w
-            .chunks_exact(MADE_ROWS)
-            .zip(z[first * l..t * l].chunks_exact(l))
-        {
-            for (r, w) in wi.iter().enumerate() {
-                let o = b * MADE_ROWS + r;
-                if o < t {
-                    axpy::<M>(&mut a[o * l..(o + 1) * l], *w, zi);
-                }
-            }
-        }
-    }
+    triangular_axpy::<M>(&flow.e, t, l, z, a);
     apply(&mut a[..t * l], gelu::<M>);
-    for b in 0..flow.d.blocks() {
-        let (first, w) = flow.d.block(b);
-        for (wi, ai) in w
-            .chunks_exact(MADE_ROWS)
-            .zip(a[first * l..t * l].chunks_exact(l))
-        {
-            for (r, w) in wi.iter().enumerate() {
-                let o = b * MADE_ROWS + r;
-                if o < t {
-                    axpy::<M>(&mut z[o * l..(o + 1) * l], *w, ai);
-                }
-            }
-        }
-    }
+    triangular_axpy::<M>(&flow.d, t, l, a, z);
 }
 
 fn cpu_has_avx2() -> bool {

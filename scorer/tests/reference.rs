@@ -155,6 +155,39 @@ fn reconstruction_matches_the_naive_reference_at_every_published_window_length()
 }
 
 #[test]
+fn other_layer_widths_take_the_generic_kernels_and_still_match() {
+    // H = L = 8: neither the 96-gate LSTM kernel nor the 24-wide MAF kernel applies.
+    let mut rng = StdRng::seed_from_u64(31);
+    let mut m = test_util::manifest(RobotId::new("arm-01").unwrap(), 1, 30);
+    m.architecture.hidden_size = 8;
+    m.architecture.latent_size = 8;
+    let w = test_util::random_weights(&m, &mut rng);
+    let key = TrainerKey::from_seed([4; 32]);
+    let b = UnsignedBundle::new(m, w)
+        .unwrap()
+        .sign(&key)
+        .verify(&TrustedKeys::new([key.public_key()]), &Default::default())
+        .unwrap();
+    let mut scorer = Scorer::from_bundle(&b).unwrap();
+    let x: Vec<f32> = (0..30 * 12).map(|_| rng.gen_range(-2.0..2.0)).collect();
+    let fast = scorer.reconstruct_normalized(&x).unwrap().to_vec();
+    let rows: Vec<Vec<f64>> = x
+        .chunks(12)
+        .map(|r| r.iter().map(|v| *v as f64).collect())
+        .collect();
+    let slow: Vec<f64> = reference(&b.weights, 4, &rows).concat();
+    let scale = slow.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let worst = fast
+        .iter()
+        .zip(&slow)
+        .fold(0.0f64, |m, (a, b)| m.max((*a as f64 - b).abs()));
+    assert!(
+        worst / scale < 1e-4,
+        "max |diff| {worst} against max |x̂| {scale}"
+    );
+}
+
+#[test]
 fn score_error_and_contributions_follow_their_definitions() {
     let b = bundle(30, 9);
     let mut scorer = Scorer::from_bundle(&b).unwrap();

@@ -236,6 +236,29 @@ mod tests {
         };
         assert!(bad.validate().is_err());
         assert!(toml::from_str::<TrainerConfig>("bogus = 1").is_err());
+        // Scoring settings the model crate cannot apply are refused with their field named.
+        let bad_training = [
+            ("error_score", "loudest-channel"),
+            ("calibration_holdout", "oldest"),
+            ("smoothing_windows", "0"),
+            ("smoothing_windows", "17"),
+        ];
+        for (key, value) in bad_training {
+            let value = if key == "smoothing_windows" {
+                value.to_string()
+            } else {
+                format!("\"{value}\"")
+            };
+            let c: TrainerConfig =
+                toml::from_str(&format!("[training]\n{key} = {value}\n")).unwrap();
+            let err = c.validate().unwrap_err().to_string();
+            assert!(err.contains(key), "{key} = {value}: {err}");
+        }
+        assert_eq!(
+            TrainerConfig::default().training.error_score,
+            "worst-channel+ripple"
+        );
+        assert_eq!(TrainingSettings::fast().error_score, "total");
     }
 }
 
