@@ -4,8 +4,11 @@
 //! `weight_ih`, `weight_hh`, `bias_ih`, `bias_hh`), so export to the original state_dict names
 //! is a rename, never a transpose of the stored values.
 //!
-//! Sequences inside the LSTMs are `Vec`s of per-step `[batch, features]` tensors ([`Steps`]):
-//! burn's backward of a slice writes a zero tensor of the whole source, so cutting a
+//! An LSTM layer computes its input projection for all steps as one matrix product and runs the
+//! step-by-step part as [`crate::recurrence::lstm_recurrence`], one fused op with a hand-written
+//! backward on burn's `flex` backend. Elsewhere it falls back to the composed path,
+//! [`LstmLayer::forward_steps`]: `Vec`s of per-step `[batch, features]` tensors ([`Steps`]),
+//! because burn's backward of a slice writes a zero tensor of the whole source, so cutting a
 //! `[batch, T, features]` tensor into steps costs O(T²) in the backward pass; keeping the steps
 //! apart costs O(T). The heads, the MAF and the output layer work on whole `[batch, T, _]`
 //! tensors, one matrix product each.
@@ -15,6 +18,8 @@ use burn::prelude::*;
 use burn::tensor::activation::{gelu, sigmoid, tanh};
 use burn::tensor::TensorData;
 use rand::rngs::StdRng;
+
+use crate::recurrence::{has_fused_recurrence, lstm_recurrence};
 use rand::{Rng, SeedableRng};
 
 /// A sequence as one `[batch, features]` tensor per time step.
@@ -166,8 +171,25 @@ impl LstmLayer {
         self.weight_hh.val().dims()[1]
     }
 
-    /// Runs the recurrence over `xs` (each `[batch, in]`); returns `h` per step (`[batch, H]`).
-    pub fn forward(&self, xs: Steps) -> Steps {
+    /// `[batch, T, in]` -> `h` of every step, `[batch, T, H]`: the input projection of all steps
+    /// in one product, then the recurrence (fused where the backend has it).
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        if !has_fused_recurrence(&x.device()) {
+            return stack_steps(self.forward_steps(split_steps(x)));
+        }
+        let [batch, steps, input] = x.dims();
+        let bias = (self.bias_ih.val() + self.bias_hh.val()).unsqueeze::<2>();
+        let projection = x
+            .reshape([batch * steps, input])
+            .matmul(self.weight_ih.val().transpose())
+            + bias;
+        let gates = projection.dims()[1];
+        lstm_recurrence(projection.reshape([batch, steps, gates]), self.weight_hh.val())
+    }
+
+    /// The composed path: runs the recurrence over `xs` (each `[batch, in]`) from tensor ops;
+    /// returns `h` per step (`[batch, H]`).
+    pub fn forward_steps(&self, xs: Steps) -> Steps {
         let Some(first) = xs.first() else {
             return Vec::new();
         };
@@ -211,9 +233,19 @@ impl Lstm {
         }
     }
 
-    /// Per-step `[batch, in]` -> per-step `[batch, H]` of the last layer.
-    pub fn forward(&self, xs: Steps) -> Steps {
-        self.layers.iter().fold(xs, |seq, layer| layer.forward(seq))
+    /// `[batch, T, in]` -> `[batch, T, H]` of the last layer.
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        if !has_fused_recurrence(&x.device()) {
+            return stack_steps(self.forward_steps(split_steps(x)));
+        }
+        self.layers.iter().fold(x, |seq, layer| layer.forward(seq))
+    }
+
+    /// The composed path of every layer (see [`LstmLayer::forward_steps`]).
+    pub fn forward_steps(&self, xs: Steps) -> Steps {
+        self.layers
+            .iter()
+            .fold(xs, |seq, layer| layer.forward_steps(seq))
     }
 }
 
@@ -312,7 +344,7 @@ impl Posterior {
 impl Encoder {
     /// `[batch, T, N]` -> the posterior per step.
     pub fn encode(&self, x: Tensor<3>) -> Posterior {
-        let h = stack_steps(self.lstm.forward(split_steps(x)));
+        let h = self.lstm.forward(x);
         Posterior {
             mean: self.mean.forward_sequence(h.clone()),
             log_var: self.log_var.forward_sequence(h),
@@ -332,7 +364,7 @@ pub struct Decoder {
 impl Decoder {
     /// `[batch, T, L]` -> `[batch, T, N]`.
     pub fn forward(&self, z: Tensor<3>) -> Tensor<3> {
-        let h = stack_steps(self.lstm.forward(split_steps(z)));
+        let h = self.lstm.forward(z);
         self.reconstruction.forward_sequence(h)
     }
 }

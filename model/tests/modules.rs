@@ -91,11 +91,21 @@ fn lstm_steps_match_hand_computed_values() {
         )),
     };
     let xs = [0.8f32, -1.2, 0.3];
-    let out = layer.forward(
-        xs.iter()
-            .map(|x| tensor2(vec![*x], [1, 1], &device))
-            .collect(),
-    );
+    // The composed path (per-step tensors) and the fused one (`[batch, T, in]`) must both match.
+    let composed: Vec<f32> = layer
+        .forward_steps(
+            xs.iter()
+                .map(|x| tensor2(vec![*x], [1, 1], &device))
+                .collect(),
+        )
+        .into_iter()
+        .map(|h| host(h)[0])
+        .collect();
+    let fused = host(layer.forward(Tensor::from_data(
+        TensorData::new(xs.to_vec(), [1, 3, 1]),
+        &device,
+    )));
+    assert!(sentinel_model::recurrence::has_fused_recurrence(&device));
     let (mut h, mut c) = (0f64, 0f64);
     for (step, x) in xs.iter().enumerate() {
         let gate = |k: usize| {
@@ -112,13 +122,15 @@ fn lstm_steps_match_hand_computed_values() {
         );
         c = f * c + i * g;
         h = o * c.tanh();
-        let got = f64::from(host(out[step].clone())[0]);
-        assert!((got - h).abs() < 1e-6, "step {step}: {got} vs {h}");
+        for (path, out) in [("composed", &composed), ("fused", &fused)] {
+            let got = f64::from(out[step]);
+            assert!((got - h).abs() < 1e-6, "{path} step {step}: {got} vs {h}");
+        }
     }
     // The first step written out: i = σ(0.45), g = tanh(0.57), o = σ(0.7), c = i·g, h = o·tanh(c).
     let c1 = sigmoid(0.45) * 0.57f64.tanh();
     let h1 = sigmoid(0.7) * c1.tanh();
-    assert!((f64::from(host(out[0].clone())[0]) - h1).abs() < 1e-6);
+    assert!((f64::from(fused[0]) - h1).abs() < 1e-6);
     assert!((h1 - 0.2036).abs() < 1e-3, "{h1}");
 }
 

@@ -1,0 +1,128 @@
+#![allow(clippy::unwrap_used)] // tests fail loudly by design
+//! The fused LSTM recurrence against the composed one: the same hidden states and the same
+//! gradients for every parameter and for the input, through a two-layer stack, so the
+//! hand-written backpropagation through time is checked against burn's own autodiff.
+
+use burn::module::Param;
+use burn::prelude::*;
+use burn::tensor::TensorData;
+use sentinel_model::cpu_device;
+use sentinel_model::export::host;
+use sentinel_model::model::{split_steps, stack_steps, Lstm, LstmLayer};
+use sentinel_model::recurrence::has_fused_recurrence;
+
+/// Deterministic values in about ±`scale`, different per `salt`.
+fn values(n: usize, salt: usize, scale: f32) -> Vec<f32> {
+    (0..n)
+        .map(|i| {
+            let k = (i * 7919 + salt * 104_729) % 2003;
+            (k as f32 / 1001.0 - 1.0) * scale
+        })
+        .collect()
+}
+
+fn param<const D: usize>(shape: [usize; D], salt: usize, device: &Device) -> Param<Tensor<D>> {
+    let n = shape.iter().product();
+    Param::from_tensor(Tensor::from_data(
+        TensorData::new(values(n, salt, 0.6), shape),
+        device,
+    ))
+}
+
+fn layer(input: usize, hidden: usize, salt: usize, device: &Device) -> LstmLayer {
+    LstmLayer {
+        weight_ih: param([4 * hidden, input], salt, device),
+        weight_hh: param([4 * hidden, hidden], salt + 1, device),
+        bias_ih: param([4 * hidden], salt + 2, device),
+        bias_hh: param([4 * hidden], salt + 3, device),
+    }
+}
+
+fn assert_close(what: &str, got: &[f32], want: &[f32]) {
+    assert_eq!(got.len(), want.len(), "{what}: length");
+    let worst = got
+        .iter()
+        .zip(want)
+        .map(|(g, w)| (g - w).abs() / (1.0 + w.abs()))
+        .fold(0f32, f32::max);
+    assert!(worst < 2e-5, "{what}: worst relative difference {worst}");
+}
+
+#[test]
+fn fused_recurrence_matches_the_composed_one_in_values_and_every_gradient() {
+    let device = cpu_device().autodiff();
+    assert!(has_fused_recurrence(&device));
+    let (batch, steps, input, hidden) = (3, 11, 5, 4);
+    let lstm = Lstm {
+        layers: vec![
+            layer(input, hidden, 1, &device),
+            layer(hidden, hidden, 5, &device),
+        ],
+    };
+    let x_values = values(batch * steps * input, 9, 1.5);
+    let weights = Tensor::<3>::from_data(
+        TensorData::new(values(batch * steps * hidden, 10, 1.0), [batch, steps, hidden]),
+        &device,
+    );
+
+    // The same loss, sum(h ⊙ weights), through each path.
+    let run = |fused: bool| {
+        let x = Tensor::<3>::from_data(
+            TensorData::new(x_values.clone(), [batch, steps, input]),
+            &device,
+        )
+        .require_grad();
+        let h = if fused {
+            lstm.forward(x.clone())
+        } else {
+            stack_steps(lstm.forward_steps(split_steps(x.clone())))
+        };
+        let loss = (h.clone() * weights.clone()).sum();
+        let grads = loss.backward();
+        let mut out = vec![("h".to_string(), host(h.inner()))];
+        out.push(("x".into(), host(x.grad(&grads).unwrap())));
+        for (l, layer) in lstm.layers.iter().enumerate() {
+            out.push((
+                format!("layer {l} weight_ih"),
+                host(layer.weight_ih.val().grad(&grads).unwrap()),
+            ));
+            out.push((
+                format!("layer {l} weight_hh"),
+                host(layer.weight_hh.val().grad(&grads).unwrap()),
+            ));
+            out.push((
+                format!("layer {l} bias_ih"),
+                host(layer.bias_ih.val().grad(&grads).unwrap()),
+            ));
+            out.push((
+                format!("layer {l} bias_hh"),
+                host(layer.bias_hh.val().grad(&grads).unwrap()),
+            ));
+        }
+        out
+    };
+    let fused = run(true);
+    let composed = run(false);
+    assert_eq!(fused.len(), 10);
+    for ((what, got), (_, want)) in fused.iter().zip(&composed) {
+        assert!(
+            want.iter().any(|v| v.abs() > 1e-3),
+            "{what}: the reference is all but zero"
+        );
+        assert_close(what, got, want);
+    }
+}
+
+#[test]
+fn fused_recurrence_runs_without_autodiff_and_matches() {
+    let device = cpu_device();
+    let (batch, steps, input, hidden) = (2, 7, 3, 6);
+    let layer = layer(input, hidden, 20, &device);
+    let x = Tensor::<3>::from_data(
+        TensorData::new(values(batch * steps * input, 30, 2.0), [batch, steps, input]),
+        &device,
+    );
+    let fused = host(layer.forward(x.clone()));
+    let composed = host(stack_steps(layer.forward_steps(split_steps(x))));
+    assert_close("h", &fused, &composed);
+}
