@@ -30,6 +30,9 @@ use burn::backend::{
 use burn::prelude::*;
 use burn::tensor::activation::{sigmoid, tanh};
 use burn::tensor::TensorData;
+use rayon::prelude::*;
+use sentinel_scorer::activations;
+use sentinel_scorer::arith::Plain;
 
 /// The fused recurrence as a backend operation.
 #[backend_extension(Flex, Autodiff)]
@@ -192,30 +195,39 @@ impl Sizes {
     }
 }
 
-/// What the forward keeps. With [`Record::Trace`] it also keeps, per step, what the backward
-/// needs: the activated gates (i, f, g, o), the cell state and its tanh.
+/// What the forward keeps: the hidden states and, per step, what the backward needs (the
+/// activated gates i, f, g, o, the cell state and its tanh).
 #[derive(Debug)]
 struct Trace {
     sizes: Sizes,
     /// `[batch, T, H]`.
     hidden: Vec<f32>,
-    /// `[batch, T, 4H]`, empty unless traced.
+    /// `[batch, T, 4H]`.
     gates: Vec<f32>,
-    /// `[batch, T, H]`, empty unless traced.
+    /// `[batch, T, H]`.
     cells: Vec<f32>,
-    /// `tanh(cells)`, empty unless traced.
+    /// `tanh(cells)`.
     cell_tanh: Vec<f32>,
     /// `(4H, H)`, set by the autodiff forward for its backward.
     weight_hh: Vec<f32>,
 }
 
+/// Whether the forward keeps the per-step state for a backward pass.
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum Record {
     HiddenOnly,
     Trace,
 }
 
-/// The recurrence over host slices, one batch row at a time (rows are independent).
+/// One batch row's slices of a [`Trace`] (all `T` steps).
+struct RowTrace<'a> {
+    hidden: &'a mut [f32],
+    gates: &'a mut [f32],
+    cells: &'a mut [f32],
+    cell_tanh: &'a mut [f32],
+}
+
+/// The recurrence over host slices. Batch rows are independent, so they run in parallel.
 fn forward(sizes: Sizes, projection: &[f32], weight_hh: &[f32], record: Record) -> Trace {
     let Sizes {
         batch,
@@ -231,54 +243,106 @@ fn forward(sizes: Sizes, projection: &[f32], weight_hh: &[f32], record: Record) 
             recurrent[k * width + j] = *w;
         }
     }
-    let traced = record == Record::Trace;
-    let cells_len = if traced { batch * steps * n } else { 0 };
+    let kept = |per_step: usize| match record {
+        Record::Trace => vec![0f32; batch * steps * per_step],
+        Record::HiddenOnly => Vec::new(),
+    };
     let mut trace = Trace {
         sizes,
         hidden: vec![0f32; batch * steps * n],
-        gates: vec![0f32; if traced { batch * steps * width } else { 0 }],
-        cells: vec![0f32; cells_len],
-        cell_tanh: vec![0f32; cells_len],
+        gates: kept(width),
+        cells: kept(n),
+        cell_tanh: kept(n),
         weight_hh: Vec::new(),
     };
-    let mut h = vec![0f32; n];
-    let mut c = vec![0f32; n];
-    let mut pre = vec![0f32; width];
-    for b in 0..batch {
-        h.fill(0.0);
-        c.fill(0.0);
-        for s in 0..steps {
-            let row = b * steps + s;
-            pre.copy_from_slice(&projection[row * width..(row + 1) * width]);
-            for (hk, weights) in h.iter().zip(recurrent.chunks_exact(width)) {
-                for (p, w) in pre.iter_mut().zip(weights) {
-                    *p += hk * w;
-                }
-            }
-            for j in 0..n {
-                let i = logistic(pre[j]);
-                let f = logistic(pre[n + j]);
-                let g = pre[2 * n + j].tanh();
-                let o = logistic(pre[3 * n + j]);
-                c[j] = f * c[j] + i * g;
-                let tc = c[j].tanh();
-                h[j] = o * tc;
-                if traced {
-                    let gates = &mut trace.gates[row * width..];
-                    (gates[j], gates[n + j], gates[2 * n + j], gates[3 * n + j]) = (i, f, g, o);
-                    trace.cells[row * n + j] = c[j];
-                    trace.cell_tanh[row * n + j] = tc;
-                }
-            }
-            trace.hidden[row * n..(row + 1) * n].copy_from_slice(&h);
-        }
+    if steps == 0 || n == 0 {
+        return trace;
+    }
+    let rows = projection
+        .par_chunks(steps * width)
+        .zip(trace.hidden.par_chunks_mut(steps * n));
+    match record {
+        Record::Trace => rows
+            .zip(trace.gates.par_chunks_mut(steps * width))
+            .zip(trace.cells.par_chunks_mut(steps * n))
+            .zip(trace.cell_tanh.par_chunks_mut(steps * n))
+            .for_each(|((((projection, hidden), gates), cells), cell_tanh)| {
+                let row = RowTrace {
+                    hidden,
+                    gates,
+                    cells,
+                    cell_tanh,
+                };
+                forward_row(n, projection, &recurrent, row);
+            }),
+        // Without a backward the per-step state goes to one scratch row per task.
+        Record::HiddenOnly => rows.for_each_init(
+            || (vec![0f32; steps * width], vec![0f32; 2 * steps * n]),
+            |(gates, cells), (projection, hidden)| {
+                let (cells, cell_tanh) = cells.split_at_mut(steps * n);
+                let row = RowTrace {
+                    hidden,
+                    gates,
+                    cells,
+                    cell_tanh,
+                };
+                forward_row(n, projection, &recurrent, row);
+            },
+        ),
     }
     trace
 }
 
+/// All steps of one batch row; `recurrent` is `W_hhᵀ`, `(H, 4H)`.
+fn forward_row(n: usize, projection: &[f32], recurrent: &[f32], row: RowTrace<'_>) {
+    let width = 4 * n;
+    let steps = projection
+        .chunks_exact(width)
+        .zip(row.hidden.chunks_exact_mut(n))
+        .zip(row.gates.chunks_exact_mut(width))
+        .zip(row.cells.chunks_exact_mut(n))
+        .zip(row.cell_tanh.chunks_exact_mut(n));
+    // (h, c) of the step before; none before the first (the zero initial state).
+    let mut previous: Option<(&[f32], &[f32])> = None;
+    for ((((projection, h), gates), cells), cell_tanh) in steps {
+        gates.copy_from_slice(projection);
+        if let Some((h_prev, _)) = previous {
+            for (hk, weights) in h_prev.iter().zip(recurrent.chunks_exact(width)) {
+                for (p, w) in gates.iter_mut().zip(weights) {
+                    *p += hk * w;
+                }
+            }
+        }
+        let (ifg, o) = gates.split_at_mut(3 * n);
+        let (i_f, g) = ifg.split_at_mut(2 * n);
+        activations::apply(i_f, activations::sigmoid::<Plain>);
+        activations::apply(g, activations::tanh::<Plain>);
+        activations::apply(o, activations::sigmoid::<Plain>);
+        let (i, f) = i_f.split_at(n);
+        match previous {
+            Some((_, c_prev)) => {
+                for j in 0..n {
+                    cells[j] = f[j] * c_prev[j] + i[j] * g[j];
+                }
+            }
+            None => {
+                for j in 0..n {
+                    cells[j] = i[j] * g[j];
+                }
+            }
+        }
+        cell_tanh.copy_from_slice(cells);
+        activations::apply(cell_tanh, activations::tanh::<Plain>);
+        for ((h, o), tc) in h.iter_mut().zip(o.iter()).zip(cell_tanh.iter()) {
+            *h = o * tc;
+        }
+        previous = Some((h, cells));
+    }
+}
+
 /// Backpropagation through time: the gradient of the loss with respect to the hidden states
 /// (`grad_hidden`, `[batch, T, H]`) -> the gradients of the pre-activation gates (which are the
-/// projection's) and of `W_hh`.
+/// projection's) and of `W_hh`. Rows run in parallel, each task summing its own `W_hh` part.
 fn backward(trace: &Trace, grad_hidden: &[f32]) -> (Vec<f32>, Vec<f32>) {
     let Sizes {
         batch,
@@ -286,58 +350,97 @@ fn backward(trace: &Trace, grad_hidden: &[f32]) -> (Vec<f32>, Vec<f32>) {
         hidden: n,
     } = trace.sizes;
     let width = 4 * n;
-    let weight_hh = &trace.weight_hh;
     let mut d_projection = vec![0f32; batch * steps * width];
-    let mut d_weight_hh = vec![0f32; width * n];
+    if steps == 0 || n == 0 {
+        return (d_projection, vec![0f32; width * n]);
+    }
+    let zeros = || vec![0f32; width * n];
+    let d_weight_hh = d_projection
+        .par_chunks_mut(steps * width)
+        .enumerate()
+        .fold(zeros, |mut d_weight_hh, (b, d_projection)| {
+            let (h0, h1) = (b * steps * n, (b + 1) * steps * n);
+            let (g0, g1) = (b * steps * width, (b + 1) * steps * width);
+            backward_row(
+                n,
+                RowState {
+                    hidden: &trace.hidden[h0..h1],
+                    gates: &trace.gates[g0..g1],
+                    cells: &trace.cells[h0..h1],
+                    cell_tanh: &trace.cell_tanh[h0..h1],
+                },
+                &grad_hidden[h0..h1],
+                &trace.weight_hh,
+                d_projection,
+                &mut d_weight_hh,
+            );
+            d_weight_hh
+        })
+        .reduce(zeros, |mut total, part| {
+            for (t, p) in total.iter_mut().zip(&part) {
+                *t += p;
+            }
+            total
+        });
+    (d_projection, d_weight_hh)
+}
+
+/// One batch row's forward state, read by its backward.
+struct RowState<'a> {
+    hidden: &'a [f32],
+    gates: &'a [f32],
+    cells: &'a [f32],
+    cell_tanh: &'a [f32],
+}
+
+/// All steps of one batch row, last first; adds this row's part of the `W_hh` gradient.
+fn backward_row(
+    n: usize,
+    row: RowState<'_>,
+    grad_hidden: &[f32],
+    weight_hh: &[f32],
+    d_projection: &mut [f32],
+    d_weight_hh: &mut [f32],
+) {
+    let width = 4 * n;
+    let steps = grad_hidden.len() / n.max(1);
     let mut dh_next = vec![0f32; n];
     let mut dc_next = vec![0f32; n];
-    for b in 0..batch {
+    for s in (0..steps).rev() {
+        let gates = &row.gates[s * width..(s + 1) * width];
+        let (i, rest) = gates.split_at(n);
+        let (f, rest) = rest.split_at(n);
+        let (g, o) = rest.split_at(n);
+        let tc = &row.cell_tanh[s * n..(s + 1) * n];
+        let d_pre = &mut d_projection[s * width..(s + 1) * width];
+        for j in 0..n {
+            let c_prev = if s > 0 { row.cells[(s - 1) * n + j] } else { 0.0 };
+            let dh = grad_hidden[s * n + j] + dh_next[j];
+            let dc = dc_next[j] + dh * o[j] * (1.0 - tc[j] * tc[j]);
+            dc_next[j] = dc * f[j];
+            d_pre[j] = dc * g[j] * i[j] * (1.0 - i[j]);
+            d_pre[n + j] = dc * c_prev * f[j] * (1.0 - f[j]);
+            d_pre[2 * n + j] = dc * i[j] * (1.0 - g[j] * g[j]);
+            d_pre[3 * n + j] = dh * tc[j] * o[j] * (1.0 - o[j]);
+        }
+        // dh_{t-1} = d_pre · W_hh; dW_hh += d_preᵀ ⊗ h_{t-1}.
         dh_next.fill(0.0);
-        dc_next.fill(0.0);
-        for s in (0..steps).rev() {
-            let row = b * steps + s;
-            let gates = &trace.gates[row * width..(row + 1) * width];
-            let d_pre = &mut d_projection[row * width..(row + 1) * width];
-            for j in 0..n {
-                let dh = grad_hidden[row * n + j] + dh_next[j];
-                let (i, f, g, o) = (gates[j], gates[n + j], gates[2 * n + j], gates[3 * n + j]);
-                let tc = trace.cell_tanh[row * n + j];
-                let c_prev = if s > 0 {
-                    trace.cells[(row - 1) * n + j]
-                } else {
-                    0.0
-                };
-                let dc = dc_next[j] + dh * o * (1.0 - tc * tc);
-                dc_next[j] = dc * f;
-                d_pre[j] = dc * g * i * (1.0 - i);
-                d_pre[n + j] = dc * c_prev * f * (1.0 - f);
-                d_pre[2 * n + j] = dc * i * (1.0 - g * g);
-                d_pre[3 * n + j] = dh * tc * o * (1.0 - o);
+        let h_prev = (s > 0).then(|| &row.hidden[(s - 1) * n..s * n]);
+        for ((d, weights), d_weights) in d_pre
+            .iter()
+            .zip(weight_hh.chunks_exact(n))
+            .zip(d_weight_hh.chunks_exact_mut(n))
+        {
+            for (acc, w) in dh_next.iter_mut().zip(weights) {
+                *acc += d * w;
             }
-            // dh_{t-1} = d_pre · W_hh; dW_hh += d_preᵀ ⊗ h_{t-1}.
-            dh_next.fill(0.0);
-            let h_prev = (s > 0).then(|| &trace.hidden[(row - 1) * n..row * n]);
-            for ((d, weights), d_weights) in d_pre
-                .iter()
-                .zip(weight_hh.chunks_exact(n))
-                .zip(d_weight_hh.chunks_exact_mut(n))
-            {
-                for (acc, w) in dh_next.iter_mut().zip(weights) {
-                    *acc += d * w;
-                }
-                if let Some(h_prev) = h_prev {
-                    for (acc, h) in d_weights.iter_mut().zip(h_prev) {
-                        *acc += d * h;
-                    }
+            if let Some(h_prev) = h_prev {
+                for (acc, h) in d_weights.iter_mut().zip(h_prev) {
+                    *acc += d * h;
                 }
             }
         }
     }
-    (d_projection, d_weight_hh)
-}
-
-fn logistic(x: f32) -> f32 {
-    1.0 / (1.0 + (-x).exp())
 }
 
 /// A flex tensor's values in row-major order, as f32.
