@@ -5,7 +5,7 @@
 //! ([`cpu_device`]); the `wgpu` feature adds `gpu_device()`.
 //!
 //! - [`model`]: the modules (LSTMs with PyTorch semantics, heads, time-axis MAF, discriminator).
-//! - [`recurrence`]: the LSTM recurrence fused into one op with its own backward (flex).
+//! - [`fused`]: the LSTM recurrence and GELU as single ops with their own backward (flex).
 //! - [`data`]: windowing and input normalization.
 //! - [`training`]: Algorithm 1 (our own loop, AdamW, MultiStepLR, β annealing, updated prior).
 //! - [`calibration`]: held-out `mu`/`sigma`, the scoring options (worst channel, ripple,
@@ -19,10 +19,10 @@ pub mod calibration;
 pub mod data;
 pub mod evaluation;
 pub mod export;
+pub mod fused;
 pub mod inference;
 pub mod model;
 pub mod pipeline;
-pub mod recurrence;
 pub mod training;
 
 /// The device type model code takes (re-exported so callers need not depend on burn).

@@ -5,7 +5,7 @@
 //! is a rename, never a transpose of the stored values.
 //!
 //! An LSTM layer computes its input projection for all steps as one matrix product and runs the
-//! step-by-step part as [`crate::recurrence::lstm_recurrence`], one fused op with a hand-written
+//! step-by-step part as [`crate::fused::lstm_recurrence`], one fused op with a hand-written
 //! backward on burn's `flex` backend. Elsewhere it falls back to the composed path,
 //! [`LstmLayer::forward_steps`]: `Vec`s of per-step `[batch, features]` tensors ([`Steps`]),
 //! because burn's backward of a slice writes a zero tensor of the whole source, so cutting a
@@ -15,11 +15,11 @@
 
 use burn::module::{Module, Param};
 use burn::prelude::*;
-use burn::tensor::activation::{gelu, sigmoid, tanh};
+use burn::tensor::activation::{sigmoid, tanh};
 use burn::tensor::TensorData;
 use rand::rngs::StdRng;
 
-use crate::recurrence::{has_fused_recurrence, lstm_recurrence};
+use crate::fused::{gelu, has_fused_ops, lstm_recurrence};
 use rand::{Rng, SeedableRng};
 
 /// A sequence as one `[batch, features]` tensor per time step.
@@ -174,7 +174,7 @@ impl LstmLayer {
     /// `[batch, T, in]` -> `h` of every step, `[batch, T, H]`: the input projection of all steps
     /// in one product, then the recurrence (fused where the backend has it).
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        if !has_fused_recurrence(&x.device()) {
+        if !has_fused_ops(&x.device()) {
             return stack_steps(self.forward_steps(split_steps(x)));
         }
         let [batch, steps, input] = x.dims();
@@ -235,7 +235,7 @@ impl Lstm {
 
     /// `[batch, T, in]` -> `[batch, T, H]` of the last layer.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        if !has_fused_recurrence(&x.device()) {
+        if !has_fused_ops(&x.device()) {
             return stack_steps(self.forward_steps(split_steps(x)));
         }
         self.layers.iter().fold(x, |seq, layer| layer.forward(seq))

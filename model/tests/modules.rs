@@ -105,7 +105,7 @@ fn lstm_steps_match_hand_computed_values() {
         TensorData::new(xs.to_vec(), [1, 3, 1]),
         &device,
     )));
-    assert!(sentinel_model::recurrence::has_fused_recurrence(&device));
+    assert!(sentinel_model::fused::has_fused_ops(&device));
     let (mut h, mut c) = (0f64, 0f64);
     for (step, x) in xs.iter().enumerate() {
         let gate = |k: usize| {

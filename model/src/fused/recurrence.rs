@@ -10,10 +10,9 @@
 //! - on burn's `flex` CPU backend it runs as plain loops over host slices;
 //! - under `flex` + autodiff it records one graph node per layer whose backward is
 //!   backpropagation through time written out (the gate derivatives of PyTorch's LSTM);
-//! - on any other backend (wgpu) [`lstm_recurrence`] falls back to the composed tensor ops, so
-//!   the model runs everywhere and the extension is only an acceleration.
+//! - on any other backend (wgpu) [`lstm_recurrence`] falls back to [`composed_recurrence`].
 //!
-//! The composed path stays the reference: `model/tests/recurrence.rs` checks values and every
+//! The composed path stays the reference: `model/tests/fused.rs` checks values and every
 //! gradient of the fused path against it.
 
 use std::sync::Arc;
@@ -22,17 +21,15 @@ use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
-use burn::backend::ops::FloatTensorOps;
 use burn::backend::tensor::FloatTensor;
-use burn::backend::{
-    backend_extension, Autodiff, Backend, Dispatch, DispatchDevice, Flex, TensorMetadata,
-};
+use burn::backend::{backend_extension, Autodiff, Backend, Dispatch, Flex, TensorMetadata};
 use burn::prelude::*;
 use burn::tensor::activation::{sigmoid, tanh};
-use burn::tensor::TensorData;
 use rayon::prelude::*;
 use sentinel_scorer::activations;
 use sentinel_scorer::arith::Plain;
+
+use super::{flex_tensor, has_fused_ops, host};
 
 /// The fused recurrence as a backend operation.
 #[backend_extension(Flex, Autodiff)]
@@ -50,7 +47,7 @@ pub trait RecurrenceOps: Backend {
 /// gates is `projection` `[batch, T, 4H]`. Fused where the backend has the extension, composed
 /// from tensor ops elsewhere.
 pub fn lstm_recurrence(projection: Tensor<3>, weight_hh: Tensor<2>) -> Tensor<3> {
-    if has_fused_recurrence(&projection.device()) {
+    if has_fused_ops(&projection.device()) {
         Tensor::from_dispatch(<Dispatch as RecurrenceOps>::lstm_recurrence(
             projection.into_dispatch(),
             weight_hh.into_dispatch(),
@@ -58,11 +55,6 @@ pub fn lstm_recurrence(projection: Tensor<3>, weight_hh: Tensor<2>) -> Tensor<3>
     } else {
         composed_recurrence(projection, weight_hh)
     }
-}
-
-/// Whether [`lstm_recurrence`] runs fused on `device` (burn's `flex`, with or without autodiff).
-pub fn has_fused_recurrence(device: &Device) -> bool {
-    matches!(device.clone().inner().as_dispatch(), DispatchDevice::Flex(_))
 }
 
 /// The same recurrence from tensor ops, step by step (the reference, and the path of backends
@@ -443,16 +435,3 @@ fn backward_row(
     }
 }
 
-/// A flex tensor's values in row-major order, as f32.
-fn host(tensor: FloatTensor<Flex>) -> Vec<f32> {
-    tensor
-        .into_data()
-        .convert::<f32>()
-        .try_into_vec()
-        .expect("converted to f32")
-}
-
-/// A flex tensor of `values` (flex has one device, the host).
-fn flex_tensor(values: Vec<f32>, shape: Vec<usize>) -> FloatTensor<Flex> {
-    Flex::float_from_data(TensorData::new(values, shape), &Default::default())
-}

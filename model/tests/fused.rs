@@ -9,7 +9,7 @@ use burn::tensor::TensorData;
 use sentinel_model::cpu_device;
 use sentinel_model::export::host;
 use sentinel_model::model::{split_steps, stack_steps, Lstm, LstmLayer};
-use sentinel_model::recurrence::has_fused_recurrence;
+use sentinel_model::fused::has_fused_ops;
 
 /// Deterministic values in about ±`scale`, different per `salt`.
 fn values(n: usize, salt: usize, scale: f32) -> Vec<f32> {
@@ -51,7 +51,7 @@ fn assert_close(what: &str, got: &[f32], want: &[f32]) {
 #[test]
 fn fused_recurrence_matches_the_composed_one_in_values_and_every_gradient() {
     let device = cpu_device().autodiff();
-    assert!(has_fused_recurrence(&device));
+    assert!(has_fused_ops(&device));
     let (batch, steps, input, hidden) = (3, 11, 5, 4);
     let lstm = Lstm {
         layers: vec![
@@ -125,4 +125,34 @@ fn fused_recurrence_runs_without_autodiff_and_matches() {
     let fused = host(layer.forward(x.clone()));
     let composed = host(stack_steps(layer.forward_steps(split_steps(x))));
     assert_close("h", &fused, &composed);
+}
+
+#[test]
+fn fused_gelu_matches_burns_in_value_and_gradient() {
+    let device = cpu_device().autodiff();
+    let n = 3 * 1000;
+    // Spans both tails (saturation at ±9) and the curved middle.
+    let x_values: Vec<f32> = (0..n).map(|i| (i as f32 / n as f32 - 0.5) * 18.0).collect();
+    let weights = Tensor::<2>::from_data(TensorData::new(values(n, 3, 1.0), [3, 1000]), &device);
+    let run = |fused: bool| {
+        let x = Tensor::<2>::from_data(TensorData::new(x_values.clone(), [3, 1000]), &device)
+            .require_grad();
+        let y = if fused {
+            sentinel_model::fused::gelu(x.clone())
+        } else {
+            burn::tensor::activation::gelu(x.clone())
+        };
+        let grads = (y.clone() * weights.clone()).sum().backward();
+        (host(y.inner()), host(x.grad(&grads).unwrap()))
+    };
+    let (y, dx) = run(true);
+    let (y_ref, dx_ref) = run(false);
+    for (what, got, want) in [("gelu", &y, &y_ref), ("d gelu", &dx, &dx_ref)] {
+        let worst = got
+            .iter()
+            .zip(want)
+            .map(|(g, w)| (g - w).abs())
+            .fold(0f32, f32::max);
+        assert!(worst < 2e-6, "{what}: worst absolute difference {worst}");
+    }
 }
