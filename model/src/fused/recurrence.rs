@@ -21,6 +21,7 @@ use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::ops::FloatTensorOps;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{backend_extension, Autodiff, Backend, Dispatch, Flex, TensorMetadata};
 use burn::prelude::*;
@@ -148,16 +149,38 @@ impl Backward<Flex, 2> for RecurrenceBackward {
         let [projection_node, weight_node] = ops.parents;
         let grad = grads.consume::<Flex>(&ops.node);
         let trace = ops.state;
-        let (d_projection, d_weight_hh) = backward(&trace, &host(grad));
-        if let Some(node) = projection_node {
-            let shape = trace.sizes.gates_shape();
-            grads.register::<Flex>(node.id, flex_tensor(d_projection, shape));
-        }
+        let sizes = trace.sizes;
+        let (rows, hidden) = (sizes.batch * sizes.steps, sizes.hidden);
+        let d_projection = flex_tensor(backward(&trace, &host(grad)), vec![rows, 4 * hidden]);
         if let Some(node) = weight_node {
-            let shape = vec![4 * trace.sizes.hidden, trace.sizes.hidden];
-            grads.register::<Flex>(node.id, flex_tensor(d_weight_hh, shape));
+            // dW_hh = Σ over rows and steps of d_preᵀ ⊗ h_{t-1}: one product for all of them.
+            let previous = flex_tensor(previous_hidden(&trace), vec![rows, hidden]);
+            let d_weight_hh =
+                Flex::float_matmul(Flex::float_transpose(d_projection.clone()), previous);
+            grads.register::<Flex>(node.id, d_weight_hh);
+        }
+        if let Some(node) = projection_node {
+            let shape = Shape::from(sizes.gates_shape());
+            grads.register::<Flex>(node.id, Flex::float_reshape(d_projection, shape));
         }
     }
+}
+
+/// `h_{t-1}` for every row and step, `[batch, T, H]`: the hidden states shifted one step, zero
+/// before the first.
+fn previous_hidden(trace: &Trace) -> Vec<f32> {
+    let Sizes { steps, hidden, .. } = trace.sizes;
+    let mut previous = vec![0f32; trace.hidden.len()];
+    if steps == 0 || hidden == 0 {
+        return previous;
+    }
+    for (out, row) in previous
+        .chunks_exact_mut(steps * hidden)
+        .zip(trace.hidden.chunks_exact(steps * hidden))
+    {
+        out[hidden..].copy_from_slice(&row[..(steps - 1) * hidden]);
+    }
+    previous
 }
 
 /// Batch rows, steps and hidden size of one recurrence.
@@ -333,9 +356,9 @@ fn forward_row(n: usize, projection: &[f32], recurrent: &[f32], row: RowTrace<'_
 }
 
 /// Backpropagation through time: the gradient of the loss with respect to the hidden states
-/// (`grad_hidden`, `[batch, T, H]`) -> the gradients of the pre-activation gates (which are the
-/// projection's) and of `W_hh`. Rows run in parallel, each task summing its own `W_hh` part.
-fn backward(trace: &Trace, grad_hidden: &[f32]) -> (Vec<f32>, Vec<f32>) {
+/// (`grad_hidden`, `[batch, T, H]`) -> the gradients of the pre-activation gates, which are the
+/// projection's, `[batch, T, 4H]`. Rows run in parallel.
+fn backward(trace: &Trace, grad_hidden: &[f32]) -> Vec<f32> {
     let Sizes {
         batch,
         steps,
@@ -344,55 +367,38 @@ fn backward(trace: &Trace, grad_hidden: &[f32]) -> (Vec<f32>, Vec<f32>) {
     let width = 4 * n;
     let mut d_projection = vec![0f32; batch * steps * width];
     if steps == 0 || n == 0 {
-        return (d_projection, vec![0f32; width * n]);
+        return d_projection;
     }
-    let zeros = || vec![0f32; width * n];
-    let d_weight_hh = d_projection
+    d_projection
         .par_chunks_mut(steps * width)
         .enumerate()
-        .fold(zeros, |mut d_weight_hh, (b, d_projection)| {
+        .for_each(|(b, d_projection)| {
             let (h0, h1) = (b * steps * n, (b + 1) * steps * n);
             let (g0, g1) = (b * steps * width, (b + 1) * steps * width);
-            backward_row(
-                n,
-                RowState {
-                    hidden: &trace.hidden[h0..h1],
-                    gates: &trace.gates[g0..g1],
-                    cells: &trace.cells[h0..h1],
-                    cell_tanh: &trace.cell_tanh[h0..h1],
-                },
-                &grad_hidden[h0..h1],
-                &trace.weight_hh,
-                d_projection,
-                &mut d_weight_hh,
-            );
-            d_weight_hh
-        })
-        .reduce(zeros, |mut total, part| {
-            for (t, p) in total.iter_mut().zip(&part) {
-                *t += p;
-            }
-            total
+            let row = RowState {
+                gates: &trace.gates[g0..g1],
+                cells: &trace.cells[h0..h1],
+                cell_tanh: &trace.cell_tanh[h0..h1],
+            };
+            backward_row(n, row, &grad_hidden[h0..h1], &trace.weight_hh, d_projection);
         });
-    (d_projection, d_weight_hh)
+    d_projection
 }
 
 /// One batch row's forward state, read by its backward.
 struct RowState<'a> {
-    hidden: &'a [f32],
     gates: &'a [f32],
     cells: &'a [f32],
     cell_tanh: &'a [f32],
 }
 
-/// All steps of one batch row, last first; adds this row's part of the `W_hh` gradient.
+/// All steps of one batch row, last first.
 fn backward_row(
     n: usize,
     row: RowState<'_>,
     grad_hidden: &[f32],
     weight_hh: &[f32],
     d_projection: &mut [f32],
-    d_weight_hh: &mut [f32],
 ) {
     let width = 4 * n;
     let steps = grad_hidden.len() / n.max(1);
@@ -415,21 +421,11 @@ fn backward_row(
             d_pre[2 * n + j] = dc * i[j] * (1.0 - g[j] * g[j]);
             d_pre[3 * n + j] = dh * tc[j] * o[j] * (1.0 - o[j]);
         }
-        // dh_{t-1} = d_pre · W_hh; dW_hh += d_preᵀ ⊗ h_{t-1}.
+        // dh_{t-1} = d_pre · W_hh.
         dh_next.fill(0.0);
-        let h_prev = (s > 0).then(|| &row.hidden[(s - 1) * n..s * n]);
-        for ((d, weights), d_weights) in d_pre
-            .iter()
-            .zip(weight_hh.chunks_exact(n))
-            .zip(d_weight_hh.chunks_exact_mut(n))
-        {
+        for (d, weights) in d_pre.iter().zip(weight_hh.chunks_exact(n)) {
             for (acc, w) in dh_next.iter_mut().zip(weights) {
                 *acc += d * w;
-            }
-            if let Some(h_prev) = h_prev {
-                for (acc, h) in d_weights.iter_mut().zip(h_prev) {
-                    *acc += d * h;
-                }
             }
         }
     }
