@@ -184,7 +184,10 @@ impl LstmLayer {
             .matmul(self.weight_ih.val().transpose())
             + bias;
         let gates = projection.dims()[1];
-        lstm_recurrence(projection.reshape([batch, steps, gates]), self.weight_hh.val())
+        lstm_recurrence(
+            projection.reshape([batch, steps, gates]),
+            self.weight_hh.val(),
+        )
     }
 
     /// The composed path: runs the recurrence over `xs` (each `[batch, in]`) from tensor ops;

@@ -8,8 +8,8 @@ use burn::prelude::*;
 use burn::tensor::TensorData;
 use sentinel_model::cpu_device;
 use sentinel_model::export::host;
-use sentinel_model::model::{split_steps, stack_steps, Lstm, LstmLayer};
 use sentinel_model::fused::has_fused_ops;
+use sentinel_model::model::{split_steps, stack_steps, Lstm, LstmLayer};
 
 /// Deterministic values in about ±`scale`, different per `salt`.
 fn values(n: usize, salt: usize, scale: f32) -> Vec<f32> {
@@ -61,7 +61,10 @@ fn fused_recurrence_matches_the_composed_one_in_values_and_every_gradient() {
     };
     let x_values = values(batch * steps * input, 9, 1.5);
     let weights = Tensor::<3>::from_data(
-        TensorData::new(values(batch * steps * hidden, 10, 1.0), [batch, steps, hidden]),
+        TensorData::new(
+            values(batch * steps * hidden, 10, 1.0),
+            [batch, steps, hidden],
+        ),
         &device,
     );
 
@@ -119,7 +122,10 @@ fn fused_recurrence_runs_without_autodiff_and_matches() {
     let (batch, steps, input, hidden) = (2, 7, 3, 6);
     let layer = layer(input, hidden, 20, &device);
     let x = Tensor::<3>::from_data(
-        TensorData::new(values(batch * steps * input, 30, 2.0), [batch, steps, input]),
+        TensorData::new(
+            values(batch * steps * input, 30, 2.0),
+            [batch, steps, input],
+        ),
         &device,
     );
     let fused = host(layer.forward(x.clone()));

@@ -57,7 +57,11 @@ impl<C: CheckpointStrategy> GeluOps for Autodiff<Flex, C> {
         match GeluBackward.prepare::<C>(guards).compute_bound().stateful() {
             OpsKind::Tracked(prep) => {
                 let (y, cdf) = forward(x.clone(), true);
-                let state = Arc::new(GeluState { shape: shape.clone(), x, cdf });
+                let state = Arc::new(GeluState {
+                    shape: shape.clone(),
+                    x,
+                    cdf,
+                });
                 prep.finish(state, flex_tensor(y, shape))
             }
             OpsKind::UnTracked(prep) => prep.finish(flex_tensor(forward(x, false).0, shape)),
@@ -110,7 +114,8 @@ impl Backward<Flex, 1> for GeluBackward {
 
 /// GELU of `values` in place; with `keep_cdf`, also `Φ(x)` per element for the backward.
 fn forward(mut values: Vec<f32>, keep_cdf: bool) -> (Vec<f32>, Vec<f32>) {
-    let cdf_of = |x: f32| 0.5 * (1.0 + activations::erf::<Plain>(x * std::f32::consts::FRAC_1_SQRT_2));
+    let cdf_of =
+        |x: f32| 0.5 * (1.0 + activations::erf::<Plain>(x * std::f32::consts::FRAC_1_SQRT_2));
     if !keep_cdf {
         values.par_chunks_mut(CHUNK).for_each(|chunk| {
             for v in chunk {

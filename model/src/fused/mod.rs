@@ -25,7 +25,10 @@ use burn::tensor::TensorData;
 
 /// Whether the fused ops run fused on `device` (burn's `flex`, with or without autodiff).
 pub fn has_fused_ops(device: &Device) -> bool {
-    matches!(device.clone().inner().as_dispatch(), DispatchDevice::Flex(_))
+    matches!(
+        device.clone().inner().as_dispatch(),
+        DispatchDevice::Flex(_)
+    )
 }
 
 /// A flex tensor's values in row-major order, as f32.

@@ -412,7 +412,11 @@ fn backward_row(
         let tc = &row.cell_tanh[s * n..(s + 1) * n];
         let d_pre = &mut d_projection[s * width..(s + 1) * width];
         for j in 0..n {
-            let c_prev = if s > 0 { row.cells[(s - 1) * n + j] } else { 0.0 };
+            let c_prev = if s > 0 {
+                row.cells[(s - 1) * n + j]
+            } else {
+                0.0
+            };
             let dh = grad_hidden[s * n + j] + dh_next[j];
             let dc = dc_next[j] + dh * o[j] * (1.0 - tc[j] * tc[j]);
             dc_next[j] = dc * f[j];
@@ -430,4 +434,3 @@ fn backward_row(
         }
     }
 }
-
