@@ -207,17 +207,24 @@ impl LstmLayer {
         let mut out = Vec::with_capacity(xs.len());
         for x in xs {
             let gates = Tensor::cat(vec![x, h], 1).matmul(weight.clone()) + bias.clone();
-            let sig = sigmoid(gates.clone());
-            let input_gate = sig.clone().narrow(1, 0, hidden);
-            let forget_gate = sig.clone().narrow(1, hidden, hidden);
-            let output_gate = sig.narrow(1, 3 * hidden, hidden);
-            let candidate = tanh(gates.narrow(1, 2 * hidden, hidden));
-            c = forget_gate * c + input_gate * candidate;
-            h = output_gate * tanh(c.clone());
+            (h, c) = lstm_cell(gates, c);
             out.push(h.clone());
         }
         out
     }
+}
+
+/// One LSTM step from its pre-activation gates `[batch, 4H]` (order i, f, g, o) and the cell
+/// state `[batch, H]`: returns the new `(h, c)`.
+pub fn lstm_cell(gates: Tensor<2>, c: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+    let hidden = gates.dims()[1] / 4;
+    let sig = sigmoid(gates.clone());
+    let input_gate = sig.clone().narrow(1, 0, hidden);
+    let forget_gate = sig.clone().narrow(1, hidden, hidden);
+    let output_gate = sig.narrow(1, 3 * hidden, hidden);
+    let candidate = tanh(gates.narrow(1, 2 * hidden, hidden));
+    let c = forget_gate * c + input_gate * candidate;
+    (output_gate * tanh(c.clone()), c)
 }
 
 /// A stack of LSTM layers (`torch.nn.LSTM(num_layers = n)`).

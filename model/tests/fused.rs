@@ -8,7 +8,7 @@ use burn::prelude::*;
 use burn::tensor::TensorData;
 use sentinel_model::cpu_device;
 use sentinel_model::export::host;
-use sentinel_model::fused::has_fused_ops;
+use sentinel_model::fused::{composed_recurrence, has_fused_ops};
 use sentinel_model::model::{split_steps, stack_steps, Lstm, LstmLayer};
 
 /// Deterministic values in about ±`scale`, different per `salt`.
@@ -129,8 +129,16 @@ fn fused_recurrence_runs_without_autodiff_and_matches() {
         &device,
     );
     let fused = host(layer.forward(x.clone()));
-    let composed = host(stack_steps(layer.forward_steps(split_steps(x))));
+    let composed = host(stack_steps(layer.forward_steps(split_steps(x.clone()))));
     assert_close("h", &fused, &composed);
+    // The fallback other backends take, from the same input projection.
+    let projection = x
+        .reshape([batch * steps, input])
+        .matmul(layer.weight_ih.val().transpose())
+        + (layer.bias_ih.val() + layer.bias_hh.val()).unsqueeze::<2>();
+    let projection = projection.reshape([batch, steps, 4 * hidden]);
+    let fallback = host(composed_recurrence(projection, layer.weight_hh.val()));
+    assert_close("h (composed_recurrence)", &fallback, &composed);
 }
 
 #[test]

@@ -25,12 +25,12 @@ use burn::backend::ops::FloatTensorOps;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{backend_extension, Autodiff, Backend, Dispatch, Flex, TensorMetadata};
 use burn::prelude::*;
-use burn::tensor::activation::{sigmoid, tanh};
 use rayon::prelude::*;
 use sentinel_scorer::activations;
 use sentinel_scorer::arith::Plain;
 
 use super::{flex_tensor, has_fused_ops, host};
+use crate::model::lstm_cell;
 
 /// The fused recurrence as a backend operation.
 #[backend_extension(Flex, Autodiff)]
@@ -63,25 +63,17 @@ pub fn lstm_recurrence(projection: Tensor<3>, weight_hh: Tensor<2>) -> Tensor<3>
 /// slices is what makes this path O(T²) in memory traffic, which the fused path avoids.
 pub fn composed_recurrence(projection: Tensor<3>, weight_hh: Tensor<2>) -> Tensor<3> {
     let [batch, steps, gates] = projection.dims();
-    let hidden = gates / 4;
     let device = projection.device();
     let recurrent = weight_hh.transpose();
-    let mut h = Tensor::<2>::zeros([batch, hidden], &device);
-    let mut c = Tensor::<2>::zeros([batch, hidden], &device);
+    let mut h = Tensor::<2>::zeros([batch, gates / 4], &device);
+    let mut c = Tensor::<2>::zeros([batch, gates / 4], &device);
     let mut out = Vec::with_capacity(steps);
     for step in 0..steps {
         let input = projection
             .clone()
             .narrow(1, step, 1)
             .reshape([batch, gates]);
-        let pre = input + h.matmul(recurrent.clone());
-        let sig = sigmoid(pre.clone());
-        let input_gate = sig.clone().narrow(1, 0, hidden);
-        let forget_gate = sig.clone().narrow(1, hidden, hidden);
-        let output_gate = sig.narrow(1, 3 * hidden, hidden);
-        let candidate = tanh(pre.narrow(1, 2 * hidden, hidden));
-        c = forget_gate * c + input_gate * candidate;
-        h = output_gate * tanh(c.clone());
+        (h, c) = lstm_cell(input + h.matmul(recurrent.clone()), c);
         out.push(h.clone());
     }
     Tensor::stack(out, 1)
@@ -234,14 +226,6 @@ enum Record {
     Trace,
 }
 
-/// One batch row's slices of a [`Trace`] (all `T` steps).
-struct RowTrace<'a> {
-    hidden: &'a mut [f32],
-    gates: &'a mut [f32],
-    cells: &'a mut [f32],
-    cell_tanh: &'a mut [f32],
-}
-
 /// The recurrence over host slices. Batch rows are independent, so they run in parallel.
 fn forward(sizes: Sizes, projection: &[f32], weight_hh: &[f32], record: Record) -> Trace {
     let Sizes {
@@ -282,41 +266,31 @@ fn forward(sizes: Sizes, projection: &[f32], weight_hh: &[f32], record: Record) 
             .zip(trace.cells.par_chunks_mut(steps * n))
             .zip(trace.cell_tanh.par_chunks_mut(steps * n))
             .for_each(|((((projection, hidden), gates), cells), cell_tanh)| {
-                let row = RowTrace {
-                    hidden,
-                    gates,
-                    cells,
-                    cell_tanh,
-                };
-                forward_row(n, projection, &recurrent, row);
+                forward_row(n, projection, &recurrent, [hidden, gates, cells, cell_tanh]);
             }),
         // Without a backward the per-step state goes to one scratch row per task.
         Record::HiddenOnly => rows.for_each_init(
             || (vec![0f32; steps * width], vec![0f32; 2 * steps * n]),
             |(gates, cells), (projection, hidden)| {
                 let (cells, cell_tanh) = cells.split_at_mut(steps * n);
-                let row = RowTrace {
-                    hidden,
-                    gates,
-                    cells,
-                    cell_tanh,
-                };
-                forward_row(n, projection, &recurrent, row);
+                forward_row(n, projection, &recurrent, [hidden, gates, cells, cell_tanh]);
             },
         ),
     }
     trace
 }
 
-/// All steps of one batch row; `recurrent` is `W_hhᵀ`, `(H, 4H)`.
-fn forward_row(n: usize, projection: &[f32], recurrent: &[f32], row: RowTrace<'_>) {
+/// All steps of one batch row; `recurrent` is `W_hhᵀ`, `(H, 4H)`. Writes the row's slices of
+/// a [`Trace`]: hidden states, activated gates, cells and their tanh.
+fn forward_row(n: usize, projection: &[f32], recurrent: &[f32], row: [&mut [f32]; 4]) {
     let width = 4 * n;
+    let [hidden, gates, cells, cell_tanh] = row;
     let steps = projection
         .chunks_exact(width)
-        .zip(row.hidden.chunks_exact_mut(n))
-        .zip(row.gates.chunks_exact_mut(width))
-        .zip(row.cells.chunks_exact_mut(n))
-        .zip(row.cell_tanh.chunks_exact_mut(n));
+        .zip(hidden.chunks_exact_mut(n))
+        .zip(gates.chunks_exact_mut(width))
+        .zip(cells.chunks_exact_mut(n))
+        .zip(cell_tanh.chunks_exact_mut(n));
     // (h, c) of the step before; none before the first (the zero initial state).
     let mut previous: Option<(&[f32], &[f32])> = None;
     for ((((projection, h), gates), cells), cell_tanh) in steps {
