@@ -5,9 +5,7 @@
 use sentinel_protocol::{Calibration, Normalization, ScoreSmoother, VerifiedBundle};
 
 use crate::activations::{apply, gelu, sigmoid, tanh};
-#[cfg(target_arch = "x86_64")]
-use crate::arith::Fused;
-use crate::arith::{MulAdd, Plain};
+use crate::arith::{self, Kernel, MulAdd};
 use crate::layout::{
     Generator, Linear, LstmLayer, MadeFlow, ScorerError, TriangularBlocks, MADE_ROWS,
 };
@@ -105,17 +103,6 @@ fn made_flow_any<M: MulAdd>(t: usize, l: usize, flow: &MadeFlow, z: &mut [f32], 
     triangular_axpy::<M>(&flow.e, t, l, z, a);
     apply(&mut a[..t * l], gelu::<M>);
     triangular_axpy::<M>(&flow.d, t, l, a, z);
-}
-
-fn cpu_has_avx2() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
 }
 
 /// The result for one window.
@@ -387,7 +374,7 @@ impl Scorer {
             smoother: ScoreSmoother::new(cal.smoothing_windows),
             version,
             generator,
-            avx2: cpu_has_avx2(),
+            avx2: arith::has_avx2_fma(),
             s,
         }
     }
@@ -503,18 +490,29 @@ impl Scorer {
     }
 
     fn forward(&mut self) {
-        #[cfg(target_arch = "x86_64")]
-        if self.avx2 {
-            // SAFETY: `avx2` is set in `new` only when `is_x86_feature_detected!("avx2")`
-            // reported that the running CPU supports AVX2, the one precondition for calling a
-            // function compiled with `#[target_feature(enable = "avx2,fma")]`.
-            #[allow(unsafe_code)]
-            unsafe {
-                forward_avx2(&self.generator, &mut self.s)
-            };
-            return;
-        }
-        forward_impl::<Plain>(&self.generator, &mut self.s);
+        arith::run(
+            ForwardPass {
+                generator: &self.generator,
+                s: &mut self.s,
+            },
+            self.avx2,
+        );
+    }
+}
+
+/// The whole forward pass as an [`arith::Kernel`], built portable and AVX2+FMA (the two agree
+/// within f32 noise, which a test checks).
+struct ForwardPass<'a> {
+    generator: &'a Generator,
+    s: &'a mut Scratch,
+}
+
+impl Kernel for ForwardPass<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn run<M: MulAdd>(self) {
+        forward_impl::<M>(self.generator, self.s);
     }
 }
 
@@ -539,13 +537,4 @@ fn forward_impl<M: MulAdd>(g: &Generator, s: &mut Scratch) {
     // Decoder: z -> seq_a.
     run_stack::<M>(&g.decoder, t, &s.z, &mut s.seq_a, &mut s.seq_b, &mut s.lstm);
     run_linear::<M>(&g.reconstruction, t, &s.seq_a[..t * h], &mut s.x_hat);
-}
-
-/// The forward pass compiled for AVX2 (8 lanes instead of SSE2's 4) with fused multiply-adds;
-/// same operations in the same order as the portable path, one rounding fewer per multiply-add
-/// (the two agree within f32 noise, which a test checks).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn forward_avx2(g: &Generator, s: &mut Scratch) {
-    forward_impl::<Fused>(g, s)
 }

@@ -17,7 +17,7 @@ use burn::backend::{backend_extension, Autodiff, Backend, Dispatch, Flex, Tensor
 use burn::prelude::*;
 use rayon::prelude::*;
 use sentinel_scorer::activations;
-use sentinel_scorer::arith::Plain;
+use sentinel_scorer::arith::{self, Kernel, MulAdd};
 
 use super::{flex_tensor, has_fused_ops, host};
 
@@ -97,42 +97,79 @@ impl Backward<Flex, 1> for GeluBackward {
         };
         let state = ops.state;
         let mut grad = host(grad);
-        // φ(x) = exp(-x²/2) / √(2π).
-        let inv_sqrt_2pi = 0.5 * std::f32::consts::FRAC_2_SQRT_PI * std::f32::consts::FRAC_1_SQRT_2;
         grad.par_chunks_mut(CHUNK)
             .zip(state.x.par_chunks(CHUNK))
             .zip(state.cdf.par_chunks(CHUNK))
-            .for_each(|((grad, x), cdf)| {
-                for ((g, x), cdf) in grad.iter_mut().zip(x).zip(cdf) {
-                    let density = inv_sqrt_2pi * activations::exp::<Plain>(-0.5 * x * x);
-                    *g *= cdf + x * density;
-                }
-            });
+            .for_each(|((grad, x), cdf)| arith::run(Derivative { grad, x, cdf }, true));
         grads.register::<Flex>(parent.id, flex_tensor(grad, state.shape.clone()));
     }
 }
 
 /// GELU of `values` in place; with `keep_cdf`, also `Φ(x)` per element for the backward.
 fn forward(mut values: Vec<f32>, keep_cdf: bool) -> (Vec<f32>, Vec<f32>) {
-    let cdf_of =
-        |x: f32| 0.5 * (1.0 + activations::erf::<Plain>(x * std::f32::consts::FRAC_1_SQRT_2));
-    if !keep_cdf {
-        values.par_chunks_mut(CHUNK).for_each(|chunk| {
-            for v in chunk {
+    let mut cdf = vec![0f32; if keep_cdf { values.len() } else { 0 }];
+    if keep_cdf {
+        values
+            .par_chunks_mut(CHUNK)
+            .zip(cdf.par_chunks_mut(CHUNK))
+            .for_each(|(values, cdf)| arith::run(Forward { values, cdf }, true));
+    } else {
+        values.par_chunks_mut(CHUNK).for_each(|values| {
+            arith::run(
+                Forward {
+                    values,
+                    cdf: &mut [],
+                },
+                true,
+            )
+        });
+    }
+    (values, cdf)
+}
+
+/// GELU over one chunk, keeping `Φ(x)` in `cdf` unless it is empty (a kernel, so it runs in
+/// the AVX2+FMA build where the CPU has one).
+struct Forward<'a> {
+    values: &'a mut [f32],
+    cdf: &'a mut [f32],
+}
+
+impl Kernel for Forward<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn run<M: MulAdd>(self) {
+        let cdf_of =
+            |x: f32| 0.5 * (1.0 + activations::erf::<M>(x * std::f32::consts::FRAC_1_SQRT_2));
+        if self.cdf.is_empty() {
+            for v in self.values {
                 *v *= cdf_of(*v);
             }
-        });
-        return (values, Vec::new());
-    }
-    let mut cdf = vec![0f32; values.len()];
-    values
-        .par_chunks_mut(CHUNK)
-        .zip(cdf.par_chunks_mut(CHUNK))
-        .for_each(|(chunk, cdf)| {
-            for (v, c) in chunk.iter_mut().zip(cdf) {
+        } else {
+            for (v, c) in self.values.iter_mut().zip(self.cdf) {
                 *c = cdf_of(*v);
                 *v *= *c;
             }
-        });
-    (values, cdf)
+        }
+    }
+}
+
+/// `grad *= Φ(x) + x φ(x)` over one chunk, with `φ(x) = exp(-x²/2) / √(2π)`.
+struct Derivative<'a> {
+    grad: &'a mut [f32],
+    x: &'a [f32],
+    cdf: &'a [f32],
+}
+
+impl Kernel for Derivative<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn run<M: MulAdd>(self) {
+        let inv_sqrt_2pi = 0.5 * std::f32::consts::FRAC_2_SQRT_PI * std::f32::consts::FRAC_1_SQRT_2;
+        for ((g, x), cdf) in self.grad.iter_mut().zip(self.x).zip(self.cdf) {
+            let density = inv_sqrt_2pi * activations::exp::<M>(-0.5 * x * x);
+            *g *= M::mul_add(*cdf, *x, density);
+        }
+    }
 }

@@ -27,7 +27,7 @@ use burn::backend::{backend_extension, Autodiff, Backend, Dispatch, Flex, Tensor
 use burn::prelude::*;
 use rayon::prelude::*;
 use sentinel_scorer::activations;
-use sentinel_scorer::arith::Plain;
+use sentinel_scorer::arith::{self, Kernel, MulAdd};
 
 use super::{flex_tensor, has_fused_ops, host};
 use crate::model::lstm_cell;
@@ -266,14 +266,32 @@ fn forward(sizes: Sizes, projection: &[f32], weight_hh: &[f32], record: Record) 
             .zip(trace.cells.par_chunks_mut(steps * n))
             .zip(trace.cell_tanh.par_chunks_mut(steps * n))
             .for_each(|((((projection, hidden), gates), cells), cell_tanh)| {
-                forward_row(n, projection, &recurrent, [hidden, gates, cells, cell_tanh]);
+                let row = [hidden, gates, cells, cell_tanh];
+                arith::run(
+                    ForwardRow {
+                        n,
+                        projection,
+                        recurrent: &recurrent,
+                        row,
+                    },
+                    true,
+                );
             }),
         // Without a backward the per-step state goes to one scratch row per task.
         Record::HiddenOnly => rows.for_each_init(
             || (vec![0f32; steps * width], vec![0f32; 2 * steps * n]),
             |(gates, cells), (projection, hidden)| {
                 let (cells, cell_tanh) = cells.split_at_mut(steps * n);
-                forward_row(n, projection, &recurrent, [hidden, gates, cells, cell_tanh]);
+                let row = [hidden, gates, cells, cell_tanh];
+                arith::run(
+                    ForwardRow {
+                        n,
+                        projection,
+                        recurrent: &recurrent,
+                        row,
+                    },
+                    true,
+                );
             },
         ),
     }
@@ -281,51 +299,69 @@ fn forward(sizes: Sizes, projection: &[f32], weight_hh: &[f32], record: Record) 
 }
 
 /// All steps of one batch row; `recurrent` is `W_hhᵀ`, `(H, 4H)`. Writes the row's slices of
-/// a [`Trace`]: hidden states, activated gates, cells and their tanh.
-fn forward_row(n: usize, projection: &[f32], recurrent: &[f32], row: [&mut [f32]; 4]) {
-    let width = 4 * n;
-    let [hidden, gates, cells, cell_tanh] = row;
-    let steps = projection
-        .chunks_exact(width)
-        .zip(hidden.chunks_exact_mut(n))
-        .zip(gates.chunks_exact_mut(width))
-        .zip(cells.chunks_exact_mut(n))
-        .zip(cell_tanh.chunks_exact_mut(n));
-    // (h, c) of the step before; none before the first (the zero initial state).
-    let mut previous: Option<(&[f32], &[f32])> = None;
-    for ((((projection, h), gates), cells), cell_tanh) in steps {
-        gates.copy_from_slice(projection);
-        if let Some((h_prev, _)) = previous {
-            for (hk, weights) in h_prev.iter().zip(recurrent.chunks_exact(width)) {
-                for (p, w) in gates.iter_mut().zip(weights) {
-                    *p += hk * w;
+/// a [`Trace`]: hidden states, activated gates, cells and their tanh. A kernel, so it runs in
+/// the AVX2+FMA build where the CPU has one.
+struct ForwardRow<'a> {
+    n: usize,
+    projection: &'a [f32],
+    recurrent: &'a [f32],
+    row: [&'a mut [f32]; 4],
+}
+
+impl Kernel for ForwardRow<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn run<M: MulAdd>(self) {
+        let Self {
+            n,
+            projection,
+            recurrent,
+            row: [hidden, gates, cells, cell_tanh],
+        } = self;
+        let width = 4 * n;
+        let steps = projection
+            .chunks_exact(width)
+            .zip(hidden.chunks_exact_mut(n))
+            .zip(gates.chunks_exact_mut(width))
+            .zip(cells.chunks_exact_mut(n))
+            .zip(cell_tanh.chunks_exact_mut(n));
+        // (h, c) of the step before; none before the first (the zero initial state).
+        let mut previous: Option<(&[f32], &[f32])> = None;
+        for ((((projection, h), gates), cells), cell_tanh) in steps {
+            gates.copy_from_slice(projection);
+            if let Some((h_prev, _)) = previous {
+                for (hk, weights) in h_prev.iter().zip(recurrent.chunks_exact(width)) {
+                    for (p, w) in gates.iter_mut().zip(weights) {
+                        *p = M::mul_add(*p, *hk, *w);
+                    }
                 }
             }
-        }
-        let (ifg, o) = gates.split_at_mut(3 * n);
-        let (i_f, g) = ifg.split_at_mut(2 * n);
-        activations::apply(i_f, activations::sigmoid::<Plain>);
-        activations::apply(g, activations::tanh::<Plain>);
-        activations::apply(o, activations::sigmoid::<Plain>);
-        let (i, f) = i_f.split_at(n);
-        match previous {
-            Some((_, c_prev)) => {
-                for j in 0..n {
-                    cells[j] = f[j] * c_prev[j] + i[j] * g[j];
+            let (ifg, o) = gates.split_at_mut(3 * n);
+            let (i_f, g) = ifg.split_at_mut(2 * n);
+            activations::apply(i_f, activations::sigmoid::<M>);
+            activations::apply(g, activations::tanh::<M>);
+            activations::apply(o, activations::sigmoid::<M>);
+            let (i, f) = i_f.split_at(n);
+            match previous {
+                Some((_, c_prev)) => {
+                    for j in 0..n {
+                        cells[j] = M::mul_add(i[j] * g[j], f[j], c_prev[j]);
+                    }
+                }
+                None => {
+                    for j in 0..n {
+                        cells[j] = i[j] * g[j];
+                    }
                 }
             }
-            None => {
-                for j in 0..n {
-                    cells[j] = i[j] * g[j];
-                }
+            cell_tanh.copy_from_slice(cells);
+            activations::apply(cell_tanh, activations::tanh::<M>);
+            for ((h, o), tc) in h.iter_mut().zip(o.iter()).zip(cell_tanh.iter()) {
+                *h = o * tc;
             }
+            previous = Some((h, cells));
         }
-        cell_tanh.copy_from_slice(cells);
-        activations::apply(cell_tanh, activations::tanh::<Plain>);
-        for ((h, o), tc) in h.iter_mut().zip(o.iter()).zip(cell_tanh.iter()) {
-            *h = o * tc;
-        }
-        previous = Some((h, cells));
     }
 }
 
@@ -354,7 +390,14 @@ fn backward(trace: &Trace, grad_hidden: &[f32]) -> Vec<f32> {
                 cells: &trace.cells[h0..h1],
                 cell_tanh: &trace.cell_tanh[h0..h1],
             };
-            backward_row(n, row, &grad_hidden[h0..h1], &trace.weight_hh, d_projection);
+            let kernel = BackwardRow {
+                n,
+                row,
+                grad_hidden: &grad_hidden[h0..h1],
+                weight_hh: &trace.weight_hh,
+                d_projection,
+            };
+            arith::run(kernel, true);
         });
     d_projection
 }
@@ -366,44 +409,58 @@ struct RowState<'a> {
     cell_tanh: &'a [f32],
 }
 
-/// All steps of one batch row, last first.
-fn backward_row(
+/// All steps of one batch row, last first (a kernel, like [`ForwardRow`]).
+struct BackwardRow<'a> {
     n: usize,
-    row: RowState<'_>,
-    grad_hidden: &[f32],
-    weight_hh: &[f32],
-    d_projection: &mut [f32],
-) {
-    let width = 4 * n;
-    let steps = grad_hidden.len() / n.max(1);
-    let mut dh_next = vec![0f32; n];
-    let mut dc_next = vec![0f32; n];
-    for s in (0..steps).rev() {
-        let gates = &row.gates[s * width..(s + 1) * width];
-        let (i, rest) = gates.split_at(n);
-        let (f, rest) = rest.split_at(n);
-        let (g, o) = rest.split_at(n);
-        let tc = &row.cell_tanh[s * n..(s + 1) * n];
-        let d_pre = &mut d_projection[s * width..(s + 1) * width];
-        for j in 0..n {
-            let c_prev = if s > 0 {
-                row.cells[(s - 1) * n + j]
-            } else {
-                0.0
-            };
-            let dh = grad_hidden[s * n + j] + dh_next[j];
-            let dc = dc_next[j] + dh * o[j] * (1.0 - tc[j] * tc[j]);
-            dc_next[j] = dc * f[j];
-            d_pre[j] = dc * g[j] * i[j] * (1.0 - i[j]);
-            d_pre[n + j] = dc * c_prev * f[j] * (1.0 - f[j]);
-            d_pre[2 * n + j] = dc * i[j] * (1.0 - g[j] * g[j]);
-            d_pre[3 * n + j] = dh * tc[j] * o[j] * (1.0 - o[j]);
-        }
-        // dh_{t-1} = d_pre · W_hh.
-        dh_next.fill(0.0);
-        for (d, weights) in d_pre.iter().zip(weight_hh.chunks_exact(n)) {
-            for (acc, w) in dh_next.iter_mut().zip(weights) {
-                *acc += d * w;
+    row: RowState<'a>,
+    grad_hidden: &'a [f32],
+    weight_hh: &'a [f32],
+    d_projection: &'a mut [f32],
+}
+
+impl Kernel for BackwardRow<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn run<M: MulAdd>(self) {
+        let Self {
+            n,
+            row,
+            grad_hidden,
+            weight_hh,
+            d_projection,
+        } = self;
+        let width = 4 * n;
+        let steps = grad_hidden.len() / n.max(1);
+        let mut dh_next = vec![0f32; n];
+        let mut dc_next = vec![0f32; n];
+        for s in (0..steps).rev() {
+            let gates = &row.gates[s * width..(s + 1) * width];
+            let (i, rest) = gates.split_at(n);
+            let (f, rest) = rest.split_at(n);
+            let (g, o) = rest.split_at(n);
+            let tc = &row.cell_tanh[s * n..(s + 1) * n];
+            let d_pre = &mut d_projection[s * width..(s + 1) * width];
+            for j in 0..n {
+                let c_prev = if s > 0 {
+                    row.cells[(s - 1) * n + j]
+                } else {
+                    0.0
+                };
+                let dh = grad_hidden[s * n + j] + dh_next[j];
+                let dc = M::mul_add(dc_next[j], dh * o[j], 1.0 - tc[j] * tc[j]);
+                dc_next[j] = dc * f[j];
+                d_pre[j] = dc * g[j] * i[j] * (1.0 - i[j]);
+                d_pre[n + j] = dc * c_prev * f[j] * (1.0 - f[j]);
+                d_pre[2 * n + j] = dc * i[j] * (1.0 - g[j] * g[j]);
+                d_pre[3 * n + j] = dh * tc[j] * o[j] * (1.0 - o[j]);
+            }
+            // dh_{t-1} = d_pre · W_hh.
+            dh_next.fill(0.0);
+            for (d, weights) in d_pre.iter().zip(weight_hh.chunks_exact(n)) {
+                for (acc, w) in dh_next.iter_mut().zip(weights) {
+                    *acc = M::mul_add(*acc, *d, *w);
+                }
             }
         }
     }
