@@ -193,20 +193,28 @@ pub fn train(
             let eps_adversarial = normal(&mut rng, [n, t, l], device);
 
             let posterior = generator.encoder.encode(x.clone());
-            let z = generator
-                .encoder
-                .maf
-                .forward(posterior.sample(Some(eps_decoder)));
+            let maf = &generator.encoder.maf;
+            let (z, z_fake) = if config.adversarial {
+                // The decoder's draw and the fresh one for the BCE term go through the MAF as one
+                // batch: the same weights, rows that never mix, half the graph nodes.
+                let draws = Tensor::cat(
+                    vec![
+                        posterior.sample(Some(eps_decoder)),
+                        posterior.sample(Some(eps_adversarial)),
+                    ],
+                    0,
+                );
+                let flowed = maf.forward(draws);
+                (flowed.clone().narrow(0, 0, n), Some(flowed.narrow(0, n, n)))
+            } else {
+                (maf.forward(posterior.sample(Some(eps_decoder))), None)
+            };
             let x_hat = generator.decoder.forward(z);
             let reconstruction = (x - x_hat).square().sum().div_scalar(n as f64);
             let mut loss_g =
                 reconstruction.clone() + encoder_l1(&generator).mul_scalar(config.l1_weight);
             let mut fake = None;
-            if config.adversarial {
-                let z_fake = generator
-                    .encoder
-                    .maf
-                    .forward(posterior.sample(Some(eps_adversarial)));
+            if let Some(z_fake) = z_fake {
                 fake = Some(z_fake.clone().inner());
                 let fooled = bce_with_logits(discriminator.logits(z_fake), true);
                 loss_g = loss_g + fooled.mul_scalar(beta);
