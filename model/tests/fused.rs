@@ -170,3 +170,12 @@ fn fused_gelu_matches_burns_in_value_and_gradient() {
         assert!(worst < 2e-6, "{what}: worst absolute difference {worst}");
     }
 }
+
+#[test]
+#[should_panic(expected = "lstm_recurrence: projection has 8 gate values per step")]
+fn mismatched_recurrence_shapes_are_refused_with_both_shapes_named() {
+    let device = cpu_device();
+    let projection = Tensor::<3>::zeros([1, 3, 8], &device);
+    let weight_hh = Tensor::<2>::zeros([12, 3], &device);
+    let _ = sentinel_model::fused::lstm_recurrence(projection, weight_hh);
+}

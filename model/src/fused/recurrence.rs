@@ -47,7 +47,16 @@ pub trait RecurrenceOps: Backend {
 /// The hidden state of every step, `[batch, T, H]`, of an LSTM layer whose input part of the
 /// gates is `projection` `[batch, T, 4H]`. Fused where the backend has the extension, composed
 /// from tensor ops elsewhere.
+///
+/// # Panics
+/// When the shapes disagree (`projection`'s last dimension must be `4H` for a `(4H, H)`
+/// `weight_hh`), as burn's own ops do: a caller's bug, not bad input.
 pub fn lstm_recurrence(projection: Tensor<3>, weight_hh: Tensor<2>) -> Tensor<3> {
+    let ([.., gates], [rows, hidden]) = (projection.dims(), weight_hh.dims());
+    assert!(
+        gates == rows && rows == 4 * hidden,
+        "lstm_recurrence: projection has {gates} gate values per step, weight_hh is ({rows}, {hidden})"
+    );
     if has_fused_ops(&projection.device()) {
         Tensor::from_dispatch(<Dispatch as RecurrenceOps>::lstm_recurrence(
             projection.into_dispatch(),
