@@ -269,38 +269,32 @@ fn forward(sizes: Sizes, projection: &[f32], weight_hh: &[f32], record: Record) 
     let rows = projection
         .par_chunks(steps * width)
         .zip(trace.hidden.par_chunks_mut(steps * n));
+    let run_row = |projection: &[f32], row: [&mut [f32]; 4]| {
+        let recurrent = &recurrent;
+        arith::run(
+            ForwardRow {
+                n,
+                projection,
+                recurrent,
+                row,
+            },
+            true,
+        );
+    };
     match record {
         Record::Trace => rows
             .zip(trace.gates.par_chunks_mut(steps * width))
             .zip(trace.cells.par_chunks_mut(steps * n))
             .zip(trace.cell_tanh.par_chunks_mut(steps * n))
             .for_each(|((((projection, hidden), gates), cells), cell_tanh)| {
-                let row = [hidden, gates, cells, cell_tanh];
-                arith::run(
-                    ForwardRow {
-                        n,
-                        projection,
-                        recurrent: &recurrent,
-                        row,
-                    },
-                    true,
-                );
+                run_row(projection, [hidden, gates, cells, cell_tanh]);
             }),
         // Without a backward the per-step state goes to one scratch row per task.
         Record::HiddenOnly => rows.for_each_init(
             || (vec![0f32; steps * width], vec![0f32; 2 * steps * n]),
             |(gates, cells), (projection, hidden)| {
                 let (cells, cell_tanh) = cells.split_at_mut(steps * n);
-                let row = [hidden, gates, cells, cell_tanh];
-                arith::run(
-                    ForwardRow {
-                        n,
-                        projection,
-                        recurrent: &recurrent,
-                        row,
-                    },
-                    true,
-                );
+                run_row(projection, [hidden, gates, cells, cell_tanh]);
             },
         ),
     }
