@@ -136,22 +136,28 @@ fn reconstruction_matches_the_naive_reference_at_every_published_window_length()
         let x: Vec<f32> = (0..t as usize * 12)
             .map(|_| rng.gen_range(-2.0..2.0))
             .collect();
-        let fast = scorer.reconstruct_normalized(&x).unwrap().to_vec();
-        let rows: Vec<Vec<f64>> = x
-            .chunks(12)
-            .map(|r| r.iter().map(|v| *v as f64).collect())
-            .collect();
-        let slow: Vec<f64> = reference(&b.weights, 4, &rows).concat();
-        let scale = slow.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        let worst = fast
-            .iter()
-            .zip(&slow)
-            .fold(0.0f64, |m, (a, b)| m.max((*a as f64 - b).abs()));
-        assert!(
-            worst / scale < 1e-4,
-            "T={t}: max |diff| {worst} against max |x̂| {scale}"
-        );
+        assert_matches_reference(&mut scorer, &b, &x, &format!("T={t}"));
     }
+}
+
+/// The scorer's reconstruction of `x` against the naive f64 reference, within 1e-4 of the
+/// largest reconstructed value.
+fn assert_matches_reference(scorer: &mut Scorer, b: &VerifiedBundle, x: &[f32], what: &str) {
+    let fast = scorer.reconstruct_normalized(x).unwrap().to_vec();
+    let rows: Vec<Vec<f64>> = x
+        .chunks(12)
+        .map(|r| r.iter().map(|v| *v as f64).collect())
+        .collect();
+    let slow: Vec<f64> = reference(&b.weights, 4, &rows).concat();
+    let scale = slow.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let worst = fast
+        .iter()
+        .zip(&slow)
+        .fold(0.0f64, |m, (a, b)| m.max((*a as f64 - b).abs()));
+    assert!(
+        worst / scale < 1e-4,
+        "{what}: max |diff| {worst} against max |x̂| {scale}"
+    );
 }
 
 #[test]
@@ -170,21 +176,7 @@ fn other_layer_widths_take_the_generic_kernels_and_still_match() {
         .unwrap();
     let mut scorer = Scorer::from_bundle(&b).unwrap();
     let x: Vec<f32> = (0..30 * 12).map(|_| rng.gen_range(-2.0..2.0)).collect();
-    let fast = scorer.reconstruct_normalized(&x).unwrap().to_vec();
-    let rows: Vec<Vec<f64>> = x
-        .chunks(12)
-        .map(|r| r.iter().map(|v| *v as f64).collect())
-        .collect();
-    let slow: Vec<f64> = reference(&b.weights, 4, &rows).concat();
-    let scale = slow.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    let worst = fast
-        .iter()
-        .zip(&slow)
-        .fold(0.0f64, |m, (a, b)| m.max((*a as f64 - b).abs()));
-    assert!(
-        worst / scale < 1e-4,
-        "max |diff| {worst} against max |x̂| {scale}"
-    );
+    assert_matches_reference(&mut scorer, &b, &x, "H = L = 8");
 }
 
 #[test]
