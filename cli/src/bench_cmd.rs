@@ -42,6 +42,9 @@ pub struct TrainingBenchArgs {
     /// Windows per epoch, to print the epoch time (default: the 300-sample simulator set).
     #[arg(long, default_value_t = 4670)]
     epoch_windows: usize,
+    /// Shards each step is split into, on parallel threads (default: the training default).
+    #[arg(long)]
+    shards: Option<usize>,
 }
 
 fn bench_training(args: TrainingBenchArgs) -> anyhow::Result<()> {
@@ -62,9 +65,12 @@ fn bench_training(args: TrainingBenchArgs) -> anyhow::Result<()> {
         windows,
         offsets: (0..=args.steps + 1).map(|i| i * args.batch).collect(),
     };
-    let config = TrainingConfig::paper_100hz(ModelConfig::new().with_window(args.window))
+    let mut config = TrainingConfig::paper_100hz(ModelConfig::new().with_window(args.window))
         .with_epochs(1)
         .with_batch_samples(1);
+    if let Some(shards) = args.shards {
+        config.shards = shards;
+    }
     let started = std::time::Instant::now();
     let outcome = sentinel_model::training::train(
         &config,
@@ -78,10 +84,11 @@ fn bench_training(args: TrainingBenchArgs) -> anyhow::Result<()> {
     let per_step = total / (args.steps + 1) as f64;
     let per_window = per_step / args.batch as f64;
     println!(
-        "burn flex: {:.0} ms per step of {} windows (T={}), {:.0} windows/s, epoch of {} windows ~ {:.1} s",
+        "burn flex: {:.0} ms per step of {} windows (T={}, {} shards), {:.0} windows/s, epoch of {} windows ~ {:.1} s",
         per_step * 1e3,
         args.batch,
         args.window,
+        config.shards,
         1.0 / per_window,
         args.epoch_windows,
         per_window * args.epoch_windows as f64

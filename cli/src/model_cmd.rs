@@ -59,6 +59,11 @@ pub struct TrainArgs {
     /// Seed of initialization, shuffling, noise and the calibration split.
     #[arg(long, default_value_t = 42)]
     seed: u64,
+    /// Threads each batch is split over (data parallelism: the same step up to the order of
+    /// float sums; results depend on it, not on the machine's core count).
+    #[arg(long, default_value_t = TrainingConfig::DEFAULT_SHARDS,
+          value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=64))]
+    shards: usize,
     /// Share of the training normals held out for calibration.
     #[arg(long, default_value_t = 0.2)]
     calibration_fraction: f64,
@@ -137,7 +142,8 @@ impl TrainArgs {
         } else {
             TrainingConfig::recommended(rate_hz, model)
         }
-        .with_seed(self.seed);
+        .with_seed(self.seed)
+        .with_shards(self.shards);
         if let Some(v) = self.epochs {
             t = t.with_epochs(v);
         }

@@ -7,6 +7,7 @@
 //! - [`model`]: the modules (LSTMs with PyTorch semantics, heads, time-axis MAF, discriminator).
 //! - [`fused`]: the LSTM recurrence and GELU as single ops with their own backward (flex).
 //! - [`data`]: windowing and input normalization.
+//! - [`data_parallel`]: a batch's shards on parallel threads, their gradients summed.
 //! - [`training`]: Algorithm 1 (our own loop, AdamW, MultiStepLR, β annealing, updated prior).
 //! - [`calibration`]: held-out `mu`/`sigma`, the scoring options (worst channel, ripple,
 //!   smoothing; the defaults chosen on a validation set) and the label-free threshold.
@@ -17,6 +18,7 @@
 
 pub mod calibration;
 pub mod data;
+pub mod data_parallel;
 pub mod evaluation;
 pub mod export;
 pub mod fused;

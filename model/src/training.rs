@@ -9,6 +9,9 @@
 //! - one AdamW step for G and one for D; MultiStepLR at `[epochs/6, 5·epochs/6]`, stepped per epoch;
 //!   `β(epoch) = max_β · (1 - exp(-(2 / epochs) · epoch))`.
 //!
+//! A batch is cut into `shards` run on parallel threads ([`crate::data_parallel`]); each shard's
+//! losses are its part of the batch means, so the summed gradients are the whole batch's.
+//!
 //! Noise is drawn on the host from the seeded RNG, so a seed gives the same model on any backend
 //! that computes the same floats.
 
@@ -23,10 +26,12 @@ use rand::rngs::StdRng;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
+use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::data::SampleWindows;
-use crate::model::{Generator, ModelConfig};
+use crate::data_parallel;
+use crate::model::{Discriminator, Generator, ModelConfig};
 
 /// Everything that decides a training run. The published presets are
 /// [`TrainingConfig::paper_100hz`] and [`TrainingConfig::paper_50hz`]; every field can be changed.
@@ -61,6 +66,12 @@ pub struct TrainingConfig {
     /// Seed of initialization, shuffling and noise.
     #[config(default = 42)]
     pub seed: u64,
+    /// Shards each batch is split into, run on parallel threads, their gradients summed before
+    /// one optimizer step (data parallelism; the same step up to the order of float sums). Part
+    /// of the configuration, not taken from the machine, so a seed gives the same model on any
+    /// machine; 1 runs the batch whole.
+    #[config(default = "TrainingConfig::DEFAULT_SHARDS")]
+    pub shards: usize,
 }
 
 impl TrainingConfig {
@@ -91,6 +102,10 @@ impl TrainingConfig {
     /// epochs; batches of 2 give four times as many at about the same cost per epoch, and
     /// reconstruct and detect better on the validation set (see the model crate's README).
     pub const RECOMMENDED_BATCH_SAMPLES: usize = 2;
+
+    /// Shards per batch unless configured: two threads, the cores of the smallest machine we
+    /// train on (more shards on two cores measured no faster).
+    pub const DEFAULT_SHARDS: usize = 2;
 
     /// Our default: the paper's hyper-parameters for the rate with
     /// [`TrainingConfig::RECOMMENDED_BATCH_SAMPLES`] samples per batch.
@@ -191,48 +206,68 @@ pub fn train(
             let x = batch.tensor(0..n, device);
             let eps_decoder = normal(&mut rng, [n, t, l], device);
             let eps_adversarial = normal(&mut rng, [n, t, l], device);
-
-            let posterior = generator.encoder.encode(x.clone());
-            let maf = &generator.encoder.maf;
-            let (z, z_fake) = if config.adversarial {
-                // The decoder's draw and the fresh one for the BCE term go through the MAF as one
-                // batch: the same weights, rows that never mix, half the graph nodes.
-                let draws = Tensor::cat(
-                    vec![
-                        posterior.sample(Some(eps_decoder)),
-                        posterior.sample(Some(eps_adversarial)),
-                    ],
-                    0,
-                );
-                let flowed = maf.forward(draws);
-                (flowed.clone().narrow(0, 0, n), Some(flowed.narrow(0, n, n)))
-            } else {
-                (maf.forward(posterior.sample(Some(eps_decoder))), None)
-            };
-            let x_hat = generator.decoder.forward(z);
-            let reconstruction = (x - x_hat).square().sum().div_scalar(n as f64);
-            let mut loss_g =
-                reconstruction.clone() + encoder_l1(&generator).mul_scalar(config.l1_weight);
-            let mut fake = None;
-            if let Some(z_fake) = z_fake {
-                fake = Some(z_fake.clone().inner());
-                let fooled = bce_with_logits(discriminator.logits(z_fake), true);
-                loss_g = loss_g + fooled.mul_scalar(beta);
+            let shards = data_parallel::shard_ranges(n, config.shards);
+            let judge = config
+                .adversarial
+                .then(|| data_parallel::frozen(&discriminator));
+            let generator_shards: Vec<GeneratorShard> = shards
+                .iter()
+                .enumerate()
+                .map(|(i, r)| {
+                    let cut = |whole: &Tensor<3>| whole.clone().narrow(0, r.start, r.len());
+                    (
+                        data_parallel::replica(&generator),
+                        ShardInput {
+                            x: cut(&x),
+                            eps_decoder: cut(&eps_decoder),
+                            eps_adversarial: cut(&eps_adversarial),
+                            share: r.len() as f64 / n as f64,
+                            windows_in_batch: n,
+                            carries_penalty: i == 0,
+                        },
+                    )
+                })
+                .collect::<Vec<_>>()
+                .into_par_iter()
+                .map(|(replica, input)| {
+                    generator_shard(config, replica, judge.as_ref(), input, beta)
+                })
+                .collect();
+            let mut grads = GradientsParams::new();
+            let (mut g, mut r) = (0.0, 0.0);
+            let mut fakes = Vec::with_capacity(shards.len());
+            for shard in generator_shards {
+                data_parallel::add_gradients(&generator, &mut grads, shard.grads);
+                g += shard.loss;
+                r += shard.reconstruction;
+                fakes.extend(shard.fake);
             }
-            let grads = GradientsParams::from_grads(loss_g.backward(), &generator);
             generator = optim_g.step(lr, generator, grads);
 
             let mut loss_d_value = 0.0;
-            if let Some(fake) = fake {
-                let real = prior.forward(normal(&mut rng, [n, t, l], device));
-                let loss_d = (bce_with_logits(discriminator.logits(real), true)
-                    + bce_with_logits(discriminator.logits(fake), false))
-                .mul_scalar(0.5);
-                let grads = GradientsParams::from_grads(loss_d.backward(), &discriminator);
+            if fakes.len() == shards.len() {
+                let real_noise = normal(&mut rng, [n, t, l], device);
+                let discriminator_shards: Vec<(GradientsParams, f64)> = shards
+                    .iter()
+                    .zip(fakes)
+                    .map(|(r, fake)| {
+                        let real = prior.forward(real_noise.clone().narrow(0, r.start, r.len()));
+                        let share = r.len() as f64 / n as f64;
+                        (data_parallel::replica(&discriminator), real, fake, share)
+                    })
+                    .collect::<Vec<_>>()
+                    .into_par_iter()
+                    .map(|(replica, real, fake, share)| {
+                        discriminator_shard(replica, real, fake, share)
+                    })
+                    .collect();
+                let mut grads = GradientsParams::new();
+                for (shard_grads, loss) in discriminator_shards {
+                    data_parallel::add_gradients(&discriminator, &mut grads, shard_grads);
+                    loss_d_value += loss;
+                }
                 discriminator = optim_d.step(lr, discriminator, grads);
-                loss_d_value = scalar(loss_d);
             }
-            let (g, r) = (scalar(loss_g), scalar(reconstruction));
             sums[0] += g * n as f64;
             sums[1] += r * n as f64;
             sums[2] += loss_d_value * n as f64;
@@ -271,6 +306,95 @@ pub fn train(
         generator: generator.valid(),
         history,
     }
+}
+
+/// One shard's windows and noise, cut from the batch's.
+struct ShardInput {
+    x: Tensor<3>,
+    eps_decoder: Tensor<3>,
+    eps_adversarial: Tensor<3>,
+    /// This shard's windows over the batch's: the weight of its batch means.
+    share: f64,
+    windows_in_batch: usize,
+    /// Whether the L1 penalty (one term per batch, not per window) is added here.
+    carries_penalty: bool,
+}
+
+/// What a shard's generator pass hands back.
+struct GeneratorShard {
+    grads: GradientsParams,
+    /// This shard's part of `L_G` and of the reconstruction term: the shards' parts add up to
+    /// the batch's values.
+    loss: f64,
+    reconstruction: f64,
+    /// The shard's fresh draw through the MAF, detached, for the discriminator's step.
+    fake: Option<Tensor<3>>,
+}
+
+/// The generator's loss on one shard, and its gradients on `generator` (a replica).
+/// `discriminator` is frozen: it judges, it does not learn here.
+fn generator_shard(
+    config: &TrainingConfig,
+    generator: Generator,
+    discriminator: Option<&Discriminator>,
+    input: ShardInput,
+    beta: f64,
+) -> GeneratorShard {
+    let n = input.x.dims()[0];
+    let posterior = generator.encoder.encode(input.x.clone());
+    let maf = &generator.encoder.maf;
+    let (z, z_fake) = match discriminator {
+        Some(_) => {
+            // The decoder's draw and the fresh one for the BCE term go through the MAF as one
+            // batch: the same weights, rows that never mix, half the graph nodes.
+            let draws = Tensor::cat(
+                vec![
+                    posterior.sample(Some(input.eps_decoder)),
+                    posterior.sample(Some(input.eps_adversarial)),
+                ],
+                0,
+            );
+            let flowed = maf.forward(draws);
+            (flowed.clone().narrow(0, 0, n), Some(flowed.narrow(0, n, n)))
+        }
+        None => (maf.forward(posterior.sample(Some(input.eps_decoder))), None),
+    };
+    let x_hat = generator.decoder.forward(z);
+    let reconstruction = (input.x - x_hat)
+        .square()
+        .sum()
+        .div_scalar(input.windows_in_batch as f64);
+    let mut loss = reconstruction.clone();
+    if input.carries_penalty {
+        loss = loss + encoder_l1(&generator).mul_scalar(config.l1_weight);
+    }
+    let mut fake = None;
+    if let (Some(discriminator), Some(z_fake)) = (discriminator, z_fake) {
+        fake = Some(z_fake.clone().inner());
+        let fooled = bce_with_logits(discriminator.logits(z_fake), true);
+        loss = loss + fooled.mul_scalar(beta * input.share);
+    }
+    GeneratorShard {
+        grads: GradientsParams::from_grads(loss.backward(), &generator),
+        loss: scalar(loss),
+        reconstruction: scalar(reconstruction),
+        fake,
+    }
+}
+
+/// The discriminator's loss on one shard (`real` from the prior, `fake` from the encoder), and
+/// its gradients on `discriminator` (a replica).
+fn discriminator_shard(
+    discriminator: Discriminator,
+    real: Tensor<3>,
+    fake: Tensor<3>,
+    share: f64,
+) -> (GradientsParams, f64) {
+    let loss = (bce_with_logits(discriminator.logits(real), true)
+        + bce_with_logits(discriminator.logits(fake), false))
+    .mul_scalar(0.5 * share);
+    let grads = GradientsParams::from_grads(loss.backward(), &discriminator);
+    (grads, scalar(loss))
 }
 
 /// `Σ |p|` over every encoder parameter (LSTM, heads, MAF, raw as the original sums them).

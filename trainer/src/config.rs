@@ -77,6 +77,9 @@ pub struct TrainingSettings {
     pub smoothing_windows: u32,
     /// Seed of the training.
     pub seed: u64,
+    /// Shards each batch is split into, trained on parallel threads (the same step up to the
+    /// order of float sums).
+    pub shards: usize,
 }
 
 impl Default for TrainingSettings {
@@ -91,6 +94,7 @@ impl Default for TrainingSettings {
             error_score: ScoringOptions::RECOMMENDED.error.name().into(),
             smoothing_windows: ScoringOptions::RECOMMENDED.smoothing_windows,
             seed: 42,
+            shards: sentinel_model::training::TrainingConfig::DEFAULT_SHARDS,
         }
     }
 }

@@ -82,7 +82,8 @@ pub fn fit_options(config: &TrainerConfig) -> anyhow::Result<FitOptions> {
     let training = TrainingConfig::paper_preset(config.rate_hz, model)
         .with_epochs(t.epochs)
         .with_batch_samples(t.batch_samples.max(1))
-        .with_seed(t.seed);
+        .with_seed(t.seed)
+        .with_shards(t.shards.max(1));
     Ok(FitOptions {
         rate_hz: config.rate_hz,
         windowing,
