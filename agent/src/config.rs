@@ -3,7 +3,7 @@
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
-use sentinel_protocol::{FleetId, RobotId, ZenohArgs};
+use sentinel_protocol::{FleetId, RobotId, WindowSpec, ZenohArgs};
 use serde::{Deserialize, Serialize};
 
 /// Where frames come from.
@@ -169,15 +169,10 @@ impl AgentConfig {
         Ok(config)
     }
 
-    /// The window the agent cuts at its rate (the paper's: 150/50 at 100 and 50 Hz, 75/25 at
-    /// 25 Hz, 30/10 at 10 Hz). A bundle with another window is refused as incompatible.
+    /// The window (length, stride) the agent cuts at its rate: the paper's
+    /// ([`WindowSpec::paper`]). A bundle with another window is refused as incompatible.
     pub fn window(&self) -> Option<(usize, usize)> {
-        match self.rate_hz {
-            100 | 50 => Some((150, 50)),
-            25 => Some((75, 25)),
-            10 => Some((30, 10)),
-            _ => None,
-        }
+        WindowSpec::paper(self.rate_hz).map(|spec| (spec.length as usize, spec.stride as usize))
     }
 
     /// Checks ranges the type system cannot.

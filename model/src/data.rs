@@ -9,6 +9,7 @@
 
 use burn::prelude::*;
 use burn::tensor::TensorData;
+use sentinel_protocol::bundle::WindowSpec;
 use sentinel_protocol::channels::N_CHANNELS;
 use serde::{Deserialize, Serialize};
 
@@ -25,15 +26,12 @@ pub struct Windowing {
 }
 
 impl Windowing {
-    /// The paper's windows for a rate: 150/50 at 100 and 50 Hz, 75/25 at 25 Hz, 30/10 at 10 Hz.
+    /// The paper's windows for a rate ([`WindowSpec::paper`]).
     pub fn for_rate(rate_hz: u32) -> Option<Windowing> {
-        let (length, stride) = match rate_hz {
-            100 | 50 => (150, 50),
-            25 => (75, 25),
-            10 => (30, 10),
-            _ => return None,
-        };
-        Some(Windowing { length, stride })
+        WindowSpec::paper(rate_hz).map(|spec| Windowing {
+            length: spec.length as usize,
+            stride: spec.stride as usize,
+        })
     }
 
     /// Start frames of the windows of a sample of `len` frames (see the module docs).

@@ -8,7 +8,7 @@ use sentinel_protocol::bundle::MadeMask;
 use sentinel_protocol::test_util;
 use sentinel_protocol::{
     expected_tensors, Architecture, BundleError, Manifest, ModelBundle, RejectReason, RobotId,
-    TrainerKey, TrustedKeys, UnsignedBundle, VerifyPolicy, Weights,
+    TrainerKey, TrustedKeys, UnsignedBundle, VerifyPolicy, Weights, WindowSpec,
 };
 use sentinel_protocol::{ChannelStats, ErrorScore};
 
@@ -37,6 +37,16 @@ fn verify(bytes: &[u8], policy: &VerifyPolicy) -> Result<(), BundleError> {
     ModelBundle::from_bytes(bytes)?
         .verify(&trusted(), policy)
         .map(|_| ())
+}
+
+#[test]
+fn the_published_window_lengths_are_the_papers_windows_per_rate() {
+    let window = |rate| WindowSpec::paper(rate).map(|w| (w.length, w.stride, w.rate_hz));
+    assert_eq!(window(100), Some((150, 50, 100.0)));
+    assert_eq!(window(50), Some((150, 50, 50.0)));
+    assert_eq!(window(25), Some((75, 25, 25.0)));
+    assert_eq!(window(10), Some((30, 10, 10.0)));
+    assert_eq!(window(60), None);
 }
 
 #[test]
