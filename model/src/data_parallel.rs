@@ -13,6 +13,7 @@ use std::ops::Range;
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param, ParamId};
 use burn::optim::GradientsParams;
 use burn::prelude::*;
+use rayon::prelude::*;
 
 /// `n` items cut into at most `shards` contiguous, non-empty ranges whose lengths differ by at
 /// most one (the first ranges take the remainder). `shards` of 0 counts as 1.
@@ -29,6 +30,11 @@ pub fn shard_ranges(n: usize, shards: usize) -> Vec<Range<usize>> {
         })
         .filter(|r| !r.is_empty())
         .collect()
+}
+
+/// `work` on every shard's input, on parallel threads; the results in the inputs' order.
+pub fn run_shards<I: Send, R: Send>(inputs: Vec<I>, work: impl Fn(I) -> R + Sync + Send) -> Vec<R> {
+    inputs.into_par_iter().map(work).collect()
 }
 
 /// The same module with every parameter a fresh autodiff leaf (gradients on) over the same

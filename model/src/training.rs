@@ -26,7 +26,6 @@ use rand::rngs::StdRng;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
-use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::data::SampleWindows;
@@ -210,33 +209,25 @@ pub fn train(
             let judge = config
                 .adversarial
                 .then(|| data_parallel::frozen(&discriminator));
-            let generator_shards: Vec<GeneratorShard> = shards
-                .iter()
-                .enumerate()
-                .map(|(i, r)| {
-                    let cut = |whole: &Tensor<3>| whole.clone().narrow(0, r.start, r.len());
-                    (
-                        data_parallel::replica(&generator),
-                        ShardInput {
-                            x: cut(&x),
-                            eps_decoder: cut(&eps_decoder),
-                            eps_adversarial: cut(&eps_adversarial),
-                            share: r.len() as f64 / n as f64,
-                            windows_in_batch: n,
-                            carries_penalty: i == 0,
-                        },
-                    )
-                })
-                .collect::<Vec<_>>()
-                .into_par_iter()
-                .map(|(replica, input)| {
-                    generator_shard(config, replica, judge.as_ref(), input, beta)
-                })
-                .collect();
+            let inputs = shards.iter().enumerate().map(|(i, r)| {
+                let cut = |whole: &Tensor<3>| whole.clone().narrow(0, r.start, r.len());
+                let input = ShardInput {
+                    x: cut(&x),
+                    eps_decoder: cut(&eps_decoder),
+                    eps_adversarial: cut(&eps_adversarial),
+                    share: r.len() as f64 / n as f64,
+                    windows_in_batch: n,
+                    carries_penalty: i == 0,
+                };
+                (data_parallel::replica(&generator), input)
+            });
             let mut grads = GradientsParams::new();
             let (mut g, mut r) = (0.0, 0.0);
             let mut fakes = Vec::with_capacity(shards.len());
-            for shard in generator_shards {
+            let passes = data_parallel::run_shards(inputs.collect(), |(replica, input)| {
+                generator_shard(config, replica, judge.as_ref(), input, beta)
+            });
+            for shard in passes {
                 data_parallel::add_gradients(&generator, &mut grads, shard.grads);
                 g += shard.loss;
                 r += shard.reconstruction;
@@ -245,24 +236,19 @@ pub fn train(
             generator = optim_g.step(lr, generator, grads);
 
             let mut loss_d_value = 0.0;
-            if fakes.len() == shards.len() {
+            if config.adversarial {
                 let real_noise = normal(&mut rng, [n, t, l], device);
-                let discriminator_shards: Vec<(GradientsParams, f64)> = shards
-                    .iter()
-                    .zip(fakes)
-                    .map(|(r, fake)| {
-                        let real = prior.forward(real_noise.clone().narrow(0, r.start, r.len()));
-                        let share = r.len() as f64 / n as f64;
-                        (data_parallel::replica(&discriminator), real, fake, share)
-                    })
-                    .collect::<Vec<_>>()
-                    .into_par_iter()
-                    .map(|(replica, real, fake, share)| {
-                        discriminator_shard(replica, real, fake, share)
-                    })
-                    .collect();
+                let inputs = shards.iter().zip(fakes).map(|(r, fake)| {
+                    let real = prior.forward(real_noise.clone().narrow(0, r.start, r.len()));
+                    let share = r.len() as f64 / n as f64;
+                    (data_parallel::replica(&discriminator), real, fake, share)
+                });
                 let mut grads = GradientsParams::new();
-                for (shard_grads, loss) in discriminator_shards {
+                let passes =
+                    data_parallel::run_shards(inputs.collect(), |(d, real, fake, share)| {
+                        discriminator_shard(d, real, fake, share)
+                    });
+                for (shard_grads, loss) in passes {
                     data_parallel::add_gradients(&discriminator, &mut grads, shard_grads);
                     loss_d_value += loss;
                 }
