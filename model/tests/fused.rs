@@ -50,9 +50,16 @@ fn assert_close(what: &str, got: &[f32], want: &[f32]) {
 
 #[test]
 fn fused_recurrence_matches_the_composed_one_in_values_and_every_gradient() {
+    // 4H = 16 fills the backward's dot products exactly; 4H = 20 leaves them a tail.
+    for hidden in [4, 5] {
+        recurrence_matches_the_composed_one(hidden);
+    }
+}
+
+fn recurrence_matches_the_composed_one(hidden: usize) {
     let device = cpu_device().autodiff();
     assert!(has_fused_ops(&device));
-    let (batch, steps, input, hidden) = (3, 11, 5, 4);
+    let (batch, steps, input) = (3, 11, 5);
     let lstm = Lstm {
         layers: vec![
             layer(input, hidden, 1, &device),
@@ -112,7 +119,7 @@ fn fused_recurrence_matches_the_composed_one_in_values_and_every_gradient() {
             want.iter().any(|v| v.abs() > 1e-3),
             "{what}: the reference is all but zero"
         );
-        assert_close(what, got, want);
+        assert_close(&format!("H = {hidden}, {what}"), got, want);
     }
 }
 

@@ -121,9 +121,8 @@ impl<C: CheckpointStrategy> RecurrenceOps for Autodiff<Flex, C> {
             .stateful()
         {
             OpsKind::Tracked(prep) => {
-                let mut trace = forward(sizes, &projection, &weight_hh, Record::Trace);
+                let trace = forward(sizes, &projection, &weight_hh, Record::Trace);
                 let hidden = flex_tensor(trace.hidden.clone(), sizes.hidden_shape());
-                trace.weight_hh = weight_hh;
                 prep.finish(Arc::new(trace), hidden)
             }
             OpsKind::UnTracked(prep) => {
@@ -224,8 +223,8 @@ struct Trace {
     cells: Vec<f32>,
     /// `tanh(cells)`.
     cell_tanh: Vec<f32>,
-    /// `(4H, H)`, set by the autodiff forward for its backward.
-    weight_hh: Vec<f32>,
+    /// `W_hhᵀ`, `(H, 4H)`, kept with the trace for the backward (empty otherwise).
+    recurrent: Vec<f32>,
 }
 
 /// Whether the forward keeps the per-step state for a backward pass.
@@ -261,7 +260,7 @@ fn forward(sizes: Sizes, projection: &[f32], weight_hh: &[f32], record: Record) 
         gates: kept(width),
         cells: kept(n),
         cell_tanh: kept(n),
-        weight_hh: Vec::new(),
+        recurrent: Vec::new(),
     };
     if steps == 0 || n == 0 {
         return trace;
@@ -297,6 +296,9 @@ fn forward(sizes: Sizes, projection: &[f32], weight_hh: &[f32], record: Record) 
                 run_row(projection, [hidden, gates, cells, cell_tanh]);
             },
         ),
+    }
+    if record == Record::Trace {
+        trace.recurrent = recurrent;
     }
     trace
 }
@@ -397,7 +399,7 @@ fn backward(trace: &Trace, grad_hidden: &[f32]) -> Vec<f32> {
                 n,
                 row,
                 grad_hidden: &grad_hidden[h0..h1],
-                weight_hh: &trace.weight_hh,
+                recurrent: &trace.recurrent,
                 d_projection,
             };
             arith::run(kernel, true);
@@ -417,7 +419,8 @@ struct BackwardRow<'a> {
     n: usize,
     row: RowState<'a>,
     grad_hidden: &'a [f32],
-    weight_hh: &'a [f32],
+    /// `W_hhᵀ`, `(H, 4H)`.
+    recurrent: &'a [f32],
     d_projection: &'a mut [f32],
 }
 
@@ -430,7 +433,7 @@ impl Kernel for BackwardRow<'_> {
             n,
             row,
             grad_hidden,
-            weight_hh,
+            recurrent,
             d_projection,
         } = self;
         let width = 4 * n;
@@ -458,13 +461,36 @@ impl Kernel for BackwardRow<'_> {
                 d_pre[2 * n + j] = dc * i[j] * (1.0 - g[j] * g[j]);
                 d_pre[3 * n + j] = dh * tc[j] * o[j] * (1.0 - o[j]);
             }
-            // dh_{t-1} = d_pre · W_hh.
-            dh_next.fill(0.0);
-            for (d, weights) in d_pre.iter().zip(weight_hh.chunks_exact(n)) {
-                for (acc, w) in dh_next.iter_mut().zip(weights) {
-                    *acc = M::mul_add(*acc, *d, *w);
-                }
+            // dh_{t-1} = d_pre · W_hh: element k is a dot product with row k of W_hhᵀ, summed in
+            // registers. Accumulating into dh row by row of W_hh stored and reloaded dh for
+            // every one of the 4H rows, which made this loop the costliest in a training step.
+            for (dh, column) in dh_next.iter_mut().zip(recurrent.chunks_exact(width)) {
+                *dh = dot::<M>(d_pre, column);
             }
         }
     }
 }
+
+/// `Σ a_i b_i` in [`DOT_LANES`] independent partial sums (vector registers once compiled), so
+/// the multiply-adds do not wait on each other; the tail past the last full chunk is added
+/// last.
+#[inline(always)]
+fn dot<M: MulAdd>(a: &[f32], b: &[f32]) -> f32 {
+    let (a_chunks, b_chunks) = (a.chunks_exact(DOT_LANES), b.chunks_exact(DOT_LANES));
+    let tail: f32 = a_chunks
+        .remainder()
+        .iter()
+        .zip(b_chunks.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    let mut partial = [0f32; DOT_LANES];
+    for (x, y) in a_chunks.zip(b_chunks) {
+        for l in 0..DOT_LANES {
+            partial[l] = M::mul_add(partial[l], x[l], y[l]);
+        }
+    }
+    partial.iter().sum::<f32>() + tail
+}
+
+/// Two AVX2 registers of partial sums.
+const DOT_LANES: usize = 16;
