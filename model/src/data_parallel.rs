@@ -6,7 +6,7 @@
 //! through the whole backward pass, so shards that used the same parameter leaves would run one
 //! after the other. A [`replica`] maps every parameter to a fresh leaf over the same storage (no
 //! copy) under the same [`ParamId`], so each shard has its own graph and the shards' gradients
-//! line up by id ([`add_gradients`]).
+//! line up by id ([`sum_gradients`]).
 
 use std::ops::Range;
 
@@ -65,13 +65,20 @@ impl ModuleMapper for Releaf {
     }
 }
 
-/// Adds the gradients in `from` to those in `into`, parameter by parameter of `module` (a
-/// parameter present in only one of them keeps that one).
-pub fn add_gradients<M: Module>(module: &M, into: &mut GradientsParams, mut from: GradientsParams) {
-    module.visit(&mut GradientSum {
-        into,
-        from: &mut from,
-    });
+/// The shards' gradients summed, parameter by parameter of `module` (a parameter present in
+/// only some of them gets the sum of those).
+pub fn sum_gradients<M: Module>(
+    module: &M,
+    shards: impl IntoIterator<Item = GradientsParams>,
+) -> GradientsParams {
+    let mut sum = GradientsParams::new();
+    for mut from in shards {
+        module.visit(&mut GradientSum {
+            into: &mut sum,
+            from: &mut from,
+        });
+    }
+    sum
 }
 
 struct GradientSum<'a> {

@@ -30,7 +30,7 @@ use serde::Serialize;
 
 use crate::data::SampleWindows;
 use crate::data_parallel;
-use crate::model::{Discriminator, Generator, ModelConfig};
+use crate::model::{Discriminator, Generator, Maf, ModelConfig};
 
 /// Everything that decides a training run. The published presets are
 /// [`TrainingConfig::paper_100hz`] and [`TrainingConfig::paper_50hz`]; every field can be changed.
@@ -215,43 +215,42 @@ pub fn train(
                     x: cut(&x),
                     eps_decoder: cut(&eps_decoder),
                     eps_adversarial: cut(&eps_adversarial),
-                    share: r.len() as f64 / n as f64,
                     windows_in_batch: n,
                     carries_penalty: i == 0,
                 };
                 (data_parallel::replica(&generator), input)
             });
-            let mut grads = GradientsParams::new();
-            let (mut g, mut r) = (0.0, 0.0);
-            let mut fakes = Vec::with_capacity(shards.len());
             let passes = data_parallel::run_shards(inputs.collect(), |(replica, input)| {
                 generator_shard(config, replica, judge.as_ref(), input, beta)
             });
+            let (mut g, mut r) = (0.0, 0.0);
+            let mut grads = Vec::with_capacity(shards.len());
+            let mut fakes = Vec::with_capacity(shards.len());
             for shard in passes {
-                data_parallel::add_gradients(&generator, &mut grads, shard.grads);
+                grads.push(shard.grads);
                 g += shard.loss;
                 r += shard.reconstruction;
                 fakes.extend(shard.fake);
             }
+            let grads = data_parallel::sum_gradients(&generator, grads);
             generator = optim_g.step(lr, generator, grads);
 
             let mut loss_d_value = 0.0;
             if config.adversarial {
                 let real_noise = normal(&mut rng, [n, t, l], device);
                 let inputs = shards.iter().zip(fakes).map(|(r, fake)| {
-                    let real = prior.forward(real_noise.clone().narrow(0, r.start, r.len()));
-                    let share = r.len() as f64 / n as f64;
-                    (data_parallel::replica(&discriminator), real, fake, share)
+                    let noise = real_noise.clone().narrow(0, r.start, r.len());
+                    (data_parallel::replica(&discriminator), noise, fake)
                 });
-                let mut grads = GradientsParams::new();
-                let passes =
-                    data_parallel::run_shards(inputs.collect(), |(d, real, fake, share)| {
-                        discriminator_shard(d, real, fake, share)
-                    });
+                let passes = data_parallel::run_shards(inputs.collect(), |(d, noise, fake)| {
+                    discriminator_shard(d, &prior, noise, fake, n)
+                });
+                let mut grads = Vec::with_capacity(shards.len());
                 for (shard_grads, loss) in passes {
-                    data_parallel::add_gradients(&discriminator, &mut grads, shard_grads);
+                    grads.push(shard_grads);
                     loss_d_value += loss;
                 }
+                let grads = data_parallel::sum_gradients(&discriminator, grads);
                 discriminator = optim_d.step(lr, discriminator, grads);
             }
             sums[0] += g * n as f64;
@@ -299,8 +298,7 @@ struct ShardInput {
     x: Tensor<3>,
     eps_decoder: Tensor<3>,
     eps_adversarial: Tensor<3>,
-    /// This shard's windows over the batch's: the weight of its batch means.
-    share: f64,
+    /// The whole batch's windows: a shard's batch means weigh its share of them.
     windows_in_batch: usize,
     /// Whether the L1 penalty (one term per batch, not per window) is added here.
     carries_penalty: bool,
@@ -327,6 +325,7 @@ fn generator_shard(
     beta: f64,
 ) -> GeneratorShard {
     let n = input.x.dims()[0];
+    let share = n as f64 / input.windows_in_batch as f64;
     let posterior = generator.encoder.encode(input.x.clone());
     let maf = &generator.encoder.maf;
     let (z, z_fake) = match discriminator {
@@ -358,7 +357,7 @@ fn generator_shard(
     if let (Some(discriminator), Some(z_fake)) = (discriminator, z_fake) {
         fake = Some(z_fake.clone().inner());
         let fooled = bce_with_logits(discriminator.logits(z_fake), true);
-        loss = loss + fooled.mul_scalar(beta * input.share);
+        loss = loss + fooled.mul_scalar(beta * share);
     }
     GeneratorShard {
         grads: GradientsParams::from_grads(loss.backward(), &generator),
@@ -368,14 +367,17 @@ fn generator_shard(
     }
 }
 
-/// The discriminator's loss on one shard (`real` from the prior, `fake` from the encoder), and
-/// its gradients on `discriminator` (a replica).
+/// The discriminator's loss on one shard (real draws: `noise` through the `prior`; fakes from
+/// the encoder), and its gradients on `discriminator` (a replica).
 fn discriminator_shard(
     discriminator: Discriminator,
-    real: Tensor<3>,
+    prior: &Maf,
+    noise: Tensor<3>,
     fake: Tensor<3>,
-    share: f64,
+    windows_in_batch: usize,
 ) -> (GradientsParams, f64) {
+    let share = fake.dims()[0] as f64 / windows_in_batch as f64;
+    let real = prior.forward(noise);
     let loss = (bce_with_logits(discriminator.logits(real), true)
         + bce_with_logits(discriminator.logits(fake), false))
     .mul_scalar(0.5 * share);

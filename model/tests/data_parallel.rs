@@ -10,7 +10,7 @@ use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use sentinel_model::cpu_device;
 use sentinel_model::data::{SampleWindows, Windows};
-use sentinel_model::data_parallel::{add_gradients, replica};
+use sentinel_model::data_parallel::{replica, sum_gradients};
 use sentinel_model::export::to_weights;
 use sentinel_model::model::ModelConfig;
 use sentinel_model::training::{train, TrainOutcome, TrainingConfig};
@@ -110,16 +110,12 @@ fn the_gradients_of_two_replicas_add_up_to_the_whole_batch_gradient() {
     };
 
     let whole = GradientsParams::from_grads(loss(&generator, x.clone()).backward(), &generator);
-    let mut summed = GradientsParams::new();
-    for half in [0, 2] {
+    let halves = [0, 2].map(|half| {
         let part = replica(&generator);
         let grads = loss(&part, x.clone().narrow(0, half, 2)).backward();
-        add_gradients(
-            &generator,
-            &mut summed,
-            GradientsParams::from_grads(grads, &part),
-        );
-    }
+        GradientsParams::from_grads(grads, &part)
+    });
+    let summed = sum_gradients(&generator, halves);
     assert_eq!(summed.len(), whole.len());
     let weight = generator.decoder.reconstruction.weight.clone();
     let (a, b): (Tensor<2>, Tensor<2>) = (
