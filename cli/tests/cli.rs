@@ -117,6 +117,23 @@ fn bad_ids_are_refused_with_a_clear_message() {
 }
 
 #[test]
+fn a_shard_count_out_of_range_is_refused_before_any_work() {
+    for bad in ["0", "65", "two"] {
+        let out = sentinel()
+            .args(["train", "--data", "none.parquet", "--out", "none.bundle"])
+            .args(["--key", "none.key", "--shards", bad])
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "--shards {bad} was accepted");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            stderr.contains(&format!("invalid value '{bad}' for '--shards <SHARDS>'")),
+            "--shards {bad}: {stderr}"
+        );
+    }
+}
+
+#[test]
 fn sim_writes_a_dataset_per_robot_and_the_same_seed_writes_the_same_bytes() {
     let run = |name: &str| {
         let dir = temp_dir(name);
