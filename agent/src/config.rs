@@ -3,7 +3,7 @@
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
-use sentinel_protocol::{FleetId, RobotId, WindowSpec, ZenohArgs};
+use sentinel_protocol::{FleetId, Rate, RobotId, ZenohArgs};
 use serde::{Deserialize, Serialize};
 
 /// Where frames come from.
@@ -81,8 +81,8 @@ pub struct AgentConfig {
     pub zenoh: ZenohArgs,
     /// Data source.
     pub source: SourceConfig,
-    /// Frame rate of the source, Hz (100 for voraus-AD and the simulator).
-    pub rate_hz: u32,
+    /// Frame rate the agent scores at, Hz: 100, 50, 25 or 10 (sources at 100 Hz are thinned).
+    pub rate_hz: Rate,
     /// Replay speed relative to real time (1 = live; the simulator and replays are paced).
     pub speed: f64,
     /// Alarm hysteresis.
@@ -112,7 +112,7 @@ impl Default for AgentConfig {
                 ..ZenohArgs::default()
             },
             source: SourceConfig::default(),
-            rate_hz: 100,
+            rate_hz: Rate::Hz100,
             speed: 1.0,
             alarm: AlarmPolicy::default(),
             metrics_addr: Some(SocketAddr::from(([127, 0, 0, 1], 9101))),
@@ -170,20 +170,15 @@ impl AgentConfig {
     }
 
     /// The window (length, stride) the agent cuts at its rate: the paper's
-    /// ([`WindowSpec::paper`]). A bundle with another window is refused as incompatible.
-    pub fn window(&self) -> Option<(usize, usize)> {
-        WindowSpec::paper(self.rate_hz).map(|spec| (spec.length as usize, spec.stride as usize))
+    /// ([`Rate::paper_window`]). A bundle with another window is refused as incompatible.
+    pub fn window(&self) -> (usize, usize) {
+        let spec = self.rate_hz.paper_window();
+        (spec.length as usize, spec.stride as usize)
     }
 
     /// Checks ranges the type system cannot.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let invalid = |field, detail: String| Err(ConfigError::Invalid { field, detail });
-        if self.window().is_none() {
-            return invalid(
-                "rate_hz",
-                format!("{} Hz; expected 100, 50, 25 or 10", self.rate_hz),
-            );
-        }
         if !(self.speed.is_finite() && self.speed > 0.0) {
             return invalid(
                 "speed",
@@ -210,7 +205,7 @@ impl AgentConfig {
 
     /// Frames the offline buffer holds at most.
     pub fn buffer_frames(&self) -> usize {
-        (self.buffer_minutes * 60.0 * self.rate_hz as f64).round() as usize
+        (self.buffer_minutes * 60.0 * self.rate_hz.hz() as f64).round() as usize
     }
 }
 
@@ -225,23 +220,25 @@ mod tests {
         )
         .unwrap();
         assert_eq!(config.robot.as_str(), "arm-07");
-        assert_eq!(config.rate_hz, 100);
+        assert_eq!(config.rate_hz, Rate::Hz100);
         assert!(matches!(config.source, SourceConfig::Parquet { .. }));
         assert!(toml::from_str::<AgentConfig>("robt = \"x\"").is_err());
     }
 
     #[test]
     fn bad_values_are_typed_errors() {
+        let err = toml::from_str::<AgentConfig>("rate_hz = 33").unwrap_err();
+        assert!(
+            err.to_string().contains("expected one of 100, 50, 25, 10"),
+            "{err}"
+        );
         let config = AgentConfig {
-            rate_hz: 33,
+            speed: 0.0,
             ..AgentConfig::default()
         };
         assert!(matches!(
             config.validate(),
-            Err(ConfigError::Invalid {
-                field: "rate_hz",
-                ..
-            })
+            Err(ConfigError::Invalid { field: "speed", .. })
         ));
         let config = AgentConfig {
             trusted_keys: vec!["zz".into()],

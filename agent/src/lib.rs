@@ -2,15 +2,27 @@
 //! (`sentinel-scorer`), alarm hysteresis, Prometheus metrics, an offline buffer and signed
 //! model hot-swap.
 //!
-//! It depends on `sentinel-protocol`, zenoh and tokio, and never on burn: the test command
-//! checks that with `cargo tree`.
+//! It depends on `sentinel-protocol`, `sentinel-dataset` (replay formats), zenoh and tokio,
+//! and never on burn: the test command checks that with `cargo tree`.
+//!
+//! The behaviour lives in small cores that tests drive without a network:
+//! [`scoring::ScoringCore`] (one frame in: chunk, window, swap point, score, alarm) and
+//! [`offline_buffer::OfflineBuffer`] (what the uplink holds, sends, resends and drops);
+//! [`runtime`] is the thin thread-and-tasks shell around them.
+//!
+//! # Feature flags
+//! - `sim` (default): the embedded simulator as a source (`[source] kind = "sim"`). Without
+//!   it the agent links no simulator and replays files only.
 
 pub mod alarm;
 pub mod config;
 pub mod frames;
 pub mod metrics;
 pub mod model_store;
+pub mod offline_buffer;
 pub mod runtime;
+pub mod scoring;
+pub mod sim_source;
 pub mod source;
 pub mod update;
 

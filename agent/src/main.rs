@@ -6,8 +6,7 @@ use std::path::PathBuf;
 
 use clap::Parser;
 use sentinel_agent::{AgentConfig, AgentHooks, SourceConfig};
-use sentinel_protocol::zenoh_config::Mode;
-use sentinel_protocol::{FleetId, RobotId};
+use sentinel_protocol::{FleetId, Rate, RobotId, ZenohFlags};
 
 /// The Sentinel agent: reads the robot's 12 joint torques, cuts sliding windows, scores each
 /// with the robot's signed Sparse MAF-AAE model, raises alarms with hysteresis, publishes the
@@ -25,24 +24,20 @@ struct Args {
     /// This robot's id.
     #[arg(long)]
     robot: Option<RobotId>,
-    /// Zenoh endpoint to connect to (repeat for several), e.g. tcp/127.0.0.1:7447.
-    #[arg(long, value_name = "ENDPOINT")]
-    connect: Vec<String>,
-    /// Zenoh role.
+    #[command(flatten)]
+    zenoh: ZenohFlags,
+    /// Data source (replays need --source-path).
     #[arg(long, value_enum)]
-    zenoh_mode: Option<Mode>,
-    /// Data source: sim (embedded simulator), parquet or mcap (replay; needs --source-path).
-    #[arg(long, value_parser = ["sim", "parquet", "mcap"])]
-    source: Option<String>,
+    source: Option<SourceKind>,
     /// File replayed by the parquet or mcap source.
     #[arg(long, value_name = "FILE")]
     source_path: Option<PathBuf>,
     /// Seed of the simulated robot.
     #[arg(long)]
     seed: Option<u64>,
-    /// Frame rate, Hz (100, 50, 25 or 10).
-    #[arg(long)]
-    rate: Option<u32>,
+    /// Frame rate to score at, Hz.
+    #[arg(long, value_enum)]
+    rate: Option<Rate>,
     /// Replay speed relative to real time.
     #[arg(long)]
     speed: Option<f64>,
@@ -75,6 +70,17 @@ struct Args {
     max_frames: Option<u64>,
 }
 
+/// The `--source` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum SourceKind {
+    /// The embedded simulator (an endless stream of pick-and-place cycles).
+    Sim,
+    /// Replay a voraus-AD-format parquet file.
+    Parquet,
+    /// Replay an MCAP recording (`sentinel sim --record-s`).
+    Mcap,
+}
+
 fn config(args: Args) -> anyhow::Result<AgentConfig> {
     let mut c = match &args.config {
         Some(path) => AgentConfig::from_file(path)?,
@@ -86,14 +92,9 @@ fn config(args: Args) -> anyhow::Result<AgentConfig> {
     if let Some(v) = args.robot {
         c.robot = v;
     }
-    if !args.connect.is_empty() {
-        c.zenoh.connect = args.connect;
-    }
-    if let Some(v) = args.zenoh_mode {
-        c.zenoh.mode = v;
-    }
-    match args.source.as_deref() {
-        Some("sim") => {
+    args.zenoh.apply(&mut c.zenoh);
+    match args.source {
+        Some(SourceKind::Sim) => {
             c.source = SourceConfig::Sim {
                 seed: args.seed.unwrap_or(1),
                 wear_hours: 0.0,
@@ -104,8 +105,8 @@ fn config(args: Args) -> anyhow::Result<AgentConfig> {
             let path = args
                 .source_path
                 .clone()
-                .ok_or_else(|| anyhow::anyhow!("--source {kind} needs --source-path"))?;
-            c.source = if kind == "parquet" {
+                .ok_or_else(|| anyhow::anyhow!("--source {kind:?} needs --source-path"))?;
+            c.source = if kind == SourceKind::Parquet {
                 SourceConfig::Parquet { path }
             } else {
                 SourceConfig::Mcap { path }

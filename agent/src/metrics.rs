@@ -1,5 +1,9 @@
 //! The agent's Prometheus metrics. Every series carries a `robot` label so a fleet's agents
 //! can be told apart however Prometheus discovers them.
+//!
+//! Label values are `&'static str` words taken from the error types' own labels
+//! ([`crate::frames::FrameError::label`], [`sentinel_protocol::RejectReason::as_str`]) or small
+//! integers: the scoring thread never allocates to count something.
 
 use prometheus_client::encoding::EncodeLabelSet;
 use prometheus_client::metrics::counter::Counter;
@@ -7,7 +11,7 @@ use prometheus_client::metrics::family::Family;
 use prometheus_client::metrics::gauge::Gauge;
 use prometheus_client::metrics::histogram::Histogram;
 use prometheus_client::registry::Registry;
-use sentinel_protocol::RobotId;
+use sentinel_protocol::{RobotId, N_JOINTS};
 use std::sync::atomic::AtomicU64;
 
 /// Bucket bounds of the scoring latency histogram, in seconds. 0.001 is a bound exactly, so
@@ -17,32 +21,51 @@ pub const LATENCY_BUCKETS: [f64; 10] = [
 ];
 
 /// A `reason` label.
-#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+#[derive(Debug, Clone, Copy, Hash, PartialEq, Eq, EncodeLabelSet)]
 pub struct Reason {
-    /// Why.
-    pub reason: String,
+    /// Why, as the error type's label.
+    pub reason: &'static str,
 }
 
 /// A `result` label (accepted, or a rejection reason).
-#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+#[derive(Debug, Clone, Copy, Hash, PartialEq, Eq, EncodeLabelSet)]
 pub struct UpdateResult {
     /// accepted | malformed | bad_signature | ...
-    pub result: String,
+    pub result: &'static str,
 }
 
 /// A `joint` label, 1..=6.
-#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+#[derive(Debug, Clone, Copy, Hash, PartialEq, Eq, EncodeLabelSet)]
 pub struct Joint {
     /// Joint number.
-    pub joint: String,
+    pub joint: u8,
 }
 
 /// A `version` label.
-#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+#[derive(Debug, Clone, Copy, Hash, PartialEq, Eq, EncodeLabelSet)]
 pub struct Version {
     /// Model version.
-    pub version: String,
+    pub version: u64,
 }
+
+/// Why a window was not scored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SkipReason {
+    /// No model yet.
+    Learning,
+}
+
+impl SkipReason {
+    /// The `reason` label value.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            SkipReason::Learning => "learning",
+        }
+    }
+}
+
+/// Frame rejection reasons, as [`crate::frames::FrameError::label`] spells them.
+pub const FRAME_REJECTIONS: [&str; 3] = ["channels", "non_finite", "time_backwards"];
 
 /// Every metric the agent exports.
 #[derive(Debug, Clone)]
@@ -63,6 +86,8 @@ pub struct AgentMetrics {
     pub threshold: Gauge<f64, AtomicU64>,
     /// Share of the last window's L1 error per joint.
     pub joint_contribution: Family<Joint, Gauge<f64, AtomicU64>>,
+    /// The six joints' series of `joint_contribution`, looked up once.
+    pub joint_contribution_gauges: [Gauge<f64, AtomicU64>; N_JOINTS],
     /// Version of the model in use (0: none, learning).
     pub model_version: Gauge,
     /// 1 for the version in use.
@@ -92,6 +117,12 @@ pub struct AgentMetrics {
 impl AgentMetrics {
     /// Registers every metric in `registry` under `sentinel_agent_`, labelled with `robot`.
     pub fn register(registry: &mut Registry, robot: &RobotId) -> AgentMetrics {
+        let joint_contribution: Family<Joint, Gauge<f64, AtomicU64>> = Family::default();
+        // Series exist from the start (at 0), so rules and dashboards see them before the
+        // first event, and the hot loop sets them without a lookup.
+        let joint_contribution_gauges = std::array::from_fn(|j| {
+            (*joint_contribution.get_or_create(&Joint { joint: j as u8 + 1 })).clone()
+        });
         let m = AgentMetrics {
             scoring_latency: Histogram::new(LATENCY_BUCKETS),
             windows_scored: Counter::default(),
@@ -100,7 +131,8 @@ impl AgentMetrics {
             alarm_active: Gauge::default(),
             last_score: Gauge::default(),
             threshold: Gauge::default(),
-            joint_contribution: Family::default(),
+            joint_contribution,
+            joint_contribution_gauges,
             model_version: Gauge::default(),
             model_info: Family::default(),
             model_created: Gauge::default(),
@@ -214,35 +246,46 @@ impl AgentMetrics {
         );
         // Series exist from the start (at 0), so rules and dashboards see them before the
         // first event, and `increase()` counts the first one.
-        for reason in ["channels", "non_finite", "time_backwards"] {
-            drop(m.frames_invalid.get_or_create(&Reason {
-                reason: reason.into(),
-            }));
+        for reason in FRAME_REJECTIONS {
+            drop(m.frame_invalid(reason));
         }
-        drop(m.windows_skipped.get_or_create(&Reason {
-            reason: "learning".into(),
-        }));
+        drop(m.window_skipped(SkipReason::Learning));
         for result in ["accepted", "bad_signature", "untrusted_key", "incompatible"] {
-            drop(m.model_updates.get_or_create(&UpdateResult {
-                result: result.into(),
-            }));
-        }
-        for joint in 1..=6 {
-            drop(m.joint_contribution.get_or_create(&Joint {
-                joint: joint.to_string(),
-            }));
+            drop(m.model_update(result));
         }
         m
+    }
+
+    /// The counter of frames rejected for `reason` (a [`crate::frames::FrameError::label`]).
+    pub fn frame_invalid(&self, reason: &'static str) -> Counter {
+        (*self.frames_invalid.get_or_create(&Reason { reason })).clone()
+    }
+
+    /// The counter of windows skipped for `reason`.
+    pub fn window_skipped(&self, reason: SkipReason) -> Counter {
+        (*self.windows_skipped.get_or_create(&Reason {
+            reason: reason.as_str(),
+        }))
+        .clone()
+    }
+
+    /// The counter of bundles that ended with `result` (`accepted` or a rejection reason).
+    pub fn model_update(&self, result: &'static str) -> Counter {
+        (*self.model_updates.get_or_create(&UpdateResult { result })).clone()
+    }
+
+    /// Frames rejected at the source, all reasons together.
+    pub fn frames_invalid_total(&self) -> u64 {
+        FRAME_REJECTIONS
+            .iter()
+            .map(|r| self.frame_invalid(r).get())
+            .sum()
     }
 
     /// Records that `version` (created at `created_at_ns`, threshold `threshold`) is in use.
     pub fn model_in_use(&self, version: u64, created_at_ns: u64, threshold: f32) {
         self.model_info.clear();
-        self.model_info
-            .get_or_create(&Version {
-                version: version.to_string(),
-            })
-            .set(1);
+        self.model_info.get_or_create(&Version { version }).set(1);
         self.model_version.set(version as i64);
         self.model_created.set(created_at_ns as f64 / 1e9);
         self.threshold.set(threshold as f64);

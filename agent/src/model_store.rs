@@ -4,8 +4,7 @@
 //! directory fsynced, so a crash leaves either the old or the new bundle, never half of one.
 //! The previous bundle is kept as `previous.bundle` for inspection.
 
-use std::fs::{self, File};
-use std::io::Write;
+use std::fs;
 use std::path::{Path, PathBuf};
 
 /// File name of the bundle in use.
@@ -57,20 +56,15 @@ impl ModelStore {
 
     /// Replaces the stored bundle with `bytes`, atomically and durably.
     pub fn save(&self, bytes: &[u8]) -> Result<(), StoreError> {
-        let tmp = self.dir.join(format!("{CURRENT}.tmp"));
         let current = self.dir.join(CURRENT);
-        let mut file = File::create(&tmp).map_err(at(&tmp))?;
-        file.write_all(bytes).map_err(at(&tmp))?;
-        file.sync_all().map_err(at(&tmp))?;
-        drop(file);
         if current.exists() {
             let previous = self.dir.join(PREVIOUS);
             fs::copy(&current, &previous).map_err(at(&previous))?;
         }
-        fs::rename(&tmp, &current).map_err(at(&current))?;
-        File::open(&self.dir)
-            .and_then(|d| d.sync_all())
-            .map_err(at(&self.dir))
+        sentinel_telemetry::durable::write_atomic(&current, bytes).map_err(|e| StoreError {
+            path: e.path,
+            source: e.source,
+        })
     }
 }
 

@@ -20,19 +20,19 @@ use anyhow::{anyhow, Context};
 use prometheus_client::registry::Registry;
 use sentinel_protocol::keys::{robot_key, Topic};
 use sentinel_protocol::{
-    encode, AckVerdict, AgentState, AgentStatus, AlarmEvent, AlarmState, ModelAck, RejectReason,
-    TorqueChunk, TrustedKeys, N_CHANNELS,
+    encode, AckVerdict, AgentState, AgentStatus, AlarmEvent, ModelAck, RejectReason, TorqueChunk,
+    TrustedKeys, N_CHANNELS,
 };
 use sentinel_telemetry::{MetricsServer, SharedRegistry};
 use tokio::sync::{mpsc, watch};
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::Session;
 
-use crate::alarm::{Hysteresis, Transition};
 use crate::config::AgentConfig;
-use crate::frames::{Chunker, FrameValidator, WindowCutter};
-use crate::metrics::{AgentMetrics, Joint, Reason, UpdateResult};
+use crate::metrics::AgentMetrics;
 use crate::model_store::ModelStore;
+use crate::offline_buffer::OfflineBuffer;
+use crate::scoring::ScoringCore;
 use crate::source::{self, FrameSource, SimControl};
 use crate::update::{self, Compatibility, LoadedModel, Rejection};
 
@@ -93,7 +93,7 @@ impl LiveView {
         Some(v[((v.len() as f64 * 0.99).ceil() as usize).clamp(1, v.len()) - 1])
     }
 
-    fn record_latency(&self, seconds: f32) {
+    pub(crate) fn record_latency(&self, seconds: f32) {
         let mut ring = self.latencies.lock().unwrap_or_else(|p| p.into_inner());
         if ring.len() == LATENCY_RING {
             ring.pop_front();
@@ -128,11 +128,10 @@ pub async fn run(
     if trusted.is_empty() {
         tracing::warn!("no trusted trainer keys: every model bundle will be rejected");
     }
-    let (length, stride) = config.window().context("rate has no window")?;
     let compat = Compatibility {
         robot: config.robot.clone(),
-        window: (length, stride),
-        rate_hz: config.rate_hz,
+        window: config.window(),
+        rate: config.rate_hz,
     };
     let store = ModelStore::open(&config.model_dir)?;
 
@@ -282,26 +281,23 @@ struct HotLoop {
 
 impl HotLoop {
     fn run(self, mut source: Box<dyn FrameSource>) {
-        let (length, stride) = self.config.window().unwrap_or((150, 50));
-        let mut validator = FrameValidator::default();
-        let mut cutter = WindowCutter::new(length, stride);
         let stream: u64 = rand::random();
-        let mut chunker = Chunker::new(
+        let mut core = ScoringCore::new(
             self.config.robot.clone(),
             stream,
-            self.config.rate_hz as f32,
-            stride,
+            self.config.rate_hz.hz_f32(),
+            self.config.window(),
+            self.config.alarm,
+            self.metrics.clone(),
+            self.view.clone(),
         );
-        let mut hysteresis = Hysteresis::new(self.config.alarm);
-        let mut model: Option<LoadedModel> = None;
         let mut values = Vec::with_capacity(N_CHANNELS);
         let period =
-            Duration::from_secs_f64(1.0 / (self.config.rate_hz as f64 * self.config.speed));
+            Duration::from_secs_f64(1.0 / (self.config.rate_hz.hz() as f64 * self.config.speed));
         let started = Instant::now();
-        let mut index: u64 = 0;
-        let mut invalid: u64 = 0;
         tracing::info!(robot = %self.config.robot, stream, "streaming");
         while !self.stop.load(Ordering::Relaxed) {
+            let index = core.frames();
             if self.config.max_frames.is_some_and(|max| index >= max) {
                 tracing::info!(frames = index, "frame limit reached");
                 break;
@@ -315,128 +311,22 @@ impl HotLoop {
             if let Some(wait) = due.checked_duration_since(Instant::now()) {
                 std::thread::sleep(wait);
             }
-            let this = index;
-            index += 1;
-            self.metrics.frames_read.inc();
-            if let Err(e) = validator.check(&values, timestamp) {
-                self.metrics
-                    .frames_invalid
-                    .get_or_create(&Reason {
-                        reason: e.label().into(),
-                    })
-                    .inc();
-                invalid += 1;
-                // The first few and then every 1000th: a broken sensor must not flood the log.
-                if invalid <= 5 || invalid.is_multiple_of(1000) {
-                    tracing::warn!(frame = this, error = %e, rejected = invalid, "frame rejected");
-                }
-                cutter.restart();
-                if let Some(m) = model.as_mut() {
-                    m.scorer.reset_stream();
-                }
-                continue;
-            }
-            self.view.frames_valid.fetch_add(1, Ordering::Relaxed);
-            if let Some(chunk) = chunker.push(this, timestamp, &values) {
+            let outcome = core.push(&values, timestamp, || self.swaps.try_recv().ok());
+            if let Some(chunk) = outcome.chunk {
                 self.chunks.send(chunk).ok();
             }
-            let Some((window, start_ns, end_ns)) = cutter.push(&values, timestamp) else {
-                continue;
-            };
-            // Between two windows: the only place a new model comes in.
-            while let Ok(next) = self.swaps.try_recv() {
-                tracing::info!(version = next.version, "model swapped in");
-                self.metrics
-                    .model_in_use(next.version, next.created_at_ns, next.threshold);
-                self.view
-                    .model_version
-                    .store(next.version, Ordering::Relaxed);
-                self.view
-                    .threshold
-                    .store(next.threshold.to_bits(), Ordering::Relaxed);
-                model = Some(next);
-            }
-            let Some(m) = model.as_mut() else {
-                self.metrics
-                    .windows_skipped
-                    .get_or_create(&Reason {
-                        reason: "learning".into(),
-                    })
-                    .inc();
-                continue;
-            };
-            let t0 = Instant::now();
-            let scored = m.scorer.score(window);
-            let elapsed = t0.elapsed().as_secs_f64();
-            let s = match scored {
-                Ok(s) => s,
-                Err(e) => {
-                    // Cannot happen for a window cut to the model's verified shape.
-                    tracing::error!(error = %e, "scoring failed");
-                    continue;
-                }
-            };
-            self.metrics.scoring_latency.observe(elapsed);
-            self.metrics.windows_scored.inc();
-            self.metrics.last_score.set(s.score as f64);
-            self.view.record_latency(elapsed as f32);
-            self.view
-                .last_score
-                .store(s.score.to_bits(), Ordering::Relaxed);
-            self.view.windows_scored.fetch_add(1, Ordering::Relaxed);
-            let contributions = m.scorer.contributions();
-            let joints = sentinel_protocol::channels::joint_shares(contributions);
-            for (j, share) in joints.iter().enumerate() {
-                self.metrics
-                    .joint_contribution
-                    .get_or_create(&Joint {
-                        joint: (j + 1).to_string(),
-                    })
-                    .set(*share as f64);
-            }
-            if let Some(t) = hysteresis.update(s.is_anomalous) {
-                let state = match t {
-                    Transition::Raised => {
-                        self.metrics.alarms_raised.inc();
-                        self.view.alarms_raised.fetch_add(1, Ordering::Relaxed);
-                        AlarmState::Raised
-                    }
-                    Transition::Cleared => AlarmState::Cleared,
-                };
-                let active = hysteresis.active();
-                self.metrics.alarm_active.set(active as i64);
-                self.view.alarm_active.store(active, Ordering::Relaxed);
-                tracing::info!(?state, score = s.score, threshold = m.threshold, "alarm");
-                self.alarms
-                    .send(AlarmEvent {
-                        robot: self.config.robot.clone(),
-                        state,
-                        window_start_ns: start_ns,
-                        window_end_ns: end_ns,
-                        score: s.score,
-                        threshold: m.threshold,
-                        channel_contributions: contributions.to_vec(),
-                        model_version: m.version,
-                    })
-                    .ok();
+            if let Some(alarm) = outcome.alarm {
+                self.alarms.send(alarm).ok();
             }
         }
-        if let Some(chunk) = chunker.flush() {
+        if let Some(chunk) = core.flush() {
             self.chunks.send(chunk).ok();
         }
     }
 }
 
-/// A chunk waiting to be sent (or sent recently, kept for a resend after a lost link).
-struct Pending {
-    bytes: Vec<u8>,
-    frames: u64,
-    sent_at: Option<Instant>,
-    /// Sent before the link was lost; sent again in case it died with it.
-    resend: bool,
-}
-
-/// Sends chunks while a trainer listens; holds up to `max_frames` frames otherwise.
+/// Sends chunks while a trainer listens; holds up to `max_frames` frames otherwise (the rules
+/// are [`OfflineBuffer`]'s).
 async fn uplink(
     session: Session,
     key: String,
@@ -457,10 +347,7 @@ async fn uplink(
             return;
         }
     };
-    let mut pending: VecDeque<Pending> = VecDeque::new();
-    let mut pending_frames: u64 = 0;
-    let mut recent: VecDeque<Pending> = VecDeque::new();
-    let mut connected = false;
+    let mut buffer = OfflineBuffer::new(max_frames as u64, RESEND_GRACE);
     let mut check = tokio::time::interval(LINK_CHECK);
     let mut source_done = false;
     let mut done_at: Option<Instant> = None;
@@ -469,8 +356,8 @@ async fn uplink(
             chunk = rx.recv(), if !source_done => match chunk {
                 Some(chunk) => match encode(&chunk) {
                     Ok(bytes) => {
-                        pending_frames += chunk.frame_count as u64;
-                        pending.push_back(Pending { bytes, frames: chunk.frame_count as u64, sent_at: None, resend: false });
+                        let dropped = buffer.push(bytes, chunk.frame_count as u64);
+                        metrics.frames_dropped.inc_by(dropped);
                     }
                     Err(e) => tracing::error!(error = %e, "a chunk failed validation; not sent"),
                 },
@@ -478,68 +365,43 @@ async fn uplink(
             },
             _ = check.tick() => {
                 let now = publisher.matching_status().await.map(|s| s.matching()).unwrap_or(false);
-                if now != connected {
-                    connected = now;
+                let change = buffer.set_link(now);
+                if change.changed {
                     metrics.zenoh_connected.set(now as i64);
+                    metrics.frames_dropped.inc_by(change.dropped_frames);
                     view.connected.store(now, Ordering::Relaxed);
                     if now {
-                        // Resend what may have died with the link; the trainer de-duplicates.
-                        let lost = recent.len();
-                        for mut p in recent.drain(..).rev() {
-                            p.sent_at = None;
-                            p.resend = true;
-                            pending_frames += p.frames;
-                            pending.push_front(p);
-                        }
-                        tracing::info!(buffered = pending.len(), resent = lost, "trainer reachable");
+                        tracing::info!(buffered = buffer.pending_frames(), resent = change.requeued_chunks, "trainer reachable");
                     } else {
                         tracing::warn!("no trainer subscribed (router down?): buffering frames");
                     }
                 }
             }
         }
-        // Bound the buffer: the oldest frames go first.
-        while pending_frames > max_frames as u64 {
-            let Some(p) = pending.pop_front() else { break };
-            pending_frames -= p.frames;
-            metrics.frames_dropped.inc_by(p.frames);
-        }
-        if connected {
-            while let Some(mut p) = pending.pop_front() {
-                if let Err(e) = publisher.put(p.bytes.clone()).await {
-                    tracing::warn!(error = %e, "put failed; keeping the chunk");
-                    pending.push_front(p);
-                    break;
-                }
-                pending_frames -= p.frames;
-                if p.resend {
-                    metrics.frames_resent.inc_by(p.frames);
+        while let Some(bytes) = buffer.next_to_send() {
+            if let Err(e) = publisher.put(bytes.to_vec()).await {
+                tracing::warn!(error = %e, "put failed; keeping the chunk");
+                break;
+            }
+            if let Some(sent) = buffer.sent(Instant::now()) {
+                if sent.resend {
+                    metrics.frames_resent.inc_by(sent.frames);
                 } else {
-                    metrics.frames_published.inc_by(p.frames);
-                }
-                let now = Instant::now();
-                p.sent_at = Some(now);
-                recent.push_back(p);
-                while recent
-                    .front()
-                    .and_then(|r| r.sent_at)
-                    .is_some_and(|t| now.duration_since(t) > RESEND_GRACE)
-                {
-                    recent.pop_front();
+                    metrics.frames_published.inc_by(sent.frames);
                 }
             }
         }
-        metrics.frames_buffered.set(pending_frames as i64);
+        metrics.frames_buffered.set(buffer.pending_frames() as i64);
         view.frames_buffered
-            .store(pending_frames, Ordering::Relaxed);
+            .store(buffer.pending_frames(), Ordering::Relaxed);
         if source_done {
             let waited = *done_at.get_or_insert_with(Instant::now);
-            if pending.is_empty() {
+            if buffer.is_empty() {
                 return;
             }
             if waited.elapsed() > FINAL_DRAIN {
                 tracing::warn!(
-                    frames = pending_frames,
+                    frames = buffer.pending_frames(),
                     "source ended; no trainer reachable, frames still buffered"
                 );
                 return;
@@ -590,17 +452,7 @@ async fn publish_status(
     loop {
         tick.tick().await;
         let version = view.model_version.load(Ordering::Relaxed);
-        let invalid: u64 = ["channels", "non_finite", "time_backwards"]
-            .iter()
-            .map(|r| {
-                metrics
-                    .frames_invalid
-                    .get_or_create(&Reason {
-                        reason: (*r).into(),
-                    })
-                    .get()
-            })
-            .sum();
+        let invalid = metrics.frames_invalid_total();
         let status = AgentStatus {
             robot: config.robot.clone(),
             timestamp_ns: now_ns(),
@@ -688,12 +540,7 @@ impl UpdateContext {
                 return None;
             }
         };
-        self.metrics
-            .model_updates
-            .get_or_create(&UpdateResult {
-                result: label.into(),
-            })
-            .inc();
+        self.metrics.model_update(label).inc();
         Some(ModelAck {
             robot: self.compat.robot.clone(),
             version,

@@ -5,7 +5,7 @@
 //! passed every step is stored and swapped in.
 
 use sentinel_protocol::bundle::VerifyPolicy;
-use sentinel_protocol::{ModelBundle, RejectReason, RobotId, TrustedKeys, CHANNEL_NAMES};
+use sentinel_protocol::{ModelBundle, Rate, RejectReason, RobotId, TrustedKeys, CHANNEL_NAMES};
 use sentinel_scorer::Scorer;
 
 /// A verified model, ready to score.
@@ -40,8 +40,8 @@ pub struct Compatibility {
     pub robot: RobotId,
     /// Window length and stride, frames.
     pub window: (usize, usize),
-    /// Frame rate, Hz.
-    pub rate_hz: u32,
+    /// Frame rate.
+    pub rate: Rate,
 }
 
 /// Verifies and lays out `bytes`. `min_version` is the current version + 1 for live updates,
@@ -78,10 +78,10 @@ pub fn load(
         detail,
     };
     let window = (m.window.length as usize, m.window.stride as usize);
-    if window != compat.window || m.window.rate_hz.round() as u32 != compat.rate_hz {
+    if window != compat.window || m.window.rate_hz.round() as u32 != compat.rate.hz() {
         return Err(incompatible(format!(
             "model windows {}x{} at {} Hz, this agent cuts {}x{} at {} Hz",
-            window.0, window.1, m.window.rate_hz, compat.window.0, compat.window.1, compat.rate_hz
+            window.0, window.1, m.window.rate_hz, compat.window.0, compat.window.1, compat.rate
         )));
     }
     if m.channels
@@ -126,7 +126,7 @@ mod tests {
             robot: RobotId::new("arm-01").unwrap(),
             window: (30, 10),
             // test_util's manifests say 100 Hz whatever their window.
-            rate_hz: 100,
+            rate: Rate::Hz100,
         }
     }
 

@@ -76,7 +76,7 @@ fn bench_training(args: TrainingBenchArgs) -> anyhow::Result<()> {
         &config,
         &sentinel_model::cpu_device(),
         &data,
-        &indicatif::ProgressBar::hidden(),
+        &sentinel_model::training::no_progress,
     );
     let total = started.elapsed().as_secs_f64();
     anyhow::ensure!(outcome.history[0].loss_g.is_finite(), "training diverged");
@@ -391,18 +391,13 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
         side_by_side(&mut r, &bundle, &args)?;
         reports.push(r);
     } else {
-        // The four published configurations: (name, T_W, stride in seconds).
-        for (i, (name, steps, stride_s)) in [
-            ("100 Hz", 150, 0.5),
-            ("50 Hz", 150, 1.0),
-            ("25 Hz", 75, 1.0),
-            ("10 Hz", 30, 1.0),
-        ]
-        .into_iter()
-        .enumerate()
-        {
-            let bundle = random_bundle(steps, i as u64);
-            let mut r = measure(name, &bundle, args.windows, stride_s)?;
+        // The four published configurations: the paper's window at each rate.
+        for (i, rate) in sentinel_protocol::Rate::ALL.into_iter().enumerate() {
+            let w = rate.paper_window();
+            let bundle = random_bundle(w.length, i as u64);
+            let name = format!("{rate} Hz");
+            let stride_s = w.stride as f64 / w.rate_hz as f64;
+            let mut r = measure(&name, &bundle, args.windows, stride_s)?;
             side_by_side(&mut r, &bundle, &args)?;
             reports.push(r);
         }

@@ -16,7 +16,7 @@ use sentinel_agent::{AgentConfig, AgentHooks, LiveView, SourceConfig};
 use sentinel_protocol::session::bound_loopback_endpoint;
 use sentinel_protocol::zenoh_config::{router_config, LOOPBACK_ANY_PORT};
 use sentinel_protocol::{FleetId, RobotId, ZenohArgs};
-use sentinel_sim::Category;
+use sentinel_sim::{fleet_robot, Category, FleetRobot};
 use sentinel_trainer::{TrainerConfig, TrainingSettings, Triggers};
 use tokio::sync::watch;
 
@@ -55,6 +55,10 @@ pub struct DemoArgs {
     /// Fleet name.
     #[arg(long, default_value = "demo")]
     fleet: FleetId,
+    /// Seed of the simulated fleet: robot i is the robot `sentinel sim --seed <SEED>` writes
+    /// as its i-th data set.
+    #[arg(long, default_value_t = 7)]
+    seed: u64,
     /// At the end, measure a fleet-wide model push (every robot's model republished at once)
     /// and write the run's figures (frame loss, push time, CPU per robot) as JSON to this file.
     #[arg(long, value_name = "FILE")]
@@ -162,14 +166,15 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
     let mut robots = Vec::new();
     let mut agents = tokio::task::JoinSet::new();
     for i in 1..=args.robots {
-        let id = RobotId::new(format!("arm-{i:02}"))?;
+        // The same robots `sentinel sim --seed <seed>` writes data sets of.
+        let FleetRobot { id, seed } = fleet_robot(args.seed, i - 1);
         let hooks = AgentHooks::default();
         let config = AgentConfig {
             fleet: args.fleet.clone(),
             robot: id.clone(),
             zenoh: zenoh.clone(),
             source: SourceConfig::Sim {
-                seed: i as u64,
+                seed,
                 wear_hours: 0.0,
                 anomaly_every_cycles: None,
             },
@@ -332,9 +337,16 @@ async fn measure_push(
             &r.id,
             sentinel_protocol::keys::Topic::ModelRollback,
         );
+        let request = sentinel_protocol::RollbackRequest {
+            robot: r.id.clone(),
+            to_version: 1,
+        };
+        let Ok(payload) = sentinel_protocol::encode(&request) else {
+            continue;
+        };
         if let Err(e) = session
             .get(&key)
-            .payload("1")
+            .payload(payload)
             .timeout(Duration::from_secs(10))
             .await
         {

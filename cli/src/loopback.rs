@@ -100,7 +100,7 @@ async fn robot_task(
     args: (f32, u32, Duration),
 ) -> anyhow::Result<Sent> {
     let (rate_hz, chunk_frames, duration) = args;
-    let robot = RobotId::new(format!("arm-{:02}", index + 1))?;
+    let robot = sentinel_sim::fleet::robot_name(index);
     let session = step(
         "robot session open",
         zenoh::open(client_config(&[endpoint])?),

@@ -6,9 +6,10 @@ use std::path::{Path, PathBuf};
 
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
+use sentinel_dataset::ranking::roc_points;
+use sentinel_dataset::Category;
 use sentinel_model::evaluation::EvalReport;
 use sentinel_protocol::CHANNEL_NAMES;
-use sentinel_sim::Category;
 
 type PlotResult = Result<(), Box<dyn Error>>;
 
@@ -40,31 +41,6 @@ fn register_font() -> anyhow::Result<()> {
         })
         .clone()
         .map_err(|e| anyhow::anyhow!(e))
-}
-
-/// ROC curve points (false positive rate, true positive rate) of `anomalous` vs `normal`.
-pub fn roc_points(normal: &[f32], anomalous: &[f32]) -> Vec<(f64, f64)> {
-    let mut all: Vec<(f32, bool)> = normal
-        .iter()
-        .map(|s| (*s, false))
-        .chain(anomalous.iter().map(|s| (*s, true)))
-        .collect();
-    all.sort_by(|a, b| b.0.total_cmp(&a.0));
-    let (n, p) = (normal.len().max(1) as f64, anomalous.len().max(1) as f64);
-    let (mut tp, mut fp) = (0.0, 0.0);
-    let mut out = vec![(0.0, 0.0)];
-    for (i, (score, positive)) in all.iter().enumerate() {
-        if *positive {
-            tp += 1.0;
-        } else {
-            fp += 1.0;
-        }
-        // One point per distinct score: ties move both rates at once.
-        if all.get(i + 1).is_none_or(|next| next.0 != *score) {
-            out.push((fp / n, tp / p));
-        }
-    }
-    out
 }
 
 /// Writes the three plots next to `prefix` (`<prefix>-roc.png`, `-scores.png`,
@@ -272,19 +248,4 @@ fn plot_reconstruction(report: &EvalReport, path: &Path) -> PlotResult {
     }
     root.present()?;
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::roc_points;
-
-    #[test]
-    fn roc_runs_from_origin_to_one_and_separates_perfectly_when_scores_do() {
-        let pts = roc_points(&[0.1, 0.2, 0.3], &[0.9, 0.8]);
-        assert_eq!(pts.first(), Some(&(0.0, 0.0)));
-        assert_eq!(pts.last(), Some(&(1.0, 1.0)));
-        assert!(pts.contains(&(0.0, 1.0)), "{pts:?}");
-        // A tie moves both rates in one step.
-        assert_eq!(roc_points(&[0.5], &[0.5]), vec![(0.0, 0.0), (1.0, 1.0)]);
-    }
 }

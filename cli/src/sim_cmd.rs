@@ -7,11 +7,12 @@ use anyhow::Context;
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use rand::rngs::StdRng;
 use rand::SeedableRng;
-use sentinel_protocol::RobotId;
-use sentinel_sim::baseline::evaluate;
+use sentinel_dataset::baseline::evaluate;
+use sentinel_dataset::recording::Recorder;
 use sentinel_sim::dataset::{generate_with_progress, DatasetSpec};
-use sentinel_sim::recording::Recorder;
-use sentinel_sim::{Category, FrameStream, Pacing, RobotProfile, RobotSim, SimOptions};
+use sentinel_sim::{
+    fleet_robot, Category, FleetRobot, FrameStream, Pacing, RobotProfile, RobotSim, SimOptions,
+};
 use serde::{Deserialize, Serialize};
 
 /// Options of `sentinel sim`. Precedence: built-in defaults < `--config` file < flags.
@@ -148,10 +149,6 @@ struct RobotSummary {
     baseline_mean_auroc: Option<f64>,
 }
 
-fn robot_id(index: usize) -> RobotId {
-    RobotId::new(format!("arm-{:02}", index + 1)).expect("arm-NN is a valid id")
-}
-
 /// Seconds spent simulating and writing one robot (kept out of summary.json, which must be
 /// byte-identical for one seed).
 #[derive(Debug, Default, Clone, Copy)]
@@ -165,8 +162,10 @@ fn simulate_robot(
     index: usize,
     bar: &ProgressBar,
 ) -> anyhow::Result<(RobotSummary, Timing)> {
-    let id = robot_id(index);
-    let robot_seed = c.seed.wrapping_mul(1_000_003).wrapping_add(index as u64);
+    let FleetRobot {
+        id,
+        seed: robot_seed,
+    } = fleet_robot(c.seed, index);
     let profile = RobotProfile::sample(id.clone(), &mut StdRng::seed_from_u64(robot_seed));
     let mut sim = RobotSim::new(profile.clone(), robot_seed, SimOptions::default());
     sim.set_operating_hours(c.start_hours);
@@ -202,7 +201,9 @@ fn simulate_robot(
         None
     };
 
-    let report = c.baseline.then(|| evaluate(&data));
+    let report = c
+        .baseline
+        .then(|| evaluate(&sentinel_sim::dataset::to_voraus(&data)));
     let count = |cat: Category| data.iter().filter(|s| s.sample.category == cat).count();
     let summary = RobotSummary {
         robot: id.to_string(),
@@ -276,7 +277,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<()> {
                 let bar = progress.add(
                     ProgressBar::new(per_robot)
                         .with_style(style.clone())
-                        .with_prefix(robot_id(i).to_string()),
+                        .with_prefix(sentinel_sim::fleet::robot_name(i).to_string()),
                 );
                 let result = simulate_robot(&c, i, &bar);
                 bar.finish();

@@ -176,10 +176,12 @@ fn sim_writes_a_dataset_per_robot_and_the_same_seed_writes_the_same_bytes() {
         );
         assert!(x == y, "{file} differs between two runs with one seed");
     }
-    let samples = sentinel_sim::voraus::read(&a.join("arm-02.parquet"), 100).unwrap();
+    let samples =
+        sentinel_dataset::voraus::read(&a.join("arm-02.parquet"), sentinel_dataset::Rate::Hz100)
+            .unwrap();
     assert_eq!(samples.len(), 6 + 3 + 12);
     assert_eq!(samples.iter().filter(|s| s.is_train()).count(), 6);
-    let frames = sentinel_sim::recording::read(&a.join("arm-01.mcap")).unwrap();
+    let frames = sentinel_dataset::recording::read(&a.join("arm-01.mcap")).unwrap();
     assert_eq!(frames.len(), 300);
     let summary: serde_json::Value =
         serde_json::from_slice(&std::fs::read(a.join("summary.json")).unwrap()).unwrap();

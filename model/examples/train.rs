@@ -4,12 +4,11 @@
 
 use std::time::Instant;
 
-use indicatif::ProgressBar;
 use rand::rngs::StdRng;
 use rand::SeedableRng;
 use sentinel_model::data::{Frame, Normalizer, SampleWindows, Windowing};
 use sentinel_model::model::ModelConfig;
-use sentinel_model::training::{train, TrainingConfig};
+use sentinel_model::training::{no_progress, train, TrainingConfig};
 use sentinel_protocol::ids::RobotId;
 use sentinel_sim::dataset::{generate, DatasetSpec};
 use sentinel_sim::{RobotProfile, RobotSim, SimOptions};
@@ -26,8 +25,7 @@ fn device() -> (burn::prelude::Device, &'static str) {
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (device, name) = device();
-    let rate = 100;
-    let windowing = Windowing::for_rate(rate).ok_or("rate")?;
+    let windowing = Windowing::for_rate(sentinel_protocol::Rate::Hz100);
     let profile = RobotProfile::sample(RobotId::new("arm-gpu")?, &mut StdRng::seed_from_u64(1));
     let mut sim = RobotSim::new(profile, 1, SimOptions::default());
     let data = generate(
@@ -48,7 +46,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let config = TrainingConfig::paper_100hz(ModelConfig::new().with_window(windowing.length))
         .with_epochs(3);
     let started = Instant::now();
-    let outcome = train(&config, &device, &windows, &ProgressBar::hidden());
+    let outcome = train(&config, &device, &windows, &no_progress);
     let seconds = started.elapsed().as_secs_f64();
     let (first, last) = (&outcome.history[0], &outcome.history[config.epochs - 1]);
     println!(

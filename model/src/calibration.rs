@@ -12,45 +12,14 @@ use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use sentinel_protocol::bundle::Calibration;
 use sentinel_protocol::channels::N_CHANNELS;
+pub use sentinel_protocol::scoring::ErrorRule;
 use sentinel_protocol::scoring::{
-    channel_l1, channel_ripple, ChannelStats, ErrorScore, ScoreSmoother, MAX_SMOOTHING_WINDOWS,
+    channel_l1, channel_ripple, ChannelStats, ErrorScore, ScoreSmoother, UnknownName,
+    MAX_SMOOTHING_WINDOWS,
 };
+use serde::{Deserialize, Serialize};
 
 use crate::data::Windows;
-
-/// Which [`ErrorScore`] a calibration fits.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ErrorRule {
-    /// The paper: the window's total L1 error.
-    Total,
-    /// Each channel's L1 error against its own calibration; the worst channel.
-    WorstChannel,
-    /// The worst channel of L1 error or ripple energy (the residual's fast part).
-    WorstChannelOrRipple,
-}
-
-impl ErrorRule {
-    /// Every rule, the paper's first.
-    pub const ALL: [ErrorRule; 3] = [
-        ErrorRule::Total,
-        ErrorRule::WorstChannel,
-        ErrorRule::WorstChannelOrRipple,
-    ];
-
-    /// The rule of that [`ErrorRule::name`].
-    pub fn parse(text: &str) -> Option<ErrorRule> {
-        Self::ALL.into_iter().find(|r| r.name() == text)
-    }
-
-    /// Its name on the command line and in reports.
-    pub fn name(&self) -> &'static str {
-        match self {
-            ErrorRule::Total => "total",
-            ErrorRule::WorstChannel => "worst-channel",
-            ErrorRule::WorstChannelOrRipple => "worst-channel+ripple",
-        }
-    }
-}
 
 /// How window errors become anomaly scores.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -92,8 +61,10 @@ impl Default for ScoringOptions {
     }
 }
 
-/// How the alarm threshold on `AS` is chosen.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// How the alarm threshold on `AS` is chosen. Written `far:0.001` or `fixed:3.5` in config
+/// files, on the command line and in the bundle's `threshold_rule`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
 pub enum ThresholdRule {
     /// The smallest threshold that at most `rate` of the calibration windows exceed: a target
     /// per-window false-alarm rate on normal data held out from training. With fewer than
@@ -111,10 +82,23 @@ impl Default for ThresholdRule {
     }
 }
 
-impl ThresholdRule {
+/// A threshold rule that does not parse.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("`{given}` is not a threshold rule; expected far:RATE (0 <= RATE < 1) or fixed:SCORE")]
+pub struct ThresholdRuleError {
+    /// What arrived.
+    pub given: String,
+}
+
+impl std::str::FromStr for ThresholdRule {
+    type Err = ThresholdRuleError;
+
     /// Parses `far:0.001` or `fixed:3.5` (the form stored in the bundle).
-    pub fn parse(text: &str) -> Option<ThresholdRule> {
-        let (kind, value) = text.split_once(':')?;
+    fn from_str(text: &str) -> Result<ThresholdRule, ThresholdRuleError> {
+        let bad = || ThresholdRuleError {
+            given: text.to_owned(),
+        };
+        let (kind, value) = text.split_once(':').ok_or_else(bad)?;
         match kind {
             "far" => value
                 .parse()
@@ -128,22 +112,40 @@ impl ThresholdRule {
                 .map(ThresholdRule::Fixed),
             _ => None,
         }
+        .ok_or_else(bad)
     }
+}
 
+impl std::fmt::Display for ThresholdRule {
     /// The stored form, e.g. `far:0.001`.
-    pub fn describe(&self) -> String {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            ThresholdRule::FalseAlarmRate(r) => format!("far:{r}"),
-            ThresholdRule::Fixed(v) => format!("fixed:{v}"),
+            ThresholdRule::FalseAlarmRate(r) => write!(f, "far:{r}"),
+            ThresholdRule::Fixed(v) => write!(f, "fixed:{v}"),
         }
     }
 }
 
+impl TryFrom<String> for ThresholdRule {
+    type Error = ThresholdRuleError;
+
+    fn try_from(text: String) -> Result<ThresholdRule, ThresholdRuleError> {
+        text.parse()
+    }
+}
+
+impl From<ThresholdRule> for String {
+    fn from(rule: ThresholdRule) -> String {
+        rule.to_string()
+    }
+}
+
 /// Which training samples are held out for calibration.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum HoldOut {
     /// A seeded random share, spread over the whole training period (the default: better on
-    /// the validation set, see the model crate's README).
+    /// the validation set, see `model/EXPERIMENTS.md`).
     #[default]
     Random,
     /// The newest share (samples are in time order): the calibration then sees the latest
@@ -152,19 +154,39 @@ pub enum HoldOut {
 }
 
 impl HoldOut {
+    /// Every hold-out, the default first.
+    pub const ALL: [HoldOut; 2] = [HoldOut::Random, HoldOut::Newest];
+
     /// Its name on the command line and in config files.
-    pub fn name(&self) -> &'static str {
+    pub const fn name(self) -> &'static str {
         match self {
             HoldOut::Random => "random",
             HoldOut::Newest => "newest",
         }
     }
+}
 
-    /// The hold-out of that [`HoldOut::name`].
-    pub fn parse(text: &str) -> Option<HoldOut> {
-        [HoldOut::Random, HoldOut::Newest]
-            .into_iter()
-            .find(|h| h.name() == text)
+impl std::fmt::Display for HoldOut {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for HoldOut {
+    type Err = UnknownName;
+
+    fn from_str(text: &str) -> Result<HoldOut, UnknownName> {
+        UnknownName::find("hold-out", text, HoldOut::ALL, |h| h.name())
+    }
+}
+
+impl clap::ValueEnum for HoldOut {
+    fn value_variants<'a>() -> &'a [Self] {
+        &HoldOut::ALL
+    }
+
+    fn to_possible_value(&self) -> Option<clap::builder::PossibleValue> {
+        Some(clap::builder::PossibleValue::new(self.name()))
     }
 }
 
@@ -276,7 +298,7 @@ pub fn calibrate(
         mu,
         sigma,
         threshold: 0.0,
-        threshold_rule: rule.describe(),
+        threshold_rule: rule.to_string(),
         windows: totals.len() as u64,
         error_score,
         smoothing_windows: scoring.smoothing_windows.clamp(1, MAX_SMOOTHING_WINDOWS),
@@ -553,10 +575,13 @@ mod tests {
             ThresholdRule::FalseAlarmRate(0.001),
             ThresholdRule::Fixed(3.5),
         ] {
-            assert_eq!(ThresholdRule::parse(&rule.describe()), Some(rule));
+            assert_eq!(rule.to_string().parse::<ThresholdRule>(), Ok(rule));
+            let json = serde_json::to_string(&rule).unwrap();
+            assert_eq!(serde_json::from_str::<ThresholdRule>(&json).unwrap(), rule);
         }
         for bad in ["far:2", "fixed:NaN", "q:0.1", "far"] {
-            assert_eq!(ThresholdRule::parse(bad), None, "{bad}");
+            let err = bad.parse::<ThresholdRule>().unwrap_err().to_string();
+            assert!(err.contains("expected far:RATE"), "{bad}: {err}");
         }
     }
 
@@ -575,7 +600,10 @@ mod tests {
         // The newest share: the last samples in time.
         let (fit, cal) = holdout_split(10, 0.2, 7, HoldOut::Newest);
         assert_eq!((fit, cal), ((0..8).collect(), vec![8, 9]));
-        assert_eq!(HoldOut::parse("newest"), Some(HoldOut::Newest));
-        assert_eq!(HoldOut::parse("oldest"), None);
+        assert_eq!("newest".parse::<HoldOut>(), Ok(HoldOut::Newest));
+        assert_eq!(
+            "oldest".parse::<HoldOut>().unwrap_err().to_string(),
+            "`oldest` is not a hold-out; expected one of random, newest"
+        );
     }
 }

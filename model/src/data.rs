@@ -9,8 +9,8 @@
 
 use burn::prelude::*;
 use burn::tensor::TensorData;
-use sentinel_protocol::bundle::WindowSpec;
 use sentinel_protocol::channels::N_CHANNELS;
+use sentinel_protocol::Rate;
 use serde::{Deserialize, Serialize};
 
 /// One frame: the 12 torques in protocol channel order.
@@ -26,12 +26,13 @@ pub struct Windowing {
 }
 
 impl Windowing {
-    /// The paper's windows for a rate ([`WindowSpec::paper`]).
-    pub fn for_rate(rate_hz: u32) -> Option<Windowing> {
-        WindowSpec::paper(rate_hz).map(|spec| Windowing {
+    /// The paper's windows for a rate ([`Rate::paper_window`]).
+    pub fn for_rate(rate: Rate) -> Windowing {
+        let spec = rate.paper_window();
+        Windowing {
             length: spec.length as usize,
             stride: spec.stride as usize,
-        })
+        }
     }
 
     /// Start frames of the windows of a sample of `len` frames (see the module docs).

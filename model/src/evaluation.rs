@@ -3,9 +3,8 @@
 //! samples; plus AUPRC and false alarms per hour of normal operation at the model's threshold.
 
 use burn::prelude::*;
-use sentinel_sim::anomaly::Category;
-use sentinel_sim::baseline::auroc;
-use sentinel_sim::voraus::VorausSample;
+use sentinel_dataset::ranking::{auroc, average_precision};
+use sentinel_dataset::{Category, VorausSample};
 use serde::Serialize;
 
 use crate::calibration::stream_scores;
@@ -209,7 +208,7 @@ pub fn evaluate(
         .filter(|(_, t)| t.anomaly)
         .map(|(s, _)| f64::from(s.score))
         .collect();
-    let normal_hours = normal_frames as f64 / f64::from(model.rate_hz.max(1)) / 3600.0;
+    let normal_hours = normal_frames as f64 / f64::from(model.rate.hz()) / 3600.0;
     let top_window = top.map(|(i, w)| TopWindow {
         sample: test[i].id,
         category: test[i].category,
@@ -219,7 +218,7 @@ pub fn evaluate(
         reconstruction: scored.reconstructions.window(w).to_vec(),
     });
     EvalReport {
-        rate_hz: model.rate_hz,
+        rate_hz: model.rate.hz(),
         mean_auroc: valid.iter().sum::<f64>() / valid.len().max(1) as f64,
         auprc_all: if all_anomalous.is_empty() || normal.is_empty() {
             f64::NAN
@@ -245,47 +244,4 @@ fn fraction_above(scores: &[f64], threshold: f64) -> f64 {
         return f64::NAN;
     }
     scores.iter().filter(|s| **s > threshold).count() as f64 / scores.len() as f64
-}
-
-/// Average precision (area under the precision-recall curve, step-wise) of `anomalous` scores
-/// ranked against `normal` ones; tied scores enter together.
-pub fn average_precision(normal: &[f64], anomalous: &[f64]) -> f64 {
-    let mut all: Vec<(f64, bool)> = normal
-        .iter()
-        .map(|s| (*s, false))
-        .chain(anomalous.iter().map(|s| (*s, true)))
-        .collect();
-    all.sort_by(|a, b| b.0.total_cmp(&a.0));
-    let positives = anomalous.len() as f64;
-    let (mut tp, mut fp, mut ap, mut last_recall) = (0f64, 0f64, 0f64, 0f64);
-    let mut i = 0;
-    while i < all.len() {
-        let mut j = i;
-        while j < all.len() && all[j].0 == all[i].0 {
-            if all[j].1 {
-                tp += 1.0
-            } else {
-                fp += 1.0
-            }
-            j += 1;
-        }
-        let recall = tp / positives;
-        ap += (recall - last_recall) * tp / (tp + fp);
-        last_recall = recall;
-        i = j;
-    }
-    ap
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn average_precision_of_known_rankings() {
-        assert_eq!(average_precision(&[0.0, 1.0], &[2.0, 3.0]), 1.0);
-        // Ranking: a(3) n(2) a(1): AP = 1·½ + ⅔·½.
-        let ap = average_precision(&[2.0], &[3.0, 1.0]);
-        assert!((ap - (0.5 + 1.0 / 3.0)).abs() < 1e-12, "{ap}");
-    }
 }

@@ -14,6 +14,9 @@ pub enum ImportError {
     /// A tensor is missing, misshapen, non-finite or violates its mask.
     #[error("weights do not match the architecture: {0}")]
     Weights(#[from] BundleError),
+    /// The manifest's rate is not one Sentinel trains or scores at.
+    #[error("the manifest's rate: {0}")]
+    Rate(#[from] sentinel_protocol::RateError),
     /// The window length is not what the weights were built for.
     #[error("the MAF weights are {found} x {found} but the window is {expected} steps")]
     Window {

@@ -4,13 +4,13 @@
 use std::time::Instant;
 
 use burn::prelude::*;
-use indicatif::ProgressBar;
 use sentinel_protocol::bundle::{
     Calibration, Manifest, Normalization, TrainingSummary, UnsignedBundle, VerifiedBundle,
     WindowSpec,
 };
 use sentinel_protocol::channels::{CHANNEL_NAMES, N_CHANNELS};
 use sentinel_protocol::ids::RobotId;
+use sentinel_protocol::Rate;
 
 use crate::calibration::{
     calibrate, holdout_split, window_scores, HoldOut, ScoringOptions, ThresholdRule,
@@ -18,21 +18,23 @@ use crate::calibration::{
 use crate::data::{Frame, Normalizer, SampleWindows, Windowing, Windows};
 use crate::export::{architecture, from_weights, to_weights, ImportError};
 use crate::inference::{reconstruct, window_errors, Sampling, WindowErrors};
-use crate::model::Generator;
-use crate::training::{train, EpochStats, TrainingConfig};
+use crate::model::{Generator, ModelConfig};
+use crate::training::{train, EpochStats, Progress, TrainingConfig};
 
-/// What [`fit`] needs besides the data.
+/// What [`fit`] needs besides the data. Start from [`FitOptions::recommended`] or
+/// [`FitOptions::paper`] and change what a caller configures with the `with_*` setters, so the
+/// CLI and the trainer service build their options the same way.
 #[derive(Debug, Clone)]
 pub struct FitOptions {
-    /// Rate of the frames, Hz.
-    pub rate_hz: u32,
+    /// Rate of the frames.
+    pub rate: Rate,
     /// Window length and stride.
     pub windowing: Windowing,
     /// Training hyper-parameters (the window length in `training.model` must match).
     pub training: TrainingConfig,
     /// Part of the training samples held out for calibration (default 0.2).
     pub calibration_fraction: f64,
-    /// Which of them (default: the newest).
+    /// Which of them (default: a seeded random share).
     pub holdout: HoldOut,
     /// How the threshold is chosen.
     pub threshold: ThresholdRule,
@@ -40,6 +42,82 @@ pub struct FitOptions {
     pub scoring: ScoringOptions,
     /// Backend name recorded in the bundle.
     pub backend: String,
+}
+
+impl FitOptions {
+    /// Our defaults at `rate`: the paper's hyper-parameters with
+    /// [`TrainingConfig::RECOMMENDED_BATCH_SAMPLES`] samples per batch, scoring by
+    /// [`ScoringOptions::RECOMMENDED`], a random 20 % calibration hold-out and a 0.1 %
+    /// false-alarm threshold.
+    pub fn recommended(rate: Rate) -> FitOptions {
+        let windowing = Windowing::for_rate(rate);
+        let model = ModelConfig::new().with_window(windowing.length);
+        FitOptions {
+            rate,
+            windowing,
+            training: TrainingConfig::recommended(rate, model),
+            calibration_fraction: 0.2,
+            holdout: HoldOut::Random,
+            threshold: ThresholdRule::default(),
+            scoring: ScoringOptions::RECOMMENDED,
+            backend: "flex".into(),
+        }
+    }
+
+    /// The paper exactly at `rate`: its preset (batches of 8 samples) and its total-error
+    /// score, with a random calibration hold-out (the paper calibrates on test normals, which
+    /// we never do).
+    pub fn paper(rate: Rate) -> FitOptions {
+        let recommended = FitOptions::recommended(rate);
+        FitOptions {
+            training: TrainingConfig::paper_preset(rate, recommended.training.model.clone()),
+            scoring: ScoringOptions::PAPER,
+            ..recommended
+        }
+    }
+
+    /// Replaces the training hyper-parameters (keep `training.model.window` at the
+    /// windowing's length).
+    pub fn with_training(mut self, training: TrainingConfig) -> Self {
+        self.training = training;
+        self
+    }
+
+    /// Changes the training configuration in place: `options.map_training(|t| t.with_seed(7))`.
+    pub fn map_training(mut self, f: impl FnOnce(TrainingConfig) -> TrainingConfig) -> Self {
+        self.training = f(self.training);
+        self
+    }
+
+    /// The share of training normals held out for calibration.
+    pub fn with_calibration_fraction(mut self, fraction: f64) -> Self {
+        self.calibration_fraction = fraction;
+        self
+    }
+
+    /// Which training normals are held out.
+    pub fn with_holdout(mut self, holdout: HoldOut) -> Self {
+        self.holdout = holdout;
+        self
+    }
+
+    /// How the threshold is chosen.
+    pub fn with_threshold(mut self, threshold: ThresholdRule) -> Self {
+        self.threshold = threshold;
+        self
+    }
+
+    /// How window errors become scores.
+    pub fn with_scoring(mut self, scoring: ScoringOptions) -> Self {
+        self.scoring = scoring;
+        self
+    }
+
+    /// The backend name recorded in the bundle.
+    pub fn with_backend(mut self, backend: impl Into<String>) -> Self {
+        self.backend = backend.into();
+        self
+    }
 }
 
 /// Why [`fit`] refused.
@@ -67,8 +145,8 @@ pub struct TrainedModel {
     pub normalizer: Normalizer,
     /// Window length and stride.
     pub windowing: Windowing,
-    /// Frame rate, Hz.
-    pub rate_hz: u32,
+    /// Frame rate.
+    pub rate: Rate,
     /// `mu`, `sigma`, threshold.
     pub calibration: Calibration,
     /// What it was trained on.
@@ -93,7 +171,7 @@ pub fn fit(
     normal: &[&[Frame]],
     options: &FitOptions,
     device: &Device,
-    progress: &ProgressBar,
+    progress: Progress<'_>,
 ) -> Result<TrainedModel, FitError> {
     if normal.len() < 2 {
         return Err(FitError::TooFewSamples(normal.len()));
@@ -138,7 +216,7 @@ pub fn fit(
         generator: outcome.generator,
         normalizer,
         windowing: options.windowing,
-        rate_hz: options.rate_hz,
+        rate: options.rate,
         calibration,
         training: TrainingSummary {
             samples: fit_samples.len() as u64,
@@ -228,7 +306,7 @@ impl TrainedModel {
     /// Re-applies a threshold rule to new calibration errors without retraining.
     pub fn set_threshold(&mut self, threshold: f32) {
         self.calibration.threshold = threshold;
-        self.calibration.threshold_rule = ThresholdRule::Fixed(threshold).describe();
+        self.calibration.threshold_rule = ThresholdRule::Fixed(threshold).to_string();
     }
 
     /// The manifest for `robot` at `version`.
@@ -241,7 +319,7 @@ impl TrainedModel {
             window: WindowSpec {
                 length: self.windowing.length as u32,
                 stride: self.windowing.stride as u32,
-                rate_hz: self.rate_hz as f32,
+                rate_hz: self.rate.hz_f32(),
             },
             channels: CHANNEL_NAMES.iter().map(|c| c.to_string()).collect(),
             normalization: Normalization {
@@ -272,7 +350,7 @@ impl TrainedModel {
     pub fn from_generator(
         generator: Generator,
         normal: &[&[Frame]],
-        rate_hz: u32,
+        rate: Rate,
         windowing: Windowing,
         threshold: ThresholdRule,
         scoring: ScoringOptions,
@@ -294,7 +372,7 @@ impl TrainedModel {
             generator,
             normalizer,
             windowing,
-            rate_hz,
+            rate,
             calibration,
             training: TrainingSummary {
                 samples: 0,
@@ -332,7 +410,7 @@ impl TrainedModel {
                 length: m.window.length as usize,
                 stride: m.window.stride as usize,
             },
-            rate_hz: m.window.rate_hz.round() as u32,
+            rate: Rate::from_hz_f32(m.window.rate_hz)?,
             calibration: m.calibration.clone(),
             training: m.training.clone(),
             history: Vec::new(),

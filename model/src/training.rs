@@ -15,13 +15,13 @@
 //! Noise is drawn on the host from the seeded RNG, so a seed gives the same model on any backend
 //! that computes the same floats.
 
+use sentinel_protocol::Rate;
 use std::time::Instant;
 
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
 use burn::tensor::activation::log_sigmoid;
 use burn::tensor::TensorData;
-use indicatif::ProgressBar;
 use rand::rngs::StdRng;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
@@ -108,13 +108,13 @@ impl TrainingConfig {
 
     /// Our default: the paper's hyper-parameters for the rate with
     /// [`TrainingConfig::RECOMMENDED_BATCH_SAMPLES`] samples per batch.
-    pub fn recommended(rate_hz: u32, model: ModelConfig) -> Self {
-        Self::paper_preset(rate_hz, model).with_batch_samples(Self::RECOMMENDED_BATCH_SAMPLES)
+    pub fn recommended(rate: Rate, model: ModelConfig) -> Self {
+        Self::paper_preset(rate, model).with_batch_samples(Self::RECOMMENDED_BATCH_SAMPLES)
     }
 
     /// The preset for a sample rate.
-    pub fn paper_preset(rate_hz: u32, model: ModelConfig) -> Self {
-        if rate_hz >= 100 {
+    pub fn paper_preset(rate: Rate, model: ModelConfig) -> Self {
+        if rate == Rate::Hz100 {
             Self::paper_100hz(model)
         } else {
             Self::paper_50hz(model)
@@ -164,13 +164,59 @@ pub struct TrainOutcome {
     pub history: Vec<EpochStats>,
 }
 
+/// Where training stands after one optimizer step, for a progress bar or a log line.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepProgress {
+    /// Steps done, from 1.
+    pub step: u64,
+    /// Steps the whole training takes.
+    pub total_steps: u64,
+    /// Current epoch, 0-based.
+    pub epoch: usize,
+    /// Epochs in all.
+    pub epochs: usize,
+    /// Batch within the epoch, 0-based.
+    pub batch: usize,
+    /// Batches per epoch.
+    pub batches: usize,
+    /// The generator's loss on this batch.
+    pub loss_g: f64,
+    /// Its reconstruction part.
+    pub reconstruction: f64,
+    /// The discriminator's loss (0 without the adversarial term).
+    pub loss_d: f64,
+}
+
+impl std::fmt::Display for StepProgress {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "epoch {}/{} batch {}/{} L_G {:.2} rec {:.2} L_D {:.3}",
+            self.epoch + 1,
+            self.epochs,
+            self.batch + 1,
+            self.batches,
+            self.loss_g,
+            self.reconstruction,
+            self.loss_d
+        )
+    }
+}
+
+/// Called after every optimizer step. The model library draws nothing itself: the CLI turns
+/// this into a progress bar, the trainer service passes [`no_progress`].
+pub type Progress<'a> = &'a (dyn Fn(StepProgress) + Sync);
+
+/// A [`Progress`] that ignores every step.
+pub fn no_progress(_: StepProgress) {}
+
 /// Trains a generator on the windows of normal samples (`data`), following Algorithm 1.
 /// `device` is the plain device of the backend to use; autodiff is added here.
 pub fn train(
     config: &TrainingConfig,
     device: &Device,
     data: &SampleWindows,
-    progress: &ProgressBar,
+    progress: Progress<'_>,
 ) -> TrainOutcome {
     let ad = device.clone().autodiff();
     let mut generator = config.model.init_generator(&ad, config.seed);
@@ -184,7 +230,8 @@ pub fn train(
     let (t, l) = (config.model.window, config.model.latent);
 
     let batches_per_epoch = data.samples().div_ceil(config.batch_samples.max(1));
-    progress.set_length((config.epochs * batches_per_epoch) as u64);
+    let total_steps = (config.epochs * batches_per_epoch) as u64;
+    let mut step = 0u64;
     let mut history = Vec::with_capacity(config.epochs);
     let mut order: Vec<usize> = (0..data.samples()).collect();
     for epoch in 0..config.epochs {
@@ -257,14 +304,18 @@ pub fn train(
             sums[1] += r * n as f64;
             sums[2] += loss_d_value * n as f64;
             windows += n;
-            progress.inc(1);
-            progress.set_message(format!(
-                "epoch {}/{} batch {}/{} L_G {g:.2} rec {r:.2} L_D {loss_d_value:.3}",
-                epoch + 1,
-                config.epochs,
-                batch_index + 1,
-                batches_per_epoch
-            ));
+            step += 1;
+            progress(StepProgress {
+                step,
+                total_steps,
+                epoch,
+                epochs: config.epochs,
+                batch: batch_index,
+                batches: batches_per_epoch,
+                loss_g: g,
+                reconstruction: r,
+                loss_d: loss_d_value,
+            });
         }
         let w = windows.max(1) as f64;
         let stats = EpochStats {

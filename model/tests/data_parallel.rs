@@ -5,7 +5,6 @@
 use burn::optim::GradientsParams;
 use burn::prelude::*;
 use burn::tensor::TensorData;
-use indicatif::ProgressBar;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use sentinel_model::cpu_device;
@@ -38,11 +37,19 @@ fn data() -> SampleWindows {
 }
 
 fn trained(shards: usize) -> TrainOutcome {
-    let config = TrainingConfig::paper_preset(10, ModelConfig::new().with_window(WINDOW))
-        .with_epochs(3)
-        .with_batch_samples(2)
-        .with_shards(shards);
-    train(&config, &cpu_device(), &data(), &ProgressBar::hidden())
+    let config = TrainingConfig::paper_preset(
+        sentinel_protocol::Rate::Hz10,
+        ModelConfig::new().with_window(WINDOW),
+    )
+    .with_epochs(3)
+    .with_batch_samples(2)
+    .with_shards(shards);
+    train(
+        &config,
+        &cpu_device(),
+        &data(),
+        &sentinel_model::training::no_progress,
+    )
 }
 
 fn relative_gap(a: f64, b: f64) -> f64 {

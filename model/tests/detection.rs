@@ -3,25 +3,22 @@
 //! anomalies far better than the same network untrained, and the bundle round trip keeps every
 //! score. Runs at 10 Hz (T = 30) on a small set so the suite stays short.
 
-use indicatif::ProgressBar;
 use rand::rngs::StdRng;
 use rand::SeedableRng;
-use sentinel_model::calibration::ThresholdRule;
+use sentinel_dataset::{voraus, Rate, VorausSample};
 use sentinel_model::cpu_device;
-use sentinel_model::data::{Frame, Windowing};
+use sentinel_model::data::Frame;
 use sentinel_model::evaluation::{evaluate, EvalReport};
 use sentinel_model::inference::Sampling;
-use sentinel_model::model::ModelConfig;
 use sentinel_model::pipeline::{fit, FitOptions, TrainedModel};
-use sentinel_model::training::TrainingConfig;
+use sentinel_model::training::no_progress;
 use sentinel_protocol::bundle::{ModelBundle, VerifyPolicy};
 use sentinel_protocol::ids::RobotId;
 use sentinel_protocol::signing::{TrainerKey, TrustedKeys};
 use sentinel_sim::dataset::{generate, DatasetSpec};
-use sentinel_sim::voraus::{self, VorausSample};
 use sentinel_sim::{RobotProfile, RobotSim, SimOptions};
 
-const RATE: u32 = 10;
+const RATE: Rate = Rate::Hz10;
 const EPOCHS: usize = 12;
 
 fn dataset() -> Vec<VorausSample> {
@@ -41,28 +38,15 @@ fn dataset() -> Vec<VorausSample> {
     let dir = std::env::temp_dir().join(format!("sentinel-model-detect-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("sim.parquet");
-    voraus::write(&path, &data).unwrap();
+    sentinel_sim::voraus::write(&path, &data).unwrap();
     let samples = voraus::read(&path, RATE).unwrap();
     std::fs::remove_dir_all(&dir).unwrap();
     samples
 }
 
 fn options(epochs: usize) -> FitOptions {
-    let windowing = Windowing::for_rate(RATE).unwrap();
-    let model = ModelConfig::new().with_window(windowing.length);
-    FitOptions {
-        rate_hz: RATE,
-        windowing,
-        // Two samples per step: enough optimizer steps on a small set to train in seconds.
-        training: TrainingConfig::paper_preset(RATE, model)
-            .with_epochs(epochs)
-            .with_batch_samples(2),
-        calibration_fraction: 0.2,
-        holdout: Default::default(),
-        threshold: ThresholdRule::default(),
-        scoring: sentinel_model::calibration::ScoringOptions::PAPER,
-        backend: "flex".into(),
-    }
+    // Two samples per step: enough optimizer steps on a small set to train in seconds.
+    FitOptions::paper(RATE).map_training(|t| t.with_epochs(epochs).with_batch_samples(2))
 }
 
 fn run(samples: &[VorausSample], epochs: usize) -> (TrainedModel, EvalReport) {
@@ -72,7 +56,7 @@ fn run(samples: &[VorausSample], epochs: usize) -> (TrainedModel, EvalReport) {
         .filter(|s| s.is_train() && !s.anomaly)
         .map(|s| s.torques.as_slice())
         .collect();
-    let model = fit(&normal, &options(epochs), &device, &ProgressBar::hidden()).unwrap();
+    let model = fit(&normal, &options(epochs), &device, &no_progress).unwrap();
     let test: Vec<&VorausSample> = samples.iter().filter(|s| !s.is_train()).collect();
     let report = evaluate(&model, &test, &device, Sampling::Deterministic);
     (model, report)

@@ -252,25 +252,13 @@ fn bad_torch_state_dicts_and_too_little_data_get_typed_errors() {
     );
 
     // One normal sample cannot be both trained and calibrated on.
-    let windowing = sentinel_model::data::Windowing::for_rate(10).unwrap();
-    let options = FitOptions {
-        rate_hz: 10,
-        windowing,
-        training: sentinel_model::training::TrainingConfig::paper_50hz(
-            ModelConfig::new().with_window(30),
-        ),
-        calibration_fraction: 0.2,
-        holdout: Default::default(),
-        threshold: Default::default(),
-        scoring: Default::default(),
-        backend: "flex".into(),
-    };
+    let options = FitOptions::recommended(sentinel_protocol::Rate::Hz10);
     let one = vec![[0f32; 12]; 40];
     let err = fit(
         &[one.as_slice()],
         &options,
         &cpu_device(),
-        &indicatif::ProgressBar::hidden(),
+        &sentinel_model::training::no_progress,
     )
     .unwrap_err();
     assert!(matches!(err, FitError::TooFewSamples(1)), "{err}");

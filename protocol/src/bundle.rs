@@ -73,24 +73,6 @@ pub struct WindowSpec {
     pub rate_hz: f32,
 }
 
-impl WindowSpec {
-    /// The paper's windows for a rate: 150/50 frames at 100 and 50 Hz, 75/25 at 25 Hz, 30/10 at
-    /// 10 Hz; `None` for any other rate. The trainer cuts these and agents expect them.
-    pub fn paper(rate_hz: u32) -> Option<WindowSpec> {
-        let (length, stride) = match rate_hz {
-            100 | 50 => (150, 50),
-            25 => (75, 25),
-            10 => (30, 10),
-            _ => return None,
-        };
-        Some(WindowSpec {
-            length,
-            stride,
-            rate_hz: rate_hz as f32,
-        })
-    }
-}
-
 /// Per-channel standardization fitted on training normals: `x' = (x - mean) / std`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Normalization {

@@ -24,7 +24,9 @@ pub const MAGIC: [u8; 2] = *b"SN";
 /// Version of the payload format. Bump it on any change to a message's fields or their
 /// encoding; the golden vectors in `tests/wire_format.rs` fail first to remind you.
 /// History: 2 — the bundle manifest's calibration gained `error_score` and
-/// `smoothing_windows` (how window errors become scores).
+/// `smoothing_windows` (how window errors become scores). Message kinds 6-8 (retrain and
+/// rollback requests, their reply) were added within version 2: no existing message changed,
+/// and an older build refuses the new kinds by their kind byte.
 pub const FORMAT_VERSION: u8 = 2;
 
 /// Length of the header before the postcard body.
@@ -44,6 +46,12 @@ pub enum MessageKind {
     ModelAck = 4,
     /// [`crate::ModelBundle`].
     ModelBundle = 5,
+    /// [`crate::RetrainRequest`].
+    RetrainRequest = 6,
+    /// [`crate::RollbackRequest`].
+    RollbackRequest = 7,
+    /// [`crate::ControlReply`].
+    ControlReply = 8,
 }
 
 /// Size limits applied before a payload is parsed.

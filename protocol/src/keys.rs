@@ -33,10 +33,11 @@ pub enum Topic {
     ModelAck,
     /// Queryable served by the trainer: the robot's current bundle.
     ModelCurrent,
-    /// Queryable served by the trainer: queue a retraining of the robot (reply: UTF-8 text).
+    /// Queryable served by the trainer: queue a retraining of the robot (query payload
+    /// [`crate::RetrainRequest`], reply [`crate::ControlReply`]).
     ModelRetrain,
-    /// Queryable served by the trainer: republish an earlier version, payload its number in
-    /// decimal (reply: UTF-8 text).
+    /// Queryable served by the trainer: republish an earlier version (query payload
+    /// [`crate::RollbackRequest`], reply [`crate::ControlReply`]).
     ModelRollback,
 }
 

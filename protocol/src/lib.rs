@@ -3,7 +3,9 @@
 //! - [`keys`]: the key-expression space `sentinel/v1/<fleet>/<robot>/<topic>`, built only here.
 //! - [`ids`]: [`FleetId`] and [`RobotId`], validated so they are always safe key chunks.
 //! - [`channels`]: the channel order `A1, B1, …, A6, B6`, stated once.
+//! - [`rate`]: the supported frame rates ([`Rate`]), their dividers and the paper's windows.
 //! - [`agent_to_trainer`]: [`TorqueChunk`], [`AlarmEvent`], [`AgentStatus`], [`ModelAck`].
+//! - [`operator_to_trainer`]: [`RetrainRequest`], [`RollbackRequest`] and their [`ControlReply`].
 //! - [`bundle`]: the signed [`ModelBundle`] (trainer → agent): manifest, safetensors weights with
 //!   the PyTorch state_dict names, ed25519 signature.
 //! - [`scoring`]: how window errors become anomaly scores ([`ErrorScore`], [`ScoreSmoother`]),
@@ -39,6 +41,8 @@ pub mod channels;
 pub mod codec;
 pub mod ids;
 pub mod keys;
+pub mod operator_to_trainer;
+pub mod rate;
 pub mod scoring;
 pub mod session;
 pub mod signing;
@@ -57,6 +61,10 @@ pub use bundle::{
 pub use channels::{CHANNEL_NAMES, N_CHANNELS, N_JOINTS};
 pub use codec::{decode, decode_with_limits, encode, DecodeError, DecodeLimits, Message};
 pub use ids::{FleetId, IdError, RobotId};
-pub use scoring::{ChannelStats, ErrorScore, ScoreSmoother};
+pub use operator_to_trainer::{
+    ControlOutcome, ControlRefusal, ControlReply, RetrainRequest, RollbackRequest,
+};
+pub use rate::{Rate, RateError};
+pub use scoring::{ChannelStats, ErrorRule, ErrorScore, ScoreSmoother, UnknownName};
 pub use signing::{KeyError, PublicKey, TrainerKey, TrustedKeys};
-pub use zenoh_config::{ConfigError, ZenohArgs};
+pub use zenoh_config::{ConfigError, ZenohArgs, ZenohFlags};

@@ -70,6 +70,96 @@ pub fn channel_ripple(residual: &[f32], n: usize, c: usize) -> f32 {
     energy / (steps - 2 * half) as f32
 }
 
+/// Which [`ErrorScore`] a calibration fits: the rule's name without its statistics. Written as
+/// its name in config files, on the command line and in reports.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+pub enum ErrorRule {
+    /// The paper: the window's total L1 error.
+    #[serde(rename = "total")]
+    Total,
+    /// Each channel's L1 error against its own calibration; the worst channel.
+    #[serde(rename = "worst-channel")]
+    WorstChannel,
+    /// The worst channel of L1 error or ripple energy (the residual's fast part): the default
+    /// of training, chosen on a validation set (see `docs/model-spec.md`).
+    #[default]
+    #[serde(rename = "worst-channel+ripple")]
+    WorstChannelOrRipple,
+}
+
+impl ErrorRule {
+    /// Every rule, the paper's first.
+    pub const ALL: [ErrorRule; 3] = [
+        ErrorRule::Total,
+        ErrorRule::WorstChannel,
+        ErrorRule::WorstChannelOrRipple,
+    ];
+
+    /// Its name on the command line, in config files and in reports.
+    pub const fn name(self) -> &'static str {
+        match self {
+            ErrorRule::Total => "total",
+            ErrorRule::WorstChannel => "worst-channel",
+            ErrorRule::WorstChannelOrRipple => "worst-channel+ripple",
+        }
+    }
+}
+
+impl std::fmt::Display for ErrorRule {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for ErrorRule {
+    type Err = UnknownName;
+
+    fn from_str(text: &str) -> Result<ErrorRule, UnknownName> {
+        UnknownName::find("scoring rule", text, ErrorRule::ALL, |r| r.name())
+    }
+}
+
+impl clap::ValueEnum for ErrorRule {
+    fn value_variants<'a>() -> &'a [Self] {
+        &ErrorRule::ALL
+    }
+
+    fn to_possible_value(&self) -> Option<clap::builder::PossibleValue> {
+        Some(clap::builder::PossibleValue::new(self.name()))
+    }
+}
+
+/// A name that is not one of a vocabulary's, e.g. an unknown scoring rule in a config file.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("`{given}` is not a {what}; expected one of {expected}")]
+pub struct UnknownName {
+    /// What kind of name was expected (`scoring rule`, `hold-out`).
+    pub what: &'static str,
+    /// What arrived.
+    pub given: String,
+    /// The valid names, comma-separated.
+    pub expected: String,
+}
+
+impl UnknownName {
+    /// The value among `all` whose `name` is `text`, or the error that lists every name.
+    pub fn find<T: Copy>(
+        what: &'static str,
+        text: &str,
+        all: impl IntoIterator<Item = T> + Clone,
+        name: impl Fn(T) -> &'static str,
+    ) -> Result<T, UnknownName> {
+        all.clone()
+            .into_iter()
+            .find(|v| name(*v) == text)
+            .ok_or_else(|| UnknownName {
+                what,
+                given: text.to_owned(),
+                expected: all.into_iter().map(name).collect::<Vec<_>>().join(", "),
+            })
+    }
+}
+
 /// How a window's residual (`x - x̂`) becomes one anomaly score.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub enum ErrorScore {
@@ -103,13 +193,18 @@ impl ErrorScore {
         }
     }
 
-    /// A short name for logs and reports.
-    pub fn name(&self) -> &'static str {
+    /// The rule it implements.
+    pub fn rule(&self) -> ErrorRule {
         match self {
-            ErrorScore::Total => "total",
-            ErrorScore::WorstChannel(_) => "worst-channel",
-            ErrorScore::WorstChannelOrRipple { .. } => "worst-channel+ripple",
+            ErrorScore::Total => ErrorRule::Total,
+            ErrorScore::WorstChannel(_) => ErrorRule::WorstChannel,
+            ErrorScore::WorstChannelOrRipple { .. } => ErrorRule::WorstChannelOrRipple,
         }
+    }
+
+    /// A short name for logs and reports ([`ErrorRule::name`]).
+    pub fn name(&self) -> &'static str {
+        self.rule().name()
     }
 
     /// The per-channel statistics it carries (to validate against the channel count).
@@ -168,6 +263,20 @@ impl ScoreSmoother {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rule_names_round_trip_and_an_unknown_one_lists_the_valid_names() {
+        for rule in ErrorRule::ALL {
+            assert_eq!(rule.name().parse::<ErrorRule>(), Ok(rule));
+            let json = serde_json::to_string(&rule).unwrap();
+            assert_eq!(json, format!("\"{}\"", rule.name()));
+        }
+        let err = "median".parse::<ErrorRule>().unwrap_err().to_string();
+        assert_eq!(
+            err,
+            "`median` is not a scoring rule; expected one of total, worst-channel, worst-channel+ripple"
+        );
+    }
 
     #[test]
     fn total_is_the_paper_score() {

@@ -198,6 +198,46 @@ impl ZenohArgs {
     }
 }
 
+/// The Zenoh flags of a binary whose settings also come from a TOML file: every flag is
+/// optional and, where given, overrides the file's `[zenoh]` table ([`ZenohFlags::apply`]).
+/// Flattened into `sentinel-agent` and `sentinel-trainer run`, so both spell them alike.
+#[derive(Debug, Clone, Default, PartialEq, clap::Args)]
+pub struct ZenohFlags {
+    /// Zenoh role of this process (default: the file's, else client).
+    #[arg(long = "zenoh-mode", value_enum)]
+    pub mode: Option<Mode>,
+    /// Endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeat for several; replaces the
+    /// file's list).
+    #[arg(long = "connect", value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// Endpoint to listen on, e.g. tcp/127.0.0.1:0 (repeat for several; replaces the file's
+    /// list).
+    #[arg(long = "listen", value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// A zenoh configuration file (JSON5, zenohd's format) to start from; scouting is switched
+    /// off whatever it says.
+    #[arg(long = "zenoh-config", value_name = "FILE")]
+    pub config_file: Option<PathBuf>,
+}
+
+impl ZenohFlags {
+    /// Applies the flags that were given on top of `args` (from a config file or defaults).
+    pub fn apply(self, args: &mut ZenohArgs) {
+        if let Some(mode) = self.mode {
+            args.mode = mode;
+        }
+        if !self.connect.is_empty() {
+            args.connect = self.connect;
+        }
+        if !self.listen.is_empty() {
+            args.listen = self.listen;
+        }
+        if let Some(file) = self.config_file {
+            args.config_file = Some(file);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -236,6 +276,25 @@ mod tests {
                 "false"
             );
         }
+    }
+
+    #[test]
+    fn flags_override_only_what_they_name() {
+        let mut args = ZenohArgs {
+            connect: ep("tcp/127.0.0.1:7447"),
+            listen: ep("tcp/127.0.0.1:7448"),
+            ..Default::default()
+        };
+        ZenohFlags {
+            mode: Some(Mode::Peer),
+            connect: ep("tcp/[::1]:7447"),
+            ..Default::default()
+        }
+        .apply(&mut args);
+        assert_eq!(args.mode, Mode::Peer);
+        assert_eq!(args.connect, ep("tcp/[::1]:7447"));
+        assert_eq!(args.listen, ep("tcp/127.0.0.1:7448"));
+        assert_eq!(args.config_file, None);
     }
 
     #[test]

@@ -8,9 +8,9 @@ use sentinel_protocol::bundle::MadeMask;
 use sentinel_protocol::test_util;
 use sentinel_protocol::{
     expected_tensors, Architecture, BundleError, Manifest, ModelBundle, RejectReason, RobotId,
-    TrainerKey, TrustedKeys, UnsignedBundle, VerifyPolicy, Weights, WindowSpec,
+    TrainerKey, TrustedKeys, UnsignedBundle, VerifyPolicy, Weights,
 };
-use sentinel_protocol::{ChannelStats, ErrorScore};
+use sentinel_protocol::{ChannelStats, ErrorScore, Rate};
 
 fn key() -> TrainerKey {
     TrainerKey::from_seed([1; 32])
@@ -41,7 +41,12 @@ fn verify(bytes: &[u8], policy: &VerifyPolicy) -> Result<(), BundleError> {
 
 #[test]
 fn the_published_window_lengths_are_the_papers_windows_per_rate() {
-    let window = |rate| WindowSpec::paper(rate).map(|w| (w.length, w.stride, w.rate_hz));
+    let window = |hz| {
+        Rate::from_hz(hz)
+            .ok()
+            .map(|r| r.paper_window())
+            .map(|w| (w.length, w.stride, w.rate_hz))
+    };
     assert_eq!(window(100), Some((150, 50, 100.0)));
     assert_eq!(window(50), Some((150, 50, 50.0)));
     assert_eq!(window(25), Some((75, 25, 25.0)));

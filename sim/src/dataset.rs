@@ -8,12 +8,8 @@ use crate::anomaly::{Anomaly, Category};
 use crate::robot::{RobotSim, Sample};
 use crate::trajectory::Action;
 
-/// voraus-AD's `setting` of the training split (PRE_A).
-pub const TRAIN_SETTING: i64 = 72;
-/// `setting` we give test normals (any value but 72 is test in voraus-AD).
-pub const TEST_NORMAL_SETTING: i64 = 73;
-/// `setting` we give anomalies (the real excerpt's anomaly has setting 1).
-pub const ANOMALY_SETTING: i64 = 1;
+pub use sentinel_dataset::voraus::{ANOMALY_SETTING, TEST_NORMAL_SETTING, TRAIN_SETTING};
+use sentinel_dataset::VorausSample;
 
 /// How many samples of each kind.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -58,6 +54,23 @@ impl LabeledSample {
     pub fn is_train(&self) -> bool {
         self.setting == TRAIN_SETTING
     }
+
+    /// The sample as a voraus-AD reader would load it at 100 Hz (torques only).
+    pub fn to_voraus(&self) -> VorausSample {
+        VorausSample {
+            id: self.id,
+            category: self.sample.category as i64,
+            anomaly: self.sample.category != Category::Normal,
+            setting: self.setting,
+            time: self.sample.frames.iter().map(|f| f.t_s).collect(),
+            torques: self.sample.frames.iter().map(|f| f.torques()).collect(),
+        }
+    }
+}
+
+/// A whole simulated set as voraus-AD samples ([`LabeledSample::to_voraus`]).
+pub fn to_voraus(samples: &[LabeledSample]) -> Vec<VorausSample> {
+    samples.iter().map(LabeledSample::to_voraus).collect()
 }
 
 /// Runs `sim` through a dataset: training normals first (in time order, so wear grows through

@@ -6,24 +6,26 @@
 //! - [`trajectory`]: the pick-and-place cycle (minimum-jerk segments, `action` labels).
 //! - [`anomaly`]: the 12 categories as physical mechanisms with a severity.
 //! - [`robot`]: one robot's build and the frame-by-frame simulation of its cycles.
+//! - [`fleet`]: how a simulated fleet's robots are named and seeded.
 //! - [`stream`]: a robot as an endless, optionally real-time, frame source (agent and demo).
-//! - [`recording`]: MCAP recordings of a frame stream (JSON Schema, zstd), writer and reader.
-//! - [`voraus`]: voraus-AD parquet writer and reader (loads the real files unchanged).
-//! - [`dataset`]: voraus-AD-shaped train/test sets; [`baseline`]: the z-score baseline and AUROC.
+//! - [`voraus`]: the voraus-AD signals of a simulated frame; simulated sets written as parquet.
+//! - [`dataset`]: voraus-AD-shaped train/test sets.
+//!
+//! File formats, label codes and ranking metrics are `sentinel_dataset`'s.
 //!
 //! Everything is seeded: the same seed gives the same bytes.
 
 pub mod anomaly;
 pub mod arm;
-pub mod baseline;
 pub mod dataset;
 pub mod drive;
-pub mod recording;
+pub mod fleet;
 pub mod robot;
 pub mod stream;
 pub mod trajectory;
 pub mod voraus;
 
 pub use anomaly::{Anomaly, Category};
+pub use fleet::{fleet_robot, FleetRobot};
 pub use robot::{Frame, RobotProfile, RobotSim, Sample, SimOptions};
 pub use stream::{FrameStream, Pacing, StreamFrame};

@@ -4,11 +4,9 @@
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
-use sentinel_protocol::N_CHANNELS;
-
-use crate::anomaly::{Anomaly, Category};
+use crate::anomaly::Anomaly;
 use crate::robot::RobotSim;
-use crate::trajectory::{Action, CyclePlan};
+use crate::trajectory::CyclePlan;
 
 /// How fast frames come out.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -19,20 +17,7 @@ pub enum Pacing {
     AsFastAsPossible,
 }
 
-/// One streamed frame.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct StreamFrame {
-    /// Index in the robot's stream, from 0.
-    pub index: u64,
-    /// Robot clock, ns since the stream's epoch (`start_ns` of [`FrameStream::new`]).
-    pub timestamp_ns: u64,
-    /// The 12 torque channels (A1, B1, …, A6, B6), N m.
-    pub torques: [f32; N_CHANNELS],
-    /// Task phase.
-    pub action: Action,
-    /// Category of the cycle the frame belongs to (12 = normal).
-    pub category: Category,
-}
+pub use sentinel_dataset::StreamFrame;
 
 /// Decides the anomaly of each upcoming cycle (cycle index from 0), seeing the robot and the
 /// cycle's plan (whose carry segment places contact anomalies, see [`Anomaly::draw`]).
@@ -134,6 +119,7 @@ impl Iterator for FrameStream {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::anomaly::Category;
     use crate::robot::{RobotProfile, SimOptions};
     use sentinel_protocol::RobotId;
 

@@ -5,50 +5,7 @@ use rand::Rng;
 
 use crate::arm::DOF;
 
-/// Phase of the task, written as the `action` column (our codes; voraus-AD uses its own
-/// numbering, which tools treat as opaque labels).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-#[repr(u8)]
-pub enum Action {
-    /// From home to above the can.
-    MoveToPick = 0,
-    /// Down to the can.
-    Descend = 1,
-    /// Gripper closes (arm still).
-    Grasp = 2,
-    /// Up with the can.
-    Lift = 3,
-    /// Over to the place position.
-    Carry = 4,
-    /// Down to the place position.
-    Place = 5,
-    /// Gripper opens (arm still).
-    Release = 6,
-    /// Up without the can.
-    Retreat = 7,
-    /// Back home.
-    Return = 8,
-}
-
-impl Action {
-    /// Every action in code order.
-    pub const ALL: [Action; 9] = [
-        Action::MoveToPick,
-        Action::Descend,
-        Action::Grasp,
-        Action::Lift,
-        Action::Carry,
-        Action::Place,
-        Action::Release,
-        Action::Retreat,
-        Action::Return,
-    ];
-
-    /// The action of a code written by [`Action`] `as u8`.
-    pub fn from_code(code: u8) -> Option<Action> {
-        Action::ALL.get(code as usize).copied()
-    }
-}
+pub use sentinel_dataset::Action;
 
 /// Joint angles, rad.
 pub type Joints = [f64; DOF];

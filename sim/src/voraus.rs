@@ -1,66 +1,17 @@
-//! voraus-AD parquet: a writer for simulated datasets and a reader that loads the real files.
-//!
-//! Layout (one row per frame): the meta columns `time` (f64, s since the sample started),
-//! `sample` (i64), `anomaly` (bool), `category` (i64), `setting` (i64), `action` (u8),
-//! `active` (i64), then 130 f64 signals: `robot_voltage`, `robot_current`, `io_current`,
-//! `system_current`, and per axis 1..6 the 21 columns of [`AXIS_SIGNALS`]. The real file also
-//! carries pandas' `index` column; we do not write it (pandas then makes the same RangeIndex).
+//! The simulator's frames as voraus-AD signals, and simulated datasets written as voraus-AD
+//! parquet files (the format itself is `sentinel_dataset::voraus`).
 //!
 //! Signals the simulator does not model are derived physically or held constant, documented in
 //! [`axis_value`]: motor side = joint side × gear ratio, currents from torque via the motor
 //! constant, electrical power = mechanical power + copper losses, a 48 V bus, brakes released.
 
-use std::fs::File;
 use std::path::Path;
-use std::sync::Arc;
 
-use arrow_array::{
-    Array, ArrayRef, BooleanArray, Float64Array, Int64Array, RecordBatch, UInt8Array,
-};
-use arrow_schema::{DataType, Field, Schema};
-use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
-use parquet::arrow::ArrowWriter;
-use parquet::basic::Compression;
-use parquet::file::properties::WriterProperties;
-use sentinel_protocol::{CHANNEL_NAMES, N_CHANNELS};
+use sentinel_dataset::voraus::{self, SampleToWrite, SignalSource, VorausError};
 
-use crate::anomaly::Category;
 use crate::arm::DOF;
 use crate::dataset::LabeledSample;
 use crate::robot::Frame;
-
-/// Per-axis signal columns, in file order (suffixed `_1` … `_6`).
-pub const AXIS_SIGNALS: [&str; 21] = [
-    "target_position",
-    "target_velocity",
-    "target_acceleration",
-    "target_torque",
-    "computed_inertia",
-    "computed_torque",
-    "motor_position",
-    "motor_velocity",
-    "joint_position",
-    "joint_velocity",
-    "motor_torque",
-    "torque_sensor_a",
-    "torque_sensor_b",
-    "motor_iq",
-    "motor_id",
-    "power_motor_el",
-    "power_motor_mech",
-    "power_load_mech",
-    "motor_voltage",
-    "supply_voltage",
-    "brake_voltage",
-];
-
-/// Robot-level signal columns, before the axes.
-pub const ROBOT_SIGNALS: [&str; 4] = [
-    "robot_voltage",
-    "robot_current",
-    "io_current",
-    "system_current",
-];
 
 /// Gear ratio used for the motor-side columns.
 const RATIO: f64 = 101.0;
@@ -72,53 +23,10 @@ const WINDING_OHM: f64 = 0.35;
 const BUS_V: f64 = 48.0;
 /// Brake supply voltage while released, V.
 const BRAKE_V: f64 = 24.0;
-
-/// Why a voraus-AD file could not be read or written.
-#[derive(Debug, thiserror::Error)]
-pub enum VorausError {
-    /// The file could not be opened or created.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file.
-        path: String,
-        /// The OS error.
-        source: std::io::Error,
-    },
-    /// The parquet/arrow layer failed.
-    #[error("{path}: parquet: {detail}")]
-    Parquet {
-        /// The file.
-        path: String,
-        /// What failed.
-        detail: String,
-    },
-    /// A required column is absent.
-    #[error("{path}: column {column:?} is missing")]
-    MissingColumn {
-        /// The file.
-        path: String,
-        /// The column.
-        column: String,
-    },
-    /// A column has another type than voraus-AD's.
-    #[error("{path}: column {column:?} has type {found}, expected {expected}")]
-    WrongType {
-        /// The file.
-        path: String,
-        /// The column.
-        column: String,
-        /// Type in the file.
-        found: String,
-        /// voraus-AD's type.
-        expected: &'static str,
-    },
-    /// The downsampling divider is not one of 1, 2, 4, 10.
-    #[error("rate {rate_hz} Hz is not one of 100, 50, 25, 10")]
-    Rate {
-        /// The requested rate.
-        rate_hz: u32,
-    },
-}
+/// Current drawn by the tool flange's I/O, A.
+const IO_CURRENT: f64 = 0.12;
+/// The controller's own current draw at rest, A.
+const IDLE_CURRENT: f64 = 0.9;
 
 /// The value of per-axis signal `signal` for joint `j` of `f` (see the module docs).
 pub fn axis_value(f: &Frame, signal: &str, j: usize) -> f64 {
@@ -148,202 +56,48 @@ pub fn axis_value(f: &Frame, signal: &str, j: usize) -> f64 {
     }
 }
 
-/// The file's schema: meta columns then the 130 signals, dtypes as voraus-AD.
-pub fn schema() -> Schema {
-    let mut fields = vec![
-        Field::new("time", DataType::Float64, false),
-        Field::new("sample", DataType::Int64, false),
-        Field::new("anomaly", DataType::Boolean, false),
-        Field::new("category", DataType::Int64, false),
-        Field::new("setting", DataType::Int64, false),
-        Field::new("action", DataType::UInt8, false),
-        Field::new("active", DataType::Int64, false),
-    ];
-    fields.extend(
-        ROBOT_SIGNALS
-            .iter()
-            .map(|n| Field::new(*n, DataType::Float64, false)),
-    );
-    for axis in 1..=DOF {
-        for s in AXIS_SIGNALS {
-            fields.push(Field::new(format!("{s}_{axis}"), DataType::Float64, false));
+/// The robot's current from the bus: the controller's idle draw plus the motors' electrical
+/// power (only what they draw; regeneration is burnt in the brake resistor).
+fn robot_current(f: &Frame) -> f64 {
+    let power: f64 = (0..DOF)
+        .map(|j| axis_value(f, "power_motor_el", j).max(0.0))
+        .sum();
+    IDLE_CURRENT + power / BUS_V
+}
+
+impl SignalSource for Frame {
+    fn time_s(&self) -> f64 {
+        self.t_s
+    }
+
+    fn action(&self) -> u8 {
+        self.action as u8
+    }
+
+    fn robot_signal(&self, signal: &str) -> f64 {
+        match signal {
+            "robot_voltage" => BUS_V,
+            "robot_current" => robot_current(self),
+            "io_current" => IO_CURRENT,
+            "system_current" => robot_current(self) + IO_CURRENT,
+            _ => f64::NAN,
         }
     }
-    Schema::new(fields)
-}
 
-fn parquet_err(path: &Path) -> impl Fn(parquet::errors::ParquetError) -> VorausError + '_ {
-    move |e| VorausError::Parquet {
-        path: path.display().to_string(),
-        detail: e.to_string(),
+    fn axis_signal(&self, signal: &str, joint: usize) -> f64 {
+        axis_value(self, signal, joint)
     }
 }
 
-/// Writes samples as one voraus-AD parquet file (snappy, one row group per sample).
+/// Writes a simulated dataset as one voraus-AD parquet file.
 pub fn write(path: &Path, samples: &[LabeledSample]) -> Result<(), VorausError> {
-    let schema = Arc::new(schema());
-    let file = File::create(path).map_err(|source| VorausError::Io {
-        path: path.display().to_string(),
-        source,
-    })?;
-    let props = WriterProperties::builder()
-        .set_compression(Compression::SNAPPY)
-        .build();
-    let mut writer =
-        ArrowWriter::try_new(file, schema.clone(), Some(props)).map_err(parquet_err(path))?;
-    for s in samples {
-        let frames = &s.sample.frames;
-        let f64s = |v: Vec<f64>| Arc::new(Float64Array::from(v)) as ArrayRef;
-        let n = frames.len();
-        let mut columns: Vec<ArrayRef> = vec![
-            f64s(frames.iter().map(|f| f.t_s).collect()),
-            Arc::new(Int64Array::from(vec![s.id; n])),
-            Arc::new(BooleanArray::from(vec![
-                s.sample.category
-                    != Category::Normal;
-                n
-            ])),
-            Arc::new(Int64Array::from(vec![s.sample.category as i64; n])),
-            Arc::new(Int64Array::from(vec![s.setting; n])),
-            Arc::new(UInt8Array::from(
-                frames.iter().map(|f| f.action as u8).collect::<Vec<_>>(),
-            )),
-            Arc::new(Int64Array::from(vec![1i64; n])),
-        ];
-        let power: Vec<f64> = frames
-            .iter()
-            .map(|f| {
-                (0..DOF)
-                    .map(|j| axis_value(f, "power_motor_el", j).max(0.0))
-                    .sum::<f64>()
-            })
-            .collect();
-        let io_current = 0.12;
-        let robot_current: Vec<f64> = power.iter().map(|p| 0.9 + p / BUS_V).collect();
-        columns.push(f64s(vec![BUS_V; n]));
-        columns.push(f64s(robot_current.clone()));
-        columns.push(f64s(vec![io_current; n]));
-        columns.push(f64s(robot_current.iter().map(|c| c + io_current).collect()));
-        for j in 0..DOF {
-            for signal in AXIS_SIGNALS {
-                columns.push(f64s(
-                    frames.iter().map(|f| axis_value(f, signal, j)).collect(),
-                ));
-            }
-        }
-        let batch =
-            RecordBatch::try_new(schema.clone(), columns).map_err(|e| VorausError::Parquet {
-                path: path.display().to_string(),
-                detail: e.to_string(),
-            })?;
-        writer.write(&batch).map_err(parquet_err(path))?;
-        writer.flush().map_err(parquet_err(path))?;
-    }
-    writer.close().map_err(parquet_err(path))?;
-    Ok(())
-}
-
-/// A sample read from a voraus-AD file.
-#[derive(Debug, Clone, PartialEq)]
-pub struct VorausSample {
-    /// `sample` id.
-    pub id: i64,
-    /// `category` (12 = normal).
-    pub category: i64,
-    /// `anomaly`.
-    pub anomaly: bool,
-    /// `setting` (72 = training split).
-    pub setting: i64,
-    /// `time` of each kept frame, s.
-    pub time: Vec<f64>,
-    /// The 12 torque channels of each kept frame, in protocol order.
-    pub torques: Vec<[f32; N_CHANNELS]>,
-}
-
-impl VorausSample {
-    /// Whether it belongs to voraus-AD's training split (setting 72).
-    pub fn is_train(&self) -> bool {
-        self.setting == crate::dataset::TRAIN_SETTING
-    }
-}
-
-fn column<'a, T: Array + 'static>(
-    batch: &'a RecordBatch,
-    path: &Path,
-    name: &str,
-    expected: &'static str,
-) -> Result<&'a T, VorausError> {
-    let col = batch
-        .column_by_name(name)
-        .ok_or_else(|| VorausError::MissingColumn {
-            path: path.display().to_string(),
-            column: name.into(),
-        })?;
-    col.as_any()
-        .downcast_ref::<T>()
-        .ok_or_else(|| VorausError::WrongType {
-            path: path.display().to_string(),
-            column: name.into(),
-            found: col.data_type().to_string(),
-            expected,
-        })
-}
-
-/// Reads a voraus-AD file (the real one or ours), keeping every `100 / rate_hz`-th frame of
-/// each sample, counted from the sample's first row.
-pub fn read(path: &Path, rate_hz: u32) -> Result<Vec<VorausSample>, VorausError> {
-    let divider = match rate_hz {
-        100 => 1,
-        50 => 2,
-        25 => 4,
-        10 => 10,
-        _ => return Err(VorausError::Rate { rate_hz }),
-    };
-    let file = File::open(path).map_err(|source| VorausError::Io {
-        path: path.display().to_string(),
-        source,
-    })?;
-    let reader = ParquetRecordBatchReaderBuilder::try_new(file)
-        .map_err(parquet_err(path))?
-        .build()
-        .map_err(parquet_err(path))?;
-    let mut samples: Vec<VorausSample> = Vec::new();
-    let mut row_in_sample = 0usize;
-    for batch in reader {
-        let batch = batch.map_err(|e| VorausError::Parquet {
-            path: path.display().to_string(),
-            detail: e.to_string(),
-        })?;
-        let time = column::<Float64Array>(&batch, path, "time", "double")?;
-        let sample = column::<Int64Array>(&batch, path, "sample", "int64")?;
-        let anomaly = column::<BooleanArray>(&batch, path, "anomaly", "bool")?;
-        let category = column::<Int64Array>(&batch, path, "category", "int64")?;
-        let setting = column::<Int64Array>(&batch, path, "setting", "int64")?;
-        let channels = CHANNEL_NAMES
-            .iter()
-            .map(|n| column::<Float64Array>(&batch, path, n, "double"))
-            .collect::<Result<Vec<_>, _>>()?;
-        for r in 0..batch.num_rows() {
-            let id = sample.value(r);
-            if samples.last().is_none_or(|s| s.id != id) {
-                samples.push(VorausSample {
-                    id,
-                    category: category.value(r),
-                    anomaly: anomaly.value(r),
-                    setting: setting.value(r),
-                    time: Vec::new(),
-                    torques: Vec::new(),
-                });
-                row_in_sample = 0;
-            }
-            if row_in_sample.is_multiple_of(divider) {
-                let s = samples.last_mut().expect("pushed above");
-                s.time.push(time.value(r));
-                s.torques
-                    .push(std::array::from_fn(|c| channels[c].value(r) as f32));
-            }
-            row_in_sample += 1;
-        }
-    }
-    Ok(samples)
+    voraus::write(
+        path,
+        samples.iter().map(|s| SampleToWrite {
+            id: s.id,
+            category: s.sample.category,
+            setting: s.setting,
+            frames: &s.sample.frames,
+        }),
+    )
 }

@@ -6,9 +6,9 @@
 
 use rand::rngs::StdRng;
 use rand::SeedableRng;
+use sentinel_dataset::baseline::evaluate;
 use sentinel_protocol::RobotId;
-use sentinel_sim::baseline::evaluate;
-use sentinel_sim::dataset::{generate, DatasetSpec};
+use sentinel_sim::dataset::{generate, to_voraus, DatasetSpec};
 use sentinel_sim::{RobotProfile, RobotSim, SimOptions};
 
 #[test]
@@ -25,7 +25,7 @@ fn the_z_score_baseline_neither_solves_nor_misses_everything() {
     );
     let data = generate(&mut RobotSim::new(profile, 3, SimOptions::default()), &spec);
     assert_eq!(data.len(), spec.len());
-    let report = evaluate(&data);
+    let report = evaluate(&to_voraus(&data));
     let mean = report.mean();
     assert!((0.6..0.92).contains(&mean), "mean AUROC {mean}: {report:?}");
     // Some categories stay hard for it, so a good model has room to show.

@@ -6,8 +6,8 @@
 use std::path::Path;
 use std::process::Command;
 
+use sentinel_dataset::recording::{read, topic, Recorder, RecordingError};
 use sentinel_protocol::RobotId;
-use sentinel_sim::recording::{read, topic, Recorder, RecordingError};
 use sentinel_sim::{FrameStream, Pacing, RobotProfile, RobotSim, SimOptions, StreamFrame};
 
 fn record(path: &Path, n: usize) -> (RobotId, Vec<StreamFrame>) {
@@ -119,7 +119,11 @@ fn a_message_that_is_not_a_valid_frame_is_a_typed_error() {
     let file = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
     let mut w = mcap::Writer::new(file).unwrap();
     let schema = w
-        .add_schema(sentinel_sim::recording::SCHEMA_NAME, "jsonschema", b"{}")
+        .add_schema(
+            sentinel_dataset::recording::SCHEMA_NAME,
+            "jsonschema",
+            b"{}",
+        )
         .unwrap();
     let channel = w
         .add_channel(schema, "/sentinel/arm-01/torques", "json", &BTreeMap::new())

@@ -1,4 +1,8 @@
-//! The `/metrics` endpoint: a prometheus-client registry served as OpenMetrics text over HTTP.
+//! The `/metrics` endpoint: a prometheus-client registry served as OpenMetrics text over HTTP;
+//! the tracing set-up and stop-signal handling of every binary; durable file writes
+//! ([`durable::write_atomic`]).
+
+pub mod durable;
 
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};

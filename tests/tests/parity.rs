@@ -3,19 +3,17 @@
 //! the same reconstruction within 1e-4 (relative to the reconstruction's largest value), for
 //! random weights and for trained models, at T = 30, 75 and 150.
 
-use indicatif::ProgressBar;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
-use sentinel_model::calibration::ThresholdRule;
-use sentinel_model::data::{Frame, Windowing, Windows};
+use sentinel_model::data::{Frame, Windows};
 use sentinel_model::export::{from_weights, to_weights};
 use sentinel_model::inference::{reconstruct, Sampling};
-use sentinel_model::model::ModelConfig;
 use sentinel_model::pipeline::{fit, FitOptions};
-use sentinel_model::training::TrainingConfig;
+use sentinel_model::training::no_progress;
 use sentinel_protocol::bundle::{Architecture, Manifest, Weights};
 use sentinel_protocol::ids::RobotId;
 use sentinel_protocol::test_util;
+use sentinel_protocol::Rate;
 use sentinel_scorer::{Generator, Scorer};
 use sentinel_sim::dataset::{generate, DatasetSpec};
 use sentinel_sim::{RobotProfile, RobotSim, SimOptions};
@@ -77,7 +75,8 @@ fn scorer_matches_burn_for_trained_models() {
             seed: 3,
         },
     );
-    for (rate, divider) in [(10u32, 10usize), (25, 4), (100, 1)] {
+    for rate in [Rate::Hz10, Rate::Hz25, Rate::Hz100] {
+        let divider = rate.divider() as usize;
         let normal: Vec<Vec<Frame>> = data
             .iter()
             .map(|s| {
@@ -89,28 +88,14 @@ fn scorer_matches_burn_for_trained_models() {
                     .collect()
             })
             .collect();
-        let windowing = Windowing::for_rate(rate).unwrap();
-        let options = FitOptions {
-            rate_hz: rate,
-            windowing,
-            training: TrainingConfig::paper_preset(
-                rate,
-                ModelConfig::new().with_window(windowing.length),
-            )
-            .with_epochs(1)
-            .with_batch_samples(2),
-            calibration_fraction: 0.2,
-            holdout: Default::default(),
-            threshold: ThresholdRule::default(),
-            scoring: sentinel_model::calibration::ScoringOptions::PAPER,
-            backend: "flex".into(),
-        };
+        let options =
+            FitOptions::paper(rate).map_training(|t| t.with_epochs(1).with_batch_samples(2));
         let slices: Vec<&[Frame]> = normal.iter().map(|s| s.as_slice()).collect();
         let model = fit(
             &slices,
             &options,
             &sentinel_model::cpu_device(),
-            &ProgressBar::hidden(),
+            &no_progress,
         )
         .unwrap();
         let manifest = model.manifest(id.clone(), 1, 0);

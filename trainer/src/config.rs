@@ -3,9 +3,9 @@
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
-use sentinel_model::calibration::{ErrorRule, HoldOut, ScoringOptions};
+use sentinel_model::calibration::{ErrorRule, HoldOut, ScoringOptions, ThresholdRule};
 use sentinel_protocol::scoring::MAX_SMOOTHING_WINDOWS;
-use sentinel_protocol::{FleetId, ZenohArgs};
+use sentinel_protocol::{FleetId, Rate, ZenohArgs};
 use serde::{Deserialize, Serialize};
 
 /// Which burn backend trains.
@@ -68,11 +68,11 @@ pub struct TrainingSettings {
     /// Share of the cycles held out for calibration.
     pub calibration_fraction: f64,
     /// Which cycles: `random` (seeded) or `newest` (the latest state of the robot).
-    pub calibration_holdout: String,
+    pub calibration_holdout: HoldOut,
     /// Threshold rule: `far:RATE` or `fixed:AS`.
-    pub threshold: String,
+    pub threshold: ThresholdRule,
     /// Scoring option: `total` (the paper), `worst-channel` or `worst-channel+ripple`.
-    pub error_score: String,
+    pub error_score: ErrorRule,
     /// Scoring option: windows averaged per score (1 = off, the paper).
     pub smoothing_windows: u32,
     /// Seed of the training.
@@ -89,9 +89,9 @@ impl Default for TrainingSettings {
             batch_samples: sentinel_model::training::TrainingConfig::RECOMMENDED_BATCH_SAMPLES,
             max_cycles: 300,
             calibration_fraction: 0.2,
-            calibration_holdout: HoldOut::default().name().into(),
-            threshold: "far:0.001".into(),
-            error_score: ScoringOptions::RECOMMENDED.error.name().into(),
+            calibration_holdout: HoldOut::default(),
+            threshold: ThresholdRule::default(),
+            error_score: ScoringOptions::RECOMMENDED.error,
             smoothing_windows: ScoringOptions::RECOMMENDED.smoothing_windows,
             seed: 42,
             shards: sentinel_model::training::TrainingConfig::DEFAULT_SHARDS,
@@ -108,7 +108,7 @@ impl TrainingSettings {
             epochs: 8,
             batch_samples: 1,
             max_cycles: 40,
-            error_score: ErrorRule::Total.name().into(),
+            error_score: ErrorRule::Total,
             ..TrainingSettings::default()
         }
     }
@@ -130,8 +130,8 @@ pub struct TrainerConfig {
     pub metrics_addr: Option<SocketAddr>,
     /// Training backend.
     pub backend: Backend,
-    /// Frame rate of the fleet's data, Hz.
-    pub rate_hz: u32,
+    /// Frame rate of the fleet's data, Hz: 100, 50, 25 or 10.
+    pub rate_hz: Rate,
     /// At most this many trainings at once.
     pub max_concurrent: usize,
     /// At most this many robots waiting for a training.
@@ -156,7 +156,7 @@ impl Default for TrainerConfig {
             key_file: PathBuf::from("trainer.key"),
             metrics_addr: Some(SocketAddr::from(([127, 0, 0, 1], 9100))),
             backend: Backend::Cpu,
-            rate_hz: 100,
+            rate_hz: Rate::Hz100,
             max_concurrent: 1,
             queue_capacity: 1024,
             rotate_chunks: 1200,
@@ -179,11 +179,6 @@ impl TrainerConfig {
 
     /// Checks ranges the type system cannot.
     pub fn validate(&self) -> anyhow::Result<()> {
-        anyhow::ensure!(
-            sentinel_model::data::Windowing::for_rate(self.rate_hz).is_some(),
-            "rate_hz {}: expected 100, 50, 25 or 10",
-            self.rate_hz
-        );
         anyhow::ensure!(self.max_concurrent >= 1, "max_concurrent must be >= 1");
         anyhow::ensure!(self.queue_capacity >= 1, "queue_capacity must be >= 1");
         anyhow::ensure!(self.rotate_chunks >= 1, "rotate_chunks must be >= 1");
@@ -195,21 +190,6 @@ impl TrainerConfig {
         );
         anyhow::ensure!(self.training.epochs >= 1, "training.epochs must be >= 1");
         anyhow::ensure!(
-            sentinel_model::calibration::ThresholdRule::parse(&self.training.threshold).is_some(),
-            "training.threshold `{}`: expected far:RATE or fixed:AS",
-            self.training.threshold
-        );
-        anyhow::ensure!(
-            HoldOut::parse(&self.training.calibration_holdout).is_some(),
-            "training.calibration_holdout `{}`: expected newest or random",
-            self.training.calibration_holdout
-        );
-        anyhow::ensure!(
-            ErrorRule::parse(&self.training.error_score).is_some(),
-            "training.error_score `{}`: expected total, worst-channel or worst-channel+ripple",
-            self.training.error_score
-        );
-        anyhow::ensure!(
             (1..=MAX_SMOOTHING_WINDOWS).contains(&self.training.smoothing_windows),
             "training.smoothing_windows must be 1..={MAX_SMOOTHING_WINDOWS}"
         );
@@ -218,7 +198,7 @@ impl TrainerConfig {
 
     /// Frames per training cycle.
     pub fn cycle_frames(&self) -> usize {
-        (self.triggers.cycle_s * self.rate_hz as f64).round() as usize
+        (self.triggers.cycle_s * self.rate_hz.hz() as f64).round() as usize
     }
 }
 
@@ -234,35 +214,35 @@ mod tests {
         assert_eq!(c.triggers.first_model_after_cycles, 9);
         assert_eq!(c.training.epochs, 3);
         assert!(c.validate().is_ok());
-        let bad = TrainerConfig {
-            rate_hz: 7,
-            ..TrainerConfig::default()
-        };
-        assert!(bad.validate().is_err());
         assert!(toml::from_str::<TrainerConfig>("bogus = 1").is_err());
-        // Scoring settings the model crate cannot apply are refused with their field named.
-        let bad_training = [
-            ("error_score", "loudest-channel"),
-            ("calibration_holdout", "oldest"),
-            ("smoothing_windows", "0"),
-            ("smoothing_windows", "17"),
+        // Values the types cannot hold are refused when the file is parsed, with the field
+        // and the valid values named; ranges the types cannot express by validate().
+        let bad_values = [
+            ("rate_hz = 7", "expected one of 100, 50, 25, 10"),
+            (
+                "[training]\nerror_score = \"loudest-channel\"",
+                "worst-channel+ripple",
+            ),
+            ("[training]\ncalibration_holdout = \"oldest\"", "newest"),
+            ("[training]\nthreshold = \"far:2\"", "far:RATE"),
         ];
-        for (key, value) in bad_training {
-            let value = if key == "smoothing_windows" {
-                value.to_string()
-            } else {
-                format!("\"{value}\"")
-            };
+        for (text, expected) in bad_values {
+            let err = toml::from_str::<TrainerConfig>(text)
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains(expected), "{text}: {err}");
+        }
+        for value in ["0", "17"] {
             let c: TrainerConfig =
-                toml::from_str(&format!("[training]\n{key} = {value}\n")).unwrap();
+                toml::from_str(&format!("[training]\nsmoothing_windows = {value}\n")).unwrap();
             let err = c.validate().unwrap_err().to_string();
-            assert!(err.contains(key), "{key} = {value}: {err}");
+            assert!(err.contains("smoothing_windows"), "{value}: {err}");
         }
         assert_eq!(
             TrainerConfig::default().training.error_score,
-            "worst-channel+ripple"
+            ErrorRule::WorstChannelOrRipple
         );
-        assert_eq!(TrainingSettings::fast().error_score, "total");
+        assert_eq!(TrainingSettings::fast().error_score, ErrorRule::Total);
     }
 }
 

@@ -3,13 +3,11 @@
 
 use std::time::{SystemTime, UNIX_EPOCH};
 
-use indicatif::ProgressBar;
-use sentinel_model::calibration::ThresholdRule;
-use sentinel_model::data::{Frame, Windowing};
+use sentinel_model::calibration::ScoringOptions;
+use sentinel_model::data::Frame;
 use sentinel_model::inference::Sampling;
-use sentinel_model::model::ModelConfig;
 use sentinel_model::pipeline::{fit, FitOptions, TrainedModel};
-use sentinel_model::training::TrainingConfig;
+use sentinel_model::training::no_progress;
 use sentinel_model::Device;
 use sentinel_protocol::bundle::{UnsignedBundle, VerifyPolicy};
 use sentinel_protocol::{ModelBundle, RobotId, TrainerKey, TrustedKeys};
@@ -73,36 +71,29 @@ pub fn device(backend: Backend) -> anyhow::Result<Device> {
     }
 }
 
-/// The fit options the config describes.
-pub fn fit_options(config: &TrainerConfig) -> anyhow::Result<FitOptions> {
-    let windowing = Windowing::for_rate(config.rate_hz)
-        .ok_or_else(|| anyhow::anyhow!("no window for {} Hz", config.rate_hz))?;
+/// The fit options the config describes: the paper's preset for the rate with the configured
+/// hyper-parameters and scoring (the same constructor the CLI starts from).
+pub fn fit_options(config: &TrainerConfig) -> FitOptions {
     let t = &config.training;
-    let model = ModelConfig::new().with_window(windowing.length);
-    let training = TrainingConfig::paper_preset(config.rate_hz, model)
-        .with_epochs(t.epochs)
-        .with_batch_samples(t.batch_samples.max(1))
-        .with_seed(t.seed)
-        .with_shards(t.shards.max(1));
-    Ok(FitOptions {
-        rate_hz: config.rate_hz,
-        windowing,
-        training,
-        calibration_fraction: t.calibration_fraction,
-        holdout: sentinel_model::calibration::HoldOut::parse(&t.calibration_holdout)
-            .ok_or_else(|| anyhow::anyhow!("bad calibration hold-out {}", t.calibration_holdout))?,
-        threshold: ThresholdRule::parse(&t.threshold)
-            .ok_or_else(|| anyhow::anyhow!("bad threshold rule {}", t.threshold))?,
-        scoring: sentinel_model::calibration::ScoringOptions {
-            error: sentinel_model::calibration::ErrorRule::parse(&t.error_score)
-                .ok_or_else(|| anyhow::anyhow!("bad error score rule {}", t.error_score))?,
+    FitOptions::paper(config.rate_hz)
+        .map_training(|training| {
+            training
+                .with_epochs(t.epochs)
+                .with_batch_samples(t.batch_samples.max(1))
+                .with_seed(t.seed)
+                .with_shards(t.shards.max(1))
+        })
+        .with_calibration_fraction(t.calibration_fraction)
+        .with_holdout(t.calibration_holdout)
+        .with_threshold(t.threshold)
+        .with_scoring(ScoringOptions {
+            error: t.error_score,
             smoothing_windows: t.smoothing_windows,
-        },
-        backend: match config.backend {
-            Backend::Cpu => "flex".into(),
-            Backend::Wgpu => "wgpu".into(),
-        },
-    })
+        })
+        .with_backend(match config.backend {
+            Backend::Cpu => "flex",
+            Backend::Wgpu => "wgpu",
+        })
 }
 
 /// Trains, calibrates and signs version `version` of `robot` on `cycles`.
@@ -116,9 +107,9 @@ pub fn train_version(
     key: &TrainerKey,
     device: &Device,
 ) -> anyhow::Result<Published> {
-    let options = fit_options(config)?;
+    let options = fit_options(config);
     let normal: Vec<&[Frame]> = cycles.iter().map(Vec::as_slice).collect();
-    let model = fit(&normal, &options, device, &ProgressBar::hidden())?;
+    let model = fit(&normal, &options, device, &no_progress)?;
     let created_at_ns = now_ns();
     let unsigned = model.to_bundle(robot.clone(), version, created_at_ns)?;
     let bundle = unsigned.sign(key).to_bytes();

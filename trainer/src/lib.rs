@@ -1,11 +1,16 @@
 //! The central retraining service: per-robot data store (MCAP), retrain triggers and queue,
 //! training with `sentinel-model`, signing, publishing, the version registry, acks and rollback.
+//!
+//! The behaviour lives in parts tests drive without a network: [`scheduler`] (the trigger
+//! policy and the queue), [`store`], [`registry`], [`jobs`] (train, re-sign, measure drift);
+//! [`service`] is the thin shell of Zenoh subscribers, queryables and tasks around them.
 
 pub mod config;
 pub mod jobs;
 pub mod keyfile;
 pub mod metrics;
 pub mod registry;
+pub mod scheduler;
 pub mod service;
 pub mod store;
 

@@ -7,7 +7,10 @@ use std::time::Duration;
 
 use clap::{Parser, Subcommand};
 use sentinel_protocol::keys::{robot_key, Topic};
-use sentinel_protocol::{FleetId, RobotId, ZenohArgs};
+use sentinel_protocol::{
+    decode, encode, ControlOutcome, ControlReply, FleetId, RetrainRequest, RobotId,
+    RollbackRequest, ZenohArgs, ZenohFlags,
+};
 use sentinel_trainer::{Backend, TrainerConfig};
 
 /// The Sentinel trainer: subscribes to the fleet's torque chunks, keeps each robot's normal
@@ -42,7 +45,7 @@ enum Command {
         #[command(flatten)]
         control: ControlArgs,
         /// The version whose weights to republish.
-        #[arg(long)]
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
         to: u64,
     },
 }
@@ -55,9 +58,8 @@ struct RunArgs {
     /// Fleet served.
     #[arg(long)]
     fleet: Option<FleetId>,
-    /// Zenoh endpoint to connect to (repeat for several).
-    #[arg(long, value_name = "ENDPOINT")]
-    connect: Vec<String>,
+    #[command(flatten)]
+    zenoh: ZenohFlags,
     /// Data directory (stores, registry, bundles).
     #[arg(long, value_name = "DIR")]
     data_dir: Option<PathBuf>,
@@ -104,9 +106,7 @@ fn run_config(args: RunArgs) -> anyhow::Result<TrainerConfig> {
     if let Some(v) = args.fleet {
         c.fleet = v;
     }
-    if !args.connect.is_empty() {
-        c.zenoh.connect = args.connect;
-    }
+    args.zenoh.apply(&mut c.zenoh);
     if let Some(v) = args.data_dir {
         c.data_dir = v;
     }
@@ -129,7 +129,9 @@ fn run_config(args: RunArgs) -> anyhow::Result<TrainerConfig> {
     Ok(c)
 }
 
-async fn control(args: ControlArgs, topic: Topic, payload: Option<String>) -> anyhow::Result<()> {
+/// Sends one control request and prints the trainer's reply; an error when the trainer refused
+/// or nobody answered.
+async fn control(args: ControlArgs, topic: Topic, payload: Vec<u8>) -> anyhow::Result<()> {
     let mut zenoh = args.zenoh;
     if zenoh.connect.is_empty() {
         zenoh.connect = vec!["tcp/127.0.0.1:7447".into()];
@@ -138,20 +140,27 @@ async fn control(args: ControlArgs, topic: Topic, payload: Option<String>) -> an
         .await
         .map_err(|e| anyhow::anyhow!("opening zenoh: {e}"))?;
     let key = robot_key(&args.fleet, &args.robot, topic);
-    let mut get = session.get(&key).timeout(Duration::from_secs(10));
-    if let Some(p) = payload {
-        get = get.payload(p);
-    }
-    let replies = get.await.map_err(|e| anyhow::anyhow!("query {key}: {e}"))?;
-    let mut answered = false;
+    let replies = session
+        .get(&key)
+        .payload(payload)
+        .timeout(Duration::from_secs(10))
+        .await
+        .map_err(|e| anyhow::anyhow!("query {key}: {e}"))?;
+    let mut answers = Vec::new();
     while let Ok(reply) = replies.recv_async().await {
         if let Ok(sample) = reply.result() {
-            println!("{}", String::from_utf8_lossy(&sample.payload().to_bytes()));
-            answered = true;
+            answers.push(decode::<ControlReply>(&sample.payload().to_bytes()));
         }
     }
     session.close().await.ok();
-    anyhow::ensure!(answered, "no trainer answered on {key}");
+    anyhow::ensure!(!answers.is_empty(), "no trainer answered on {key}");
+    let mut refused = false;
+    for answer in answers {
+        let reply = answer.map_err(|e| anyhow::anyhow!("a malformed reply on {key}: {e}"))?;
+        println!("{reply}");
+        refused |= matches!(reply.outcome, ControlOutcome::Refused { .. });
+    }
+    anyhow::ensure!(!refused, "the trainer refused the request");
     Ok(())
 }
 
@@ -167,9 +176,18 @@ fn main() -> anyhow::Result<()> {
             println!("{}", key.public_key());
             Ok(())
         }
-        Command::Retrain(args) => runtime.block_on(control(args, Topic::ModelRetrain, None)),
+        Command::Retrain(args) => {
+            let request = encode(&RetrainRequest {
+                robot: args.robot.clone(),
+            })?;
+            runtime.block_on(control(args, Topic::ModelRetrain, request))
+        }
         Command::Rollback { control: args, to } => {
-            runtime.block_on(control(args, Topic::ModelRollback, Some(to.to_string())))
+            let request = encode(&RollbackRequest {
+                robot: args.robot.clone(),
+                to_version: to,
+            })?;
+            runtime.block_on(control(args, Topic::ModelRollback, request))
         }
         Command::Run(args) => {
             let config = run_config(args)?;

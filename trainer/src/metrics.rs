@@ -9,25 +9,35 @@ use prometheus_client::metrics::gauge::Gauge;
 use prometheus_client::metrics::histogram::Histogram;
 use prometheus_client::registry::{Registry, Unit};
 
-/// A `result`/`reason` label.
-#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+/// A `result`/`reason` label: a fixed word from the error types' own labels
+/// ([`sentinel_protocol::DecodeError::reason`], [`crate::store::Refused::label`], …).
+#[derive(Debug, Clone, Copy, Hash, PartialEq, Eq, EncodeLabelSet)]
 pub struct Outcome {
     /// The outcome.
-    pub result: String,
+    pub result: &'static str,
 }
 
-/// A `robot` label.
+/// A `robot` label: a validated robot id, bounded by the fleet.
 #[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
 pub struct Robot {
     /// The robot.
     pub robot: String,
 }
 
+impl Robot {
+    /// The label of `robot`.
+    pub fn of(robot: &sentinel_protocol::RobotId) -> Robot {
+        Robot {
+            robot: robot.to_string(),
+        }
+    }
+}
+
 /// A `trigger` label.
-#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+#[derive(Debug, Clone, Copy, Hash, PartialEq, Eq, EncodeLabelSet)]
 pub struct TriggerLabel {
-    /// first | periodic | drift | request.
-    pub trigger: String,
+    /// first | periodic | drift | request ([`crate::jobs::Trigger::as_str`]).
+    pub trigger: &'static str,
 }
 
 /// Every metric the trainer exports.
@@ -156,29 +166,21 @@ impl TrainerMetrics {
         // Series exist from the start (at 0), so rules and dashboards see them before the
         // first event, and `increase()` counts the first one.
         for trigger in ["first", "periodic", "drift", "request"] {
-            drop(m.trainings_started.get_or_create(&TriggerLabel {
-                trigger: trigger.into(),
-            }));
+            drop(m.trainings_started.get_or_create(&TriggerLabel { trigger }));
         }
         for result in ["accepted", "bad_signature", "incompatible", "persist"] {
-            drop(m.acks.get_or_create(&Outcome {
-                result: result.into(),
-            }));
+            drop(m.acks.get_or_create(&Outcome { result }));
         }
         for result in ["duplicate", "malformed", "store"] {
-            drop(m.chunks_refused.get_or_create(&Outcome {
-                result: result.into(),
-            }));
+            drop(m.chunks_refused.get_or_create(&Outcome { result }));
         }
         m
     }
 
     /// Counts a refused chunk.
-    pub fn refused(&self, reason: &str) {
+    pub fn refused(&self, reason: &'static str) {
         self.chunks_refused
-            .get_or_create(&Outcome {
-                result: reason.into(),
-            })
+            .get_or_create(&Outcome { result: reason })
             .inc();
     }
 }

@@ -1,9 +1,9 @@
 //! The running trainer: Zenoh subscribers feeding the stores, the retrain scheduler, the
 //! training workers, publishing, acks and the queryables.
 
-use std::collections::{HashMap, VecDeque};
+use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::{anyhow, Context};
 use prometheus_client::registry::Registry as MetricsRegistry;
@@ -12,33 +12,26 @@ use sentinel_model::pipeline::TrainedModel;
 use sentinel_model::Device;
 use sentinel_protocol::keys::{fleet_wildcard, parse_key, robot_key, Topic};
 use sentinel_protocol::{
-    decode, AckVerdict, AlarmEvent, ModelAck, ModelBundle, RobotId, TorqueChunk, TrainerKey,
+    decode, encode, AckVerdict, AlarmEvent, ControlOutcome, ControlRefusal, ControlReply, Message,
+    ModelAck, ModelBundle, RetrainRequest, RobotId, RollbackRequest, TorqueChunk, TrainerKey,
     TrustedKeys,
 };
 use sentinel_telemetry::{MetricsServer, SharedRegistry};
 use tokio::sync::{watch, Notify, Semaphore};
+use tokio::time::Instant;
 use zenoh::qos::CongestionControl;
+use zenoh::query::Query;
 use zenoh::Session;
 
 use crate::config::TrainerConfig;
 use crate::jobs::{self, Trigger};
 use crate::metrics::{Outcome, Robot, TrainerMetrics, TriggerLabel};
 use crate::registry::Registry;
+use crate::scheduler::{next_trigger, Next, TrainingQueue};
 use crate::store::RobotStore;
 
 const STEP: Duration = Duration::from_secs(10);
 const SCHEDULER_TICK: Duration = Duration::from_millis(500);
-
-/// Per-robot scheduling state.
-#[derive(Default)]
-struct Schedule {
-    queued: bool,
-    training: bool,
-    last_trained: Option<Instant>,
-    last_drift_check: Option<Instant>,
-    /// The current model, loaded for drift checks.
-    model: Option<Arc<TrainedModel>>,
-}
 
 struct Shared {
     config: TrainerConfig,
@@ -48,8 +41,10 @@ struct Shared {
     metrics: TrainerMetrics,
     stores: Mutex<HashMap<RobotId, RobotStore>>,
     registry: Mutex<Registry>,
-    schedule: Mutex<HashMap<RobotId, Schedule>>,
-    queue: Mutex<VecDeque<(RobotId, Trigger)>>,
+    /// Who waits for a training and every robot's schedule ([`crate::scheduler`]).
+    queue: Mutex<TrainingQueue>,
+    /// Each robot's current model, loaded for drift checks.
+    models: Mutex<HashMap<RobotId, Arc<TrainedModel>>>,
     work: Notify,
 }
 
@@ -88,25 +83,28 @@ impl Shared {
         Ok(f(stores.get_mut(robot).expect("inserted above")))
     }
 
-    /// Queues a training of `robot`; false when it is already queued or the queue is full.
-    fn enqueue(&self, robot: &RobotId, trigger: Trigger) -> Result<(), &'static str> {
-        let mut schedule = lock(&self.schedule);
-        let s = schedule.entry(robot.clone()).or_default();
-        if s.queued || s.training {
-            return Err("a training of this robot is already queued or running");
+    /// Queues a training of `robot`, or says why not.
+    fn enqueue(&self, robot: &RobotId, trigger: Trigger) -> Result<(), ControlRefusal> {
+        match lock(&self.queue).enqueue(robot, trigger) {
+            Ok(queued) => {
+                self.metrics.queue_length.set(queued as i64);
+                tracing::info!(%robot, trigger = trigger.as_str(), queued, "training queued");
+                self.work.notify_one();
+                Ok(())
+            }
+            Err(refusal) => {
+                if refusal == ControlRefusal::QueueFull {
+                    self.metrics.queue_rejected.inc();
+                }
+                Err(refusal)
+            }
         }
-        let mut queue = lock(&self.queue);
-        if queue.len() >= self.config.queue_capacity {
-            self.metrics.queue_rejected.inc();
-            return Err("the training queue is full");
-        }
-        s.queued = true;
-        queue.push_back((robot.clone(), trigger));
-        self.metrics.queue_length.set(queue.len() as i64);
-        tracing::info!(%robot, trigger = trigger.as_str(), queued = queue.len(), "training queued");
-        drop(queue);
-        self.work.notify_one();
-        Ok(())
+    }
+
+    /// Makes `model` the robot's current model for drift checks.
+    fn set_model(&self, robot: &RobotId, model: Arc<TrainedModel>) {
+        lock(&self.models).insert(robot.clone(), model);
+        lock(&self.queue).schedule_mut(robot).has_model = true;
     }
 
     async fn publish(&self, robot: &RobotId, bundle: Vec<u8>) -> anyhow::Result<()> {
@@ -121,9 +119,7 @@ impl Shared {
     }
 
     fn note_current(&self, robot: &RobotId, version: u64, created_at_ns: u64) {
-        let label = Robot {
-            robot: robot.to_string(),
-        };
+        let label = Robot::of(robot);
         self.metrics
             .model_version
             .get_or_create(&label)
@@ -168,8 +164,8 @@ pub async fn run(config: TrainerConfig, mut shutdown: watch::Receiver<bool>) -> 
         metrics,
         stores: Mutex::new(HashMap::new()),
         registry: Mutex::new(registry),
-        schedule: Mutex::new(HashMap::new()),
-        queue: Mutex::new(VecDeque::new()),
+        queue: Mutex::new(TrainingQueue::new(config.queue_capacity)),
+        models: Mutex::new(HashMap::new()),
         work: Notify::new(),
     });
     restore(&shared)?;
@@ -227,14 +223,24 @@ pub async fn run(config: TrainerConfig, mut shutdown: watch::Receiver<bool>) -> 
         let s = shared.clone();
         tasks.spawn(async move {
             while let Ok(query) = retrain.recv_async().await {
-                let answer = match parse_key(query.key_expr().as_str()) {
-                    Ok(p) => match s.enqueue(&p.robot, Trigger::Request) {
-                        Ok(()) => format!("queued a retraining of {}", p.robot),
-                        Err(why) => format!("not queued: {why}"),
+                let reply = match control_request::<RetrainRequest>(&s, &query) {
+                    Ok(request) => match s.enqueue(&request.robot, Trigger::Request) {
+                        Ok(()) => ControlReply {
+                            robot: request.robot,
+                            outcome: ControlOutcome::Queued,
+                        },
+                        Err(refusal) => ControlReply::refused(
+                            request.robot,
+                            refusal,
+                            match refusal {
+                                ControlRefusal::QueueFull => "the training queue is full",
+                                _ => "a training of this robot is already queued or running",
+                            },
+                        ),
                     },
-                    Err(e) => format!("bad key: {e}"),
+                    Err(reply) => reply,
                 };
-                query.reply(query.key_expr().clone(), answer).await.ok();
+                answer(&query, reply).await;
             }
         });
     }
@@ -242,18 +248,11 @@ pub async fn run(config: TrainerConfig, mut shutdown: watch::Receiver<bool>) -> 
         let s = shared.clone();
         tasks.spawn(async move {
             while let Ok(query) = rollback.recv_async().await {
-                let to = query
-                    .payload()
-                    .map(|p| String::from_utf8_lossy(&p.to_bytes()).trim().to_owned())
-                    .unwrap_or_default();
-                let answer = match parse_key(query.key_expr().as_str()) {
-                    Ok(p) => match do_rollback(&s, &p.robot, &to).await {
-                        Ok(v) => format!("published version {v} with the weights of version {to}"),
-                        Err(e) => format!("rollback refused: {e:#}"),
-                    },
-                    Err(e) => format!("bad key: {e}"),
+                let reply = match control_request::<RollbackRequest>(&s, &query) {
+                    Ok(request) => rollback_reply(&s, request).await,
+                    Err(reply) => reply,
                 };
-                query.reply(query.key_expr().clone(), answer).await.ok();
+                answer(&query, reply).await;
             }
         });
     }
@@ -277,7 +276,7 @@ pub async fn run(config: TrainerConfig, mut shutdown: watch::Receiver<bool>) -> 
 
 type Samples =
     zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>;
-type Queries = zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<zenoh::query::Query>>;
+type Queries = zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<Query>>;
 
 /// Subscribes to `topic` of every robot of the fleet.
 async fn subscribe(
@@ -319,15 +318,12 @@ fn restore(shared: &Shared) -> anyhow::Result<()> {
             shared
                 .metrics
                 .frames_stored
-                .get_or_create(&Robot {
-                    robot: robot.to_string(),
-                })
+                .get_or_create(&Robot::of(&robot))
                 .set(frames as i64);
         }
     }
     let trusted = TrustedKeys::new([shared.key.public_key()]);
     let registry = lock(&shared.registry);
-    let mut schedule = lock(&shared.schedule);
     for (robot, record) in registry.robots() {
         let Ok(id) = RobotId::new(robot.clone()) else {
             continue;
@@ -343,7 +339,7 @@ fn restore(shared: &Shared) -> anyhow::Result<()> {
             Ok(model) => {
                 let created = record.versions.last().map_or(0, |v| v.created_at_ns);
                 shared.note_current(&id, version, created);
-                schedule.entry(id).or_default().model = Some(Arc::new(model));
+                shared.set_model(&id, Arc::new(model));
             }
             Err(e) => tracing::warn!(robot, error = %e, "current model not loadable"),
         }
@@ -376,9 +372,7 @@ fn on_chunk(shared: &Shared, key: &str, payload: &[u8]) {
             shared
                 .metrics
                 .frames_stored
-                .get_or_create(&Robot {
-                    robot: robot.to_string(),
-                })
+                .get_or_create(&Robot::of(&robot))
                 .set(frames as i64);
         }
         Ok((Ok(Err(refused)), _)) => {
@@ -421,9 +415,9 @@ fn on_ack(shared: &Shared, payload: &[u8]) {
         }
     };
     let (label, verdict) = match &ack.verdict {
-        AckVerdict::Accepted => ("accepted".to_owned(), "accepted".to_owned()),
+        AckVerdict::Accepted => ("accepted", "accepted".to_owned()),
         AckVerdict::Rejected { reason, detail } => (
-            reason.as_str().to_owned(),
+            reason.as_str(),
             format!("rejected: {}: {detail}", reason.as_str()),
         ),
     };
@@ -438,59 +432,37 @@ fn on_ack(shared: &Shared, payload: &[u8]) {
     }
 }
 
-/// Checks every robot's triggers.
+/// Checks every robot's triggers ([`next_trigger`]) on every tick.
 async fn scheduler(shared: Arc<Shared>) {
     let mut tick = tokio::time::interval(SCHEDULER_TICK);
     let t = shared.config.triggers.clone();
     let cycle_frames = shared.config.cycle_frames();
-    let window = Windowing::for_rate(shared.config.rate_hz).map_or(150, |w| w.length);
+    let window = Windowing::for_rate(shared.config.rate_hz).length;
     loop {
         tick.tick().await;
         let robots: Vec<RobotId> = lock(&shared.stores).keys().cloned().collect();
         for robot in robots {
-            let (has_model, busy, last_trained, drift_due, model) = {
-                let mut schedule = lock(&shared.schedule);
-                let s = schedule.entry(robot.clone()).or_default();
-                let drift_due = s
-                    .last_drift_check
-                    .is_none_or(|c| c.elapsed().as_secs_f64() >= t.drift_check_s);
-                (
-                    s.model.is_some(),
-                    s.queued || s.training,
-                    s.last_trained,
-                    drift_due,
-                    s.model.clone(),
-                )
-            };
-            if busy {
-                continue;
-            }
-            if !has_model {
-                let cycles = shared
+            let schedule = lock(&shared.queue).schedule(&robot);
+            // Counting cycles reads the store: only for a robot that waits for a first model.
+            let cycles = if schedule.has_model || schedule.is_busy() {
+                0
+            } else {
+                shared
                     .with_store(&robot, |s| s.cycles(cycle_frames, cycle_frames).len())
-                    .unwrap_or(0);
-                if cycles >= t.first_model_after_cycles {
-                    shared.enqueue(&robot, Trigger::First).ok();
-                }
-                continue;
-            }
-            let cooled = last_trained.is_none_or(|l| l.elapsed().as_secs_f64() >= t.cooldown_s);
-            if let (Some(period), Some(last)) = (t.periodic_s, last_trained) {
-                if last.elapsed().as_secs_f64() >= period {
-                    shared.enqueue(&robot, Trigger::Periodic).ok();
+                    .unwrap_or(0)
+            };
+            match next_trigger(&schedule, cycles, None, Instant::now(), &t) {
+                Next::Wait => continue,
+                Next::Train(trigger) => {
+                    shared.enqueue(&robot, trigger).ok();
                     continue;
                 }
+                Next::MeasureDrift => {}
             }
-            // The score is measured whenever due (the dashboard shows it); only the trigger
-            // waits for the cooldown.
-            if !drift_due {
+            let Some(model) = lock(&shared.models).get(&robot).cloned() else {
                 continue;
-            }
-            let Some(model) = model else { continue };
-            lock(&shared.schedule)
-                .entry(robot.clone())
-                .or_default()
-                .last_drift_check = Some(Instant::now());
+            };
+            lock(&shared.queue).schedule_mut(&robot).last_drift_check = Some(Instant::now());
             let recent = shared
                 .with_store(&robot, |s| {
                     let mut c = s.recent_cycles(cycle_frames, window);
@@ -506,18 +478,18 @@ async fn scheduler(shared: Arc<Shared>) {
             .await
             .ok()
             .flatten();
-            if let Some(score) = score {
-                shared
-                    .metrics
-                    .drift_score
-                    .get_or_create(&Robot {
-                        robot: robot.to_string(),
-                    })
-                    .set(score as f64);
-                if score > t.drift_bound && cooled {
-                    tracing::info!(%robot, score, bound = t.drift_bound, "drift: recent normal windows score high");
-                    shared.enqueue(&robot, Trigger::Drift).ok();
-                }
+            let Some(score) = score else { continue };
+            shared
+                .metrics
+                .drift_score
+                .get_or_create(&Robot::of(&robot))
+                .set(score as f64);
+            let schedule = lock(&shared.queue).schedule(&robot);
+            if let Next::Train(trigger) =
+                next_trigger(&schedule, 0, Some(score), Instant::now(), &t)
+            {
+                tracing::info!(%robot, score, bound = t.drift_bound, "drift: recent normal windows score high");
+                shared.enqueue(&robot, trigger).ok();
             }
         }
     }
@@ -526,39 +498,33 @@ async fn scheduler(shared: Arc<Shared>) {
 /// Takes jobs off the queue, at most `max_concurrent` at a time.
 async fn dispatcher(shared: Arc<Shared>, workers: Arc<Semaphore>) {
     loop {
+        // A permit first, then the job: a job waiting for a worker stays queued (and counted).
+        let Ok(permit) = workers.clone().acquire_owned().await else {
+            return;
+        };
         let job = {
             let mut queue = lock(&shared.queue);
-            let job = queue.pop_front();
+            let job = queue.start_next();
             shared.metrics.queue_length.set(queue.len() as i64);
             job
         };
         let Some((robot, trigger)) = job else {
+            drop(permit);
             shared.work.notified().await;
             continue;
         };
-        let Ok(permit) = workers.clone().acquire_owned().await else {
-            return;
-        };
-        {
-            let mut schedule = lock(&shared.schedule);
-            let s = schedule.entry(robot.clone()).or_default();
-            s.queued = false;
-            s.training = true;
-        }
         let s = shared.clone();
         tokio::spawn(async move {
             let result = train_and_publish(&s, &robot, trigger).await;
-            let mut schedule = lock(&s.schedule);
-            let entry = schedule.entry(robot.clone()).or_default();
-            entry.training = false;
-            entry.last_trained = Some(Instant::now());
+            let trained = result.is_ok();
             match result {
-                Ok(model) => entry.model = Some(model),
+                Ok(model) => s.set_model(&robot, model),
                 Err(e) => {
                     s.metrics.training_failures.inc();
                     tracing::error!(%robot, error = %format!("{e:#}"), "training failed");
                 }
             }
+            lock(&s.queue).finished(&robot, Instant::now(), trained);
             drop(permit);
         });
     }
@@ -579,7 +545,7 @@ async fn train_and_publish(
         .metrics
         .trainings_started
         .get_or_create(&TriggerLabel {
-            trigger: trigger.as_str().into(),
+            trigger: trigger.as_str(),
         })
         .inc();
     shared.metrics.trainings_running.inc();
@@ -610,27 +576,123 @@ async fn train_and_publish(
     Ok(Arc::new(published.model))
 }
 
-async fn do_rollback(shared: &Arc<Shared>, robot: &RobotId, to: &str) -> anyhow::Result<u64> {
-    let to: u64 = to
-        .parse()
-        .map_err(|_| anyhow!("`{to}` is not a version number"))?;
+/// Decodes a control request and checks it names the robot of its key; otherwise the reply
+/// that refuses it (counted like any refused message).
+fn control_request<M: Message + HasRobot>(
+    shared: &Shared,
+    query: &Query,
+) -> Result<M, ControlReply> {
+    let robot = parse_key(query.key_expr().as_str())
+        .map(|p| p.robot)
+        .map_err(|e| {
+            // The queryable matches only our keys; a key that does not parse is a bug.
+            tracing::error!(error = %e, "control query on a foreign key");
+            ControlReply::refused(
+                RobotId::new("unknown").expect("a valid literal id"),
+                ControlRefusal::BadRequest,
+                e.to_string(),
+            )
+        })?;
+    let payload = query
+        .payload()
+        .map(|p| p.to_bytes().into_owned())
+        .unwrap_or_default();
+    let request: M = decode(&payload).map_err(|e| {
+        tracing::warn!(%robot, error = %e, "malformed control request");
+        shared.metrics.refused(e.reason());
+        ControlReply::refused(robot.clone(), ControlRefusal::BadRequest, e.to_string())
+    })?;
+    if request.robot() != &robot {
+        shared.metrics.refused("wrong_key");
+        return Err(ControlReply::refused(
+            robot,
+            ControlRefusal::BadRequest,
+            format!("the request names robot {}", request.robot()),
+        ));
+    }
+    Ok(request)
+}
+
+/// A request that names a robot.
+trait HasRobot {
+    fn robot(&self) -> &RobotId;
+}
+
+impl HasRobot for RetrainRequest {
+    fn robot(&self) -> &RobotId {
+        &self.robot
+    }
+}
+
+impl HasRobot for RollbackRequest {
+    fn robot(&self) -> &RobotId {
+        &self.robot
+    }
+}
+
+async fn answer(query: &Query, reply: ControlReply) {
+    match encode(&reply) {
+        Ok(bytes) => {
+            if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
+                tracing::warn!(error = %e, "answering a control query");
+            }
+        }
+        Err(e) => tracing::error!(error = %e, "a control reply failed validation"),
+    }
+}
+
+async fn rollback_reply(shared: &Arc<Shared>, request: RollbackRequest) -> ControlReply {
+    let robot = request.robot.clone();
+    match do_rollback(shared, &robot, request.to_version).await {
+        Ok(version) => ControlReply {
+            robot,
+            outcome: ControlOutcome::RolledBack {
+                version,
+                weights_of: request.to_version,
+            },
+        },
+        Err(RollbackError::Unknown(e)) => {
+            ControlReply::refused(robot, ControlRefusal::UnknownVersion, format!("{e:#}"))
+        }
+        Err(RollbackError::Failed(e)) => {
+            ControlReply::refused(robot, ControlRefusal::Failed, format!("{e:#}"))
+        }
+    }
+}
+
+enum RollbackError {
+    /// The version is not in the registry.
+    Unknown(anyhow::Error),
+    /// Re-signing, storing or publishing failed.
+    Failed(anyhow::Error),
+}
+
+async fn do_rollback(shared: &Arc<Shared>, robot: &RobotId, to: u64) -> Result<u64, RollbackError> {
     let (version, record, bundle) = {
         let mut registry = lock(&shared.registry);
-        let old = registry.bundle(robot.as_str(), to)?;
+        let old = registry
+            .bundle(robot.as_str(), to)
+            .map_err(RollbackError::Unknown)?;
         let version = registry.next_version(robot.as_str());
-        let (record, bundle) = jobs::rollback_version(&old, version, &shared.key)?;
-        registry.add(robot.as_str(), record.clone(), &bundle)?;
+        let (record, bundle) =
+            jobs::rollback_version(&old, version, &shared.key).map_err(RollbackError::Failed)?;
+        registry
+            .add(robot.as_str(), record.clone(), &bundle)
+            .map_err(RollbackError::Failed)?;
         (version, record, bundle)
     };
-    let trusted = TrustedKeys::new([shared.key.public_key()]);
-    let verified = ModelBundle::from_bytes(&bundle)?.verify(&trusted, &Default::default())?;
-    let model = TrainedModel::from_bundle(&verified, &shared.device)?;
-    lock(&shared.schedule)
-        .entry(robot.clone())
-        .or_default()
-        .model = Some(Arc::new(model));
+    let loaded = (|| -> anyhow::Result<TrainedModel> {
+        let trusted = TrustedKeys::new([shared.key.public_key()]);
+        let verified = ModelBundle::from_bytes(&bundle)?.verify(&trusted, &Default::default())?;
+        Ok(TrainedModel::from_bundle(&verified, &shared.device)?)
+    })()
+    .map_err(RollbackError::Failed)?;
+    shared.set_model(robot, Arc::new(loaded));
     shared.note_current(robot, version, record.created_at_ns);
-    shared.publish(robot, bundle).await?;
+    shared
+        .publish(robot, bundle)
+        .await
+        .map_err(RollbackError::Failed)?;
     tracing::info!(%robot, version, rollback_of = to, "rollback published");
     Ok(version)
 }

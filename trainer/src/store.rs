@@ -12,7 +12,9 @@ use std::path::{Path, PathBuf};
 
 use mcap::records::MessageHeader;
 use sentinel_model::data::Frame;
-use sentinel_protocol::{decode, AlarmEvent, AlarmState, ChannelLayout, TorqueChunk, N_CHANNELS};
+use sentinel_protocol::{
+    decode, AlarmEvent, AlarmState, ChannelLayout, Rate, TorqueChunk, N_CHANNELS,
+};
 
 /// A store operation failed.
 #[derive(Debug, thiserror::Error)]
@@ -55,7 +57,7 @@ pub enum Refused {
         /// The chunk's rate.
         found: f32,
         /// The configured rate.
-        expected: u32,
+        expected: Rate,
     },
 }
 
@@ -94,7 +96,7 @@ struct OpenFile {
 /// One robot's store.
 pub struct RobotStore {
     dir: PathBuf,
-    rate_hz: u32,
+    rate: Rate,
     rotate_after: usize,
     file: Option<OpenFile>,
     next_file: u32,
@@ -135,7 +137,7 @@ impl RobotStore {
     /// `memory_frames` of the newest frames are kept in memory for training and drift checks.
     pub fn open(
         dir: &Path,
-        rate_hz: u32,
+        rate: Rate,
         rotate_after: usize,
         memory_frames: usize,
     ) -> Result<RobotStore, StoreError> {
@@ -155,7 +157,7 @@ impl RobotStore {
         }
         let mut store = RobotStore {
             dir: dir.to_owned(),
-            rate_hz,
+            rate,
             rotate_after: rotate_after.max(1),
             file: None,
             next_file: files.keys().next_back().map_or(0, |n| n + 1),
@@ -336,10 +338,10 @@ impl RobotStore {
         if chunk.channels != ChannelLayout::Standard {
             return Ok(Err(Refused::Channels(chunk.channels.len())));
         }
-        if chunk.sample_rate_hz.round() as u32 != self.rate_hz {
+        if chunk.sample_rate_hz.round() as u32 != self.rate.hz() {
             return Ok(Err(Refused::Rate {
                 found: chunk.sample_rate_hz,
-                expected: self.rate_hz,
+                expected: self.rate,
             }));
         }
         if self.is_seen(chunk.stream, chunk.seq) {
@@ -414,7 +416,7 @@ impl RobotStore {
     fn cut(&self, cycle_frames: usize, min_frames: usize, skip_alarmed: bool) -> Vec<Vec<Frame>> {
         let mut order: Vec<&StoredChunk> = self.chunks.iter().collect();
         order.sort_by_key(|c| (c.timestamp_ns, c.first_frame));
-        let period_ns = 1e9 / self.rate_hz as f64;
+        let period_ns = 1e9 / self.rate.hz() as f64;
         let mut out = Vec::new();
         let mut run: Vec<Frame> = Vec::new();
         let mut expect: Option<(u64, u64)> = None;
@@ -484,7 +486,7 @@ mod tests {
     fn survives_a_kill_and_deduplicates_across_restarts() {
         let dir = tempfile::tempdir().unwrap();
         {
-            let mut store = RobotStore::open(dir.path(), 100, 3, usize::MAX).unwrap();
+            let mut store = RobotStore::open(dir.path(), Rate::Hz100, 3, usize::MAX).unwrap();
             for seq in 0..5 {
                 assert_eq!(put(&mut store, &chunk(1, seq, seq * 50, 50)), Ok(()));
             }
@@ -495,7 +497,7 @@ mod tests {
             // A kill: no finish(), no Drop.
             std::mem::forget(store);
         }
-        let mut store = RobotStore::open(dir.path(), 100, 3, usize::MAX).unwrap();
+        let mut store = RobotStore::open(dir.path(), Rate::Hz100, 3, usize::MAX).unwrap();
         assert_eq!(store.chunks(), 5, "every accepted chunk is back");
         assert!(matches!(
             put(&mut store, &chunk(1, 4, 200, 50)),
@@ -503,7 +505,7 @@ mod tests {
         ));
         assert_eq!(put(&mut store, &chunk(1, 5, 250, 50)), Ok(()));
         drop(store);
-        let store = RobotStore::open(dir.path(), 100, 3, usize::MAX).unwrap();
+        let store = RobotStore::open(dir.path(), Rate::Hz100, 3, usize::MAX).unwrap();
         assert_eq!(store.frames(), 300);
     }
 
@@ -511,7 +513,7 @@ mod tests {
     fn a_truncated_file_keeps_its_whole_records() {
         let dir = tempfile::tempdir().unwrap();
         {
-            let mut store = RobotStore::open(dir.path(), 100, 100, usize::MAX).unwrap();
+            let mut store = RobotStore::open(dir.path(), Rate::Hz100, 100, usize::MAX).unwrap();
             for seq in 0..4 {
                 put(&mut store, &chunk(1, seq, seq * 50, 50)).unwrap();
             }
@@ -521,7 +523,7 @@ mod tests {
         let len = std::fs::metadata(&file).unwrap().len();
         let f = std::fs::OpenOptions::new().write(true).open(&file).unwrap();
         f.set_len(len - 100).unwrap(); // cut into the last record
-        let store = RobotStore::open(dir.path(), 100, 100, usize::MAX).unwrap();
+        let store = RobotStore::open(dir.path(), Rate::Hz100, 100, usize::MAX).unwrap();
         assert_eq!(store.chunks(), 3);
         assert_eq!(store.recovered_partial(), 1);
     }
@@ -529,7 +531,7 @@ mod tests {
     #[test]
     fn foreign_channels_and_rates_are_refused_and_not_stored() {
         let dir = tempfile::tempdir().unwrap();
-        let mut store = RobotStore::open(dir.path(), 100, 100, usize::MAX).unwrap();
+        let mut store = RobotStore::open(dir.path(), Rate::Hz100, 100, usize::MAX).unwrap();
         let named = TorqueChunk {
             channels: ChannelLayout::Named(vec!["x".into()]),
             frames: vec![0.0; 50],
@@ -542,7 +544,10 @@ mod tests {
         };
         assert!(matches!(
             put(&mut store, &slow),
-            Err(Refused::Rate { expected: 100, .. })
+            Err(Refused::Rate {
+                expected: Rate::Hz100,
+                ..
+            })
         ));
         assert_eq!(store.chunks(), 0);
         assert!(
@@ -555,7 +560,7 @@ mod tests {
     fn memory_keeps_the_newest_frames_while_the_disk_keeps_all() {
         let dir = tempfile::tempdir().unwrap();
         {
-            let mut store = RobotStore::open(dir.path(), 100, 100, 200).unwrap();
+            let mut store = RobotStore::open(dir.path(), Rate::Hz100, 100, 200).unwrap();
             for seq in 0..10 {
                 put(&mut store, &chunk(1, seq, seq * 50, 50)).unwrap();
             }
@@ -563,14 +568,14 @@ mod tests {
             // The newest 200 frames: 300..500.
             assert_eq!(store.cycles(200, 200)[0][0][0], (300 * N_CHANNELS) as f32);
         }
-        let store = RobotStore::open(dir.path(), 100, 100, 200).unwrap();
+        let store = RobotStore::open(dir.path(), Rate::Hz100, 100, 200).unwrap();
         assert_eq!((store.frames(), store.frames_in_memory()), (500, 200));
     }
 
     #[test]
     fn cycles_split_at_gaps_and_skip_alarmed_frames() {
         let dir = tempfile::tempdir().unwrap();
-        let mut store = RobotStore::open(dir.path(), 100, 100, usize::MAX).unwrap();
+        let mut store = RobotStore::open(dir.path(), Rate::Hz100, 100, usize::MAX).unwrap();
         for seq in 0..8 {
             put(&mut store, &chunk(1, seq, seq * 50, 50)).unwrap();
         }

@@ -1,8 +1,12 @@
 //! The simple baseline the model must beat: a per-time-step z-score against the training
 //! normals (frames aligned by index from the start of the cycle); a sample's score is the
-//! largest |z| over its frames and channels. And AUROC, to judge any scorer.
+//! largest |z| over its frames and channels.
 
 use sentinel_protocol::N_CHANNELS;
+
+use crate::labels::Category;
+use crate::ranking::auroc;
+use crate::voraus::VorausSample;
 
 /// Smallest standard deviation used, N m: keeps near-constant channels from exploding.
 const STD_FLOOR: f64 = 0.05;
@@ -71,38 +75,9 @@ impl ZScoreBaseline {
     }
 }
 
-/// Area under the ROC curve of `anomalous` scores against `normal` ones (Mann-Whitney U; ties
-/// count half). 1 = perfect separation, 0.5 = chance.
-pub fn auroc(normal: &[f64], anomalous: &[f64]) -> f64 {
-    if normal.is_empty() || anomalous.is_empty() {
-        return f64::NAN;
-    }
-    let mut wins = 0.0;
-    for a in anomalous {
-        for n in normal {
-            wins += if a > n {
-                1.0
-            } else if a == n {
-                0.5
-            } else {
-                0.0
-            };
-        }
-    }
-    wins / (normal.len() * anomalous.len()) as f64
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn auroc_of_known_cases() {
-        assert_eq!(auroc(&[0.0, 1.0], &[2.0, 3.0]), 1.0);
-        assert_eq!(auroc(&[2.0, 3.0], &[0.0, 1.0]), 0.0);
-        assert_eq!(auroc(&[1.0], &[1.0]), 0.5);
-        assert!((auroc(&[0.0, 2.0], &[1.0, 3.0]) - 0.75).abs() < 1e-12);
-    }
 
     #[test]
     fn a_frame_off_by_many_sigmas_scores_high() {
@@ -116,16 +91,16 @@ mod tests {
     }
 }
 
-/// The baseline's per-category AUROC on a dataset: fit on its training split, score the test
+/// The baseline's per-category AUROC on a data set: fit on its training split, score the test
 /// samples, compare each anomaly category with the test normals.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BaselineReport {
     /// AUROC per anomaly category, in code order (NaN where a category has no samples).
-    pub per_category: Vec<(crate::anomaly::Category, f64)>,
+    pub per_category: Vec<(Category, f64)>,
 }
 
 impl BaselineReport {
-    /// Mean over the categories that have samples.
+    /// Mean over the categories that have samples (NaN when none has).
     pub fn mean(&self) -> f64 {
         let valid: Vec<f64> = self
             .per_category
@@ -137,25 +112,32 @@ impl BaselineReport {
     }
 }
 
-/// Runs the z-score baseline over a dataset made by [`crate::dataset::generate`].
-pub fn evaluate(data: &[crate::dataset::LabeledSample]) -> BaselineReport {
-    use crate::anomaly::Category;
-    let torques = |s: &crate::dataset::LabeledSample| -> Vec<[f32; N_CHANNELS]> {
-        s.sample.frames.iter().map(|f| f.torques()).collect()
-    };
-    let train: Vec<_> = data.iter().filter(|s| s.is_train()).map(torques).collect();
-    let baseline = ZScoreBaseline::fit(train.iter().map(|s| s.as_slice()));
-    let scores = |c: Category| -> Vec<f64> {
-        data.iter()
-            .filter(|s| !s.is_train() && s.sample.category == c)
-            .map(|s| baseline.score(&torques(s)))
+/// Runs the z-score baseline over a data set in voraus-AD's split (setting 72 trains).
+pub fn evaluate(samples: &[VorausSample]) -> BaselineReport {
+    let baseline = ZScoreBaseline::fit(
+        samples
+            .iter()
+            .filter(|s| s.is_train() && !s.anomaly)
+            .map(|s| s.torques.as_slice()),
+    );
+    let scores = |keep: &dyn Fn(&VorausSample) -> bool| -> Vec<f64> {
+        samples
+            .iter()
+            .filter(|s| !s.is_train() && keep(s))
+            .map(|s| baseline.score(&s.torques))
             .collect()
     };
-    let normal = scores(Category::Normal);
+    let normal = scores(&|s| !s.anomaly);
     BaselineReport {
         per_category: Category::ANOMALIES
             .iter()
-            .map(|c| (*c, auroc(&normal, &scores(*c))))
+            .map(|c| {
+                let code = *c as i64;
+                (
+                    *c,
+                    auroc(&normal, &scores(&|s| s.anomaly && s.category == code)),
+                )
+            })
             .collect(),
     }
 }

@@ -18,9 +18,22 @@ use std::path::{Path, PathBuf};
 use sentinel_protocol::{RobotId, CHANNEL_NAMES, N_CHANNELS};
 use serde::{Deserialize, Serialize};
 
-use crate::anomaly::Category;
-use crate::stream::StreamFrame;
-use crate::trajectory::Action;
+use crate::labels::{Action, Category};
+
+/// One labelled frame of a robot's stream: what a recording holds and the simulator streams.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StreamFrame {
+    /// Index in the robot's stream, from 0.
+    pub index: u64,
+    /// Robot clock, ns since the stream's epoch (the stream's `start_ns`).
+    pub timestamp_ns: u64,
+    /// The 12 torque channels (A1, B1, …, A6, B6), N m.
+    pub torques: [f32; N_CHANNELS],
+    /// Task phase.
+    pub action: Action,
+    /// Category of the cycle the frame belongs to (12 = normal).
+    pub category: Category,
+}
 
 /// Schema name of a frame message.
 pub const SCHEMA_NAME: &str = "sentinel.TorqueFrame";
@@ -53,7 +66,7 @@ pub fn frame_schema() -> serde_json::Value {
             "robot": {"type": "string", "description": "robot id"},
             "index": {"type": "integer", "minimum": 0, "description": "frame index in the robot's stream"},
             "timestamp_ns": {"type": "integer", "minimum": 0, "description": "robot clock, ns since the Unix epoch"},
-            "action": {"type": "integer", "minimum": 0, "maximum": 8, "description": "task phase (sentinel_sim::trajectory::Action)"},
+            "action": {"type": "integer", "minimum": 0, "maximum": 8, "description": "task phase (sentinel_dataset::Action)"},
             "category": {"type": "integer", "minimum": 0, "maximum": 12, "description": "voraus-AD category of the cycle, 12 = normal"},
             "torques": {"type": "array", "items": {"type": "number"}, "minItems": N_CHANNELS, "maxItems": N_CHANNELS}
         }

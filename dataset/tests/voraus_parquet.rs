@@ -6,12 +6,10 @@
 use std::path::{Path, PathBuf};
 
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
-use rand::rngs::StdRng;
-use rand::SeedableRng;
-use sentinel_protocol::RobotId;
-use sentinel_sim::dataset::{generate, DatasetSpec};
-use sentinel_sim::voraus::{read, schema, write, VorausError};
-use sentinel_sim::{RobotProfile, RobotSim, SimOptions};
+use sentinel_dataset::voraus::{
+    read, schema, write, SampleToWrite, SignalSource, VorausError, ANOMALY_SETTING, TRAIN_SETTING,
+};
+use sentinel_dataset::{Category, Rate};
 
 fn excerpt() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/voraus-ad-sample.parquet")
@@ -19,7 +17,7 @@ fn excerpt() -> PathBuf {
 
 #[test]
 fn the_real_excerpt_loads_with_labels_and_channel_order() {
-    let samples = read(&excerpt(), 100).unwrap();
+    let samples = read(&excerpt(), Rate::Hz100).unwrap();
     let ids: Vec<i64> = samples.iter().map(|s| s.id).collect();
     assert_eq!(ids, [12, 755, 1702, 1703]);
     let lens: Vec<usize> = samples.iter().map(|s| s.torques.len()).collect();
@@ -36,17 +34,13 @@ fn the_real_excerpt_loads_with_labels_and_channel_order() {
     assert!((mean(3) - 29.294).abs() < 0.01, "B2 {}", mean(3));
     assert!((mean(4) + 32.636).abs() < 0.01, "A3 {}", mean(4));
     // Lower rates keep every n-th frame.
-    for (rate, n) in [(50, 50), (25, 25), (10, 10)] {
+    for (rate, n) in [(Rate::Hz50, 50), (Rate::Hz25, 25), (Rate::Hz10, 10)] {
         assert_eq!(read(&excerpt(), rate).unwrap()[0].torques.len(), n);
     }
-    assert!(matches!(
-        read(&excerpt(), 33),
-        Err(VorausError::Rate { .. })
-    ));
 }
 
 #[test]
-fn our_files_have_the_real_schema_and_round_trip() {
+fn our_files_have_the_real_schema_and_any_source_round_trips() {
     let real = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(excerpt()).unwrap())
         .unwrap()
         .schema()
@@ -67,45 +61,68 @@ fn our_files_have_the_real_schema_and_round_trip() {
     assert_eq!(our_fields, real_fields);
     assert_eq!(our_fields.len(), 137);
 
-    let profile = RobotProfile::sample(
-        RobotId::new("arm-01").unwrap(),
-        &mut StdRng::seed_from_u64(1),
-    );
-    let data = generate(
-        &mut RobotSim::new(profile, 1, SimOptions::default()),
-        &DatasetSpec {
-            train: 3,
-            test_normal: 2,
-            test_per_category: 1,
-            seed: 1,
-        },
-    );
-    let dir = std::env::temp_dir().join(format!("sentinel-voraus-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join("sim.parquet");
-    write(&path, &data).unwrap();
-    let back = read(&path, 100).unwrap();
-    assert_eq!(back.len(), data.len());
-    for (b, d) in back.iter().zip(&data) {
-        assert_eq!(b.id, d.id);
-        assert_eq!(b.category, d.sample.category as i64);
-        assert_eq!(b.setting, d.setting);
-        let torques: Vec<[f32; 12]> = d.sample.frames.iter().map(|f| f.torques()).collect();
-        assert_eq!(b.torques, torques);
+    // Any source round-trips: a synthetic one whose every value names its column.
+    struct Synthetic(f64);
+    impl SignalSource for Synthetic {
+        fn time_s(&self) -> f64 {
+            self.0
+        }
+        fn action(&self) -> u8 {
+            self.0 as u8 % 9
+        }
+        fn robot_signal(&self, _: &str) -> f64 {
+            -self.0
+        }
+        fn axis_signal(&self, signal: &str, joint: usize) -> f64 {
+            let sensor = match signal {
+                "torque_sensor_a" => 0.25,
+                "torque_sensor_b" => 0.5,
+                _ => 0.0,
+            };
+            self.0 * 10.0 + joint as f64 + sensor
+        }
     }
-    // Same seed, same bytes.
-    let again = dir.join("again.parquet");
-    write(&again, &data).unwrap();
+    let frames: Vec<Synthetic> = (0..25).map(|t| Synthetic(t as f64)).collect();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("synthetic.parquet");
+    let samples = [
+        SampleToWrite {
+            id: 3,
+            category: Category::Normal,
+            setting: TRAIN_SETTING,
+            frames: &frames,
+        },
+        SampleToWrite {
+            id: 4,
+            category: Category::CanWeight,
+            setting: ANOMALY_SETTING,
+            frames: &frames[..10],
+        },
+    ];
+    write(&path, samples).unwrap();
+    let back = read(&path, Rate::Hz100).unwrap();
+    assert_eq!(back.len(), 2);
     assert_eq!(
-        std::fs::read(&path).unwrap(),
-        std::fs::read(&again).unwrap()
+        (back[0].id, back[0].category, back[0].anomaly),
+        (3, 12, false)
     );
-    std::fs::remove_dir_all(&dir).unwrap();
+    assert_eq!(
+        (back[1].id, back[1].category, back[1].anomaly),
+        (4, 7, true)
+    );
+    assert!(back[0].is_train() && !back[1].is_train());
+    assert_eq!(back[1].torques.len(), 10);
+    // Channel order A1, B1, A2, …: channel 2c is sensor A of joint c, 2c+1 sensor B.
+    assert_eq!(back[0].torques[2][0..4], [20.25, 20.5, 21.25, 21.5]);
+    assert_eq!(
+        read(&path, Rate::Hz25).unwrap()[0].time,
+        [0.0, 4.0, 8.0, 12.0, 16.0, 20.0, 24.0]
+    );
 }
 
 #[test]
 fn missing_files_columns_and_wrong_types_are_typed_errors() {
-    let err = read(Path::new("/nonexistent.parquet"), 100).unwrap_err();
+    let err = read(Path::new("/nonexistent.parquet"), Rate::Hz100).unwrap_err();
     assert!(matches!(err, VorausError::Io { .. }));
 
     use arrow_array::{Float64Array, Int64Array, RecordBatch};
@@ -127,21 +144,21 @@ fn missing_files_columns_and_wrong_types_are_typed_errors() {
     let only_time =
         RecordBatch::try_from_iter([("time", Arc::new(Float64Array::from(vec![0.0])) as _)])
             .unwrap();
-    let err = read(&write_batch("a.parquet", only_time), 100).unwrap_err();
+    let err = read(&write_batch("a.parquet", only_time), Rate::Hz100).unwrap_err();
     assert!(
         matches!(err, VorausError::MissingColumn { ref column, .. } if column == "sample"),
         "{err}"
     );
     let int_time =
         RecordBatch::try_from_iter([("time", Arc::new(Int64Array::from(vec![0])) as _)]).unwrap();
-    let err = read(&write_batch("b.parquet", int_time), 100).unwrap_err();
+    let err = read(&write_batch("b.parquet", int_time), Rate::Hz100).unwrap_err();
     assert!(
         matches!(err, VorausError::WrongType { ref column, .. } if column == "time"),
         "{err}"
     );
     std::fs::write(dir.join("c.parquet"), b"not parquet").unwrap();
     assert!(matches!(
-        read(&dir.join("c.parquet"), 100),
+        read(&dir.join("c.parquet"), Rate::Hz100),
         Err(VorausError::Parquet { .. })
     ));
     std::fs::remove_dir_all(&dir).unwrap();

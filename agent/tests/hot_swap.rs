@@ -1,0 +1,141 @@
+//! A model swap happens between two windows: across any number of swaps, every window cut from
+//! the stream is scored exactly once, by the newest model that had arrived when it completed,
+//! and no window is split between two models. Driven through the scoring core, as the scoring
+//! thread drives it, without a network.
+
+use std::sync::mpsc;
+use std::sync::Arc;
+
+use prometheus_client::registry::Registry;
+use rand::rngs::StdRng;
+use rand::SeedableRng;
+use sentinel_agent::metrics::AgentMetrics;
+use sentinel_agent::scoring::{ScoredWindow, ScoringCore};
+use sentinel_agent::update::{self, Compatibility, LoadedModel};
+use sentinel_agent::{AlarmPolicy, LiveView};
+use sentinel_protocol::bundle::UnsignedBundle;
+use sentinel_protocol::{test_util, Rate, RobotId, TrainerKey, TrustedKeys, N_CHANNELS};
+
+const LENGTH: usize = 30;
+const STRIDE: usize = 10;
+const PERIOD_NS: u64 = 10_000_000;
+
+fn robot() -> RobotId {
+    RobotId::new("arm-01").unwrap()
+}
+
+fn model(version: u64, key: &TrainerKey) -> LoadedModel {
+    let manifest = test_util::manifest(robot(), version, LENGTH as u32);
+    let weights = test_util::random_weights(&manifest, &mut StdRng::seed_from_u64(version));
+    let bytes = UnsignedBundle::new(manifest, weights)
+        .unwrap()
+        .sign(key)
+        .to_bytes();
+    let compat = Compatibility {
+        robot: robot(),
+        window: (LENGTH, STRIDE),
+        rate: Rate::Hz100,
+    };
+    update::load(&bytes, &TrustedKeys::new([key.public_key()]), &compat, None).unwrap()
+}
+
+fn core() -> ScoringCore {
+    let metrics = AgentMetrics::register(&mut Registry::default(), &robot());
+    ScoringCore::new(
+        robot(),
+        7,
+        100.0,
+        (LENGTH, STRIDE),
+        AlarmPolicy::default(),
+        metrics,
+        Arc::new(LiveView::default()),
+    )
+}
+
+fn frame(i: u64) -> [f32; N_CHANNELS] {
+    std::array::from_fn(|c| ((i as f32) * 0.1 + c as f32).sin())
+}
+
+/// Streams `frames` frames; before frame `at`, each `(at, model)` is handed to the swap channel.
+/// Returns every scored window and how many windows completed before any model arrived.
+fn stream(frames: u64, mut arrivals: Vec<(u64, LoadedModel)>) -> (Vec<ScoredWindow>, usize) {
+    let (tx, rx) = mpsc::channel();
+    let mut core = core();
+    let mut scored = Vec::new();
+    let mut learning = 0;
+    arrivals.sort_by_key(|(at, _)| *at);
+    let mut arrivals = arrivals.into_iter().peekable();
+    for i in 0..frames {
+        while let Some((_, m)) = arrivals.next_if(|(at, _)| *at == i) {
+            tx.send(m).unwrap();
+        }
+        let out = core.push(&frame(i), i * PERIOD_NS, || rx.try_recv().ok());
+        assert!(out.rejected.is_none());
+        if let Some(s) = out.scored {
+            scored.push(s);
+        }
+        learning += usize::from(out.learning);
+    }
+    (scored, learning)
+}
+
+fn windows_in(frames: u64) -> usize {
+    (frames as usize - LENGTH) / STRIDE + 1
+}
+
+#[test]
+fn no_window_is_missed_or_scored_twice_across_swaps() {
+    let key = TrainerKey::from_seed([9; 32]);
+    // v1 arrives mid-stream; v2 and v3 arrive while one window is being cut (v2 is never
+    // used: both are waiting when that window completes, and the newest wins).
+    let frames = 400;
+    let (scored, learning) = stream(
+        frames,
+        vec![
+            (55, model(1, &key)),
+            (203, model(2, &key)),
+            (207, model(3, &key)),
+        ],
+    );
+    assert_eq!(
+        learning + scored.len(),
+        windows_in(frames),
+        "every window accounted for"
+    );
+    let indices: Vec<u64> = scored.iter().map(|s| s.index).collect();
+    let expected: Vec<u64> = (learning as u64..windows_in(frames) as u64).collect();
+    assert_eq!(indices, expected, "consecutive, none twice, none missed");
+    // The window that completes with frame 59 (the first after v1 arrived) is v1's.
+    assert_eq!(scored[0].version, 1);
+    assert_eq!(scored[0].end_ns, 59 * PERIOD_NS);
+    // Windows end on frames 29, 39, …: the one ending at 209 is the first v3 scores.
+    let first_v3 = scored.iter().position(|s| s.version == 3).unwrap();
+    assert_eq!(scored[first_v3].end_ns, 209 * PERIOD_NS);
+    assert_eq!(scored[first_v3 - 1].version, 1);
+    assert!(scored[first_v3..].iter().all(|s| s.version == 3));
+    assert!(
+        scored.iter().all(|s| s.version != 2),
+        "v2 was superseded before it scored"
+    );
+    // Each window spans exactly LENGTH frames: a swap never shortens or joins windows.
+    assert!(scored
+        .iter()
+        .all(|s| s.end_ns - s.start_ns == (LENGTH as u64 - 1) * PERIOD_NS));
+}
+
+#[test]
+fn the_same_stream_scores_the_same_with_or_without_an_earlier_swap() {
+    let key = TrainerKey::from_seed([9; 32]);
+    // A model that arrives at frame 0 and the same model arriving later score the windows
+    // after the later arrival identically: swapping carries no state across.
+    let (early, _) = stream(300, vec![(0, model(4, &key))]);
+    let (late, _) = stream(300, vec![(0, model(1, &key)), (150, model(4, &key))]);
+    let tail = |v: &[ScoredWindow]| -> Vec<(u64, u32)> {
+        v.iter()
+            .filter(|s| s.version == 4 && s.index >= 14)
+            .map(|s| (s.index, s.score.to_bits()))
+            .collect()
+    };
+    assert!(!tail(&late).is_empty());
+    assert_eq!(tail(&early), tail(&late));
+}

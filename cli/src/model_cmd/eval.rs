@@ -1,0 +1,156 @@
+//! `sentinel eval`: the paper's protocol, with the z-score baseline and plots.
+
+use super::*;
+
+/// Options of `sentinel eval`.
+#[derive(clap::Args, Debug)]
+pub struct EvalCmd {
+    #[command(flatten)]
+    data: DataArgs,
+    #[command(flatten)]
+    train: TrainArgs,
+    /// Evaluate this bundle instead of training one.
+    #[arg(long, value_name = "BUNDLE")]
+    model: Option<PathBuf>,
+    /// With `--model`: refit its calibration with the scoring options given here, on the
+    /// training normals that training with the same `--seed` and `--calibration-fraction`
+    /// held out (compare scoring options on one trained model without retraining).
+    #[arg(long, requires = "model")]
+    recalibrate: bool,
+    /// Trusted trainer public key for `--model` (without it the bundle's own signer is used,
+    /// with a warning).
+    #[arg(long, value_name = "PUBLIC_KEY")]
+    trust: Option<PublicKey>,
+    /// Also train and report the three ablations (no MAF, no L1, no adversarial).
+    #[arg(long)]
+    ablations: bool,
+    /// Score with a random latent per window, as the original evaluation does.
+    #[arg(long)]
+    stochastic: bool,
+    /// Where to write the JSON report.
+    #[arg(long, default_value = "eval-report.json")]
+    report: PathBuf,
+    /// Skip the PNG plots (written next to the report: `<report>-roc.png`, `-scores.png`,
+    /// `-reconstruction.png`, and one set per ablation).
+    #[arg(long)]
+    no_plots: bool,
+}
+
+pub fn eval(cmd: EvalCmd) -> anyhow::Result<()> {
+    let samples = read_data(&cmd.data)?;
+    let test: Vec<&VorausSample> = samples.iter().filter(|s| !s.is_train()).collect();
+    if test.is_empty() {
+        bail!(
+            "{} has no test samples (setting != 72)",
+            cmd.data.data.display()
+        );
+    }
+    let sampling = if cmd.stochastic {
+        Sampling::Stochastic {
+            seed: cmd.train.seed,
+        }
+    } else {
+        Sampling::Deterministic
+    };
+    let device = sentinel_model::cpu_device();
+    let mut variants: Vec<(
+        String,
+        EvalReport,
+        Vec<sentinel_model::training::EpochStats>,
+    )> = Vec::new();
+    if let Some(path) = &cmd.model {
+        let mut model = load_model(path, cmd.trust)?;
+        let scoring = cmd.train.scoring();
+        if cmd.recalibrate {
+            model.recalibrate(
+                &training_normals(&samples),
+                &cmd.train.options(cmd.data.rate),
+                &device,
+            )?;
+        }
+        variants.push((
+            format!(
+                "bundle {}, scoring {}",
+                path.display(),
+                if cmd.recalibrate {
+                    scoring.describe()
+                } else {
+                    model.calibration.error_score.name().to_string()
+                }
+            ),
+            evaluate(&model, &test, &device, sampling),
+            Vec::new(),
+        ));
+    } else {
+        let mut runs = vec![cmd.train.clone()];
+        if cmd.ablations {
+            for k in 0..3 {
+                let mut a = cmd.train.clone();
+                a.no_maf = k == 0;
+                a.no_l1 = k == 1;
+                a.no_adversarial = k == 2;
+                runs.push(a);
+            }
+        }
+        for args in runs {
+            let model = train_model(&samples, &args, cmd.data.rate)?;
+            let report = evaluate(&model, &test, &device, sampling);
+            variants.push((args.variant().to_string(), report, model.history));
+        }
+    }
+    let baseline = baseline_mean_auroc(&samples);
+    for (name, report, _) in &variants {
+        println!(
+            "== {name} ({} Hz, {} test samples)\n{}",
+            cmd.data.rate,
+            test.len(),
+            report.table()
+        );
+    }
+    println!(
+        "z-score baseline (same split): mean AUROC {:.2} %",
+        100.0 * baseline
+    );
+    if variants.len() > 1 {
+        println!("\n{:<16} {:>10}", "variant", "mean AUROC %");
+        for (name, report, _) in &variants {
+            println!("{name:<16} {:>10.2}", 100.0 * report.mean_auroc);
+        }
+    }
+    let json = serde_json::json!({
+        "data": cmd.data.data.display().to_string(),
+        "rate_hz": cmd.data.rate,
+        "stochastic": cmd.stochastic,
+        "baseline_mean_auroc": baseline,
+        "variants": variants.iter().map(|(name, report, history)| serde_json::json!({
+            "variant": name, "report": report, "history": history,
+        })).collect::<Vec<_>>(),
+    });
+    std::fs::write(&cmd.report, serde_json::to_vec_pretty(&json)?)
+        .with_context(|| format!("writing {}", cmd.report.display()))?;
+    println!("report: {}", cmd.report.display());
+    if !cmd.no_plots {
+        for (i, (name, report, _)) in variants.iter().enumerate() {
+            let stem = cmd.report.with_extension("");
+            let prefix = if i == 0 {
+                stem
+            } else {
+                let slug: String = name
+                    .chars()
+                    .map(|c| if c.is_ascii_alphanumeric() { c } else { '-' })
+                    .collect();
+                PathBuf::from(format!("{}-{slug}", stem.display()))
+            };
+            match crate::plots::write_all(report, &prefix, name) {
+                Ok(files) => {
+                    for f in files {
+                        println!("plot: {}", f.display());
+                    }
+                }
+                // The report is written; a missing font must not throw the evaluation away.
+                Err(e) => tracing::warn!(error = %format!("{e:#}"), "plots not written"),
+            }
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,332 @@
+//! The model commands on voraus-AD-format parquet files: `sentinel train`, `eval`,
+//! `import-torch` and `score`, one module each; the flags and helpers they share are here.
+
+mod eval;
+mod import_torch;
+mod score;
+mod train;
+
+pub use eval::{eval, EvalCmd};
+pub use import_torch::{import_torch, ImportTorchCmd};
+pub use score::{score, ScoreCmd};
+pub use train::{train, TrainCmd};
+
+use std::path::PathBuf;
+use std::time::{Instant, SystemTime, UNIX_EPOCH};
+
+use anyhow::{bail, Context};
+use indicatif::{ProgressBar, ProgressStyle};
+use sentinel_dataset::{baseline, voraus, VorausSample};
+use sentinel_model::calibration::{ErrorRule, HoldOut, ScoringOptions, ThresholdRule};
+use sentinel_model::data::{Frame, Windowing};
+use sentinel_model::evaluation::{evaluate, EvalReport};
+use sentinel_model::inference::Sampling;
+use sentinel_model::pipeline::{fit, FitOptions, TrainedModel};
+use sentinel_model::training::{StepProgress, TrainingConfig};
+use sentinel_protocol::bundle::VerifyPolicy;
+use sentinel_protocol::ids::RobotId;
+use sentinel_protocol::signing::{PublicKey, TrustedKeys};
+use sentinel_protocol::Rate;
+
+/// Data to read.
+#[derive(clap::Args, Debug, Clone)]
+pub struct DataArgs {
+    /// A voraus-AD-format parquet file (the real dataset or `sentinel sim` output).
+    #[arg(long, value_name = "PARQUET")]
+    data: PathBuf,
+    /// Rate to train and score at, Hz (every n-th frame of the 100 Hz file).
+    #[arg(long, value_enum, default_value_t = Rate::Hz100)]
+    rate: Rate,
+}
+
+/// Hyper-parameters; unset ones take the paper's preset for the rate, except the two defaults
+/// chosen on a validation set (2 samples per batch, worst-channel+ripple scoring); `--paper`
+/// restores the paper exactly.
+#[derive(clap::Args, Debug, Clone)]
+pub struct TrainArgs {
+    /// The paper-faithful configuration: its batch of 8 samples and its total-error score, with
+    /// a random calibration hold-out (overrides --batch-samples, --error, --smooth, --holdout).
+    #[arg(long)]
+    paper: bool,
+    /// Epochs (paper: 15).
+    #[arg(long)]
+    epochs: Option<usize>,
+    /// Samples per batch; all their windows form one step (default 2; paper: 8).
+    #[arg(long)]
+    batch_samples: Option<usize>,
+    /// Learning rate of both AdamW optimizers.
+    #[arg(long)]
+    lr: Option<f64>,
+    /// Final weight of the adversarial term.
+    #[arg(long)]
+    max_beta: Option<f64>,
+    /// Weight of the L1 penalty on the encoder.
+    #[arg(long)]
+    l1_weight: Option<f64>,
+    /// MultiStepLR factor.
+    #[arg(long)]
+    gamma: Option<f64>,
+    /// Seed of initialization, shuffling, noise and the calibration split.
+    #[arg(long, default_value_t = 42)]
+    seed: u64,
+    /// Threads each batch is split over (data parallelism: the same step up to the order of
+    /// float sums; results depend on it, not on the machine's core count).
+    #[arg(long, default_value_t = TrainingConfig::DEFAULT_SHARDS,
+          value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=64))]
+    shards: usize,
+    /// Share of the training normals held out for calibration.
+    #[arg(long, default_value_t = 0.2)]
+    calibration_fraction: f64,
+    /// Which training normals are held out: `random` (seeded, spread over the period) or
+    /// `newest` (the last ones in the file: the robot's latest state, as the data to come)
+    #[arg(long, value_enum, default_value_t = HoldOut::Random)]
+    holdout: HoldOut,
+    /// Threshold rule: `far:RATE` (per-window false-alarm rate on calibration windows) or
+    /// `fixed:AS`.
+    #[arg(long, default_value_t = ThresholdRule::default())]
+    threshold: ThresholdRule,
+    /// Ablation: no MAF (the latent goes straight to the decoder).
+    #[arg(long)]
+    no_maf: bool,
+    /// Ablation: no L1 sparsity penalty.
+    #[arg(long)]
+    no_l1: bool,
+    /// Ablation: no adversarial term (the discriminator is not trained).
+    #[arg(long)]
+    no_adversarial: bool,
+    #[command(flatten)]
+    scoring: ScoringArgs,
+}
+
+/// How window errors become anomaly scores (stored in the bundle's calibration; the agent
+/// scores the same way).
+#[derive(clap::Args, Debug, Clone)]
+pub struct ScoringArgs {
+    /// Scoring option: `total` (the paper: the window's L1 error), `worst-channel` (each
+    /// channel's L1 error against its own calibration) or `worst-channel+ripple` (also each
+    /// channel's high-frequency residual energy; chosen on a validation set)
+    #[arg(long, value_name = "RULE", value_enum, default_value_t = ErrorRule::WorstChannelOrRipple)]
+    error: ErrorRule,
+    /// Scoring option: average the scores of N consecutive windows before the threshold and
+    /// the per-sample maximum (1 = off, the paper).
+    #[arg(long, default_value_t = 1, value_name = "N",
+          value_parser = clap::value_parser!(u32).range(1..=16))]
+    smooth: u32,
+}
+
+impl ScoringArgs {
+    fn options(&self) -> ScoringOptions {
+        ScoringOptions {
+            error: self.error,
+            smoothing_windows: self.smooth,
+        }
+    }
+}
+
+impl TrainArgs {
+    /// The fit options these flags describe: [`FitOptions::paper`] under `--paper`, else
+    /// [`FitOptions::recommended`], with the flags given applied on top.
+    fn options(&self, rate: Rate) -> FitOptions {
+        let base = if self.paper {
+            FitOptions::paper(rate)
+        } else {
+            FitOptions::recommended(rate)
+        };
+        let mut t = base
+            .training
+            .clone()
+            .with_seed(self.seed)
+            .with_shards(self.shards);
+        if self.no_maf {
+            t.model = t.model.with_flows(0);
+        }
+        if let Some(v) = self.epochs {
+            t = t.with_epochs(v);
+        }
+        if let Some(v) = self.batch_samples.filter(|_| !self.paper) {
+            t = t.with_batch_samples(v.max(1));
+        }
+        t.learning_rate = self.lr.unwrap_or(t.learning_rate);
+        t.max_beta = self.max_beta.unwrap_or(t.max_beta);
+        t.l1_weight = self.l1_weight.unwrap_or(t.l1_weight);
+        t.gamma = self.gamma.unwrap_or(t.gamma);
+        if self.no_l1 {
+            t.l1_weight = 0.0;
+        }
+        if self.no_adversarial {
+            t.adversarial = false;
+        }
+        base.with_training(t)
+            .with_calibration_fraction(self.calibration_fraction)
+            .with_holdout(self.holdout())
+            .with_threshold(self.threshold)
+            .with_scoring(self.scoring())
+    }
+
+    /// The calibration hold-out, random under `--paper` (the paper itself calibrates on the
+    /// test normals, which we never do).
+    fn holdout(&self) -> HoldOut {
+        if self.paper {
+            HoldOut::Random
+        } else {
+            self.holdout
+        }
+    }
+
+    /// The scoring options, the paper's under `--paper`.
+    fn scoring(&self) -> ScoringOptions {
+        if self.paper {
+            ScoringOptions::PAPER
+        } else {
+            self.scoring.options()
+        }
+    }
+
+    fn variant(&self) -> &'static str {
+        match (self.no_maf, self.no_l1, self.no_adversarial) {
+            (false, false, false) if self.paper => "faithful",
+            (false, false, false) => "default",
+            (true, false, false) => "no MAF",
+            (false, true, false) => "no L1",
+            (false, false, true) => "no adversarial",
+            _ => "custom ablation",
+        }
+    }
+}
+
+/// Where and how a new model is written: signed, for one robot, at a version.
+#[derive(clap::Args, Debug)]
+pub struct BundleOut {
+    /// Where to write the signed bundle.
+    #[arg(long, value_name = "BUNDLE")]
+    out: PathBuf,
+    /// Trainer secret key (from `sentinel keygen`) that signs the bundle.
+    #[arg(long, value_name = "KEY_FILE")]
+    key: PathBuf,
+    /// Robot the model is for.
+    #[arg(long, default_value = "arm-00")]
+    robot: RobotId,
+    /// Bundle version (agents refuse versions older than the one they run).
+    #[arg(long, default_value_t = 1)]
+    version: u64,
+}
+
+impl BundleOut {
+    /// Signs the model's bundle with the key file and writes it atomically.
+    fn write(&self, model: &TrainedModel) -> anyhow::Result<()> {
+        let key = crate::keys_cmd::read_key(&self.key)?;
+        let bundle = model
+            .to_bundle(self.robot.clone(), self.version, now_ns())?
+            .sign(&key);
+        Ok(sentinel_telemetry::durable::write_atomic(
+            &self.out,
+            &bundle.to_bytes(),
+        )?)
+    }
+}
+
+fn read_data(args: &DataArgs) -> anyhow::Result<Vec<VorausSample>> {
+    let started = Instant::now();
+    let samples = voraus::read(&args.data, args.rate)
+        .with_context(|| format!("reading {}", args.data.display()))?;
+    tracing::info!(
+        samples = samples.len(),
+        rate_hz = args.rate.hz(),
+        seconds = started.elapsed().as_secs_f64(),
+        "read {}",
+        args.data.display()
+    );
+    Ok(samples)
+}
+
+fn training_normals(samples: &[VorausSample]) -> Vec<&[Frame]> {
+    samples
+        .iter()
+        .filter(|s| s.is_train() && !s.anomaly)
+        .map(|s| s.torques.as_slice())
+        .collect()
+}
+
+fn progress_bar() -> ProgressBar {
+    let bar = ProgressBar::new(0);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30}] {pos}/{len} steps, ETA {eta} {msg}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    bar
+}
+
+/// The model library's step reports drawn on `bar`.
+fn on_bar(bar: &ProgressBar) -> impl Fn(StepProgress) + Sync + '_ {
+    move |step| {
+        bar.set_length(step.total_steps);
+        bar.set_position(step.step);
+        bar.set_message(step.to_string());
+    }
+}
+
+fn train_model(
+    samples: &[VorausSample],
+    args: &TrainArgs,
+    rate: Rate,
+) -> anyhow::Result<TrainedModel> {
+    let normal = training_normals(samples);
+    let options = args.options(rate);
+    let bar = progress_bar();
+    let started = Instant::now();
+    let model = fit(
+        &normal,
+        &options,
+        &sentinel_model::cpu_device(),
+        &on_bar(&bar),
+    )?;
+    bar.finish_and_clear();
+    let windows = model.training.windows as f64 * model.history.len() as f64;
+    tracing::info!(
+        variant = args.variant(),
+        seconds = started.elapsed().as_secs_f64(),
+        windows_per_s = windows
+            / model
+                .history
+                .iter()
+                .map(|e| e.seconds)
+                .sum::<f64>()
+                .max(1e-9),
+        mu = model.calibration.mu,
+        sigma = model.calibration.sigma,
+        threshold = model.calibration.threshold,
+        "trained"
+    );
+    Ok(model)
+}
+
+fn now_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+fn load_model(path: &PathBuf, trust: Option<PublicKey>) -> anyhow::Result<TrainedModel> {
+    let bundle = crate::bundle_cmd::read(path)?;
+    let key = match trust {
+        Some(k) => k,
+        None => {
+            let signer = bundle.signer()?;
+            tracing::warn!(%signer, "no --trust given: trusting the bundle's own signer");
+            signer
+        }
+    };
+    let verified = bundle.verify(&TrustedKeys::new([key]), &VerifyPolicy::default())?;
+    Ok(TrainedModel::from_bundle(
+        &verified,
+        &sentinel_model::cpu_device(),
+    )?)
+}
+
+/// The z-score baseline on the same split, for the side-by-side line.
+fn baseline_mean_auroc(samples: &[VorausSample]) -> f64 {
+    baseline::evaluate(samples).mean()
+}

@@ -1,0 +1,50 @@
+//! Simulated data sets written as voraus-AD parquet: they read back exactly, and the same seed
+//! writes the same bytes.
+
+#![allow(clippy::unwrap_used)] // tests fail loudly by design
+
+use rand::rngs::StdRng;
+use rand::SeedableRng;
+use sentinel_dataset::voraus::read;
+use sentinel_dataset::Rate;
+use sentinel_protocol::RobotId;
+use sentinel_sim::dataset::{generate, DatasetSpec};
+use sentinel_sim::voraus::write;
+use sentinel_sim::{RobotProfile, RobotSim, SimOptions};
+
+#[test]
+fn a_simulated_set_round_trips_and_the_same_seed_writes_the_same_bytes() {
+    let profile = RobotProfile::sample(
+        RobotId::new("arm-01").unwrap(),
+        &mut StdRng::seed_from_u64(1),
+    );
+    let data = generate(
+        &mut RobotSim::new(profile, 1, SimOptions::default()),
+        &DatasetSpec {
+            train: 3,
+            test_normal: 2,
+            test_per_category: 1,
+            seed: 1,
+        },
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let dir = dir.path();
+    let path = dir.join("sim.parquet");
+    write(&path, &data).unwrap();
+    let back = read(&path, Rate::Hz100).unwrap();
+    assert_eq!(back.len(), data.len());
+    for (b, d) in back.iter().zip(&data) {
+        assert_eq!(b.id, d.id);
+        assert_eq!(b.category, d.sample.category as i64);
+        assert_eq!(b.setting, d.setting);
+        let torques: Vec<[f32; 12]> = d.sample.frames.iter().map(|f| f.torques()).collect();
+        assert_eq!(b.torques, torques);
+    }
+    // Same seed, same bytes.
+    let again = dir.join("again.parquet");
+    write(&again, &data).unwrap();
+    assert_eq!(
+        std::fs::read(&path).unwrap(),
+        std::fs::read(&again).unwrap()
+    );
+}
