@@ -1,8 +1,12 @@
 #!/usr/bin/env bash
 # Sentinel's whole test suite: installs what it needs, builds, runs every test.
-# CI (.ci/run) calls exactly this script. Exits non-zero on any failure.
+# CI (.ci/run) calls exactly this script. Exits non-zero on any failure; every check it
+# cannot run (a missing tool it failed to install) is a failure, never a silent skip.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
+
+step() { echo "==> $*"; }
+fail() { echo "FAIL: $*" >&2; exit 1; }
 
 # ---- 1. What the suite needs beyond the Rust toolchain -------------------------------------
 # Debian packages and Python packages, installed only when missing.
@@ -15,7 +19,7 @@ for pkg in "${DEB_PACKAGES[@]}"; do
 done
 if ((${#missing_debs[@]})); then
   sudo=""; [ "$(id -u)" -eq 0 ] || sudo="sudo"
-  echo "==> installing Debian packages: ${missing_debs[*]}"
+  step "installing Debian packages: ${missing_debs[*]}"
   $sudo apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing_debs[@]}"
 fi
@@ -24,58 +28,92 @@ for pkg in "${PIP_PACKAGES[@]}"; do
   python3 -c "import $pkg" 2>/dev/null || missing_pips+=("$pkg")
 done
 if ((${#missing_pips[@]})); then
-  echo "==> installing Python packages: ${missing_pips[*]}"
+  step "installing Python packages: ${missing_pips[*]}"
   python3 -m pip install --quiet --disable-pip-version-check --root-user-action=ignore "${missing_pips[@]}"
 fi
+# rustfmt and clippy: part of the default rustup profile, added when a minimal one lacks them.
+for component in rustfmt clippy; do
+  tool=$([ "$component" = rustfmt ] && echo fmt || echo clippy)
+  if ! cargo "$tool" --version >/dev/null 2>&1; then
+    step "installing the $component component"
+    rustup component add "$component" || true
+  fi
+  cargo "$tool" --version >/dev/null 2>&1 || fail "cargo $tool is not available and could not be installed"
+done
 
-# ---- Prometheus config and rules (promtool ships with the prometheus package) ---------------
-echo "==> promtool check config / check rules / test rules"
+# ---- 2. Prometheus config and rules (promtool ships with the prometheus package) ------------
+step "promtool check config / check rules / test rules"
 promtool check config deploy/prometheus/prometheus.yml
 promtool check rules deploy/prometheus/rules/sentinel.rules.yml
 (cd deploy/prometheus/rules && promtool test rules sentinel.rules.test.yml)
 
-# ---- 2. Formatting (rustfmt ships with the default rustup profile) --------------------------
-if cargo fmt --version >/dev/null 2>&1; then
-  echo "==> cargo fmt --check"
-  cargo fmt --all -- --check
-else
-  echo "==> rustfmt not installed, skipping the format check"
-fi
+# ---- 3. Formatting and lints: warnings are errors --------------------------------------------
+step "cargo fmt --check"
+cargo fmt --all -- --check
+step "cargo clippy -D warnings"
+cargo clippy --workspace --release --all-targets --locked -- -D warnings
 
-# ---- 3. Lints: warnings are errors (clippy ships with the default rustup profile) ----------
-if cargo clippy --version >/dev/null 2>&1; then
-  echo "==> cargo clippy -D warnings"
-  cargo clippy --workspace --release --all-targets --locked -- -D warnings
-else
-  echo "==> clippy not installed, skipping lints"
-fi
-
-# ---- 4. Build and test: one profile, the whole workspace (see the PROFILE NOTE in Cargo.toml)
-# The fleet test runs the real binaries as separate processes: build them first, with
+# ---- 4. Build: one profile, the whole workspace (see the PROFILE NOTE in Cargo.toml) --------
+# The fleet tests run the real binaries as separate processes: build them first, with
 # --all-targets so features unify exactly as in `cargo test` and nothing is built twice.
-echo "==> cargo build --workspace --release --all-targets"
+step "cargo build --workspace --release --all-targets"
 cargo build --workspace --release --locked --all-targets
-echo "==> cargo test --workspace --release"
+
+# The README's demo command must reuse this build (tests/Cargo.toml, SHARED-BUILD NOTE):
+# building the binaries as `cargo run --release --bin ...` does must compile nothing.
+step "the demo's build is this build"
+rebuilt=$(cargo build --release --locked --bin sentinel --bin sentinel-agent --bin sentinel-trainer 2>&1 | grep -E '^\s*Compiling ' || true)
+[ -z "$rebuilt" ] || fail "cargo run --release --bin sentinel would rebuild:
+$rebuilt"
+
+# ---- 5. Tests ----------------------------------------------------------------------------------
+step "cargo test --workspace --release"
 cargo test --workspace --release --locked
 
-# ---- 5. Layering rules the compiler cannot see (shared/ARCHITECTURE.md) ---------------------
-echo "==> dependency layering"
-fail=0
-# The agent stays small: no ML framework in its normal dependency tree.
+# ---- 6. API docs: broken intra-doc links and other rustdoc warnings are errors ---------------
+step "cargo doc --workspace --no-deps (RUSTDOCFLAGS=-D warnings)"
+RUSTDOCFLAGS="-D warnings" cargo doc --workspace --release --no-deps --locked
+
+# ---- 7. Layering rules the compiler cannot see (docs/ARCHITECTURE.md) -------------------------
+step "dependency layering"
+layering=0
+deps_of() { # the sentinel crates a crate depends on (normal edges), itself excluded
+  cargo tree --locked -p "$1" -e normal --prefix none "${@:2}" | awk '{print $1}' | grep '^sentinel-' | grep -vx "$1" | sort -u
+}
+only() { # crate allowed...: fails when the crate depends on any other sentinel crate
+  local crate=$1; shift
+  local extra
+  extra=$(deps_of "$crate" | grep -vxF -f <(printf '%s\n' "$@") || true)
+  if [ -n "$extra" ]; then echo "FAIL: $crate depends on $(echo $extra)"; layering=1; fi
+}
+only sentinel-protocol
+only sentinel-scorer sentinel-protocol
+only sentinel-dataset sentinel-protocol
+only sentinel-sim sentinel-protocol sentinel-dataset
+only sentinel-model sentinel-protocol sentinel-scorer sentinel-dataset
+only sentinel-telemetry
+only sentinel-agent sentinel-protocol sentinel-scorer sentinel-dataset sentinel-telemetry sentinel-sim
+only sentinel-trainer sentinel-protocol sentinel-dataset sentinel-model sentinel-scorer sentinel-telemetry
+# The agent stays small: no ML framework in its tree; without its `sim` feature, no simulator.
 if cargo tree --locked -p sentinel-agent -e normal --prefix none | grep -E '^burn(-[a-z-]+)? v'; then
-  echo "FAIL: sentinel-agent depends on burn"; fail=1
+  echo "FAIL: sentinel-agent depends on burn"; layering=1
 fi
-# protocol sits at the bottom: it depends on no other Sentinel crate.
-if cargo tree --locked -p sentinel-protocol -e normal --prefix none | grep -E '^sentinel-' | grep -v '^sentinel-protocol '; then
-  echo "FAIL: sentinel-protocol depends on another sentinel crate"; fail=1
+if deps_of sentinel-agent --no-default-features | grep -qx sentinel-sim; then
+  echo "FAIL: sentinel-agent without its sim feature still links sentinel-sim"; layering=1
+fi
+# The data-set crate and the protocol carry no ML framework and no Zenoh session code beyond
+# the protocol's config helpers.
+if cargo tree --locked -p sentinel-dataset -e normal --prefix none | grep -E '^(burn|zenoh)(-[a-z-]+)? v'; then
+  echo "FAIL: sentinel-dataset depends on burn or zenoh"; layering=1
 fi
 # No Zenoh session may ever scout: configs come only from protocol::zenoh_config, which
 # switches multicast and gossip scouting off. Any other file naming zenoh and building a
 # default Config is a bug.
-for f in $(grep -rl --include='*.rs' 'zenoh' protocol model sim telemetry agent trainer cli tests 2>/dev/null); do
+for f in $(grep -rl --include='*.rs' 'zenoh' protocol scorer dataset model sim telemetry agent trainer cli tests 2>/dev/null); do
   case "$f" in protocol/src/zenoh_config.rs) continue ;; esac
   if grep -nE '(^|[^A-Za-z_])Config::(default|from_file|from_env|from_json5)\(' "$f"; then
-    echo "FAIL: $f builds a zenoh Config outside protocol/src/zenoh_config.rs"; fail=1
+    echo "FAIL: $f builds a zenoh Config outside protocol/src/zenoh_config.rs"; layering=1
   fi
 done
-exit $fail
+[ "$layering" -eq 0 ] || fail "layering rules broken"
+echo "all checks passed"

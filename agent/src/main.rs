@@ -157,7 +157,7 @@ fn config(args: Args) -> anyhow::Result<AgentConfig> {
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
-    sentinel_telemetry::init_tracing("sentinel_agent=info,zenoh=warn");
+    sentinel_telemetry::init_tracing("sentinel_agent=info,sentinel_telemetry=info,zenoh=warn");
     let config = config(args)?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

@@ -38,8 +38,8 @@ impl ScoringOptions {
     };
 
     /// The default of `sentinel train`, `sentinel eval` and the trainer service, chosen on a
-    /// validation set simulated with another seed than the reported test set (see the model
-    /// crate's README for the figures).
+    /// validation set simulated with another seed than the reported test set (figures in
+    /// `model/EXPERIMENTS.md`).
     pub const RECOMMENDED: ScoringOptions = ScoringOptions {
         error: ErrorRule::WorstChannelOrRipple,
         smoothing_windows: 1,

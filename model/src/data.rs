@@ -1,6 +1,6 @@
 //! Samples -> normalized windows -> batch tensors.
 //!
-//! Windowing (shared/model-spec.md, "Data"): windows of `length` frames start at
+//! Windowing (docs/model-spec.md, "Data"): windows of `length` frames start at
 //! `0, stride, 2·stride, …` while they fit in the sample. Where the last such window ends
 //! before the sample does, one more window aligned to the sample's end is added, so the tail
 //! of a cycle (where a dropped can or a late collision shows) is always scored; the original

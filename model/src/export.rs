@@ -1,5 +1,5 @@
 //! The generator to and from the protocol's weights, under the original PyTorch state_dict
-//! names (`shared/model-spec.md`, "Tensor names"), and the bundle manifest around them.
+//! names (`docs/model-spec.md`, "Tensor names"), and the bundle manifest around them.
 
 use burn::module::Param;
 use burn::prelude::*;

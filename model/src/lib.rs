@@ -1,4 +1,4 @@
-//! Sparse MAF-AAE in burn: the model of `shared/model-spec.md`, its training loop, calibration,
+//! Sparse MAF-AAE in burn: the model of `docs/model-spec.md`, its training loop, calibration,
 //! evaluation and export to the protocol's model bundle.
 //!
 //! Model code takes a `&Device` and never names a backend: the CPU default is burn's `flex`

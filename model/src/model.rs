@@ -1,4 +1,4 @@
-//! The Sparse MAF-AAE modules of `shared/model-spec.md` ("Architecture") and their forward passes.
+//! The Sparse MAF-AAE modules of `docs/model-spec.md` ("Architecture") and their forward passes.
 //!
 //! Every layer keeps PyTorch's parameter layout (`weight` is `(out, in)`, an LSTM layer has
 //! `weight_ih`, `weight_hh`, `bias_ih`, `bias_hh`), so export to the original state_dict names

@@ -99,7 +99,7 @@ impl TrainingConfig {
     /// Samples per batch of [`TrainingConfig::recommended`]: with a few hundred training
     /// cycles (not the paper's 948) batches of 8 give only about 450 optimizer steps in 15
     /// epochs; batches of 2 give four times as many at about the same cost per epoch, and
-    /// reconstruct and detect better on the validation set (see the model crate's README).
+    /// reconstruct and detect better on the validation set (see `model/EXPERIMENTS.md`).
     pub const RECOMMENDED_BATCH_SAMPLES: usize = 2;
 
     /// Shards per batch unless configured: two threads, the cores of the smallest machine we

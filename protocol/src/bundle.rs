@@ -36,7 +36,7 @@ pub const SIGNATURE_DOMAIN: &[u8] = b"sentinel/model-bundle/v1\0";
 /// a verifier allocate for shape checks.
 pub const MAX_DIMENSION: u32 = 4096;
 
-/// Sizes of the Sparse MAF-AAE generator (see `shared/model-spec.md`).
+/// Sizes of the Sparse MAF-AAE generator (see `docs/model-spec.md`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Architecture {
     /// LSTM hidden size `H` (the spec: 2N = 24).

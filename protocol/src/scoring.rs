@@ -81,7 +81,7 @@ pub enum ErrorRule {
     #[serde(rename = "worst-channel")]
     WorstChannel,
     /// The worst channel of L1 error or ripple energy (the residual's fast part): the default
-    /// of training, chosen on a validation set (see `docs/model-spec.md`).
+    /// of training, chosen on a validation set (`model/EXPERIMENTS.md`).
     #[default]
     #[serde(rename = "worst-channel+ripple")]
     WorstChannelOrRipple,

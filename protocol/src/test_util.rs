@@ -23,6 +23,9 @@ use crate::bundle::{
 };
 use crate::channels::{standard_channel_names, N_CHANNELS};
 use crate::ids::RobotId;
+use crate::operator_to_trainer::{
+    ControlOutcome, ControlRefusal, ControlReply, RetrainRequest, RollbackRequest,
+};
 use crate::session::bound_loopback_endpoint;
 use crate::zenoh_config::{client_config, router_config, LOOPBACK_ANY_PORT};
 
@@ -185,6 +188,49 @@ pub fn model_ack<R: Rng>(rng: &mut R) -> ModelAck {
                 detail: "bundle signature does not verify".into(),
             }
         },
+    }
+}
+
+/// A random valid retrain request.
+pub fn retrain_request<R: Rng>(rng: &mut R) -> RetrainRequest {
+    RetrainRequest { robot: robot(rng) }
+}
+
+/// A random valid rollback request.
+pub fn rollback_request<R: Rng>(rng: &mut R) -> RollbackRequest {
+    RollbackRequest {
+        robot: robot(rng),
+        to_version: rng.gen_range(1..u64::MAX),
+    }
+}
+
+/// A random valid control reply, of every outcome.
+pub fn control_reply<R: Rng>(rng: &mut R) -> ControlReply {
+    const REFUSALS: [ControlRefusal; 5] = [
+        ControlRefusal::AlreadyQueued,
+        ControlRefusal::QueueFull,
+        ControlRefusal::BadRequest,
+        ControlRefusal::UnknownVersion,
+        ControlRefusal::Failed,
+    ];
+    let robot = robot(rng);
+    match rng.gen_range(0..3) {
+        0 => ControlReply {
+            robot,
+            outcome: ControlOutcome::Queued,
+        },
+        1 => ControlReply {
+            robot,
+            outcome: ControlOutcome::RolledBack {
+                version: rng.gen(),
+                weights_of: rng.gen(),
+            },
+        },
+        _ => ControlReply::refused(
+            robot,
+            REFUSALS[rng.gen_range(0..REFUSALS.len())],
+            "version 9 is not in the registry",
+        ),
     }
 }
 

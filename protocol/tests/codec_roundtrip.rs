@@ -7,8 +7,8 @@ use rand::rngs::StdRng;
 use rand::SeedableRng;
 use sentinel_protocol::test_util;
 use sentinel_protocol::{
-    decode, encode, AgentStatus, AlarmEvent, ChannelLayout, Message, ModelAck, ModelBundle,
-    RobotId, TorqueChunk, TrainerKey, UnsignedBundle,
+    decode, encode, AgentStatus, AlarmEvent, ChannelLayout, ControlReply, Message, ModelAck,
+    ModelBundle, RetrainRequest, RobotId, RollbackRequest, TorqueChunk, TrainerKey, UnsignedBundle,
 };
 
 fn round_trip<M: Message + PartialEq + std::fmt::Debug>(message: &M) {
@@ -54,6 +54,9 @@ proptest! {
         round_trip::<AlarmEvent>(&test_util::alarm_event(&mut rng));
         round_trip::<AgentStatus>(&test_util::agent_status(&mut rng));
         round_trip::<ModelAck>(&test_util::model_ack(&mut rng));
+        round_trip::<RetrainRequest>(&test_util::retrain_request(&mut rng));
+        round_trip::<RollbackRequest>(&test_util::rollback_request(&mut rng));
+        round_trip::<ControlReply>(&test_util::control_reply(&mut rng));
     }
 }
 

@@ -1,27 +1,73 @@
-//! At least 100k random and mutated byte strings through every decoder: each returns, Ok or Err,
-//! and never panics. (The cargo-fuzz targets in `protocol/fuzz` explore further, guided.)
+//! 110k random and mutated byte strings through every decoder: each returns, Ok or Err, and
+//! never panics, and most of them get past the header into the body parser (the test counts
+//! them, so a header change that made every input stop at the version check would fail here).
+//! The cargo-fuzz targets in `protocol/fuzz` explore further, guided (`scripts/fuzz.sh`).
 
 #![allow(clippy::unwrap_used)] // tests fail loudly by design
 
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
+use sentinel_protocol::codec::{FORMAT_VERSION, HEADER_LEN, MAGIC};
 use sentinel_protocol::test_util;
 use sentinel_protocol::{
-    decode, encode, AgentStatus, AlarmEvent, Message, ModelAck, ModelBundle, TorqueChunk,
-    TrainerKey, UnsignedBundle,
+    decode, encode, AgentStatus, AlarmEvent, ControlReply, DecodeError, Message, ModelAck,
+    ModelBundle, RetrainRequest, RollbackRequest, TorqueChunk, TrainerKey, UnsignedBundle,
 };
 
 const RANDOM_INPUTS: usize = 50_000;
 const MUTATED_INPUTS: usize = 60_000;
 
-/// Random bytes, half of them behind a valid header so the body parser is reached.
+/// Random bytes, half of them behind this build's header so the body parser is reached.
 fn random_input<R: Rng>(rng: &mut R, kind: u8) -> Vec<u8> {
     let len = rng.gen_range(0..256);
     let mut bytes: Vec<u8> = (0..len).map(|_| rng.gen()).collect();
-    if rng.gen_bool(0.5) && bytes.len() >= 4 {
-        bytes[..4].copy_from_slice(&[b'S', b'N', 1, kind]);
+    if rng.gen_bool(0.5) && bytes.len() >= HEADER_LEN {
+        bytes[..HEADER_LEN].copy_from_slice(&[MAGIC[0], MAGIC[1], FORMAT_VERSION, kind]);
     }
     bytes
+}
+
+/// Whether decoding got past the header checks into the body (accepted, or refused for what
+/// the body holds).
+fn reached_body<M>(input: &[u8], result: &Result<M, DecodeError>) -> bool {
+    match result {
+        Ok(_) => true,
+        Err(DecodeError::Truncated { len, .. }) => *len > HEADER_LEN,
+        Err(e) => {
+            matches!(
+                e,
+                DecodeError::Malformed { .. }
+                    | DecodeError::TrailingBytes { .. }
+                    | DecodeError::Invalid { .. }
+            ) && input.len() >= HEADER_LEN
+        }
+    }
+}
+
+/// What a run of [`hammer`] saw.
+struct Run {
+    /// Inputs decoded (random and mutated).
+    inputs: usize,
+    /// Inputs that got past the header.
+    reached_body: usize,
+    /// Inputs accepted.
+    accepted: usize,
+}
+
+impl Run {
+    /// Every input was decoded and most reached the body parser: about half of the random
+    /// ones (those behind a valid header) and nearly all mutated valid payloads.
+    fn assert_reached_the_body(&self, name: &str) {
+        assert_eq!(self.inputs, RANDOM_INPUTS + MUTATED_INPUTS, "{name}");
+        let floor = RANDOM_INPUTS * 2 / 5 + MUTATED_INPUTS * 4 / 5;
+        assert!(
+            self.reached_body >= floor,
+            "{name}: only {} of {} inputs reached the body parser (expected >= {floor})",
+            self.reached_body,
+            self.inputs
+        );
+        assert!(self.accepted < self.inputs, "{name}: nothing was refused");
+    }
 }
 
 /// A valid payload with 1-8 mutations: flipped bits, replaced/inserted/deleted bytes,
@@ -52,17 +98,21 @@ fn mutate<R: Rng>(rng: &mut R, valid: &[u8]) -> Vec<u8> {
     bytes
 }
 
-fn hammer<M: Message>(name: &str, seeds: impl Fn(&mut StdRng) -> Vec<u8>) -> (usize, usize) {
+fn hammer<M: Message>(name: &str, seeds: impl Fn(&mut StdRng) -> Vec<u8>) -> Run {
     let mut rng = StdRng::seed_from_u64(0x05e7_17e1);
-    let mut accepted = 0;
+    let (mut accepted, mut reached) = (0, 0);
     for _ in 0..RANDOM_INPUTS {
         let input = random_input(&mut rng, M::KIND as u8);
-        accepted += decode::<M>(&input).is_ok() as usize;
+        let result = decode::<M>(&input);
+        reached += reached_body(&input, &result) as usize;
+        accepted += result.is_ok() as usize;
     }
     for i in 0..MUTATED_INPUTS {
         let valid = seeds(&mut rng);
         let input = mutate(&mut rng, &valid);
-        if let Ok(m) = decode::<M>(&input) {
+        let result = decode::<M>(&input);
+        reached += reached_body(&input, &result) as usize;
+        if let Ok(m) = result {
             // Whatever the decoder accepts must re-encode: it satisfies every invariant.
             assert!(
                 encode(&m).is_ok(),
@@ -71,37 +121,57 @@ fn hammer<M: Message>(name: &str, seeds: impl Fn(&mut StdRng) -> Vec<u8>) -> (us
             accepted += 1;
         }
     }
-    (RANDOM_INPUTS + MUTATED_INPUTS, accepted)
+    Run {
+        inputs: RANDOM_INPUTS + MUTATED_INPUTS,
+        reached_body: reached,
+        accepted,
+    }
 }
 
 #[test]
 fn torque_chunk_decoder_survives_fuzzing() {
-    let (n, _) = hammer::<TorqueChunk>("TorqueChunk", |r| {
+    hammer::<TorqueChunk>("TorqueChunk", |r| {
         encode(&test_util::torque_chunk(r)).unwrap()
-    });
-    assert!(n >= 100_000);
+    })
+    .assert_reached_the_body("TorqueChunk");
 }
 
 #[test]
 fn alarm_event_decoder_survives_fuzzing() {
-    let (n, _) = hammer::<AlarmEvent>("AlarmEvent", |r| {
+    hammer::<AlarmEvent>("AlarmEvent", |r| {
         encode(&test_util::alarm_event(r)).unwrap()
-    });
-    assert!(n >= 100_000);
+    })
+    .assert_reached_the_body("AlarmEvent");
 }
 
 #[test]
 fn agent_status_decoder_survives_fuzzing() {
-    let (n, _) = hammer::<AgentStatus>("AgentStatus", |r| {
+    hammer::<AgentStatus>("AgentStatus", |r| {
         encode(&test_util::agent_status(r)).unwrap()
-    });
-    assert!(n >= 100_000);
+    })
+    .assert_reached_the_body("AgentStatus");
 }
 
 #[test]
 fn model_ack_decoder_survives_fuzzing() {
-    let (n, _) = hammer::<ModelAck>("ModelAck", |r| encode(&test_util::model_ack(r)).unwrap());
-    assert!(n >= 100_000);
+    hammer::<ModelAck>("ModelAck", |r| encode(&test_util::model_ack(r)).unwrap())
+        .assert_reached_the_body("ModelAck");
+}
+
+#[test]
+fn control_decoders_survive_fuzzing() {
+    hammer::<RetrainRequest>("RetrainRequest", |r| {
+        encode(&test_util::retrain_request(r)).unwrap()
+    })
+    .assert_reached_the_body("RetrainRequest");
+    hammer::<RollbackRequest>("RollbackRequest", |r| {
+        encode(&test_util::rollback_request(r)).unwrap()
+    })
+    .assert_reached_the_body("RollbackRequest");
+    hammer::<ControlReply>("ControlReply", |r| {
+        encode(&test_util::control_reply(r)).unwrap()
+    })
+    .assert_reached_the_body("ControlReply");
 }
 
 #[test]
@@ -117,10 +187,10 @@ fn model_bundle_parser_and_verifier_survive_fuzzing() {
             UnsignedBundle::new(m, w).unwrap().sign(&key).to_bytes()
         })
         .collect();
-    let (n, _) = hammer::<ModelBundle>("ModelBundle", |r| {
+    hammer::<ModelBundle>("ModelBundle", |r| {
         valid[r.gen_range(0..valid.len())].clone()
-    });
-    assert!(n >= 100_000);
+    })
+    .assert_reached_the_body("ModelBundle");
     // And the signed contents of mutated bundles never verify.
     let mut rng = StdRng::seed_from_u64(77);
     let mut verified = 0;

@@ -11,8 +11,10 @@ use std::collections::BTreeMap;
 use sentinel_protocol::codec::FORMAT_VERSION;
 use sentinel_protocol::{
     encode, AckVerdict, AgentState, AgentStatus, AlarmEvent, AlarmState, Architecture, Calibration,
-    ChannelLayout, Manifest, ModelAck, Normalization, RejectReason, RobotId, TorqueChunk,
-    TrainerKey, TrainingSummary, UnsignedBundle, Weights, WindowSpec,
+    ChannelLayout, ChannelStats, ControlOutcome, ControlRefusal, ControlReply, ErrorScore,
+    Manifest, ModelAck, ModelBundle, Normalization, RejectReason, RetrainRequest, RobotId,
+    RollbackRequest, TorqueChunk, TrainerKey, TrainingSummary, TrustedKeys, UnsignedBundle,
+    Weights, WindowSpec,
 };
 
 fn robot() -> RobotId {
@@ -74,6 +76,49 @@ fn ack() -> ModelAck {
             detail: "tampered".into(),
         },
     }
+}
+
+fn retrain() -> RetrainRequest {
+    RetrainRequest { robot: robot() }
+}
+
+fn rollback() -> RollbackRequest {
+    RollbackRequest {
+        robot: robot(),
+        to_version: 3,
+    }
+}
+
+fn replies() -> [ControlReply; 3] {
+    [
+        ControlReply {
+            robot: robot(),
+            outcome: ControlOutcome::Queued,
+        },
+        ControlReply {
+            robot: robot(),
+            outcome: ControlOutcome::RolledBack {
+                version: 9,
+                weights_of: 3,
+            },
+        },
+        ControlReply::refused(robot(), ControlRefusal::UnknownVersion, "no v3"),
+    ]
+}
+
+/// The bundle of [`bundle_bytes`] with `error_score` as its scoring rule.
+fn bundle_bytes_with(error_score: ErrorScore) -> Vec<u8> {
+    let bundle = ModelBundle::from_bytes(&bundle_bytes()).unwrap();
+    let key = TrainerKey::from_seed([3; 32]);
+    let verified = bundle
+        .verify(&TrustedKeys::new([key.public_key()]), &Default::default())
+        .unwrap();
+    let mut manifest = verified.manifest.clone();
+    manifest.calibration.error_score = error_score;
+    UnsignedBundle::new(manifest, verified.weights.clone())
+        .unwrap()
+        .sign(&key)
+        .to_bytes()
 }
 
 fn bundle_bytes() -> Vec<u8> {
@@ -173,6 +218,43 @@ fn model_ack_bytes() {
 }
 
 #[test]
+fn control_message_bytes() {
+    assert_eq!(hex::encode(encode(&retrain()).unwrap()), GOLDEN_RETRAIN);
+    assert_eq!(hex::encode(encode(&rollback()).unwrap()), GOLDEN_ROLLBACK);
+    let replies: Vec<String> = replies()
+        .iter()
+        .map(|r| hex::encode(encode(r).unwrap()))
+        .collect();
+    assert_eq!(replies, GOLDEN_REPLIES);
+}
+
+#[test]
+fn every_scoring_rule_has_pinned_bundle_bytes() {
+    let stats = |base: f32| ChannelStats {
+        mu: vec![base],
+        sigma: vec![base + 1.0],
+    };
+    let rules = [
+        ErrorScore::Total,
+        ErrorScore::WorstChannel(stats(1.0)),
+        ErrorScore::WorstChannelOrRipple {
+            l1: stats(1.0),
+            ripple: stats(0.5),
+        },
+    ];
+    let pinned: Vec<(usize, u64)> = rules
+        .into_iter()
+        .map(|rule| {
+            let bytes = bundle_bytes_with(rule);
+            (bytes.len(), fnv1a(&bytes))
+        })
+        .collect();
+    assert_eq!(pinned, GOLDEN_BUNDLE_PER_RULE);
+    // The default rule of a manifest is the paper's, pinned above as GOLDEN_BUNDLE.
+    assert_eq!(pinned[0], GOLDEN_BUNDLE);
+}
+
+#[test]
 fn model_bundle_bytes() {
     // ed25519 signatures are deterministic, so the whole signed bundle is reproducible.
     let bytes = bundle_bytes();
@@ -187,3 +269,16 @@ const GOLDEN_STATUS: &str =
     "534e02030661726d2d30318080c2e4e0c4a2bf18010103e8070001000000bfd0860302000005302e312e30";
 const GOLDEN_ACK: &str = "534e02040661726d2d30310401020874616d7065726564";
 const GOLDEN_BUNDLE: (usize, u64) = (1707, 0x64e5_d505_0288_e2a7);
+const GOLDEN_RETRAIN: &str = "534e02060661726d2d3031";
+const GOLDEN_ROLLBACK: &str = "534e02070661726d2d303103";
+const GOLDEN_REPLIES: [&str; 3] = [
+    "534e02080661726d2d303100",
+    "534e02080661726d2d3031010903",
+    "534e02080661726d2d30310203056e6f207633",
+];
+/// Total (the manifest default), WorstChannel, WorstChannelOrRipple.
+const GOLDEN_BUNDLE_PER_RULE: [(usize, u64); 3] = [
+    (1707, 0x64e5_d505_0288_e2a7),
+    (1717, 0x5411_2aed_aebf_7378),
+    (1727, 0xed8d_d152_5c73_c170),
+];

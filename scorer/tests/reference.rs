@@ -1,4 +1,4 @@
-//! The fast scorer against a deliberately naive f64 implementation of shared/model-spec.md that
+//! The fast scorer against a deliberately naive f64 implementation of docs/model-spec.md that
 //! reads the PyTorch layouts directly (no transposes, no fused biases, masks applied by index).
 //! The burn-model parity test joins when the model crate lands.
 

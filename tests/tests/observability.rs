@@ -11,6 +11,8 @@ use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
+
+use sentinel_tests::{bin, parse_metrics_url, wait_for_line};
 use std::time::{Duration, Instant};
 
 const DEADLINE: Duration = Duration::from_secs(240);
@@ -23,33 +25,44 @@ fn repo() -> PathBuf {
         .to_owned()
 }
 
-fn bin(name: &str) -> PathBuf {
-    let exe = std::env::current_exe().unwrap();
-    let path = exe.parent().and_then(Path::parent).unwrap().join(name);
-    assert!(
-        path.exists(),
-        "{} is missing: build the binaries first",
-        path.display()
-    );
-    path
+/// A port for the Prometheus server, the one process here that cannot report a port it
+/// picked itself: bound and released just before Prometheus binds it (a small race, only
+/// with another process grabbing the same port in between).
+fn port_for_prometheus() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
 }
 
-/// A base port with `n` free consecutive ports after it.
-fn free_ports(n: u16) -> u16 {
-    for _ in 0..200 {
-        let base = TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port();
-        if base > 65000 {
-            continue;
-        }
-        if (0..n).all(|i| TcpListener::bind(("127.0.0.1", base + i)).is_ok()) {
-            return base;
+/// The demo's `/metrics` endpoints as it logged them after binding port 0, split into the
+/// trainer's and the agents' by what each serves.
+fn demo_endpoints(log: &Path, robots: usize) -> (SocketAddr, Vec<SocketAddr>) {
+    let addrs = wait_for_line(log, DEADLINE, |_| {
+        let text = std::fs::read_to_string(log).unwrap_or_default();
+        let addrs: Vec<SocketAddr> = text
+            .lines()
+            .filter(|l| l.contains("serving metrics"))
+            .filter_map(parse_metrics_url)
+            .collect();
+        (addrs.len() == robots + 1).then_some(addrs)
+    });
+    let mut trainer = None;
+    let mut agents = Vec::new();
+    for addr in addrs {
+        let mut text = String::new();
+        wait_for("an endpoint answering", || {
+            text = get(addr, "/metrics").unwrap_or_default();
+            !text.is_empty()
+        });
+        if text.contains("sentinel_trainer_") {
+            trainer = Some(addr);
+        } else {
+            agents.push(addr);
         }
     }
-    panic!("no {n} consecutive free ports");
+    (trainer.expect("the trainer's endpoint"), agents)
 }
 
 struct Killed(Child);
@@ -187,8 +200,6 @@ fn dashboards_and_rules_work_against_a_real_prometheus_scraping_the_demo() {
         "the prometheus server is not installed (scripts/test.sh installs the Debian package)",
     );
     let tmp = tempfile::tempdir().unwrap();
-    let base = free_ports(3);
-    let (trainer, a1, a2) = (base, base + 1, base + 2);
     let _demo = Killed(
         Command::new(bin("sentinel"))
             .args([
@@ -201,7 +212,7 @@ fn dashboards_and_rules_work_against_a_real_prometheus_scraping_the_demo() {
                 "3",
             ])
             .args(["--epochs", "2", "--settle-s", "1", "--no-view"])
-            .args(["--metrics-port", &base.to_string(), "--data-dir"])
+            .args(["--metrics-port", "0", "--data-dir"])
             .arg(tmp.path().join("demo"))
             .stdout(Stdio::null())
             .stderr(Stdio::from(
@@ -210,6 +221,8 @@ fn dashboards_and_rules_work_against_a_real_prometheus_scraping_the_demo() {
             .spawn()
             .unwrap(),
     );
+    let (trainer, agents) = demo_endpoints(&tmp.path().join("demo.log"), 2);
+    let (a1, a2) = (agents[0], agents[1]);
 
     // The shipped config and rules, with target files for this demo's ports.
     let prom_dir = tmp.path().join("prometheus");
@@ -228,17 +241,15 @@ fn dashboards_and_rules_work_against_a_real_prometheus_scraping_the_demo() {
     .unwrap();
     std::fs::write(
         prom_dir.join("targets/trainers.json"),
-        format!(r#"[{{"targets":["127.0.0.1:{trainer}"],"labels":{{"fleet":"demo"}}}}]"#),
+        format!(r#"[{{"targets":["{trainer}"],"labels":{{"fleet":"demo"}}}}]"#),
     )
     .unwrap();
     std::fs::write(
         prom_dir.join("targets/agents.json"),
-        format!(
-            r#"[{{"targets":["127.0.0.1:{a1}","127.0.0.1:{a2}"],"labels":{{"fleet":"demo"}}}}]"#
-        ),
+        format!(r#"[{{"targets":["{a1}","{a2}"],"labels":{{"fleet":"demo"}}}}]"#),
     )
     .unwrap();
-    let prom_port = free_ports(1);
+    let prom_port = port_for_prometheus();
     let prom = SocketAddr::from(([127, 0, 0, 1], prom_port));
     let _prometheus = Killed(
         Command::new(prometheus)
@@ -321,10 +332,8 @@ fn dashboards_and_rules_work_against_a_real_prometheus_scraping_the_demo() {
 
     // Every sentinel_* name the dashboards use is in the real /metrics output.
     let mut exported = String::new();
-    for port in [trainer, a1, a2] {
-        exported.push_str(
-            &get(SocketAddr::from(([127, 0, 0, 1], port)), "/metrics").unwrap_or_default(),
-        );
+    for addr in [trainer, a1, a2] {
+        exported.push_str(&get(addr, "/metrics").unwrap_or_default());
     }
     for (where_, expr) in dashboard_exprs() {
         for name in metric_names(&expr).into_iter().filter(|n| !n.contains(':')) {

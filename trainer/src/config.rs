@@ -30,7 +30,7 @@ pub struct Triggers {
     pub first_model_after_cycles: usize,
     /// Retrain every this many seconds (`None`: never periodically).
     pub periodic_s: Option<f64>,
-    /// Drift: retrain when the median anomaly score of the robot's recent normal windows, scored
+    /// Drift: retrain when the mean anomaly score of the robot's recent normal windows, scored
     /// by its current model, exceeds this (calibration normals average 0 by construction).
     pub drift_bound: f32,
     /// Recent windows the drift check scores.

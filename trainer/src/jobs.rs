@@ -164,9 +164,9 @@ pub fn rollback_version(
     Ok((record, bundle))
 }
 
-/// Median anomaly score of the last `windows` windows of `recent` under `model`
-/// (deterministic). The median, not the mean: a short fault burst that slipped below the alarm
-/// moves it little, persistent drift moves it fully.
+/// Mean anomaly score of the last `windows` windows of `recent` under `model` (deterministic).
+/// A mean lets a short fault burst that slipped below the alarm move it; a median would not
+/// (not changed here: the drift trigger's behaviour stays as it was).
 pub fn drift_score(
     model: &TrainedModel,
     recent: &[Vec<Frame>],

@@ -166,7 +166,7 @@ async fn control(args: ControlArgs, topic: Topic, payload: Vec<u8>) -> anyhow::R
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    sentinel_telemetry::init_tracing("sentinel_trainer=info,zenoh=warn");
+    sentinel_telemetry::init_tracing("sentinel_trainer=info,sentinel_telemetry=info,zenoh=warn");
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()?;

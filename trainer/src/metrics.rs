@@ -65,7 +65,7 @@ pub struct TrainerMetrics {
     pub chunks_refused: Family<Outcome, Counter>,
     /// Frames stored per robot.
     pub frames_stored: Family<Robot, Gauge>,
-    /// Median anomaly score of a robot's recent normal windows at the last drift check.
+    /// Mean anomaly score of a robot's recent normal windows at the last drift check.
     pub drift_score: Family<Robot, Gauge<f64, AtomicU64>>,
     /// Current model version per robot.
     pub model_version: Family<Robot, Gauge>,
@@ -149,7 +149,7 @@ impl TrainerMetrics {
         );
         r.register(
             "drift_score",
-            "Median anomaly score of recent normal windows at the last drift check",
+            "Mean anomaly score of recent normal windows at the last drift check",
             m.drift_score.clone(),
         );
         r.register(
