@@ -9,7 +9,9 @@
 //! ```
 //! The hot thread never waits on the network: it hands chunks and alarms to tasks over
 //! channels and picks up a new scorer with a non-blocking receive before each window, so a
-//! model swap happens between two windows and no window is missed or scored twice.
+//! model swap happens between two windows and no window is missed or scored twice. What the
+//! thread does per frame is [`ScoringCore`]'s, what the uplink holds is [`OfflineBuffer`]'s:
+//! this module only wires them to the source, the channels and Zenoh.
 
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};

@@ -3,6 +3,8 @@
 //! and no window is split between two models. Driven through the scoring core, as the scoring
 //! thread drives it, without a network.
 
+#![allow(clippy::unwrap_used)] // tests fail loudly by design
+
 use std::sync::mpsc;
 use std::sync::Arc;
 

@@ -1,6 +1,8 @@
 //! The uplink's offline buffer: what waits, what is sent, what is sent again after a lost link
 //! and what is dropped when the buffer is full. Time is passed in, so nothing sleeps.
 
+#![allow(clippy::unwrap_used)] // tests fail loudly by design
+
 use std::time::{Duration, Instant};
 
 use sentinel_agent::offline_buffer::{OfflineBuffer, Sent};

@@ -164,23 +164,19 @@ pub fn client_config(connect: &[String]) -> Result<Config, ConfigError> {
     build(Config::default(), Mode::Client, &[], connect)
 }
 
-/// The Zenoh options every Sentinel binary takes, on the command line (flattened into its clap
-/// struct) and in its TOML config (a `[zenoh]` table).
-#[derive(Debug, Clone, Default, PartialEq, clap::Args, Deserialize, serde::Serialize)]
+/// The Zenoh options of a Sentinel process: the `[zenoh]` table of its TOML config. On the
+/// command line the same options are [`ZenohFlags`], applied on top.
+#[derive(Debug, Clone, Default, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ZenohArgs {
     /// Zenoh role of this process.
-    #[arg(long = "zenoh-mode", value_enum, default_value_t = Mode::Client)]
     pub mode: Mode,
-    /// Endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeat for several).
-    #[arg(long = "connect", value_name = "ENDPOINT")]
+    /// Endpoints to connect to, e.g. `tcp/127.0.0.1:7447`.
     pub connect: Vec<String>,
-    /// Endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeat for several).
-    #[arg(long = "listen", value_name = "ENDPOINT")]
+    /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7447`.
     pub listen: Vec<String>,
-    /// A zenoh configuration file (JSON5, zenohd's format) to start from; the flags above
-    /// override its mode and endpoints, and scouting is switched off whatever it says.
-    #[arg(long = "zenoh-config", value_name = "FILE")]
+    /// A zenoh configuration file (JSON5, zenohd's format) to start from; mode and endpoints
+    /// above override it, and scouting is switched off whatever it says.
     pub config_file: Option<PathBuf>,
 }
 
@@ -198,9 +194,9 @@ impl ZenohArgs {
     }
 }
 
-/// The Zenoh flags of a binary whose settings also come from a TOML file: every flag is
-/// optional and, where given, overrides the file's `[zenoh]` table ([`ZenohFlags::apply`]).
-/// Flattened into `sentinel-agent` and `sentinel-trainer run`, so both spell them alike.
+/// The Zenoh flags of every binary: each is optional and, where given, overrides the config
+/// file's `[zenoh]` table or the built-in default ([`ZenohFlags::apply`]). Flattened into
+/// `sentinel-agent`, `sentinel-trainer run` and its control commands, so all spell them alike.
 #[derive(Debug, Clone, Default, PartialEq, clap::Args)]
 pub struct ZenohFlags {
     /// Zenoh role of this process (default: the file's, else client).

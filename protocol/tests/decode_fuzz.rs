@@ -48,23 +48,32 @@ fn reached_body<M>(input: &[u8], result: &Result<M, DecodeError>) -> bool {
 struct Run {
     /// Inputs decoded (random and mutated).
     inputs: usize,
-    /// Inputs that got past the header.
-    reached_body: usize,
+    /// Random inputs that got past the header.
+    random_reached_body: usize,
+    /// Mutated valid payloads that got past the header.
+    mutated_reached_body: usize,
     /// Inputs accepted.
     accepted: usize,
 }
 
 impl Run {
-    /// Every input was decoded and most reached the body parser: about half of the random
-    /// ones (those behind a valid header) and nearly all mutated valid payloads.
+    /// Every input was decoded and many reached the body parser: about half of the random ones
+    /// (those behind this build's header; none would if the header were stale), and of the
+    /// mutated valid payloads those whose mutations spared the header (most, for all but the
+    /// smallest messages).
     fn assert_reached_the_body(&self, name: &str) {
         assert_eq!(self.inputs, RANDOM_INPUTS + MUTATED_INPUTS, "{name}");
-        let floor = RANDOM_INPUTS * 2 / 5 + MUTATED_INPUTS * 4 / 5;
+        let random_floor = RANDOM_INPUTS * 2 / 5;
         assert!(
-            self.reached_body >= floor,
-            "{name}: only {} of {} inputs reached the body parser (expected >= {floor})",
-            self.reached_body,
-            self.inputs
+            self.random_reached_body >= random_floor,
+            "{name}: only {} of {RANDOM_INPUTS} random inputs reached the body parser (expected >= {random_floor})",
+            self.random_reached_body
+        );
+        let mutated_floor = MUTATED_INPUTS / 4;
+        assert!(
+            self.mutated_reached_body >= mutated_floor,
+            "{name}: only {} of {MUTATED_INPUTS} mutated inputs reached the body parser (expected >= {mutated_floor})",
+            self.mutated_reached_body
         );
         assert!(self.accepted < self.inputs, "{name}: nothing was refused");
     }
@@ -100,18 +109,18 @@ fn mutate<R: Rng>(rng: &mut R, valid: &[u8]) -> Vec<u8> {
 
 fn hammer<M: Message>(name: &str, seeds: impl Fn(&mut StdRng) -> Vec<u8>) -> Run {
     let mut rng = StdRng::seed_from_u64(0x05e7_17e1);
-    let (mut accepted, mut reached) = (0, 0);
+    let (mut accepted, mut random_reached, mut mutated_reached) = (0, 0, 0);
     for _ in 0..RANDOM_INPUTS {
         let input = random_input(&mut rng, M::KIND as u8);
         let result = decode::<M>(&input);
-        reached += reached_body(&input, &result) as usize;
+        random_reached += reached_body(&input, &result) as usize;
         accepted += result.is_ok() as usize;
     }
     for i in 0..MUTATED_INPUTS {
         let valid = seeds(&mut rng);
         let input = mutate(&mut rng, &valid);
         let result = decode::<M>(&input);
-        reached += reached_body(&input, &result) as usize;
+        mutated_reached += reached_body(&input, &result) as usize;
         if let Ok(m) = result {
             // Whatever the decoder accepts must re-encode: it satisfies every invariant.
             assert!(
@@ -123,7 +132,8 @@ fn hammer<M: Message>(name: &str, seeds: impl Fn(&mut StdRng) -> Vec<u8>) -> Run
     }
     Run {
         inputs: RANDOM_INPUTS + MUTATED_INPUTS,
-        reached_body: reached,
+        random_reached_body: random_reached,
+        mutated_reached_body: mutated_reached,
         accepted,
     }
 }

@@ -7,7 +7,7 @@
 //! as such while the old model keeps scoring; a restarted agent resumes with its last good
 //! model; a killed and restarted trainer has lost no stored frame; a router outage loses no frame.
 //!
-//! The binaries come from the same `cargo build --release --workspace --bins` as this test
+//! The binaries come from the same `cargo build --release --workspace --all-targets` as this test
 //! (scripts/test.sh builds them first). Every wait polls a real signal with a deadline.
 #![allow(clippy::unwrap_used)] // tests fail loudly by design
 

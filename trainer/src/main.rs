@@ -92,7 +92,7 @@ struct ControlArgs {
     #[arg(long)]
     robot: RobotId,
     #[command(flatten)]
-    zenoh: ZenohArgs,
+    zenoh: ZenohFlags,
 }
 
 fn run_config(args: RunArgs) -> anyhow::Result<TrainerConfig> {
@@ -132,10 +132,11 @@ fn run_config(args: RunArgs) -> anyhow::Result<TrainerConfig> {
 /// Sends one control request and prints the trainer's reply; an error when the trainer refused
 /// or nobody answered.
 async fn control(args: ControlArgs, topic: Topic, payload: Vec<u8>) -> anyhow::Result<()> {
-    let mut zenoh = args.zenoh;
-    if zenoh.connect.is_empty() {
-        zenoh.connect = vec!["tcp/127.0.0.1:7447".into()];
-    }
+    let mut zenoh = ZenohArgs {
+        connect: vec!["tcp/127.0.0.1:7447".into()],
+        ..ZenohArgs::default()
+    };
+    args.zenoh.apply(&mut zenoh);
     let session = zenoh::open(zenoh.to_config()?)
         .await
         .map_err(|e| anyhow::anyhow!("opening zenoh: {e}"))?;

@@ -1,5 +1,7 @@
 //! The running trainer: Zenoh subscribers feeding the stores, the retrain scheduler, the
-//! training workers, publishing, acks and the queryables.
+//! training workers, publishing, acks and the queryables. When to train is
+//! [`crate::scheduler`]'s decision; this module is the shell that asks it on every tick, runs
+//! the jobs and answers the typed control requests.
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};

@@ -1,6 +1,8 @@
 //! The retrain policy and the training queue, on tokio's paused clock: first model, periodic
 //! retraining, drift with its cooldown, and the queue's refusals.
 
+#![allow(clippy::unwrap_used)] // tests fail loudly by design
+
 use std::time::Duration;
 
 use sentinel_protocol::{ControlRefusal, RobotId};
