@@ -101,10 +101,13 @@ fi
 if deps_of sentinel-agent --no-default-features | grep -qx sentinel-sim; then
   echo "FAIL: sentinel-agent without its sim feature still links sentinel-sim"; layering=1
 fi
-# The data-set crate and the protocol carry no ML framework and no Zenoh session code beyond
-# the protocol's config helpers.
-if cargo tree --locked -p sentinel-dataset -e normal --prefix none | grep -E '^(burn|zenoh)(-[a-z-]+)? v'; then
-  echo "FAIL: sentinel-dataset depends on burn or zenoh"; layering=1
+# The data-set crate carries no ML framework, and no Zenoh of its own (the protocol's config
+# helpers bring zenoh's config types, nothing more).
+if cargo tree --locked -p sentinel-dataset -e normal --prefix none | grep -E '^burn(-[a-z-]+)? v'; then
+  echo "FAIL: sentinel-dataset depends on burn"; layering=1
+fi
+if cargo tree --locked -p sentinel-dataset -e normal --prefix none --depth 1 | grep -E '^zenoh(-[a-z-]+)? v'; then
+  echo "FAIL: sentinel-dataset depends on zenoh directly"; layering=1
 fi
 # No Zenoh session may ever scout: configs come only from protocol::zenoh_config, which
 # switches multicast and gossip scouting off. Any other file naming zenoh and building a

@@ -50,7 +50,7 @@ struct FrameMessage {
     torques: [f32; N_CHANNELS],
 }
 
-/// The JSON Schema of [`FrameMessage`].
+/// The JSON Schema of one frame message (the JSON each MCAP message holds).
 pub fn frame_schema() -> serde_json::Value {
     serde_json::json!({
         "$schema": "https://json-schema.org/draft/2020-12/schema",

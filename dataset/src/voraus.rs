@@ -120,7 +120,7 @@ pub trait SignalSource {
     fn axis_signal(&self, signal: &str, joint: usize) -> f64;
 }
 
-/// One sample for [`write`]: its meta columns and its frames.
+/// One sample for [`write()`]: its meta columns and its frames.
 #[derive(Debug, Clone, Copy)]
 pub struct SampleToWrite<'a, F> {
     /// `sample` id (unique within a file).

@@ -25,7 +25,7 @@ pub struct VersionRecord {
     pub train_windows: u64,
     /// Training wall time, s.
     pub duration_s: f32,
-    /// The agent's verdict: "accepted" or "rejected: <reason>" (none yet: absent).
+    /// The agent's verdict: "accepted" or "rejected: REASON" (none yet: absent).
     pub ack: Option<String>,
 }
 

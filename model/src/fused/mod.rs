@@ -9,7 +9,7 @@
 //! against.
 //!
 //! - [`recurrence`]: the step-by-step part of an LSTM layer (gates, cell, `h W_hhᵀ`).
-//! - [`gelu`]: GELU (erf form) with the scorer's vectorizable `erf`.
+//! - [`gelu`](mod@gelu): GELU (erf form) with the scorer's vectorizable `erf`.
 
 pub mod gelu;
 pub mod recurrence;
