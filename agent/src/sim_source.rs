@@ -105,7 +105,9 @@ mod simulated {
                 let carry = CyclePlan::window_of(plan, Action::Carry)?;
                 Anomaly::draw(category, severity, carry, &mut anomaly_rng)
             });
-            let stream = FrameStream::new(sim, 100.0, start_ns, Pacing::AsFastAsPossible, schedule);
+            let source_hz = f64::from(Rate::SOURCE.hz());
+            let stream =
+                FrameStream::new(sim, source_hz, start_ns, Pacing::AsFastAsPossible, schedule);
             SimSource {
                 stream,
                 control,

@@ -4,7 +4,8 @@
 //! One fleet is started and taken through every scenario in order, because first models cost
 //! a training each: first models trained, pushed, verified and acked; an injected anomaly
 //! raises an alarm (on the alarm key and in /metrics); a tampered bundle is rejected and acked
-//! as such while the old model keeps scoring; a restarted agent resumes with its last good
+//! as such while the old model keeps scoring; a rollback request republishes old weights as a
+//! new version and bad requests get typed refusals; a restarted agent resumes with its last good
 //! model; a killed and restarted trainer has lost no stored frame; a router outage loses no frame.
 //!
 //! The binaries come from the same `cargo build --release --workspace --all-targets` as this test
@@ -14,12 +15,13 @@
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use sentinel_protocol::keys::{robot_key, Topic};
 use sentinel_protocol::zenoh_config::client_config;
 use sentinel_protocol::{
-    decode, AckVerdict, AlarmEvent, AlarmState, FleetId, ModelAck, RejectReason, RobotId,
+    decode, AckVerdict, AlarmEvent, AlarmState, ControlOutcome, ControlRefusal, ControlReply,
+    FleetId, ModelAck, RejectReason, RobotId,
 };
 use sentinel_tests::{
     bin, metric, metrics_addr, scrape, series, until, wait_for_line, Procs, DEADLINE, POLL,
@@ -232,16 +234,61 @@ async fn the_fleet_loop_survives_tampering_restarts_and_outages() {
     )
     .await;
 
-    // 4. A restarted agent resumes with its last good model.
+    // 4. Operators' requests are typed both ways: a rollback republishes v1's weights as v2,
+    // an unknown version and a malformed request are refused with their reason.
+    let control = |args: &[&str]| {
+        let out = Command::new(bin("sentinel-trainer"))
+            .args(args)
+            .args(["--robot", "arm-02", "--connect", &fleet.endpoint()])
+            .output()
+            .unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+        (out.status.success(), stdout)
+    };
+    let (ok, said) = control(&["rollback", "--to", "1"]);
+    assert!(ok, "{said}");
+    assert_eq!(
+        said.trim(),
+        "published version 2 of arm-02 with the weights of version 1"
+    );
+    until(
+        "arm-02 scoring with the rollback, v2",
+        b_metrics,
+        &dir,
+        |t| metric(t, "sentinel_agent_model_version{robot=\"arm-02\"}") == Some(2.0),
+    )
+    .await;
+    let (ok, said) = control(&["rollback", "--to", "99"]);
+    assert!(!ok && said.contains("refused (unknown_version)"), "{said}");
+    let replies = session
+        .get(robot_key(&demo, &arm2, Topic::ModelRetrain))
+        .payload(b"retrain arm-02 please".to_vec())
+        .timeout(Duration::from_secs(10))
+        .await
+        .unwrap();
+    let reply = replies.recv_async().await.unwrap();
+    let reply: ControlReply = decode(&reply.result().unwrap().payload().to_bytes()).unwrap();
+    assert!(
+        matches!(
+            reply.outcome,
+            ControlOutcome::Refused {
+                reason: ControlRefusal::BadRequest,
+                ..
+            }
+        ),
+        "{reply}"
+    );
+
+    // 5. A restarted agent resumes with its last good model.
     procs.kill("arm-02");
     b_metrics = fleet.agent(&mut procs, "arm-02", &[]);
-    until("restarted arm-02 scoring with v1", b_metrics, &dir, |t| {
-        metric(t, "sentinel_agent_model_version{robot=\"arm-02\"}") == Some(1.0)
+    until("restarted arm-02 scoring with v2", b_metrics, &dir, |t| {
+        metric(t, "sentinel_agent_model_version{robot=\"arm-02\"}") == Some(2.0)
             && metric(t, "sentinel_agent_windows_scored_total{robot=\"arm-02\"}") > Some(0.0)
     })
     .await;
 
-    // 5. Killing the trainer loses no stored frame.
+    // 6. Killing the trainer loses no stored frame.
     let stored = |t: &str, robot: &str| {
         metric(
             t,
@@ -262,7 +309,7 @@ async fn the_fleet_loop_survives_tampering_restarts_and_outages() {
     )
     .await;
 
-    // 6. A router outage loses no frame: arm-03 streams exactly 6000 frames, the router goes
+    // 7. A router outage loses no frame: arm-03 streams exactly 6000 frames, the router goes
     // away in the middle and comes back; every frame reaches the trainer's store once.
     let c_metrics = fleet.agent(&mut procs, "arm-03", &["--max-frames", "6000"]);
     until("arm-03's first frames stored", trainer_metrics, &dir, |t| {
