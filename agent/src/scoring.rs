@@ -120,7 +120,7 @@ impl ScoringCore {
             self.invalid += 1;
             // The first few and then every 1000th: a broken sensor must not flood the log.
             if self.invalid <= 5 || self.invalid.is_multiple_of(1000) {
-                tracing::warn!(frame = index, error = %e, rejected = self.invalid, "frame rejected");
+                tracing::warn!(robot = %self.robot, frame = index, error = %e, rejected = self.invalid, "frame rejected");
             }
             self.cutter.restart();
             if let Some(m) = self.model.as_mut() {
@@ -137,7 +137,7 @@ impl ScoringCore {
         let window_index = self.windows;
         self.windows += 1;
         while let Some(next) = incoming() {
-            tracing::info!(version = next.version, "model swapped in");
+            tracing::info!(robot = %self.robot, version = next.version, "model swapped in");
             self.metrics
                 .model_in_use(next.version, next.created_at_ns, next.threshold);
             self.view
@@ -196,7 +196,7 @@ impl ScoringCore {
             let active = self.hysteresis.active();
             self.metrics.alarm_active.set(active as i64);
             self.view.alarm_active.store(active, Ordering::Relaxed);
-            tracing::info!(?state, score = s.score, threshold = m.threshold, "alarm");
+            tracing::info!(robot = %self.robot, ?state, score = s.score, threshold = m.threshold, "alarm");
             out.alarm = Some(AlarmEvent {
                 robot: self.robot.clone(),
                 state,
