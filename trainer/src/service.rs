@@ -14,9 +14,8 @@ use sentinel_model::pipeline::TrainedModel;
 use sentinel_model::Device;
 use sentinel_protocol::keys::{fleet_wildcard, parse_key, robot_key, Topic};
 use sentinel_protocol::{
-    decode, encode, AckVerdict, AlarmEvent, ControlOutcome, ControlRefusal, ControlReply, Message,
-    ModelAck, ModelBundle, RetrainRequest, RobotId, RollbackRequest, TorqueChunk, TrainerKey,
-    TrustedKeys,
+    decode, encode, AckVerdict, AlarmEvent, ControlOutcome, ControlRefusal, ControlReply, ModelAck,
+    ModelBundle, RetrainRequest, RobotId, RollbackRequest, TorqueChunk, TrainerKey, TrustedKeys,
 };
 use sentinel_telemetry::{MetricsServer, SharedRegistry};
 use tokio::sync::{watch, Notify, Semaphore};
@@ -26,6 +25,7 @@ use zenoh::query::Query;
 use zenoh::Session;
 
 use crate::config::TrainerConfig;
+use crate::control::{self, ControlRequest};
 use crate::jobs::{self, Trigger};
 use crate::metrics::{Outcome, Robot, TrainerMetrics, TriggerLabel};
 use crate::registry::Registry;
@@ -226,20 +226,10 @@ pub async fn run(config: TrainerConfig, mut shutdown: watch::Receiver<bool>) -> 
         tasks.spawn(async move {
             while let Ok(query) = retrain.recv_async().await {
                 let reply = match control_request::<RetrainRequest>(&s, &query) {
-                    Ok(request) => match s.enqueue(&request.robot, Trigger::Request) {
-                        Ok(()) => ControlReply {
-                            robot: request.robot,
-                            outcome: ControlOutcome::Queued,
-                        },
-                        Err(refusal) => ControlReply::refused(
-                            request.robot,
-                            refusal,
-                            match refusal {
-                                ControlRefusal::QueueFull => "the training queue is full",
-                                _ => "a training of this robot is already queued or running",
-                            },
-                        ),
-                    },
+                    Ok(request) => {
+                        let queued = s.enqueue(&request.robot, Trigger::Request);
+                        control::retrain_reply(request.robot, queued)
+                    }
                     Err(reply) => reply,
                 };
                 answer(&query, reply).await;
@@ -578,58 +568,18 @@ async fn train_and_publish(
     Ok(Arc::new(published.model))
 }
 
-/// Decodes a control request and checks it names the robot of its key; otherwise the reply
-/// that refuses it (counted like any refused message).
-fn control_request<M: Message + HasRobot>(
-    shared: &Shared,
-    query: &Query,
-) -> Result<M, ControlReply> {
-    let robot = parse_key(query.key_expr().as_str())
-        .map(|p| p.robot)
-        .map_err(|e| {
-            // The queryable matches only our keys; a key that does not parse is a bug.
-            tracing::error!(error = %e, "control query on a foreign key");
-            ControlReply::refused(
-                RobotId::new("unknown").expect("a valid literal id"),
-                ControlRefusal::BadRequest,
-                e.to_string(),
-            )
-        })?;
+/// Decodes a control request ([`control::decode_request`]); a refusal is logged, counted and
+/// returned as the reply to send.
+fn control_request<M: ControlRequest>(shared: &Shared, query: &Query) -> Result<M, ControlReply> {
     let payload = query
         .payload()
         .map(|p| p.to_bytes().into_owned())
         .unwrap_or_default();
-    let request: M = decode(&payload).map_err(|e| {
-        tracing::warn!(%robot, error = %e, "malformed control request");
-        shared.metrics.refused(e.reason());
-        ControlReply::refused(robot.clone(), ControlRefusal::BadRequest, e.to_string())
-    })?;
-    if request.robot() != &robot {
-        shared.metrics.refused("wrong_key");
-        return Err(ControlReply::refused(
-            robot,
-            ControlRefusal::BadRequest,
-            format!("the request names robot {}", request.robot()),
-        ));
-    }
-    Ok(request)
-}
-
-/// A request that names a robot.
-trait HasRobot {
-    fn robot(&self) -> &RobotId;
-}
-
-impl HasRobot for RetrainRequest {
-    fn robot(&self) -> &RobotId {
-        &self.robot
-    }
-}
-
-impl HasRobot for RollbackRequest {
-    fn robot(&self) -> &RobotId {
-        &self.robot
-    }
+    control::decode_request(query.key_expr().as_str(), &payload).map_err(|refused| {
+        tracing::warn!(reply = %refused.reply, reason = refused.reason, "control request refused");
+        shared.metrics.refused(refused.reason);
+        refused.reply
+    })
 }
 
 async fn answer(query: &Query, reply: ControlReply) {
