@@ -3,7 +3,7 @@
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
-use sentinel_protocol::{FleetId, Rate, RobotId, ZenohArgs};
+use sentinel_protocol::{ChannelLayout, FleetId, InputSet, Rate, RobotId, ZenohArgs};
 use serde::{Deserialize, Serialize};
 
 /// Where frames come from.
@@ -83,6 +83,11 @@ pub struct AgentConfig {
     pub source: SourceConfig,
     /// Frame rate the agent scores at, Hz: 100, 50, 25 or 10 (sources at 100 Hz are thinned).
     pub rate_hz: Rate,
+    /// The channels the source delivers and the agent publishes, a named input set
+    /// (`torques`, `torques+kinematics`, `torques+kinematics+target`). A model may read any of
+    /// them: a torque-only model runs on frames with kinematics, a conditioned model is refused
+    /// by an agent whose frames lack its context.
+    pub inputs: InputSet,
     /// Replay speed relative to real time (1 = live; the simulator and replays are paced).
     pub speed: f64,
     /// Alarm hysteresis.
@@ -113,6 +118,7 @@ impl Default for AgentConfig {
             },
             source: SourceConfig::default(),
             rate_hz: Rate::Hz100,
+            inputs: InputSet::default(),
             speed: 1.0,
             alarm: AlarmPolicy::default(),
             metrics_addr: Some(SocketAddr::from(([127, 0, 0, 1], 9101))),
@@ -174,6 +180,11 @@ impl AgentConfig {
     pub fn window(&self) -> (usize, usize) {
         let spec = self.rate_hz.paper_window();
         (spec.length as usize, spec.stride as usize)
+    }
+
+    /// The layout of this agent's frames and chunks.
+    pub fn layout(&self) -> ChannelLayout {
+        ChannelLayout::Set(self.inputs)
     }
 
     /// Checks ranges the type system cannot.

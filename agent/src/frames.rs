@@ -1,18 +1,25 @@
 //! Frame validation, sliding windows and stride-sized chunks.
 //!
-//! Every frame is checked once (channel count, finite values, time moving forward). A bad frame
+//! Every frame is checked once (value count, finite values, time moving forward). A frame holds
+//! the values of the agent's input channels (`inputs` in its config): the torques, then the
+//! context channels (joint positions and velocities by default). A bad frame
 //! is counted and dropped; the window cutter restarts after it, so no scored window contains
 //! one, and the chunker closes its chunk, so the gap in frame indices tells the trainer where
 //! windows must not span.
 
-use sentinel_protocol::{ChannelLayout, RobotId, TorqueChunk, N_CHANNELS};
+use sentinel_protocol::{ChannelLayout, RobotId, TorqueChunk};
 
 /// Why a frame was rejected.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum FrameError {
-    /// The frame does not have 12 channels.
-    #[error("frame has {0} channels, expected {N_CHANNELS}")]
-    Channels(usize),
+    /// The frame does not have the configured number of values.
+    #[error("frame has {found} values, expected {expected}")]
+    Channels {
+        /// Values in the frame.
+        found: usize,
+        /// The agent's inputs' width.
+        expected: usize,
+    },
     /// A value is NaN or infinite.
     #[error("frame has a non-finite value in channel {0}")]
     NonFinite(usize),
@@ -30,7 +37,7 @@ impl FrameError {
     /// A fixed word for metric labels.
     pub fn label(&self) -> &'static str {
         match self {
-            FrameError::Channels(_) => "channels",
+            FrameError::Channels { .. } => "channels",
             FrameError::NonFinite(_) => "non_finite",
             FrameError::TimeBackwards { .. } => "time_backwards",
         }
@@ -38,16 +45,28 @@ impl FrameError {
 }
 
 /// Checks frames against the rules above; remembers the last good timestamp.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub struct FrameValidator {
+    width: usize,
     last_timestamp: Option<u64>,
 }
 
 impl FrameValidator {
+    /// A validator for frames of `width` values.
+    pub fn new(width: usize) -> FrameValidator {
+        FrameValidator {
+            width,
+            last_timestamp: None,
+        }
+    }
+
     /// Checks one frame.
     pub fn check(&mut self, values: &[f32], timestamp_ns: u64) -> Result<(), FrameError> {
-        if values.len() != N_CHANNELS {
-            return Err(FrameError::Channels(values.len()));
+        if values.len() != self.width {
+            return Err(FrameError::Channels {
+                found: values.len(),
+                expected: self.width,
+            });
         }
         if let Some(c) = values.iter().position(|v| !v.is_finite()) {
             return Err(FrameError::NonFinite(c));
@@ -71,6 +90,7 @@ impl FrameValidator {
 pub struct WindowCutter {
     length: usize,
     stride: usize,
+    width: usize,
     ring: Vec<f32>,
     times: Vec<u64>,
     /// Valid frames since the last restart.
@@ -79,15 +99,16 @@ pub struct WindowCutter {
 }
 
 impl WindowCutter {
-    /// A cutter for windows of `length` frames every `stride` frames.
-    pub fn new(length: usize, stride: usize) -> WindowCutter {
+    /// A cutter for windows of `length` frames of `width` values every `stride` frames.
+    pub fn new(length: usize, stride: usize, width: usize) -> WindowCutter {
         WindowCutter {
             length,
             stride: stride.max(1),
-            ring: vec![0.0; length * N_CHANNELS],
+            width,
+            ring: vec![0.0; length * width],
             times: vec![0; length],
             filled: 0,
-            window: vec![0.0; length * N_CHANNELS],
+            window: vec![0.0; length * width],
         }
     }
 
@@ -96,11 +117,12 @@ impl WindowCutter {
         self.filled = 0;
     }
 
-    /// Adds a valid frame; returns the completed window (frame-major, `length x 12`) and its
+    /// Adds a valid frame; returns the completed window (frame-major, `length x width`) and its
     /// first and last timestamps when one ends at this frame.
     pub fn push(&mut self, frame: &[f32], timestamp_ns: u64) -> Option<(&[f32], u64, u64)> {
         let slot = self.filled % self.length;
-        self.ring[slot * N_CHANNELS..(slot + 1) * N_CHANNELS].copy_from_slice(frame);
+        let w = self.width;
+        self.ring[slot * w..(slot + 1) * w].copy_from_slice(frame);
         self.times[slot] = timestamp_ns;
         self.filled += 1;
         if self.filled < self.length || !(self.filled - self.length).is_multiple_of(self.stride) {
@@ -108,7 +130,7 @@ impl WindowCutter {
         }
         // The oldest frame sits right after the newest one in the ring.
         let oldest = self.filled % self.length;
-        let split = oldest * N_CHANNELS;
+        let split = oldest * w;
         let tail = self.ring.len() - split;
         self.window[..tail].copy_from_slice(&self.ring[split..]);
         self.window[tail..].copy_from_slice(&self.ring[..split]);
@@ -122,6 +144,7 @@ pub struct Chunker {
     robot: RobotId,
     stream: u64,
     rate_hz: f32,
+    layout: ChannelLayout,
     chunk_frames: usize,
     next_seq: u64,
     first_frame: u64,
@@ -131,17 +154,26 @@ pub struct Chunker {
 }
 
 impl Chunker {
-    /// A chunker for `robot`'s stream `stream` (random per process start).
-    pub fn new(robot: RobotId, stream: u64, rate_hz: f32, chunk_frames: usize) -> Chunker {
+    /// A chunker for `robot`'s stream `stream` (random per process start) of frames laid out
+    /// as `layout`.
+    pub fn new(
+        robot: RobotId,
+        stream: u64,
+        rate_hz: f32,
+        layout: ChannelLayout,
+        chunk_frames: usize,
+    ) -> Chunker {
+        let values = Vec::with_capacity(chunk_frames * layout.len());
         Chunker {
             robot,
             stream,
             rate_hz,
+            layout,
             chunk_frames: chunk_frames.max(1),
             next_seq: 0,
             first_frame: 0,
             first_timestamp: 0,
-            values: Vec::with_capacity(chunk_frames * N_CHANNELS),
+            values,
             count: 0,
         }
     }
@@ -182,11 +214,11 @@ impl Chunker {
             first_frame: self.first_frame,
             timestamp_ns: self.first_timestamp,
             sample_rate_hz: self.rate_hz,
-            channels: ChannelLayout::Standard,
+            channels: self.layout.clone(),
             frame_count: self.count as u32,
             frames: std::mem::take(&mut self.values),
         };
-        self.values.reserve(self.chunk_frames * N_CHANNELS);
+        self.values.reserve(self.chunk_frames * self.layout.len());
         self.next_seq += 1;
         self.count = 0;
         Some(chunk)
@@ -196,6 +228,7 @@ impl Chunker {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use sentinel_protocol::N_CHANNELS;
 
     fn frame(v: f32) -> [f32; N_CHANNELS] {
         [v; N_CHANNELS]
@@ -203,8 +236,14 @@ mod tests {
 
     #[test]
     fn the_validator_names_each_fault() {
-        let mut v = FrameValidator::default();
-        assert_eq!(v.check(&[0.0; 11], 1), Err(FrameError::Channels(11)));
+        let mut v = FrameValidator::new(N_CHANNELS);
+        assert_eq!(
+            v.check(&[0.0; 11], 1),
+            Err(FrameError::Channels {
+                found: 11,
+                expected: 12
+            })
+        );
         let mut nan = frame(1.0);
         nan[3] = f32::NAN;
         assert_eq!(v.check(&nan, 1), Err(FrameError::NonFinite(3)));
@@ -221,7 +260,7 @@ mod tests {
 
     #[test]
     fn windows_come_every_stride_in_frame_order_and_restart_after_a_gap() {
-        let mut cutter = WindowCutter::new(4, 2);
+        let mut cutter = WindowCutter::new(4, 2, N_CHANNELS);
         let mut got = Vec::new();
         for i in 0..8u64 {
             if let Some((w, start, end)) = cutter.push(&frame(i as f32), i) {
@@ -251,7 +290,7 @@ mod tests {
     #[test]
     fn chunks_hold_each_frame_once_and_close_at_gaps() {
         let robot = RobotId::new("arm-01").unwrap();
-        let mut chunker = Chunker::new(robot, 7, 100.0, 3);
+        let mut chunker = Chunker::new(robot, 7, 100.0, ChannelLayout::STANDARD, 3);
         let mut chunks = Vec::new();
         for i in [0u64, 1, 2, 3, 4, 6, 7, 8] {
             chunks.extend(chunker.push(i, i * 10, &frame(i as f32)));

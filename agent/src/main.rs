@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use clap::Parser;
 use sentinel_agent::{AgentConfig, AgentHooks, SourceConfig};
-use sentinel_protocol::{FleetId, Rate, RobotId, ZenohFlags};
+use sentinel_protocol::{FleetId, InputSet, Rate, RobotId, ZenohFlags};
 
 /// The Sentinel agent: reads the robot's 12 joint torques, cuts sliding windows, scores each
 /// with the robot's signed Sparse MAF-AAE model, raises alarms with hysteresis, publishes the
@@ -38,6 +38,9 @@ struct Args {
     /// Frame rate to score at, Hz.
     #[arg(long, value_enum)]
     rate: Option<Rate>,
+    /// The channels the source delivers and the agent publishes.
+    #[arg(long, value_name = "SET")]
+    inputs: Option<InputSet>,
     /// Replay speed relative to real time.
     #[arg(long)]
     speed: Option<f64>,
@@ -126,6 +129,9 @@ fn config(args: Args) -> anyhow::Result<AgentConfig> {
     }
     if let Some(v) = args.rate {
         c.rate_hz = v;
+    }
+    if let Some(v) = args.inputs {
+        c.inputs = v;
     }
     if let Some(v) = args.speed {
         c.speed = v;

@@ -23,7 +23,7 @@ use prometheus_client::registry::Registry;
 use sentinel_protocol::keys::{robot_key, Topic};
 use sentinel_protocol::{
     encode, AckVerdict, AgentState, AgentStatus, AlarmEvent, ModelAck, RejectReason, TorqueChunk,
-    TrustedKeys, N_CHANNELS,
+    TrustedKeys,
 };
 use sentinel_telemetry::{MetricsServer, SharedRegistry};
 use tokio::sync::{mpsc, watch};
@@ -134,6 +134,7 @@ pub async fn run(
         robot: config.robot.clone(),
         window: config.window(),
         rate: config.rate_hz,
+        channels: config.layout().names(),
     };
     let store = ModelStore::open(&config.model_dir)?;
 
@@ -214,6 +215,7 @@ pub async fn run(
             &config.source,
             &config.robot,
             config.rate_hz,
+            &config.inputs.channels(),
             now_ns(),
             hooks.sim.clone(),
         )?;
@@ -288,12 +290,13 @@ impl HotLoop {
             self.config.robot.clone(),
             stream,
             self.config.rate_hz.hz_f32(),
+            self.config.layout(),
             self.config.window(),
             self.config.alarm,
             self.metrics.clone(),
             self.view.clone(),
         );
-        let mut values = Vec::with_capacity(N_CHANNELS);
+        let mut values = Vec::with_capacity(self.config.layout().len());
         let period =
             Duration::from_secs_f64(1.0 / (self.config.rate_hz.hz() as f64 * self.config.speed));
         let started = Instant::now();

@@ -9,7 +9,7 @@ use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::Instant;
 
-use sentinel_protocol::{AlarmEvent, AlarmState, RobotId, TorqueChunk};
+use sentinel_protocol::{AlarmEvent, AlarmState, ChannelLayout, RobotId, TorqueChunk};
 
 use crate::alarm::{Hysteresis, Transition};
 use crate::config::AlarmPolicy;
@@ -65,25 +65,28 @@ pub struct ScoringCore {
 }
 
 impl ScoringCore {
-    /// A core for one stream of `robot` cutting `window` = (length, stride) frames at
-    /// `rate_hz`; chunks carry `stride` frames and the id `stream`.
+    /// A core for one stream of `robot` cutting `window` = (length, stride) frames of `layout`
+    /// at `rate_hz`; chunks carry `stride` frames and the id `stream`.
+    #[allow(clippy::too_many_arguments)] // each is one independent setting of the stream
     pub fn new(
         robot: RobotId,
         stream: u64,
         rate_hz: f32,
+        layout: ChannelLayout,
         window: (usize, usize),
         alarm: AlarmPolicy,
         metrics: AgentMetrics,
         view: Arc<LiveView>,
     ) -> ScoringCore {
         let (length, stride) = window;
+        let width = layout.len();
         ScoringCore {
-            chunker: Chunker::new(robot.clone(), stream, rate_hz, stride),
+            chunker: Chunker::new(robot.clone(), stream, rate_hz, layout, stride),
             robot,
             metrics,
             view,
-            validator: FrameValidator::default(),
-            cutter: WindowCutter::new(length, stride),
+            validator: FrameValidator::new(width),
+            cutter: WindowCutter::new(length, stride, width),
             hysteresis: Hysteresis::new(alarm),
             model: None,
             frames: 0,
@@ -154,7 +157,7 @@ impl ScoringCore {
             return out;
         };
         let t0 = Instant::now();
-        let scored = m.scorer.score(window);
+        let scored = m.score(window);
         let elapsed = t0.elapsed().as_secs_f64();
         let s = match scored {
             Ok(s) => s,

@@ -55,8 +55,8 @@ impl SimControl {
 mod simulated {
     use rand::rngs::StdRng;
     use rand::SeedableRng;
-    use sentinel_dataset::{Action, Category};
-    use sentinel_protocol::{Rate, RobotId};
+    use sentinel_dataset::{Action, Category, FrameSelector};
+    use sentinel_protocol::{ChannelError, InputChannels, Rate, RobotId};
     use sentinel_sim::trajectory::CyclePlan;
     use sentinel_sim::{Anomaly, FrameStream, Pacing, RobotProfile, RobotSim, SimOptions};
 
@@ -67,6 +67,7 @@ mod simulated {
     pub struct SimSource {
         stream: FrameStream,
         control: SimControl,
+        selector: FrameSelector,
         divider: u64,
         /// Category of the cycle the last frame came from (for the demo's truth column).
         last_category: Category,
@@ -74,8 +75,8 @@ mod simulated {
     }
 
     impl SimSource {
-        /// A simulated robot `robot` (profile drawn from `seed`) at `rate`, its clock starting
-        /// at `start_ns`.
+        /// A simulated robot `robot` (profile drawn from `seed`) at `rate` delivering frames of
+        /// `inputs`, its clock starting at `start_ns`.
         #[allow(clippy::too_many_arguments)]
         pub fn new(
             robot: &RobotId,
@@ -83,9 +84,11 @@ mod simulated {
             wear_hours: f64,
             anomaly_every_cycles: Option<u64>,
             rate: Rate,
+            inputs: &InputChannels,
             start_ns: u64,
             control: SimControl,
-        ) -> SimSource {
+        ) -> Result<SimSource, ChannelError> {
+            let selector = FrameSelector::new(inputs)?;
             let divider = rate.divider();
             let mut rng = StdRng::seed_from_u64(seed);
             let profile = RobotProfile::sample(robot.clone(), &mut rng);
@@ -108,13 +111,14 @@ mod simulated {
             let source_hz = f64::from(Rate::SOURCE.hz());
             let stream =
                 FrameStream::new(sim, source_hz, start_ns, Pacing::AsFastAsPossible, schedule);
-            SimSource {
+            Ok(SimSource {
                 stream,
                 control,
+                selector,
                 divider,
                 last_category: Category::Normal,
                 last_action: Action::MoveToPick,
-            }
+            })
         }
 
         /// Category of the cycle the last frame belongs to (ground truth, for displays).
@@ -149,8 +153,8 @@ mod simulated {
                 }
                 self.last_category = frame.category;
                 self.last_action = frame.action;
-                out.clear();
-                out.extend(frame.torques.iter().map(|t| t * gain));
+                // The simulator's frames always carry kinematics: nothing can be missing.
+                self.selector.fill(&frame, gain, out).ok()?;
                 return Some(frame.timestamp_ns);
             }
         }

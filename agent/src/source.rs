@@ -6,7 +6,8 @@
 
 use std::path::Path;
 
-use sentinel_protocol::{Rate, RobotId, N_CHANNELS};
+use sentinel_dataset::{FrameSelector, Frames};
+use sentinel_protocol::{ChannelError, InputChannels, Rate, RobotId};
 
 use crate::config::SourceConfig;
 pub use crate::sim_source::SimControl;
@@ -30,6 +31,14 @@ pub enum SourceError {
         /// Which robot was looked for, if that mattered.
         detail: String,
     },
+    /// The file lacks a channel the agent's inputs name (e.g. a recording without kinematics).
+    #[error("{path}: {source}")]
+    Channels {
+        /// The file.
+        path: String,
+        /// Which channel.
+        source: ChannelError,
+    },
     /// The config asks for the simulator, but this agent was built without it.
     #[error("source kind `sim` needs an agent built with the `sim` feature (the default)")]
     NoSimulator,
@@ -44,14 +53,14 @@ pub trait FrameSource: Send {
 
 /// A finite list of frames replayed in order (parquet and MCAP sources load their file once).
 pub struct ReplaySource {
-    frames: Vec<[f32; N_CHANNELS]>,
+    frames: Frames,
     timestamps: Vec<u64>,
     next: usize,
 }
 
 impl ReplaySource {
     /// Replays `frames` with the given timestamps.
-    pub fn new(frames: Vec<[f32; N_CHANNELS]>, timestamps: Vec<u64>) -> ReplaySource {
+    pub fn new(frames: Frames, timestamps: Vec<u64>) -> ReplaySource {
         ReplaySource {
             frames,
             timestamps,
@@ -59,14 +68,22 @@ impl ReplaySource {
         }
     }
 
-    /// Every sample of a voraus-AD-format file back to back at `rate`, the clock starting
-    /// at `start_ns` (the file's per-sample times restart at 0, a live stream's do not).
-    pub fn parquet(path: &Path, rate: Rate, start_ns: u64) -> Result<ReplaySource, SourceError> {
-        let samples = sentinel_dataset::voraus::read(path, rate)?;
-        let frames: Vec<[f32; N_CHANNELS]> = samples
-            .into_iter()
-            .flat_map(|s| s.torques.into_iter())
-            .collect();
+    /// The `inputs` of every sample of a voraus-AD-format file back to back at `rate`, the
+    /// clock starting at `start_ns` (the file's per-sample times restart at 0, a live stream's
+    /// do not).
+    pub fn parquet(
+        path: &Path,
+        rate: Rate,
+        inputs: &InputChannels,
+        start_ns: u64,
+    ) -> Result<ReplaySource, SourceError> {
+        let samples = sentinel_dataset::voraus::read_inputs(path, rate, inputs)?;
+        let mut frames = Frames::new(inputs.n_reconstructed(), inputs.n_context());
+        for s in &samples {
+            for f in s.frames.iter() {
+                frames.push(f);
+            }
+        }
         if frames.is_empty() {
             return Err(SourceError::Empty {
                 path: path.display().to_string(),
@@ -80,14 +97,29 @@ impl ReplaySource {
         Ok(ReplaySource::new(frames, timestamps))
     }
 
-    /// The frames `robot` recorded in an MCAP file, with their recorded timestamps.
-    pub fn mcap(path: &Path, robot: &RobotId) -> Result<ReplaySource, SourceError> {
-        let (timestamps, frames): (Vec<u64>, Vec<[f32; N_CHANNELS]>) =
-            sentinel_dataset::recording::read(path)?
-                .into_iter()
-                .filter(|(r, _)| r == robot)
-                .map(|(_, f)| (f.timestamp_ns, f.torques))
-                .unzip();
+    /// The `inputs` of the frames `robot` recorded in an MCAP file, with their recorded
+    /// timestamps.
+    pub fn mcap(
+        path: &Path,
+        robot: &RobotId,
+        inputs: &InputChannels,
+    ) -> Result<ReplaySource, SourceError> {
+        let channels = |source| SourceError::Channels {
+            path: path.display().to_string(),
+            source,
+        };
+        let selector = FrameSelector::new(inputs).map_err(channels)?;
+        let mut frames = Frames::new(inputs.n_reconstructed(), inputs.n_context());
+        let mut timestamps = Vec::new();
+        let mut values = Vec::with_capacity(inputs.width());
+        for (_, f) in sentinel_dataset::recording::read(path)?
+            .into_iter()
+            .filter(|(r, _)| r == robot)
+        {
+            selector.fill(&f, 1.0, &mut values).map_err(channels)?;
+            frames.push(&values);
+            timestamps.push(f.timestamp_ns);
+        }
         if frames.is_empty() {
             return Err(SourceError::Empty {
                 path: path.display().to_string(),
@@ -100,7 +132,10 @@ impl ReplaySource {
 
 impl FrameSource for ReplaySource {
     fn next_frame(&mut self, out: &mut Vec<f32>) -> Option<u64> {
-        let frame = self.frames.get(self.next)?;
+        if self.next >= self.frames.len() {
+            return None;
+        }
+        let frame = self.frames.frame(self.next);
         out.clear();
         out.extend_from_slice(frame);
         let t = self.timestamps[self.next];
@@ -109,11 +144,13 @@ impl FrameSource for ReplaySource {
     }
 }
 
-/// Opens the configured source. `control` steers the simulator (ignored by replays).
+/// Opens the configured source delivering frames of `inputs`. `control` steers the simulator
+/// (ignored by replays).
 pub fn open(
     config: &SourceConfig,
     robot: &RobotId,
     rate: Rate,
+    inputs: &InputChannels,
     start_ns: u64,
     control: SimControl,
 ) -> Result<Box<dyn FrameSource>, SourceError> {
@@ -123,21 +160,30 @@ pub fn open(
             seed,
             wear_hours,
             anomaly_every_cycles,
-        } => Box::new(SimSource::new(
-            robot,
-            *seed,
-            *wear_hours,
-            *anomaly_every_cycles,
-            rate,
-            start_ns,
-            control,
-        )),
+        } => Box::new(
+            SimSource::new(
+                robot,
+                *seed,
+                *wear_hours,
+                *anomaly_every_cycles,
+                rate,
+                inputs,
+                start_ns,
+                control,
+            )
+            .map_err(|source| SourceError::Channels {
+                path: "the simulator".into(),
+                source,
+            })?,
+        ),
         #[cfg(not(feature = "sim"))]
         SourceConfig::Sim { .. } => {
-            let _ = control;
+            let _ = (control, inputs);
             return Err(SourceError::NoSimulator);
         }
-        SourceConfig::Parquet { path } => Box::new(ReplaySource::parquet(path, rate, start_ns)?),
-        SourceConfig::Mcap { path } => Box::new(ReplaySource::mcap(path, robot)?),
+        SourceConfig::Parquet { path } => {
+            Box::new(ReplaySource::parquet(path, rate, inputs, start_ns)?)
+        }
+        SourceConfig::Mcap { path } => Box::new(ReplaySource::mcap(path, robot, inputs)?),
     })
 }

@@ -5,20 +5,77 @@
 //! passed every step is stored and swapped in.
 
 use sentinel_protocol::bundle::VerifyPolicy;
-use sentinel_protocol::{ModelBundle, Rate, RejectReason, RobotId, TrustedKeys, CHANNEL_NAMES};
-use sentinel_scorer::Scorer;
+use sentinel_protocol::{ModelBundle, Rate, RejectReason, RobotId, TrustedKeys};
+use sentinel_scorer::{Scorer, ScorerError, WindowScore};
+
+/// Which values of the agent's frames a model reads, in the model's order (its reconstructed
+/// channels, then its context), gathered into a buffer sized at load time.
+#[derive(Debug, Clone)]
+pub struct ColumnPick {
+    columns: Vec<usize>,
+    source_width: usize,
+    /// The agent's frames are the model's inputs as they are: no copy.
+    identity: bool,
+    window: Vec<f32>,
+}
+
+impl ColumnPick {
+    /// Picks `columns` (indices into frames of `source_width` values) for windows of `steps`.
+    pub fn new(columns: Vec<usize>, source_width: usize, steps: usize) -> ColumnPick {
+        let identity =
+            columns.len() == source_width && columns.iter().enumerate().all(|(i, c)| i == *c);
+        ColumnPick {
+            window: if identity {
+                Vec::new()
+            } else {
+                vec![0.0; steps * columns.len()]
+            },
+            columns,
+            source_width,
+            identity,
+        }
+    }
+
+    /// The model's window out of a window of the agent's frames (frame-major).
+    pub fn gather<'a>(&'a mut self, source: &'a [f32]) -> &'a [f32] {
+        if self.identity {
+            return source;
+        }
+        let width = self.columns.len();
+        for (out, frame) in self
+            .window
+            .chunks_exact_mut(width)
+            .zip(source.chunks_exact(self.source_width))
+        {
+            for (o, c) in out.iter_mut().zip(&self.columns) {
+                *o = frame[*c];
+            }
+        }
+        &self.window
+    }
+}
 
 /// A verified model, ready to score.
 #[derive(Debug)]
 pub struct LoadedModel {
     /// The scorer, laid out.
     pub scorer: Scorer,
+    /// What it reads of the agent's frames.
+    pub pick: ColumnPick,
     /// Manifest version.
     pub version: u64,
     /// When the trainer made it, ns since the Unix epoch.
     pub created_at_ns: u64,
     /// The alarm threshold.
     pub threshold: f32,
+}
+
+impl LoadedModel {
+    /// Scores a window of the agent's frames (`steps x` the agent's width, frame-major).
+    pub fn score(&mut self, window: &[f32]) -> Result<WindowScore, ScorerError> {
+        let picked = self.pick.gather(window);
+        self.scorer.score(picked)
+    }
 }
 
 /// A refused bundle.
@@ -42,6 +99,8 @@ pub struct Compatibility {
     pub window: (usize, usize),
     /// Frame rate.
     pub rate: Rate,
+    /// The channels of this agent's frames, in order (its configured input set).
+    pub channels: Vec<String>,
 }
 
 /// Verifies and lays out `bytes`. `min_version` is the current version + 1 for live updates,
@@ -84,18 +143,15 @@ pub fn load(
             window.0, window.1, m.window.rate_hz, compat.window.0, compat.window.1, compat.rate
         )));
     }
-    if m.channels
-        .iter()
-        .map(String::as_str)
-        .ne(CHANNEL_NAMES.iter().copied())
-    {
-        return Err(incompatible(format!(
-            "model channels {:?} are not the standard torque channels",
-            m.channels
-        )));
-    }
+    let columns = m.inputs().indices_in(&compat.channels).map_err(|e| {
+        incompatible(format!(
+            "the model reads channels this agent's frames lack: {e} (it has {})",
+            compat.channels.join(", ")
+        ))
+    })?;
     let scorer = Scorer::from_bundle(&verified).map_err(|e| incompatible(e.to_string()))?;
     Ok(LoadedModel {
+        pick: ColumnPick::new(columns, compat.channels.len(), window.0),
         version: m.version,
         created_at_ns: m.created_at_ns,
         threshold: m.calibration.threshold,
@@ -127,6 +183,11 @@ mod tests {
             window: (30, 10),
             // test_util's manifests say 100 Hz whatever their window.
             rate: Rate::Hz100,
+            channels: sentinel_protocol::InputSet::TorquesKinematics
+                .channels()
+                .all()
+                .map(str::to_owned)
+                .collect(),
         }
     }
 
@@ -154,5 +215,38 @@ mod tests {
         assert_eq!(wrong_window.version, 3, "the claimed version is named");
         let model = load(&bundle(30, &key), &trusted, &compat(), Some(3)).unwrap();
         assert_eq!(model.version, 3);
+        let torques_only = Compatibility {
+            channels: sentinel_protocol::channels::standard_channel_names(),
+            ..compat()
+        };
+        let robot = RobotId::new("arm-01").unwrap();
+        let inputs = sentinel_protocol::InputSet::TorquesKinematics.channels();
+        let manifest = test_util::with_inputs(test_util::manifest(robot, 3, 30), &inputs);
+        let weights = test_util::random_weights(&manifest, &mut StdRng::seed_from_u64(1));
+        let conditioned = UnsignedBundle::new(manifest, weights)
+            .unwrap()
+            .sign(&key)
+            .to_bytes();
+        let lacking = load(&conditioned, &trusted, &torques_only, None).unwrap_err();
+        assert_eq!(lacking.reason, RejectReason::Incompatible);
+        assert!(
+            lacking.detail.contains("joint_position_1"),
+            "{}",
+            lacking.detail
+        );
+        assert!(load(&conditioned, &trusted, &compat(), None).is_ok());
+    }
+
+    #[test]
+    fn a_torque_only_model_reads_the_torques_out_of_wider_frames() {
+        // Frames of 3 values, the model reads columns 2 and 0.
+        let mut pick = ColumnPick::new(vec![2, 0], 3, 2);
+        assert_eq!(
+            pick.gather(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]),
+            &[3.0, 1.0, 6.0, 4.0]
+        );
+        let mut same = ColumnPick::new(vec![0, 1, 2], 3, 2);
+        let frames = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
+        assert_eq!(same.gather(&frames).as_ptr(), frames.as_ptr(), "no copy");
     }
 }

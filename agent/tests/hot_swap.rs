@@ -37,6 +37,7 @@ fn model(version: u64, key: &TrainerKey) -> LoadedModel {
         robot: robot(),
         window: (LENGTH, STRIDE),
         rate: Rate::Hz100,
+        channels: sentinel_protocol::channels::standard_channel_names(),
     };
     update::load(&bytes, &TrustedKeys::new([key.public_key()]), &compat, None).unwrap()
 }
@@ -47,6 +48,7 @@ fn core() -> ScoringCore {
         robot(),
         7,
         100.0,
+        sentinel_protocol::ChannelLayout::STANDARD,
         (LENGTH, STRIDE),
         AlarmPolicy::default(),
         metrics,

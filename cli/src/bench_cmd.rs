@@ -12,7 +12,8 @@ use anyhow::Context;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use sentinel_protocol::{
-    test_util, ModelBundle, RobotId, TrainerKey, TrustedKeys, UnsignedBundle, VerifiedBundle,
+    test_util, InputSet, ModelBundle, RobotId, TrainerKey, TrustedKeys, UnsignedBundle,
+    VerifiedBundle,
 };
 use sentinel_scorer::Scorer;
 use serde::Serialize;
@@ -45,6 +46,10 @@ pub struct TrainingBenchArgs {
     /// Shards each step is split into, on parallel threads (default: the training default).
     #[arg(long)]
     shards: Option<usize>,
+    /// Context channels conditioning the model (12 = joint positions and velocities; 0 = the
+    /// paper's torque-only model).
+    #[arg(long, default_value_t = 0)]
+    context: usize,
 }
 
 fn bench_training(args: TrainingBenchArgs) -> anyhow::Result<()> {
@@ -54,18 +59,22 @@ fn bench_training(args: TrainingBenchArgs) -> anyhow::Result<()> {
     use sentinel_model::training::TrainingConfig;
     let mut rng = rand::rngs::StdRng::seed_from_u64(1);
     let n = args.batch * (args.steps + 1);
+    let mut values =
+        |k: usize| -> Vec<f32> { (0..k).map(|_| rng.gen_range(-2.0f32..2.0)).collect() };
     let windows = Windows {
-        data: (0..n * args.window * 12)
-            .map(|_| rng.gen_range(-2.0f32..2.0))
-            .collect(),
-        length: args.window,
+        data: values(n * args.window * 12),
+        context: values(n * args.window * args.context),
+        ..Windows::empty(args.window, 12, args.context)
     };
     // One "sample" per step's worth of windows, one sample per batch.
     let data = SampleWindows {
         windows,
         offsets: (0..=args.steps + 1).map(|i| i * args.batch).collect(),
     };
-    let mut config = TrainingConfig::paper_100hz(ModelConfig::new().with_window(args.window))
+    let model = ModelConfig::new()
+        .with_window(args.window)
+        .with_context(args.context);
+    let mut config = TrainingConfig::paper_100hz(model)
         .with_epochs(1)
         .with_batch_samples(1);
     if let Some(shards) = args.shards {
@@ -84,10 +93,11 @@ fn bench_training(args: TrainingBenchArgs) -> anyhow::Result<()> {
     let per_step = total / (args.steps + 1) as f64;
     let per_window = per_step / args.batch as f64;
     println!(
-        "burn flex: {:.0} ms per step of {} windows (T={}, {} shards), {:.0} windows/s, epoch of {} windows ~ {:.1} s",
+        "burn flex: {:.0} ms per step of {} windows (T={}, {} context channels, {} shards), {:.0} windows/s, epoch of {} windows ~ {:.1} s",
         per_step * 1e3,
         args.batch,
         args.window,
+        args.context,
         config.shards,
         1.0 / per_window,
         args.epoch_windows,
@@ -141,19 +151,22 @@ fn burn_latency(bundle: &VerifiedBundle, n: usize) -> anyhow::Result<(f64, f64, 
     let device = sentinel_model::cpu_device();
     let m = &bundle.manifest;
     let t = m.window.length as usize;
+    let (n_rec, n_ctx) = (m.channels.len(), m.context_channels.len());
     let generator = sentinel_model::export::from_weights(
         &bundle.weights,
         &m.architecture,
-        m.channels.len(),
+        n_rec,
+        n_ctx,
         t,
         &device,
     )?;
     let mut rng = StdRng::seed_from_u64(7);
-    let len = t * m.channels.len();
     let pool: Vec<sentinel_model::data::Windows> = (0..16)
-        .map(|_| sentinel_model::data::Windows {
-            data: (0..len).map(|_| rng.gen_range(-3.0..3.0)).collect(),
-            length: t,
+        .map(|_| {
+            let values: Vec<f32> = (0..t * (n_rec + n_ctx))
+                .map(|_| rng.gen_range(-3.0..3.0))
+                .collect();
+            sentinel_model::data::Windows::from_interleaved(&values, t, n_rec, n_ctx)
         })
         .collect();
     let run = |w| {
@@ -282,9 +295,12 @@ struct LatencyReport {
     side_by_side: Vec<EngineLatency>,
 }
 
-fn random_bundle(steps: u32, seed: u64) -> VerifiedBundle {
+fn random_bundle(steps: u32, seed: u64, inputs: InputSet) -> VerifiedBundle {
     let mut rng = StdRng::seed_from_u64(seed);
-    let manifest = test_util::manifest(RobotId::new("bench").expect("valid id"), 1, steps);
+    let manifest = test_util::with_inputs(
+        test_util::manifest(RobotId::new("bench").expect("valid id"), 1, steps),
+        &inputs.channels(),
+    );
     let weights = test_util::random_weights(&manifest, &mut rng);
     let key = TrainerKey::from_seed([1; 32]);
     UnsignedBundle::new(manifest, weights)
@@ -301,7 +317,7 @@ fn measure(
     stride_s: f64,
 ) -> anyhow::Result<LatencyReport> {
     let mut scorer = Scorer::from_bundle(bundle)?;
-    let len = scorer.steps() * scorer.channels();
+    let len = scorer.steps() * scorer.inputs();
     let mut rng = StdRng::seed_from_u64(7);
     // A pool of distinct windows, so caches see realistic, changing inputs.
     let pool: Vec<Vec<f32>> = (0..64)
@@ -353,7 +369,8 @@ fn side_by_side(
             slower_than_scorer: median / r.median_ms,
         });
     }
-    if args.torch {
+    // The PyTorch script builds the paper's torque-only module.
+    if args.torch && bundle.manifest.context_channels.is_empty() {
         let (engine, mean, median, p99) = torch_latency(bundle, args.windows.min(5000))?;
         r.side_by_side.push(EngineLatency {
             engine,
@@ -364,6 +381,46 @@ fn side_by_side(
             slower_than_scorer: median / r.median_ms,
         });
     }
+    Ok(())
+}
+
+/// The default conditioned model's cost against the torque-only one at T = 150, measured side
+/// by side:
+/// blocks of 250 windows alternate between the two scorers, so both see the same machine state.
+fn conditioned_cost(args: &ScorerBenchArgs) -> anyhow::Result<()> {
+    let t = sentinel_protocol::Rate::Hz100.paper_window().length;
+    let mut scorers = [
+        Scorer::from_bundle(&random_bundle(t, 0, InputSet::Torques))?,
+        Scorer::from_bundle(&random_bundle(t, 0, InputSet::default()))?,
+    ];
+    let mut rng = StdRng::seed_from_u64(9);
+    let pools: Vec<Vec<Vec<f32>>> = scorers
+        .iter()
+        .map(|s| {
+            let len = s.steps() * s.inputs();
+            (0..64)
+                .map(|_| (0..len).map(|_| rng.gen_range(-40.0..40.0)).collect())
+                .collect()
+        })
+        .collect();
+    let mut ms = [Vec::new(), Vec::new()];
+    let mut sink = 0.0f32;
+    for block in 0..(2 * args.windows).div_ceil(250) {
+        let k = block % 2;
+        for w in pools[k].iter().cycle().skip(block).take(250) {
+            let t0 = Instant::now();
+            sink += scorers[k].score(w)?.score;
+            ms[k].push(t0.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    anyhow::ensure!(sink.is_finite(), "scores must be finite");
+    let [(_, torques, _), (_, conditioned, p99)] = ms.map(|mut m| summarize(&mut m));
+    println!(
+        "\nT = {t}, alternating blocks: {} ({} context channels) {conditioned:.3} ms median ({p99:.3} ms p99) vs torque-only {torques:.3} ms: {:.2}x",
+        InputSet::default(),
+        scorers[1].context_channels(),
+        conditioned / torques
+    );
     Ok(())
 }
 
@@ -394,21 +451,27 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
         // The four published configurations: the paper's window at each rate.
         for (i, rate) in sentinel_protocol::Rate::ALL.into_iter().enumerate() {
             let w = rate.paper_window();
-            let bundle = random_bundle(w.length, i as u64);
-            let name = format!("{rate} Hz");
             let stride_s = w.stride as f64 / w.rate_hz as f64;
-            let mut r = measure(&name, &bundle, args.windows, stride_s)?;
-            side_by_side(&mut r, &bundle, &args)?;
-            reports.push(r);
+            for inputs in [InputSet::Torques, InputSet::default()] {
+                let bundle = random_bundle(w.length, i as u64, inputs);
+                let name = match inputs {
+                    InputSet::Torques => format!("{rate} Hz"),
+                    _ => format!("{rate} Hz+c"),
+                };
+                let mut r = measure(&name, &bundle, args.windows, stride_s)?;
+                side_by_side(&mut r, &bundle, &args)?;
+                reports.push(r);
+            }
         }
+        conditioned_cost(&args)?;
     }
     println!(
-        "{:<8} {:>4} {:>9} {:>10} {:>8} {:>8} {:>10} {:>12}",
+        "{:<11} {:>4} {:>9} {:>10} {:>8} {:>8} {:>10} {:>12}",
         "config", "T", "mean ms", "median ms", "p99 ms", "max ms", "core/robot", "windows/s"
     );
     for r in &reports {
         println!(
-            "{:<8} {:>4} {:>9.3} {:>10.3} {:>8.3} {:>8.3} {:>9.3}% {:>12.0}",
+            "{:<11} {:>4} {:>9.3} {:>10.3} {:>8.3} {:>8.3} {:>9.3}% {:>12.0}",
             r.config,
             r.window_steps,
             r.mean_ms,
@@ -420,7 +483,7 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
         );
     }
     println!(
-        "single thread, {} windows each; core/robot = median latency / stride",
+        "single thread, {} windows each; core/robot = median latency / stride; +c = conditioned on the default context (joint positions, velocities, target torques)",
         args.windows
     );
     if args.burn || args.torch {

@@ -15,7 +15,7 @@ use rand::{Rng, SeedableRng};
 use sentinel_protocol::keys::{fleet_wildcard, parse_key, robot_key, Topic};
 use sentinel_protocol::session::{bound_loopback_endpoint, wait_for_subscriber};
 use sentinel_protocol::zenoh_config::{client_config, router_config, LOOPBACK_ANY_PORT};
-use sentinel_protocol::{decode, encode, ChannelLayout, FleetId, RobotId, TorqueChunk, N_CHANNELS};
+use sentinel_protocol::{decode, encode, ChannelLayout, FleetId, InputSet, RobotId, TorqueChunk};
 use zenoh::qos::CongestionControl;
 use zenoh::sample::SampleKind;
 
@@ -37,6 +37,10 @@ pub struct LoopbackArgs {
     /// Fleet name used in the key expressions.
     #[arg(long, default_value = "demo")]
     fleet: FleetId,
+    /// Channels per frame: the torques alone, or with the kinematics context an agent sends
+    /// by default.
+    #[arg(long, value_enum, default_value_t = InputSet::default())]
+    inputs: InputSet,
 }
 
 /// Timeout for each setup step (open, declare, first match).
@@ -97,9 +101,10 @@ async fn robot_task(
     endpoint: String,
     fleet: FleetId,
     index: usize,
-    args: (f32, u32, Duration),
+    args: (f32, u32, Duration, InputSet),
 ) -> anyhow::Result<Sent> {
-    let (rate_hz, chunk_frames, duration) = args;
+    let (rate_hz, chunk_frames, duration, inputs) = args;
+    let layout = ChannelLayout::Set(inputs);
     let robot = sentinel_sim::fleet::robot_name(index);
     let session = step(
         "robot session open",
@@ -123,7 +128,7 @@ async fn robot_task(
     wait_for_subscriber(&publisher, STEP).await?;
 
     let mut rng = StdRng::seed_from_u64(index as u64);
-    let phase: Vec<f32> = (0..N_CHANNELS)
+    let phase: Vec<f32> = (0..layout.len())
         .map(|_| rng.gen_range(0.0..std::f32::consts::TAU))
         .collect();
     let chunk_period = Duration::from_secs_f64(chunk_frames as f64 / rate_hz as f64);
@@ -159,7 +164,7 @@ async fn robot_task(
             first_frame,
             timestamp_ns: start_ns + (first_frame as f64 * 1e9 / rate_hz as f64) as u64,
             sample_rate_hz: rate_hz,
-            channels: ChannelLayout::Standard,
+            channels: layout.clone(),
             frame_count: chunk_frames,
             frames,
         };
@@ -210,7 +215,7 @@ async fn run_async(args: LoopbackArgs) -> anyhow::Result<()> {
                 endpoint.clone(),
                 args.fleet.clone(),
                 i,
-                (args.rate_hz, args.chunk_frames, duration),
+                (args.rate_hz, args.chunk_frames, duration, args.inputs),
             ))
         })
         .collect();
@@ -337,7 +342,8 @@ fn report(
     appeared: usize,
     vanished: usize,
 ) {
-    let raw_frame_bytes = (N_CHANNELS * 4) as f64;
+    let width = args.inputs.channels().width();
+    let raw_frame_bytes = (width * 4) as f64;
     println!(
         "{:<8} {:>7} {:>9} {:>8} {:>5} {:>5} {:>9} {:>9} {:>11}",
         "robot", "sent", "received", "frames", "lost", "gaps", "p50 ms", "p99 ms", "B/frame"
@@ -365,8 +371,17 @@ fn report(
     println!(
         "liveliness: {appeared} tokens appeared, {vanished} vanished; {rejected} chunks rejected by the decoder"
     );
+    let per_frame = sent.iter().map(|s| s.payload_bytes).sum::<u64>() as f64
+        / sent
+            .iter()
+            .map(|s| s.chunks * args.chunk_frames as u64)
+            .sum::<u64>()
+            .max(1) as f64;
     println!(
-        "B/frame is the encoded payload per frame against the raw {raw_frame_bytes} B (12 x f32); latency is \
-         from the chunk's last frame to its decoding at the monitor."
+        "B/frame is the encoded payload per frame against the raw {raw_frame_bytes} B ({width} x f32, {}); \
+         {:.2} kB/s per robot at {} Hz; latency is from the chunk's last frame to its decoding at the monitor.",
+        args.inputs,
+        per_frame * f64::from(args.rate_hz) / 1e3,
+        args.rate_hz
     );
 }

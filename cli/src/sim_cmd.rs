@@ -201,9 +201,12 @@ fn simulate_robot(
         None
     };
 
-    let report = c
-        .baseline
-        .then(|| evaluate(&sentinel_sim::dataset::to_voraus(&data)));
+    let report = c.baseline.then(|| {
+        evaluate(&sentinel_sim::dataset::to_voraus(
+            &data,
+            &sentinel_protocol::InputSet::Torques.channels(),
+        ))
+    });
     let count = |cat: Category| data.iter().filter(|s| s.sample.category == cat).count();
     let summary = RobotSummary {
         robot: id.to_string(),

@@ -149,15 +149,48 @@ fn train_score_eval_and_import_a_torch_state_dict() {
         assert!(bytes.len() > 10_000, "{} has content", png.display());
     }
 
+    // The bundle above is conditioned on kinematics (the default inputs): its encoder reads 24
+    // values per step. The PyTorch module is torque-only, so the import round trip starts from
+    // a torque-only bundle.
+    let torque_only = dir.join("torques.bundle");
+    sentinel(&[
+        "train",
+        "--data",
+        s(&parquet),
+        "--rate",
+        "10",
+        "--epochs",
+        "1",
+        "--inputs",
+        "torques",
+        "--out",
+        s(&torque_only),
+        "--key",
+        s(&key),
+        "--robot",
+        "arm-01",
+    ]);
+    let conditioned = sentinel_protocol::ModelBundle::from_bytes(&std::fs::read(&bundle).unwrap())
+        .unwrap()
+        .unverified_manifest()
+        .unwrap();
+    assert_eq!(
+        conditioned.context_channels.len(),
+        sentinel_model::pipeline::FitOptions::RECOMMENDED_INPUTS
+            .channels()
+            .n_context()
+    );
+
     // A "PyTorch" state_dict: the bundle's weights, unmasked, plus a buffer that is not a
     // parameter. import-torch masks, calibrates, signs; the result verifies and scores alike.
-    let verified = sentinel_protocol::ModelBundle::from_bytes(&std::fs::read(&bundle).unwrap())
-        .unwrap()
-        .verify(
-            &sentinel_protocol::TrustedKeys::new([public.parse().unwrap()]),
-            &Default::default(),
-        )
-        .unwrap();
+    let verified =
+        sentinel_protocol::ModelBundle::from_bytes(&std::fs::read(&torque_only).unwrap())
+            .unwrap()
+            .verify(
+                &sentinel_protocol::TrustedKeys::new([public.parse().unwrap()]),
+                &Default::default(),
+            )
+            .unwrap();
     let mut weights = verified.weights.clone();
     let e = weights
         .get_mut("encoder.maf.made_layers.0.encoder.weight")

@@ -2,8 +2,7 @@
 //! normals (frames aligned by index from the start of the cycle); a sample's score is the
 //! largest |z| over its frames and channels.
 
-use sentinel_protocol::N_CHANNELS;
-
+use crate::frames::Frames;
 use crate::labels::Category;
 use crate::ranking::auroc;
 use crate::voraus::VorausSample;
@@ -14,62 +13,70 @@ const STD_FLOOR: f64 = 0.05;
 /// Per-time-step mean and standard deviation of every channel.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ZScoreBaseline {
-    mean: Vec<[f64; N_CHANNELS]>,
-    std: Vec<[f64; N_CHANNELS]>,
+    /// Channels per frame.
+    channels: usize,
+    /// `[step][channel]`, flattened.
+    mean: Vec<f64>,
+    std: Vec<f64>,
 }
 
 impl ZScoreBaseline {
-    /// Fits on training samples, each a list of frames of 12 channels. Time steps beyond a
-    /// sample's end use the samples that are that long.
-    pub fn fit<'a>(samples: impl IntoIterator<Item = &'a [[f32; N_CHANNELS]]>) -> ZScoreBaseline {
-        let mut sum: Vec<[f64; N_CHANNELS]> = Vec::new();
-        let mut sq: Vec<[f64; N_CHANNELS]> = Vec::new();
+    /// Fits on the reconstructed channels of training samples (their context is ignored: the
+    /// baseline scores what the model scores). Time steps beyond a sample's end use the samples
+    /// that are that long.
+    pub fn fit<'a>(samples: impl IntoIterator<Item = &'a Frames>) -> ZScoreBaseline {
+        let mut channels = 0;
+        let mut sum: Vec<f64> = Vec::new();
+        let mut sq: Vec<f64> = Vec::new();
         let mut count: Vec<f64> = Vec::new();
         for frames in samples {
-            if frames.len() > sum.len() {
-                sum.resize(frames.len(), [0.0; N_CHANNELS]);
-                sq.resize(frames.len(), [0.0; N_CHANNELS]);
+            channels = frames.n_reconstructed();
+            if frames.len() * channels > sum.len() {
+                sum.resize(frames.len() * channels, 0.0);
+                sq.resize(frames.len() * channels, 0.0);
                 count.resize(frames.len(), 0.0);
             }
-            for (t, f) in frames.iter().enumerate() {
-                for c in 0..N_CHANNELS {
-                    sum[t][c] += f[c] as f64;
-                    sq[t][c] += (f[c] as f64).powi(2);
+            for t in 0..frames.len() {
+                for (c, v) in frames.reconstructed(t).iter().enumerate() {
+                    sum[t * channels + c] += f64::from(*v);
+                    sq[t * channels + c] += f64::from(*v).powi(2);
                 }
                 count[t] += 1.0;
             }
         }
-        let mean: Vec<_> = sum
-            .iter()
-            .zip(&count)
-            .map(|(s, n)| std::array::from_fn(|c| s[c] / n))
-            .collect();
+        let n = |k: usize| count[k / channels.max(1)];
+        let mean: Vec<f64> = sum.iter().enumerate().map(|(k, s)| s / n(k)).collect();
         let std = sq
             .iter()
-            .zip(&count)
-            .zip(&mean)
-            .map(
-                |((q, n), m): ((&[f64; N_CHANNELS], &f64), &[f64; N_CHANNELS])| {
-                    std::array::from_fn(|c| {
-                        ((q[c] / n - m[c] * m[c]).max(0.0)).sqrt().max(STD_FLOOR)
-                    })
-                },
-            )
+            .enumerate()
+            .map(|(k, q)| {
+                ((q / n(k) - mean[k] * mean[k]).max(0.0))
+                    .sqrt()
+                    .max(STD_FLOOR)
+            })
             .collect();
-        ZScoreBaseline { mean, std }
+        ZScoreBaseline {
+            channels,
+            mean,
+            std,
+        }
     }
 
-    /// The sample score: max |z| over frames and channels (frames past the longest training
-    /// sample are compared with its last step).
-    pub fn score(&self, frames: &[[f32; N_CHANNELS]]) -> f64 {
-        let last = self.mean.len().saturating_sub(1);
-        frames
-            .iter()
-            .enumerate()
-            .flat_map(|(t, f)| {
-                let t = t.min(last);
-                (0..N_CHANNELS)
-                    .map(move |c| ((f[c] as f64 - self.mean[t][c]) / self.std[t][c]).abs())
+    /// The sample score: max |z| over frames and reconstructed channels (frames past the
+    /// longest training sample are compared with its last step).
+    pub fn score(&self, frames: &Frames) -> f64 {
+        let steps = self.mean.len() / self.channels.max(1);
+        let last = steps.saturating_sub(1);
+        (0..frames.len())
+            .flat_map(|t| {
+                let base = t.min(last) * self.channels;
+                frames
+                    .reconstructed(t)
+                    .iter()
+                    .enumerate()
+                    .map(move |(c, v)| {
+                        ((f64::from(*v) - self.mean[base + c]) / self.std[base + c]).abs()
+                    })
             })
             .fold(0.0, f64::max)
     }
@@ -81,12 +88,18 @@ mod tests {
 
     #[test]
     fn a_frame_off_by_many_sigmas_scores_high() {
-        let normal: Vec<Vec<[f32; N_CHANNELS]>> = (0..20)
-            .map(|i| vec![[(i % 3) as f32 * 0.1; N_CHANNELS]; 10])
+        let normal: Vec<Frames> = (0..20)
+            .map(|i| Frames::from_rows(&[[(i % 3) as f32 * 0.1; 12]; 10]))
             .collect();
-        let b = ZScoreBaseline::fit(normal.iter().map(|s| s.as_slice()));
-        let mut odd = normal[0].clone();
-        odd[4][7] += 5.0;
+        let b = ZScoreBaseline::fit(&normal);
+        let mut odd = Frames::new(12, 0);
+        for t in 0..10 {
+            let mut f = normal[0].frame(t).to_vec();
+            if t == 4 {
+                f[7] += 5.0;
+            }
+            odd.push(&f);
+        }
         assert!(b.score(&odd) > 10.0 * b.score(&normal[1]));
     }
 }
@@ -118,13 +131,13 @@ pub fn evaluate(samples: &[VorausSample]) -> BaselineReport {
         samples
             .iter()
             .filter(|s| s.is_train() && !s.anomaly)
-            .map(|s| s.torques.as_slice()),
+            .map(|s| &s.frames),
     );
     let scores = |keep: &dyn Fn(&VorausSample) -> bool| -> Vec<f64> {
         samples
             .iter()
             .filter(|s| !s.is_train() && keep(s))
-            .map(|s| baseline.score(&s.torques))
+            .map(|s| baseline.score(&s.frames))
             .collect()
     };
     let normal = scores(&|s| !s.anomaly);

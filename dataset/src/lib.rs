@@ -4,6 +4,7 @@
 //!
 //! - [`voraus`]: voraus-AD parquet, reader ([`voraus::read`] loads the real files unchanged) and
 //!   writer (any [`voraus::SignalSource`]); [`VorausSample`], the sample type every consumer uses.
+//! - [`frames`]: [`Frames`], a recording's frames of reconstructed and context channels.
 //! - [`recording`]: MCAP recordings of a robot's labelled frame stream ([`StreamFrame`]).
 //! - [`labels`]: the anomaly [`Category`] codes and the task phase [`Action`] codes.
 //! - [`ranking`]: AUROC, average precision, ROC points.
@@ -19,12 +20,14 @@
 //! ```
 
 pub mod baseline;
+pub mod frames;
 pub mod labels;
 pub mod ranking;
 pub mod recording;
 pub mod voraus;
 
+pub use frames::Frames;
 pub use labels::{Action, Category};
-pub use recording::StreamFrame;
+pub use recording::{FrameSelector, Kinematics, StreamFrame};
 pub use sentinel_protocol::Rate;
 pub use voraus::{VorausError, VorausSample};

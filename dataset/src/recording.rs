@@ -6,7 +6,8 @@
 //! JointState can only carry by abusing `effort` with 12 made-up joint names, and CDR needs a ROS
 //! message definition to decode. JSON with a schema is self-describing: Foxglove plots
 //! `torques[3]` directly and any MCAP reader decodes it with a JSON parser; zstd takes most of
-//! the text overhead back. The channel order is stored in the channel metadata
+//! the text overhead back. Joint positions, velocities and target torques ride along as optional
+//! arrays (the model's context channels); recordings without them still read. The channel order is stored in the channel metadata
 //! (`channel_order`) and in the schema's description.
 
 use std::borrow::Cow;
@@ -15,7 +16,9 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
-use sentinel_protocol::{RobotId, CHANNEL_NAMES, N_CHANNELS};
+use sentinel_protocol::{
+    ChannelError, InputChannels, RobotId, CHANNEL_NAMES, N_CHANNELS, N_JOINTS,
+};
 use serde::{Deserialize, Serialize};
 
 use crate::labels::{Action, Category};
@@ -29,10 +32,109 @@ pub struct StreamFrame {
     pub timestamp_ns: u64,
     /// The 12 torque channels (A1, B1, …, A6, B6), N m.
     pub torques: [f32; N_CHANNELS],
+    /// Joint positions, velocities and target torques, where the stream has them (recordings
+    /// made before they existed do not).
+    pub kinematics: Option<Kinematics>,
     /// Task phase.
     pub action: Action,
     /// Category of the cycle the frame belongs to (12 = normal).
     pub category: Category,
+}
+
+/// What the controller knows besides the torques: the context a model can be conditioned on.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Kinematics {
+    /// Joint positions, rad, joints 1..6.
+    pub joint_position: [f32; N_JOINTS],
+    /// Joint velocities, rad/s.
+    pub joint_velocity: [f32; N_JOINTS],
+    /// The controller's target (feed-forward) torques, N m.
+    pub target_torque: [f32; N_JOINTS],
+}
+
+/// Where one input channel sits in a [`StreamFrame`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Column {
+    Torque(usize),
+    Position(usize),
+    Velocity(usize),
+    Target(usize),
+}
+
+/// Picks a model's input channels out of stream frames, by name, resolved once.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FrameSelector {
+    columns: Vec<Column>,
+    n_reconstructed: usize,
+}
+
+impl FrameSelector {
+    /// A selector for `inputs`; a channel a stream frame never carries is
+    /// [`ChannelError::Missing`].
+    pub fn new(inputs: &InputChannels) -> Result<FrameSelector, ChannelError> {
+        let columns = inputs
+            .all()
+            .map(|name| {
+                let missing = || ChannelError::Missing { name: name.into() };
+                if let Some(c) = CHANNEL_NAMES.iter().position(|n| *n == name) {
+                    return Ok(Column::Torque(c));
+                }
+                let (signal, axis) = name.rsplit_once('_').ok_or_else(missing)?;
+                let joint = axis
+                    .parse::<usize>()
+                    .ok()
+                    .and_then(|a| a.checked_sub(1))
+                    .filter(|j| *j < N_JOINTS)
+                    .ok_or_else(missing)?;
+                match signal {
+                    "joint_position" => Ok(Column::Position(joint)),
+                    "joint_velocity" => Ok(Column::Velocity(joint)),
+                    "target_torque" => Ok(Column::Target(joint)),
+                    _ => Err(missing()),
+                }
+            })
+            .collect::<Result<_, _>>()?;
+        Ok(FrameSelector {
+            columns,
+            n_reconstructed: inputs.n_reconstructed(),
+        })
+    }
+
+    /// Whether it reads anything besides the torques.
+    pub fn needs_kinematics(&self) -> bool {
+        self.columns.iter().any(|c| !matches!(c, Column::Torque(_)))
+    }
+
+    /// Writes the selected values of `frame` into `out` (cleared first), scaling the
+    /// reconstructed channels by `gain` (the simulator's sensor drift); `Missing` when the
+    /// frame has no kinematics but the selection needs them.
+    pub fn fill(
+        &self,
+        frame: &StreamFrame,
+        gain: f32,
+        out: &mut Vec<f32>,
+    ) -> Result<(), ChannelError> {
+        out.clear();
+        for (i, column) in self.columns.iter().enumerate() {
+            let kinematics = || {
+                frame.kinematics.as_ref().ok_or(ChannelError::Missing {
+                    name: "joint_position/joint_velocity/target_torque".into(),
+                })
+            };
+            let v = match *column {
+                Column::Torque(c) => frame.torques[c],
+                Column::Position(j) => kinematics()?.joint_position[j],
+                Column::Velocity(j) => kinematics()?.joint_velocity[j],
+                Column::Target(j) => kinematics()?.target_torque[j],
+            };
+            out.push(if i < self.n_reconstructed {
+                v * gain
+            } else {
+                v
+            });
+        }
+        Ok(())
+    }
 }
 
 /// Schema name of a frame message.
@@ -48,6 +150,12 @@ struct FrameMessage {
     action: u8,
     category: u8,
     torques: [f32; N_CHANNELS],
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    joint_position: Option<[f32; N_JOINTS]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    joint_velocity: Option<[f32; N_JOINTS]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    target_torque: Option<[f32; N_JOINTS]>,
 }
 
 /// The JSON Schema of one frame message (the JSON each MCAP message holds).
@@ -68,7 +176,10 @@ pub fn frame_schema() -> serde_json::Value {
             "timestamp_ns": {"type": "integer", "minimum": 0, "description": "robot clock, ns since the Unix epoch"},
             "action": {"type": "integer", "minimum": 0, "maximum": 8, "description": "task phase (sentinel_dataset::Action)"},
             "category": {"type": "integer", "minimum": 0, "maximum": 12, "description": "voraus-AD category of the cycle, 12 = normal"},
-            "torques": {"type": "array", "items": {"type": "number"}, "minItems": N_CHANNELS, "maxItems": N_CHANNELS}
+            "torques": {"type": "array", "items": {"type": "number"}, "minItems": N_CHANNELS, "maxItems": N_CHANNELS},
+            "joint_position": {"type": "array", "items": {"type": "number"}, "minItems": N_JOINTS, "maxItems": N_JOINTS, "description": "rad, joints 1..6 (optional)"},
+            "joint_velocity": {"type": "array", "items": {"type": "number"}, "minItems": N_JOINTS, "maxItems": N_JOINTS, "description": "rad/s (optional)"},
+            "target_torque": {"type": "array", "items": {"type": "number"}, "minItems": N_JOINTS, "maxItems": N_JOINTS, "description": "the controller's feed-forward torque, N m (optional)"}
         }
     })
 }
@@ -158,6 +269,9 @@ impl Recorder {
             action: frame.action as u8,
             category: frame.category as u8,
             torques: frame.torques,
+            joint_position: frame.kinematics.map(|k| k.joint_position),
+            joint_velocity: frame.kinematics.map(|k| k.joint_velocity),
+            target_torque: frame.kinematics.map(|k| k.target_torque),
         };
         let data = serde_json::to_vec(&message).expect("a frame message serializes");
         let header = mcap::records::MessageHeader {
@@ -225,12 +339,39 @@ pub fn read(path: &Path) -> Result<Vec<(RobotId, StreamFrame)>, RecordingError> 
         if let Some(v) = m.torques.iter().find(|v| !v.is_finite()) {
             return Err(bad(format!("non-finite torque {v}")));
         }
+        let kinematics = match (m.joint_position, m.joint_velocity, m.target_torque) {
+            (None, None, None) => None,
+            (Some(joint_position), Some(joint_velocity), Some(target_torque)) => Some(Kinematics {
+                joint_position,
+                joint_velocity,
+                target_torque,
+            }),
+            _ => {
+                return Err(bad(
+                    "joint_position, joint_velocity and target_torque come together or not at all"
+                        .into(),
+                ))
+            }
+        };
+        if let Some(v) = kinematics
+            .iter()
+            .flat_map(|k| {
+                k.joint_position
+                    .iter()
+                    .chain(&k.joint_velocity)
+                    .chain(&k.target_torque)
+            })
+            .find(|v| !v.is_finite())
+        {
+            return Err(bad(format!("non-finite kinematics value {v}")));
+        }
         frames.push((
             robot,
             StreamFrame {
                 index: m.index,
                 timestamp_ns: m.timestamp_ns,
                 torques: m.torques,
+                kinematics,
                 action,
                 category,
             },

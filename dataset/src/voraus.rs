@@ -22,7 +22,9 @@ use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::arrow::ArrowWriter;
 use parquet::basic::Compression;
 use parquet::file::properties::WriterProperties;
-use sentinel_protocol::{Rate, CHANNEL_NAMES, N_CHANNELS, N_JOINTS};
+use sentinel_protocol::{InputChannels, InputSet, Rate, N_JOINTS};
+
+use crate::frames::Frames;
 
 use crate::labels::Category;
 
@@ -34,29 +36,7 @@ pub const TEST_NORMAL_SETTING: i64 = 73;
 pub const ANOMALY_SETTING: i64 = 1;
 
 /// Per-axis signal columns, in file order (suffixed `_1` … `_6`).
-pub const AXIS_SIGNALS: [&str; 21] = [
-    "target_position",
-    "target_velocity",
-    "target_acceleration",
-    "target_torque",
-    "computed_inertia",
-    "computed_torque",
-    "motor_position",
-    "motor_velocity",
-    "joint_position",
-    "joint_velocity",
-    "motor_torque",
-    "torque_sensor_a",
-    "torque_sensor_b",
-    "motor_iq",
-    "motor_id",
-    "power_motor_el",
-    "power_motor_mech",
-    "power_load_mech",
-    "motor_voltage",
-    "supply_voltage",
-    "brake_voltage",
-];
+pub use sentinel_protocol::inputs::AXIS_SIGNALS;
 
 /// Robot-level signal columns, before the axes.
 pub const ROBOT_SIGNALS: [&str; 4] = [
@@ -118,6 +98,31 @@ pub trait SignalSource {
     fn robot_signal(&self, signal: &str) -> f64;
     /// Per-axis signal `signal` (one of [`AXIS_SIGNALS`]) of joint `joint` (0-based).
     fn axis_signal(&self, signal: &str, joint: usize) -> f64;
+}
+
+/// The values of `inputs` (reconstructed, then context) for each of `frames`: how any
+/// [`SignalSource`] (the simulator's frames) becomes a model's input frames.
+///
+/// # Panics
+/// If a name in `inputs` is not `<axis signal>_<axis>` (validated [`InputChannels`] never are).
+pub fn select<F: SignalSource>(frames: &[F], inputs: &InputChannels) -> Frames {
+    let columns: Vec<(&str, usize)> = inputs
+        .all()
+        .map(|name| {
+            let (signal, axis) = name.rsplit_once('_').expect("a validated channel name");
+            let axis: usize = axis.parse().expect("a validated channel name");
+            (signal, axis - 1)
+        })
+        .collect();
+    let mut out = Frames::new(inputs.n_reconstructed(), inputs.n_context());
+    let mut row = vec![0f32; columns.len()];
+    for f in frames {
+        for (v, (signal, joint)) in row.iter_mut().zip(&columns) {
+            *v = f.axis_signal(signal, *joint) as f32;
+        }
+        out.push(&row);
+    }
+    out
 }
 
 /// One sample for [`write()`]: its meta columns and its frames.
@@ -231,8 +236,10 @@ pub struct VorausSample {
     pub setting: i64,
     /// `time` of each kept frame, s.
     pub time: Vec<f64>,
-    /// The 12 torque channels of each kept frame, in protocol order.
-    pub torques: Vec<[f32; N_CHANNELS]>,
+    /// `action` (the task phase code) of each kept frame.
+    pub action: Vec<u8>,
+    /// The inputs read ([`read_inputs`]) of each kept frame, reconstructed channels first.
+    pub frames: Frames,
 }
 
 impl VorausSample {
@@ -264,9 +271,19 @@ fn column<'a, T: Array + 'static>(
         })
 }
 
-/// Reads a voraus-AD file (the real one or ours), keeping every [`Rate::divider`]-th frame of
-/// each sample, counted from the sample's first row.
+/// Reads the 12 torques of a voraus-AD file ([`read_inputs`] with [`InputSet::Torques`]).
 pub fn read(path: &Path, rate: Rate) -> Result<Vec<VorausSample>, VorausError> {
+    read_inputs(path, rate, &InputSet::Torques.channels())
+}
+
+/// Reads a voraus-AD file (the real one or ours), the columns named by `inputs` (reconstructed,
+/// then context), keeping every [`Rate::divider`]-th frame of each sample, counted from the
+/// sample's first row.
+pub fn read_inputs(
+    path: &Path,
+    rate: Rate,
+    inputs: &InputChannels,
+) -> Result<Vec<VorausSample>, VorausError> {
     let divider = rate.divider() as usize;
     let file = File::open(path).map_err(|source| VorausError::Io {
         path: path.display().to_string(),
@@ -278,6 +295,7 @@ pub fn read(path: &Path, rate: Rate) -> Result<Vec<VorausSample>, VorausError> {
         .map_err(parquet_err(path))?;
     let mut samples: Vec<VorausSample> = Vec::new();
     let mut row_in_sample = 0usize;
+    let mut frame = vec![0f32; inputs.width()];
     for batch in reader {
         let batch = batch.map_err(|e| VorausError::Parquet {
             path: path.display().to_string(),
@@ -288,8 +306,9 @@ pub fn read(path: &Path, rate: Rate) -> Result<Vec<VorausSample>, VorausError> {
         let anomaly = column::<BooleanArray>(&batch, path, "anomaly", "bool")?;
         let category = column::<Int64Array>(&batch, path, "category", "int64")?;
         let setting = column::<Int64Array>(&batch, path, "setting", "int64")?;
-        let channels = CHANNEL_NAMES
-            .iter()
+        let action = column::<UInt8Array>(&batch, path, "action", "uint8")?;
+        let channels = inputs
+            .all()
             .map(|n| column::<Float64Array>(&batch, path, n, "double"))
             .collect::<Result<Vec<_>, _>>()?;
         for r in 0..batch.num_rows() {
@@ -301,15 +320,19 @@ pub fn read(path: &Path, rate: Rate) -> Result<Vec<VorausSample>, VorausError> {
                     anomaly: anomaly.value(r),
                     setting: setting.value(r),
                     time: Vec::new(),
-                    torques: Vec::new(),
+                    action: Vec::new(),
+                    frames: Frames::new(inputs.n_reconstructed(), inputs.n_context()),
                 });
                 row_in_sample = 0;
             }
             if row_in_sample.is_multiple_of(divider) {
                 let s = samples.last_mut().expect("pushed above");
                 s.time.push(time.value(r));
-                s.torques
-                    .push(std::array::from_fn(|c| channels[c].value(r) as f32));
+                s.action.push(action.value(r));
+                for (v, column) in frame.iter_mut().zip(&channels) {
+                    *v = column.value(r) as f32;
+                }
+                s.frames.push(&frame);
             }
             row_in_sample += 1;
         }

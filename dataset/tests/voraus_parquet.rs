@@ -7,9 +7,11 @@ use std::path::{Path, PathBuf};
 
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use sentinel_dataset::voraus::{
-    read, schema, write, SampleToWrite, SignalSource, VorausError, ANOMALY_SETTING, TRAIN_SETTING,
+    read, read_inputs, schema, write, SampleToWrite, SignalSource, VorausError, ANOMALY_SETTING,
+    TRAIN_SETTING,
 };
 use sentinel_dataset::{Category, Rate};
+use sentinel_protocol::InputChannels;
 
 fn excerpt() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/voraus-ad-sample.parquet")
@@ -20,7 +22,7 @@ fn the_real_excerpt_loads_with_labels_and_channel_order() {
     let samples = read(&excerpt(), Rate::Hz100).unwrap();
     let ids: Vec<i64> = samples.iter().map(|s| s.id).collect();
     assert_eq!(ids, [12, 755, 1702, 1703]);
-    let lens: Vec<usize> = samples.iter().map(|s| s.torques.len()).collect();
+    let lens: Vec<usize> = samples.iter().map(|s| s.frames.len()).collect();
     assert_eq!(lens, [100, 100, 99, 99]);
     assert_eq!(
         (samples[0].category, samples[0].anomaly, samples[0].setting),
@@ -29,14 +31,53 @@ fn the_real_excerpt_loads_with_labels_and_channel_order() {
     assert_eq!((samples[1].category, samples[1].anomaly), (12, false));
     assert!(samples[1].is_train() && samples[2].is_train() && !samples[3].is_train());
     // Channel order A1, B1, A2, ...: sample 755's means as computed independently with pyarrow.
-    let mean = |c: usize| samples[1].torques.iter().map(|f| f[c] as f64).sum::<f64>() / 100.0;
+    let mean = |c: usize| samples[1].frames.iter().map(|f| f[c] as f64).sum::<f64>() / 100.0;
     assert!((mean(2) - 29.170).abs() < 0.01, "A2 {}", mean(2));
     assert!((mean(3) - 29.294).abs() < 0.01, "B2 {}", mean(3));
     assert!((mean(4) + 32.636).abs() < 0.01, "A3 {}", mean(4));
     // Lower rates keep every n-th frame.
     for (rate, n) in [(Rate::Hz50, 50), (Rate::Hz25, 25), (Rate::Hz10, 10)] {
-        assert_eq!(read(&excerpt(), rate).unwrap()[0].torques.len(), n);
+        assert_eq!(read(&excerpt(), rate).unwrap()[0].frames.len(), n);
     }
+}
+
+#[test]
+fn the_real_excerpt_gives_its_kinematics_as_context_in_the_sets_order() {
+    let inputs = sentinel_protocol::InputSet::TorquesKinematics.channels();
+    let samples = read_inputs(&excerpt(), Rate::Hz100, &inputs).unwrap();
+    let s = &samples[1];
+    assert_eq!((s.frames.n_reconstructed(), s.frames.n_context()), (12, 12));
+    assert_eq!(
+        s.frames.without_context(),
+        read(&excerpt(), Rate::Hz100).unwrap()[1].frames
+    );
+    // Each joint's velocity column is the derivative of its position column (100 Hz): what
+    // proves the context is read by name, positions first, in joint order.
+    for j in 0..6 {
+        let pos: Vec<f64> = s.frames.iter().map(|f| f64::from(f[12 + j])).collect();
+        let vel: Vec<f64> = s.frames.iter().map(|f| f64::from(f[18 + j])).collect();
+        let slope: Vec<f64> = pos.windows(2).map(|p| (p[1] - p[0]) * 100.0).collect();
+        let err = slope
+            .iter()
+            .zip(&vel)
+            .map(|(a, b)| (a - b).abs())
+            .sum::<f64>()
+            / slope.len() as f64;
+        let size = vel.iter().map(|v| v.abs()).sum::<f64>() / vel.len() as f64;
+        assert!(
+            err <= 0.1 * size + 1e-3,
+            "joint {}: |d pos/dt - vel| {err} vs |vel| {size}",
+            j + 1
+        );
+    }
+    let missing = InputChannels {
+        reconstructed: vec!["torque_sensor_a_1".into()],
+        context: vec!["joint_position_7".into()],
+    };
+    assert!(matches!(
+        read_inputs(&excerpt(), Rate::Hz100, &missing),
+        Err(VorausError::MissingColumn { column, .. }) if column == "joint_position_7"
+    ));
 }
 
 #[test]
@@ -111,9 +152,9 @@ fn our_files_have_the_real_schema_and_any_source_round_trips() {
         (4, 7, true)
     );
     assert!(back[0].is_train() && !back[1].is_train());
-    assert_eq!(back[1].torques.len(), 10);
+    assert_eq!(back[1].frames.len(), 10);
     // Channel order A1, B1, A2, …: channel 2c is sensor A of joint c, 2c+1 sensor B.
-    assert_eq!(back[0].torques[2][0..4], [20.25, 20.5, 21.25, 21.5]);
+    assert_eq!(back[0].frames.frame(2)[0..4], [20.25, 20.5, 21.25, 21.5]);
     assert_eq!(
         read(&path, Rate::Hz25).unwrap()[0].time,
         [0.0, 4.0, 8.0, 12.0, 16.0, 20.0, 24.0]

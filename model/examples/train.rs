@@ -1,12 +1,13 @@
 //! Training smoke test on whichever backend the build enables: `cargo run --release -p
 //! sentinel-model --example train` (CPU, flex) or with `--features wgpu` (first wgpu adapter: a
-//! GPU, or Mesa's software Vulkan). Trains a small simulated set and checks the loss fell.
+//! GPU, or Mesa's software Vulkan). Trains the default conditioned model (torques with joint
+//! positions and velocities as context) on a small simulated set and checks the loss fell.
 
 use std::time::Instant;
 
 use rand::rngs::StdRng;
 use rand::SeedableRng;
-use sentinel_model::data::{Frame, Normalizer, SampleWindows, Windowing};
+use sentinel_model::data::{Normalizer, SampleWindows, Windowing};
 use sentinel_model::model::ModelConfig;
 use sentinel_model::training::{no_progress, train, TrainingConfig};
 use sentinel_protocol::ids::RobotId;
@@ -37,14 +38,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             seed: 1,
         },
     );
-    let frames: Vec<Vec<Frame>> = data
+    let inputs = sentinel_protocol::InputSet::TorquesKinematics.channels();
+    let frames: Vec<sentinel_dataset::Frames> = data
         .iter()
-        .map(|s| s.sample.frames.iter().map(|f| f.torques()).collect())
+        .map(|s| sentinel_dataset::voraus::select(&s.sample.frames, &inputs))
         .collect();
-    let normalizer = Normalizer::fit(frames.iter().map(|f| f.as_slice()));
-    let windows = SampleWindows::new(frames.iter().map(|f| f.as_slice()), windowing, &normalizer);
-    let config = TrainingConfig::paper_100hz(ModelConfig::new().with_window(windowing.length))
-        .with_epochs(3);
+    let normalizer = Normalizer::fit(&frames);
+    let shape = (inputs.n_reconstructed(), inputs.n_context());
+    let windows = SampleWindows::new(&frames, windowing, &normalizer, shape);
+    let model = ModelConfig::new()
+        .with_window(windowing.length)
+        .with_context(inputs.n_context());
+    let config = TrainingConfig::paper_100hz(model).with_epochs(3);
     let started = Instant::now();
     let outcome = train(&config, &device, &windows, &no_progress);
     let seconds = started.elapsed().as_secs_f64();

@@ -11,7 +11,6 @@ use rand::rngs::StdRng;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use sentinel_protocol::bundle::Calibration;
-use sentinel_protocol::channels::N_CHANNELS;
 pub use sentinel_protocol::scoring::ErrorRule;
 use sentinel_protocol::scoring::{
     channel_l1, channel_ripple, ChannelStats, ErrorScore, ScoreSmoother, UnknownName,
@@ -229,10 +228,14 @@ fn residuals(windows: &Windows, reconstructions: &Windows) -> Vec<Vec<f32>> {
 }
 
 /// Per-channel statistics of `value(residual, channel)` over the windows.
-fn channel_stats(residuals: &[Vec<f32>], value: fn(&[f32], usize, usize) -> f32) -> ChannelStats {
-    let (mu, sigma) = (0..N_CHANNELS)
+fn channel_stats(
+    residuals: &[Vec<f32>],
+    n: usize,
+    value: fn(&[f32], usize, usize) -> f32,
+) -> ChannelStats {
+    let (mu, sigma) = (0..n)
         .map(|c| {
-            let (m, s) = mean_std(residuals.iter().map(|r| f64::from(value(r, N_CHANNELS, c))));
+            let (m, s) = mean_std(residuals.iter().map(|r| f64::from(value(r, n, c))));
             // A channel that barely varies must not turn rounding noise into alarms.
             (m, s.max(1e-3 * m.abs()))
         })
@@ -250,7 +253,7 @@ pub fn window_scores(
         .iter()
         .map(|r| {
             let total = r.iter().map(|v| v.abs()).sum();
-            calibration.window_score(r, N_CHANNELS, total)
+            calibration.window_score(r, windows.channels, total)
         })
         .collect()
 }
@@ -281,6 +284,7 @@ pub fn calibrate(
     scoring: ScoringOptions,
 ) -> Calibration {
     let residuals = residuals(windows, reconstructions);
+    let n = windows.channels;
     let totals: Vec<f32> = residuals
         .iter()
         .map(|r| r.iter().map(|v| v.abs()).sum())
@@ -288,10 +292,12 @@ pub fn calibrate(
     let (mu, sigma) = mean_std(totals.iter().map(|e| f64::from(*e)));
     let error_score = match scoring.error {
         ErrorRule::Total => ErrorScore::Total,
-        ErrorRule::WorstChannel => ErrorScore::WorstChannel(channel_stats(&residuals, channel_l1)),
+        ErrorRule::WorstChannel => {
+            ErrorScore::WorstChannel(channel_stats(&residuals, n, channel_l1))
+        }
         ErrorRule::WorstChannelOrRipple => ErrorScore::WorstChannelOrRipple {
-            l1: channel_stats(&residuals, channel_l1),
-            ripple: channel_stats(&residuals, channel_ripple),
+            l1: channel_stats(&residuals, n, channel_l1),
+            ripple: channel_stats(&residuals, n, channel_ripple),
         },
     };
     let mut calibration = Calibration {
@@ -309,7 +315,7 @@ pub fn calibrate(
             let raw: Vec<f32> = residuals
                 .iter()
                 .zip(&totals)
-                .map(|(r, total)| calibration.window_score(r, N_CHANNELS, *total))
+                .map(|(r, total)| calibration.window_score(r, n, *total))
                 .collect();
             let mut scores = stream_scores(&calibration, &raw, samples);
             scores.sort_by(f32::total_cmp);
@@ -404,19 +410,20 @@ pub fn anomaly_score(calibration: &Calibration, error: f32) -> f32 {
 #[allow(clippy::single_range_in_vec_init)]
 mod tests {
     use super::*;
+    use sentinel_protocol::channels::N_CHANNELS;
 
     /// All-zero reconstructions of `x`, so the residual is `x` itself.
     fn zeros_like(x: &Windows) -> Windows {
         Windows {
             data: vec![0.0; x.data.len()],
-            length: x.length,
+            ..Windows::empty(x.length, x.channels, 0)
         }
     }
 
     /// One-step windows whose residual is `errors[i]` spread evenly over the channels, and
     /// all-zero reconstructions; one sample holding all windows.
     fn even(errors: &[f32]) -> (Windows, Windows, Vec<Range<usize>>) {
-        let mut x = Windows::empty(1);
+        let mut x = Windows::empty(1, N_CHANNELS, 0);
         for e in errors {
             x.data.extend([e / N_CHANNELS as f32; N_CHANNELS]);
         }
@@ -484,7 +491,7 @@ mod tests {
     fn worst_channel_calibrates_every_channel_and_flags_a_quiet_one() {
         // Channel 0 carries most of the error and varies; channel 11 is small and steady.
         let n = 200;
-        let mut x = Windows::empty(1);
+        let mut x = Windows::empty(1, N_CHANNELS, 0);
         for i in 0..n {
             let mut e = [1.0f32; N_CHANNELS];
             e[0] = 50.0 + (i % 10) as f32;
@@ -520,7 +527,7 @@ mod tests {
     #[test]
     fn ripple_rule_fits_both_statistics() {
         // Ten-step windows with a little alternating ripple on channel 3 only.
-        let mut x = Windows::empty(10);
+        let mut x = Windows::empty(10, N_CHANNELS, 0);
         for i in 0..50 {
             for t in 0..10 {
                 let mut f = [0.1f32; N_CHANNELS];

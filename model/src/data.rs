@@ -9,12 +9,9 @@
 
 use burn::prelude::*;
 use burn::tensor::TensorData;
-use sentinel_protocol::channels::N_CHANNELS;
+use sentinel_dataset::Frames;
 use sentinel_protocol::Rate;
 use serde::{Deserialize, Serialize};
-
-/// One frame: the 12 torques in protocol channel order.
-pub type Frame = [f32; N_CHANNELS];
 
 /// Window length and stride, in frames at the model's rate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -50,7 +47,8 @@ impl Windowing {
 }
 
 /// Per-channel standardization fitted on training frames (like scikit-learn's StandardScaler:
-/// population standard deviation; a constant channel keeps std 1).
+/// population standard deviation; a constant channel keeps std 1), over every input: the
+/// reconstructed channels, then the context channels.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Normalizer {
     /// Per-channel mean.
@@ -60,13 +58,17 @@ pub struct Normalizer {
 }
 
 impl Normalizer {
-    /// Fits on every frame of `samples`.
-    pub fn fit<'a>(samples: impl IntoIterator<Item = &'a [Frame]>) -> Normalizer {
+    /// Fits on every frame of `samples` (all of the same width).
+    pub fn fit<'a>(samples: impl IntoIterator<Item = &'a Frames>) -> Normalizer {
         let mut n = 0f64;
-        let mut sum = [0f64; N_CHANNELS];
-        let mut sq = [0f64; N_CHANNELS];
+        let mut sum: Vec<f64> = Vec::new();
+        let mut sq: Vec<f64> = Vec::new();
         for sample in samples {
-            for frame in sample {
+            if sum.is_empty() {
+                sum = vec![0.0; sample.width()];
+                sq = vec![0.0; sample.width()];
+            }
+            for frame in sample.iter() {
                 n += 1.0;
                 for (c, v) in frame.iter().enumerate() {
                     sum[c] += f64::from(*v);
@@ -76,9 +78,11 @@ impl Normalizer {
         }
         let n = n.max(1.0);
         let mean: Vec<f32> = sum.iter().map(|s| (s / n) as f32).collect();
-        let std = (0..N_CHANNELS)
-            .map(|c| {
-                let var = (sq[c] / n - (sum[c] / n).powi(2)).max(0.0);
+        let std = sum
+            .iter()
+            .zip(&sq)
+            .map(|(s, q)| {
+                let var = (q / n - (s / n).powi(2)).max(0.0);
                 let std = var.sqrt() as f32;
                 if std > 1e-6 {
                     std
@@ -90,63 +94,122 @@ impl Normalizer {
         Normalizer { mean, std }
     }
 
-    /// Normalizes one frame into `out`.
-    pub fn apply(&self, frame: &Frame, out: &mut [f32]) {
-        for c in 0..N_CHANNELS {
-            out[c] = (frame[c] - self.mean[c]) / self.std[c];
+    /// Normalizes one frame (`N + C` values) into `out`.
+    pub fn apply(&self, frame: &[f32], out: &mut [f32]) {
+        for (c, (o, v)) in out.iter_mut().zip(frame).enumerate() {
+            *o = (v - self.mean[c]) / self.std[c];
         }
+    }
+
+    /// Values per frame it normalizes.
+    pub fn width(&self) -> usize {
+        self.mean.len()
     }
 }
 
-/// Normalized windows, `[windows, T, N]` row-major.
+/// Normalized windows: the reconstructed channels `[windows, T, N]` and, apart from them, the
+/// context channels `[windows, T, C]` (row-major). Keeping the two apart means nothing that
+/// compares a window with its reconstruction can ever read context.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Windows {
     /// `windows · T · N` values.
     pub data: Vec<f32>,
+    /// `windows · T · C` values (empty without context).
+    pub context: Vec<f32>,
     /// T.
     pub length: usize,
+    /// N.
+    pub channels: usize,
+    /// C.
+    pub context_channels: usize,
 }
 
 impl Windows {
-    /// No windows of length `length`.
-    pub fn empty(length: usize) -> Self {
+    /// No windows of length `length` over `channels` reconstructed and `context_channels`
+    /// context channels.
+    pub fn empty(length: usize, channels: usize, context_channels: usize) -> Self {
         Self {
             data: Vec::new(),
+            context: Vec::new(),
             length,
+            channels,
+            context_channels,
         }
     }
 
     /// Cuts, normalizes and appends the windows of one sample; returns how many were added.
     pub fn push_sample(
         &mut self,
-        frames: &[Frame],
+        frames: &Frames,
         windowing: Windowing,
         normalizer: &Normalizer,
     ) -> usize {
+        debug_assert_eq!(frames.n_reconstructed(), self.channels);
+        debug_assert_eq!(frames.n_context(), self.context_channels);
         if frames.is_empty() {
             return 0;
         }
         let starts = windowing.starts(frames.len());
-        let mut row = [0f32; N_CHANNELS];
+        let mut row = vec![0f32; frames.width()];
+        let n = self.channels;
         for start in &starts {
             for k in 0..windowing.length {
                 // Cyclic index: only a sample shorter than a window wraps.
-                normalizer.apply(&frames[(start + k) % frames.len()], &mut row);
-                self.data.extend_from_slice(&row);
+                normalizer.apply(frames.frame((start + k) % frames.len()), &mut row);
+                self.data.extend_from_slice(&row[..n]);
+                self.context.extend_from_slice(&row[n..]);
             }
         }
         starts.len()
+    }
+
+    /// Windows from step-major values holding each step's `channels` reconstructed values then
+    /// its `context_channels` context values (how the agent's scorer reads a window).
+    pub fn from_interleaved(
+        values: &[f32],
+        length: usize,
+        channels: usize,
+        context_channels: usize,
+    ) -> Windows {
+        let mut out = Windows::empty(length, channels, context_channels);
+        for step in values.chunks_exact(channels + context_channels) {
+            out.data.extend_from_slice(&step[..channels]);
+            out.context.extend_from_slice(&step[channels..]);
+        }
+        out
+    }
+
+    /// Window `i` as the agent's scorer reads it: each step's reconstructed values, then its
+    /// context values.
+    pub fn interleaved(&self, i: usize) -> Vec<f32> {
+        let (x, c) = (self.window(i), self.window_context(i));
+        let (n, k) = (self.channels, self.context_channels);
+        (0..self.length)
+            .flat_map(|t| x[t * n..(t + 1) * n].iter().chain(&c[t * k..(t + 1) * k]))
+            .copied()
+            .collect()
     }
 
     /// Appends already-normalized windows.
     pub fn extend(&mut self, other: &Windows) {
         debug_assert_eq!(self.length, other.length);
         self.data.extend_from_slice(&other.data);
+        self.context.extend_from_slice(&other.context);
+    }
+
+    /// Values of one window's reconstructed part, `T · N`.
+    fn stride(&self) -> usize {
+        self.length * self.channels
+    }
+
+    /// Values of one window's context, `T · C`.
+    fn context_stride(&self) -> usize {
+        self.length * self.context_channels
     }
 
     /// Number of windows.
     pub fn len(&self) -> usize {
-        self.data.len() / (self.length * N_CHANNELS).max(1)
+        self.data.len() / self.stride().max(1)
     }
 
     /// Whether there are none.
@@ -154,20 +217,43 @@ impl Windows {
         self.data.is_empty()
     }
 
-    /// Window `i`, `T · N` values.
+    /// Window `i`'s reconstructed channels, `T · N` values.
     pub fn window(&self, i: usize) -> &[f32] {
-        let w = self.length * N_CHANNELS;
+        let w = self.stride();
         &self.data[i * w..(i + 1) * w]
     }
 
-    /// Windows `range` as one `[n, T, N]` tensor on `device`.
+    /// Window `i`'s context channels, `T · C` values (empty without context).
+    pub fn window_context(&self, i: usize) -> &[f32] {
+        let w = self.context_stride();
+        &self.context[i * w..(i + 1) * w]
+    }
+
+    /// The reconstructed channels of windows `range` as one `[n, T, N]` tensor on `device`.
     pub fn tensor(&self, range: std::ops::Range<usize>, device: &Device) -> Tensor<3> {
-        let w = self.length * N_CHANNELS;
+        let w = self.stride();
         let values = self.data[range.start * w..range.end * w].to_vec();
         Tensor::from_data(
-            TensorData::new(values, [range.len(), self.length, N_CHANNELS]),
+            TensorData::new(values, [range.len(), self.length, self.channels]),
             device,
         )
+    }
+
+    /// The context of windows `range` as one `[n, T, C]` tensor, `None` without context.
+    pub fn context_tensor(
+        &self,
+        range: std::ops::Range<usize>,
+        device: &Device,
+    ) -> Option<Tensor<3>> {
+        if self.context_channels == 0 {
+            return None;
+        }
+        let w = self.context_stride();
+        let values = self.context[range.start * w..range.end * w].to_vec();
+        Some(Tensor::from_data(
+            TensorData::new(values, [range.len(), self.length, self.context_channels]),
+            device,
+        ))
     }
 }
 
@@ -181,13 +267,15 @@ pub struct SampleWindows {
 }
 
 impl SampleWindows {
-    /// Windows every sample in `samples`.
+    /// Windows every sample in `samples` (all of `shape`'s widths: `N` reconstructed, `C`
+    /// context).
     pub fn new<'a>(
-        samples: impl IntoIterator<Item = &'a [Frame]>,
+        samples: impl IntoIterator<Item = &'a Frames>,
         windowing: Windowing,
         normalizer: &Normalizer,
+        shape: (usize, usize),
     ) -> Self {
-        let mut windows = Windows::empty(windowing.length);
+        let mut windows = Windows::empty(windowing.length, shape.0, shape.1);
         let mut offsets = vec![0];
         for frames in samples {
             let added = windows.push_sample(frames, windowing, normalizer);
@@ -213,12 +301,15 @@ impl SampleWindows {
 
     /// The windows of the samples at `indices`, concatenated: one training batch.
     pub fn gather(&self, indices: &[usize]) -> Windows {
-        let w = self.windows.length * N_CHANNELS;
-        let mut out = Windows::empty(self.windows.length);
+        let all = &self.windows;
+        let (w, wc) = (all.stride(), all.context_stride());
+        let mut out = Windows::empty(all.length, all.channels, all.context_channels);
         for &i in indices {
             let r = self.range(i);
             out.data
-                .extend_from_slice(&self.windows.data[r.start * w..r.end * w]);
+                .extend_from_slice(&all.data[r.start * w..r.end * w]);
+            out.context
+                .extend_from_slice(&all.context[r.start * wc..r.end * wc]);
         }
         out
     }
@@ -243,12 +334,13 @@ mod tests {
 
     #[test]
     fn a_short_sample_repeats_to_one_window() {
-        let frames: Vec<Frame> = (0..4).map(|i| [i as f32; N_CHANNELS]).collect();
+        let rows: Vec<[f32; 12]> = (0..4).map(|i| [i as f32; 12]).collect();
+        let frames = Frames::from_rows(&rows);
         let norm = Normalizer {
-            mean: vec![0.0; N_CHANNELS],
-            std: vec![1.0; N_CHANNELS],
+            mean: vec![0.0; 12],
+            std: vec![1.0; 12],
         };
-        let mut w = Windows::empty(10);
+        let mut w = Windows::empty(10, 12, 0);
         assert_eq!(
             w.push_sample(
                 &frames,
@@ -260,21 +352,41 @@ mod tests {
             ),
             1
         );
-        let firsts: Vec<f32> = (0..10).map(|k| w.window(0)[k * N_CHANNELS]).collect();
+        let firsts: Vec<f32> = (0..10).map(|k| w.window(0)[k * 12]).collect();
         assert_eq!(firsts, vec![0., 1., 2., 3., 0., 1., 2., 3., 0., 1.]);
     }
 
     #[test]
     fn normalizer_standardizes_and_guards_constant_channels() {
-        let mut a = [[0f32; N_CHANNELS]; 2];
+        let mut a = [[0f32; 12]; 2];
         a[0][0] = 1.0;
         a[1][0] = 3.0;
-        let n = Normalizer::fit([a.as_slice()]);
+        let n = Normalizer::fit([&Frames::from_rows(&a)]);
         assert_eq!(n.mean[0], 2.0);
         assert_eq!(n.std[0], 1.0);
         assert_eq!(n.std[1], 1.0, "a constant channel keeps std 1");
-        let mut out = [0f32; N_CHANNELS];
+        let mut out = [0f32; 12];
         n.apply(&a[1], &mut out);
         assert_eq!(out[0], 1.0);
+    }
+
+    #[test]
+    fn context_is_normalized_but_kept_apart_from_what_is_reconstructed() {
+        let mut f = Frames::new(2, 1);
+        for t in 0..6 {
+            f.push(&[t as f32, -(t as f32), 100.0 + t as f32]);
+        }
+        let norm = Normalizer::fit([&f]);
+        assert_eq!(norm.width(), 3);
+        let mut w = Windows::empty(3, 2, 1);
+        let windowing = Windowing {
+            length: 3,
+            stride: 3,
+        };
+        assert_eq!(w.push_sample(&f, windowing, &norm), 2);
+        assert_eq!(w.window(1).len(), 6);
+        assert_eq!(w.window_context(1).len(), 3);
+        let mean_c: f32 = w.context.iter().sum::<f32>() / 6.0;
+        assert!(mean_c.abs() < 1e-5, "context is standardized too: {mean_c}");
     }
 }

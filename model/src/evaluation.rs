@@ -8,9 +8,9 @@ use sentinel_dataset::{Category, VorausSample};
 use serde::Serialize;
 
 use crate::calibration::stream_scores;
-use crate::data::{Frame, SampleWindows};
+use crate::data::SampleWindows;
 use crate::inference::Sampling;
-use crate::pipeline::TrainedModel;
+use crate::pipeline::{FitError, TrainedModel};
 
 /// One anomaly category's result.
 #[derive(Debug, Clone, Serialize)]
@@ -115,15 +115,23 @@ impl EvalReport {
     }
 }
 
-/// Scores every test sample and computes the report.
+/// Scores every test sample (read with the model's inputs, [`TrainedModel::inputs`]) and
+/// computes the report.
 pub fn evaluate(
     model: &TrainedModel,
     test: &[&VorausSample],
     device: &Device,
     sampling: Sampling,
-) -> EvalReport {
-    let frames: Vec<&[Frame]> = test.iter().map(|s| s.torques.as_slice()).collect();
-    let windows = SampleWindows::new(frames.iter().copied(), model.windowing, &model.normalizer);
+) -> Result<EvalReport, FitError> {
+    for s in test {
+        model.check_frames(&s.frames)?;
+    }
+    let windows = SampleWindows::new(
+        test.iter().map(|s| &s.frames),
+        model.windowing,
+        &model.normalizer,
+        model.shape(),
+    );
     let scored = model.score_windows(&windows.windows, device, sampling);
     // What an agent would have seen: smoothed within each sample where the calibration says so.
     let streamed = stream_scores(&model.calibration, &scored.scores, &windows.sample_ranges());
@@ -146,7 +154,7 @@ pub fn evaluate(
             }
         }
         if !sample.anomaly {
-            normal_frames += sample.torques.len();
+            normal_frames += sample.frames.len();
             let mut above = false;
             for s in scores {
                 let now = *s > threshold;
@@ -217,7 +225,7 @@ pub fn evaluate(
         input: windows.windows.window(w).to_vec(),
         reconstruction: scored.reconstructions.window(w).to_vec(),
     });
-    EvalReport {
+    Ok(EvalReport {
         rate_hz: model.rate.hz(),
         mean_auroc: valid.iter().sum::<f64>() / valid.len().max(1) as f64,
         auprc_all: if all_anomalous.is_empty() || normal.is_empty() {
@@ -236,7 +244,7 @@ pub fn evaluate(
         },
         samples,
         top_window,
-    }
+    })
 }
 
 fn fraction_above(scores: &[f64], threshold: f64) -> f64 {

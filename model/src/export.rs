@@ -80,6 +80,7 @@ pub fn from_weights(
     weights: &Weights,
     architecture: &Architecture,
     channels: usize,
+    context: usize,
     window: usize,
     device: &Device,
 ) -> Result<Generator, ImportError> {
@@ -106,7 +107,7 @@ pub fn from_weights(
             }
         }
     }
-    masked.check(architecture, channels, window)?;
+    masked.check(architecture, channels, context, window)?;
     let get = |name: &str| -> Result<&sentinel_protocol::bundle::Tensor, ImportError> {
         masked
             .get(name)
@@ -208,7 +209,8 @@ pub struct TorchStateDict {
     pub ignored: Vec<String>,
 }
 
-/// Reads a PyTorch generator state_dict in safetensors form, checking that every tensor the
+/// Reads a PyTorch generator state_dict (torque-only, as the original trains) in safetensors
+/// form, checking that every tensor the
 /// architecture needs is there as f32.
 pub fn read_torch_state_dict(
     bytes: &[u8],
@@ -231,7 +233,7 @@ pub fn read_torch_state_dict(
             .unwrap_or(0)
     };
     let wanted: std::collections::BTreeSet<String> =
-        sentinel_protocol::bundle::expected_tensors(architecture, channels, window)
+        sentinel_protocol::bundle::expected_tensors(architecture, channels, 0, window)
             .into_iter()
             .map(|s| s.name)
             .collect();

@@ -3,7 +3,6 @@
 use burn::prelude::*;
 use rand::rngs::StdRng;
 use rand::SeedableRng;
-use sentinel_protocol::channels::N_CHANNELS;
 
 use crate::data::Windows;
 use crate::model::Generator;
@@ -34,7 +33,7 @@ pub fn reconstruct(
     device: &Device,
     sampling: Sampling,
 ) -> Windows {
-    let mut out = Windows::empty(windows.length);
+    let mut out = Windows::empty(windows.length, windows.channels, 0);
     out.data.reserve(windows.data.len());
     let mut rng = match sampling {
         Sampling::Stochastic { seed } => Some(StdRng::seed_from_u64(seed)),
@@ -45,10 +44,11 @@ pub fn reconstruct(
     while start < windows.len() {
         let end = (start + SCORING_BATCH).min(windows.len());
         let x = windows.tensor(start..end, device);
+        let context = windows.context_tensor(start..end, device);
         let eps = rng
             .as_mut()
             .map(|r| normal(r, [end - start, windows.length, latent], device));
-        let x_hat = generator.forward(x, eps).x_hat;
+        let x_hat = generator.forward(x, context.as_ref(), eps).x_hat;
         match x_hat.into_data().try_to_vec::<f32>() {
             Ok(v) => out.data.extend_from_slice(&v),
             Err(e) => unreachable!("a float tensor reads back as f32: {e:?}"),
@@ -58,28 +58,30 @@ pub fn reconstruct(
     out
 }
 
-/// Per-window L1 error `e = Σ |x - x̂|` and each channel's share of it.
+/// Per-window L1 error `e = Σ |x - x̂|` over the reconstructed channels (context is never
+/// compared) and each channel's share of it.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct WindowErrors {
     /// `e` per window.
     pub errors: Vec<f32>,
     /// Per window, channel `c`'s part of `e` divided by `e` (sums to 1; 0 where `e = 0`).
-    pub contributions: Vec<[f32; N_CHANNELS]>,
+    pub contributions: Vec<Vec<f32>>,
 }
 
 /// Compares windows with their reconstructions.
 pub fn window_errors(windows: &Windows, reconstructions: &Windows) -> WindowErrors {
     let mut out = WindowErrors::default();
+    let n = windows.channels;
     for i in 0..windows.len() {
-        let mut per_channel = [0f64; N_CHANNELS];
+        let mut per_channel = vec![0f64; n];
         let (x, y) = (windows.window(i), reconstructions.window(i));
         for (k, (a, b)) in x.iter().zip(y).enumerate() {
-            per_channel[k % N_CHANNELS] += f64::from((a - b).abs());
+            per_channel[k % n] += f64::from((a - b).abs());
         }
         let total: f64 = per_channel.iter().sum();
-        let mut share = [0f32; N_CHANNELS];
+        let mut share = vec![0f32; n];
         if total > 0.0 {
-            for c in 0..N_CHANNELS {
+            for c in 0..n {
                 share[c] = (per_channel[c] / total) as f32;
             }
         }

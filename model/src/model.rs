@@ -25,12 +25,16 @@ use rand::{Rng, SeedableRng};
 /// A sequence as one `[batch, features]` tensor per time step.
 pub type Steps = Vec<Tensor<2>>;
 
-/// The model's sizes (spec: N = 12, H = L = 2N, 2 LSTM layers, 4 flows).
+/// The model's sizes (spec: N = 12, H = L = 2N, 2 LSTM layers, 4 flows; context C = 0).
 #[derive(Config, Debug, PartialEq)]
 pub struct ModelConfig {
-    /// Input channels N.
+    /// Reconstructed channels N.
     #[config(default = 12)]
     pub channels: usize,
+    /// Context channels C: read by the encoder's and the decoder's first LSTM layer at every
+    /// step, never reconstructed (0 = the paper's model).
+    #[config(default = 0)]
+    pub context: usize,
     /// LSTM hidden size H.
     #[config(default = 24)]
     pub hidden: usize,
@@ -54,7 +58,12 @@ impl ModelConfig {
         let mut init = Init::new(device, seed);
         Generator {
             encoder: Encoder {
-                lstm: Lstm::new(&mut init, self.channels, self.hidden, self.lstm_layers),
+                lstm: Lstm::new(
+                    &mut init,
+                    self.channels + self.context,
+                    self.hidden,
+                    self.lstm_layers,
+                ),
                 mean: Dense::new(&mut init, self.hidden, self.latent, true),
                 log_var: Dense::new(&mut init, self.hidden, self.latent, true),
                 maf: Maf {
@@ -64,7 +73,12 @@ impl ModelConfig {
                 },
             },
             decoder: Decoder {
-                lstm: Lstm::new(&mut init, self.latent, self.hidden, self.lstm_layers),
+                lstm: Lstm::new(
+                    &mut init,
+                    self.latent + self.context,
+                    self.hidden,
+                    self.lstm_layers,
+                ),
                 reconstruction: Dense::new(&mut init, self.hidden, self.channels, true),
             },
         }
@@ -351,10 +365,19 @@ impl Posterior {
     }
 }
 
+/// `[batch, T, A]` and the context `[batch, T, C]` side by side, `[batch, T, A + C]`: what a
+/// conditioned LSTM reads at every step.
+pub fn with_context(x: Tensor<3>, context: Option<&Tensor<3>>) -> Tensor<3> {
+    match context {
+        Some(c) => Tensor::cat(vec![x, c.clone()], 2),
+        None => x,
+    }
+}
+
 impl Encoder {
-    /// `[batch, T, N]` -> the posterior per step.
-    pub fn encode(&self, x: Tensor<3>) -> Posterior {
-        let h = self.lstm.forward(x);
+    /// `[batch, T, N]` and its context `[batch, T, C]` -> the posterior per step.
+    pub fn encode(&self, x: Tensor<3>, context: Option<&Tensor<3>>) -> Posterior {
+        let h = self.lstm.forward(with_context(x, context));
         Posterior {
             mean: self.mean.forward_sequence(h.clone()),
             log_var: self.log_var.forward_sequence(h),
@@ -372,9 +395,9 @@ pub struct Decoder {
 }
 
 impl Decoder {
-    /// `[batch, T, L]` -> `[batch, T, N]`.
-    pub fn forward(&self, z: Tensor<3>) -> Tensor<3> {
-        let h = self.lstm.forward(z);
+    /// `[batch, T, L]` and the context `[batch, T, C]` -> `[batch, T, N]`.
+    pub fn forward(&self, z: Tensor<3>, context: Option<&Tensor<3>>) -> Tensor<3> {
+        let h = self.lstm.forward(with_context(z, context));
         self.reconstruction.forward_sequence(h)
     }
 }
@@ -398,14 +421,31 @@ pub struct Reconstruction {
 }
 
 impl Generator {
-    /// `[batch, T, N]` -> reconstruction; `eps = None` scores deterministically.
-    pub fn forward(&self, x: Tensor<3>, eps: Option<Tensor<3>>) -> Reconstruction {
-        let posterior = self.encoder.encode(x);
+    /// `[batch, T, N]` with its context `[batch, T, C]` (`None` for a torque-only model) ->
+    /// reconstruction; `eps = None` scores deterministically.
+    pub fn forward(
+        &self,
+        x: Tensor<3>,
+        context: Option<&Tensor<3>>,
+        eps: Option<Tensor<3>>,
+    ) -> Reconstruction {
+        let posterior = self.encoder.encode(x, context);
         let z = self.encoder.maf.forward(posterior.sample(eps));
         Reconstruction {
-            x_hat: self.decoder.forward(z),
+            x_hat: self.decoder.forward(z, context),
             posterior,
         }
+    }
+
+    /// Reconstructed channels N (the output layer's width).
+    pub fn channels(&self) -> usize {
+        self.decoder.reconstruction.weight.val().dims()[0]
+    }
+
+    /// Context channels C (what the encoder reads beyond N).
+    pub fn context_channels(&self) -> usize {
+        let read = self.encoder.lstm.layers[0].weight_ih.val().dims()[1];
+        read.saturating_sub(self.channels())
     }
 
     /// Window length T the MAF was built for (`None` without flows).

@@ -4,18 +4,18 @@
 use std::time::Instant;
 
 use burn::prelude::*;
+use sentinel_dataset::Frames;
 use sentinel_protocol::bundle::{
     Calibration, Manifest, Normalization, TrainingSummary, UnsignedBundle, VerifiedBundle,
     WindowSpec,
 };
-use sentinel_protocol::channels::{CHANNEL_NAMES, N_CHANNELS};
 use sentinel_protocol::ids::RobotId;
-use sentinel_protocol::Rate;
+use sentinel_protocol::{InputChannels, InputSet, Rate};
 
 use crate::calibration::{
     calibrate, holdout_split, window_scores, HoldOut, ScoringOptions, ThresholdRule,
 };
-use crate::data::{Frame, Normalizer, SampleWindows, Windowing, Windows};
+use crate::data::{Normalizer, SampleWindows, Windowing, Windows};
 use crate::export::{architecture, from_weights, to_weights, ImportError};
 use crate::inference::{reconstruct, window_errors, Sampling, WindowErrors};
 use crate::model::{Generator, ModelConfig};
@@ -28,6 +28,9 @@ use crate::training::{train, EpochStats, Progress, TrainingConfig};
 pub struct FitOptions {
     /// Rate of the frames.
     pub rate: Rate,
+    /// What the model reconstructs and what conditions it (the frames passed to [`fit`] hold
+    /// these channels in this order; `training.model`'s sizes follow them).
+    pub inputs: InputChannels,
     /// Window length and stride.
     pub windowing: Windowing,
     /// Training hyper-parameters (the window length in `training.model` must match).
@@ -46,14 +49,19 @@ pub struct FitOptions {
 
 impl FitOptions {
     /// Our defaults at `rate`: the paper's hyper-parameters with
-    /// [`TrainingConfig::RECOMMENDED_BATCH_SAMPLES`] samples per batch, scoring by
-    /// [`ScoringOptions::RECOMMENDED`], a random 20 % calibration hold-out and a 0.1 %
-    /// false-alarm threshold.
+    /// [`TrainingConfig::RECOMMENDED_BATCH_SAMPLES`] samples per batch, the inputs of
+    /// [`FitOptions::RECOMMENDED_INPUTS`], scoring by [`ScoringOptions::RECOMMENDED`], a random
+    /// 20 % calibration hold-out and a 0.1 % false-alarm threshold.
     pub fn recommended(rate: Rate) -> FitOptions {
         let windowing = Windowing::for_rate(rate);
-        let model = ModelConfig::new().with_window(windowing.length);
+        let inputs = Self::RECOMMENDED_INPUTS.channels();
+        let model = ModelConfig::new()
+            .with_window(windowing.length)
+            .with_channels(inputs.n_reconstructed())
+            .with_context(inputs.n_context());
         FitOptions {
             rate,
+            inputs,
             windowing,
             training: TrainingConfig::recommended(rate, model),
             calibration_fraction: 0.2,
@@ -64,16 +72,32 @@ impl FitOptions {
         }
     }
 
-    /// The paper exactly at `rate`: its preset (batches of 8 samples) and its total-error
-    /// score, with a random calibration hold-out (the paper calibrates on test normals, which
-    /// we never do).
+    /// The input set [`FitOptions::recommended`] trains on (chosen on the validation set, see
+    /// `model/EXPERIMENTS.md`).
+    pub const RECOMMENDED_INPUTS: InputSet = InputSet::TorquesKinematicsTarget;
+
+    /// The paper exactly at `rate`: its preset (batches of 8 samples), the torques alone and its
+    /// total-error score, with a random calibration hold-out (the paper calibrates on test
+    /// normals, which we never do).
     pub fn paper(rate: Rate) -> FitOptions {
-        let recommended = FitOptions::recommended(rate);
+        let recommended = FitOptions::recommended(rate).with_inputs(InputSet::Torques.channels());
         FitOptions {
             training: TrainingConfig::paper_preset(rate, recommended.training.model.clone()),
             scoring: ScoringOptions::PAPER,
             ..recommended
         }
+    }
+
+    /// Trains on `inputs` (the model's sizes follow them).
+    pub fn with_inputs(mut self, inputs: InputChannels) -> Self {
+        self.training.model = self
+            .training
+            .model
+            .clone()
+            .with_channels(inputs.n_reconstructed())
+            .with_context(inputs.n_context());
+        self.inputs = inputs;
+        self
     }
 
     /// Replaces the training hyper-parameters (keep `training.model.window` at the
@@ -126,6 +150,18 @@ pub enum FitError {
     /// Fewer than two normal samples: nothing to both train and calibrate on.
     #[error("need at least 2 normal samples to train and calibrate, got {0}")]
     TooFewSamples(usize),
+    /// A sample's frames do not hold the model's inputs.
+    #[error("the model reads {expected_reconstructed} reconstructed and {expected_context} context channels per frame, a sample has {found_reconstructed} and {found_context}")]
+    InputShape {
+        /// N of the model.
+        expected_reconstructed: usize,
+        /// C of the model.
+        expected_context: usize,
+        /// N of the sample.
+        found_reconstructed: usize,
+        /// C of the sample.
+        found_context: usize,
+    },
     /// The model's window length and the windowing disagree.
     #[error("the model is built for windows of {model} steps but windowing cuts {windowing}")]
     WindowMismatch {
@@ -141,6 +177,8 @@ pub enum FitError {
 pub struct TrainedModel {
     /// The generator (gradients off).
     pub generator: Generator,
+    /// What it reconstructs and what conditions it.
+    pub inputs: InputChannels,
     /// Input normalization fitted on the training part.
     pub normalizer: Normalizer,
     /// Window length and stride.
@@ -166,15 +204,33 @@ pub struct WindowScores {
     pub reconstructions: Windows,
 }
 
-/// Trains on `normal` samples (frames at `options.rate_hz`), holding out a part for calibration.
+/// Checks that `frames` hold `shape.0` reconstructed and `shape.1` context channels.
+fn check_shape(frames: &Frames, shape: (usize, usize)) -> Result<(), FitError> {
+    if (frames.n_reconstructed(), frames.n_context()) == shape {
+        return Ok(());
+    }
+    Err(FitError::InputShape {
+        expected_reconstructed: shape.0,
+        expected_context: shape.1,
+        found_reconstructed: frames.n_reconstructed(),
+        found_context: frames.n_context(),
+    })
+}
+
+/// Trains on `normal` samples (frames of `options.inputs` at `options.rate`), holding out a part
+/// for calibration.
 pub fn fit(
-    normal: &[&[Frame]],
+    normal: &[&Frames],
     options: &FitOptions,
     device: &Device,
     progress: Progress<'_>,
 ) -> Result<TrainedModel, FitError> {
     if normal.len() < 2 {
         return Err(FitError::TooFewSamples(normal.len()));
+    }
+    let shape = (options.inputs.n_reconstructed(), options.inputs.n_context());
+    for frames in normal {
+        check_shape(frames, shape)?;
     }
     if options.training.model.window != options.windowing.length {
         return Err(FitError::WindowMismatch {
@@ -189,10 +245,14 @@ pub fn fit(
         options.training.seed,
         options.holdout,
     );
-    let fit_samples: Vec<&[Frame]> = fit_idx.iter().map(|i| normal[*i]).collect();
+    let fit_samples: Vec<&Frames> = fit_idx.iter().map(|i| normal[*i]).collect();
     let normalizer = Normalizer::fit(fit_samples.iter().copied());
-    let train_windows =
-        SampleWindows::new(fit_samples.iter().copied(), options.windowing, &normalizer);
+    let train_windows = SampleWindows::new(
+        fit_samples.iter().copied(),
+        options.windowing,
+        &normalizer,
+        shape,
+    );
     tracing::info!(
         samples = fit_samples.len(),
         windows = train_windows.windows.len(),
@@ -204,6 +264,7 @@ pub fn fit(
         cal_idx.iter().map(|i| normal[*i]),
         options.windowing,
         &normalizer,
+        shape,
     );
     let calibration = calibrate_on(
         &outcome.generator,
@@ -214,6 +275,7 @@ pub fn fit(
     );
     Ok(TrainedModel {
         generator: outcome.generator,
+        inputs: options.inputs.clone(),
         normalizer,
         windowing: options.windowing,
         rate: options.rate,
@@ -250,7 +312,7 @@ impl TrainedModel {
     /// on windows it never trained on.
     pub fn recalibrate(
         &mut self,
-        normal: &[&[Frame]],
+        normal: &[&Frames],
         options: &FitOptions,
         device: &Device,
     ) -> Result<(), FitError> {
@@ -263,10 +325,14 @@ impl TrainedModel {
             options.training.seed,
             options.holdout,
         );
+        for frames in normal {
+            self.check_frames(frames)?;
+        }
         let cal = SampleWindows::new(
             cal_idx.iter().map(|i| normal[*i]),
             self.windowing,
             &self.normalizer,
+            self.shape(),
         );
         self.calibration = calibrate_on(
             &self.generator,
@@ -278,11 +344,23 @@ impl TrainedModel {
         Ok(())
     }
 
-    /// Cuts and normalizes the windows of one sample.
-    pub fn windows_of(&self, frames: &[Frame]) -> Windows {
-        let mut w = Windows::empty(self.windowing.length);
+    /// `(N, C)`: reconstructed and context channels per frame.
+    pub fn shape(&self) -> (usize, usize) {
+        (self.inputs.n_reconstructed(), self.inputs.n_context())
+    }
+
+    /// Whether `frames` hold this model's inputs.
+    pub fn check_frames(&self, frames: &Frames) -> Result<(), FitError> {
+        check_shape(frames, self.shape())
+    }
+
+    /// Cuts and normalizes the windows of one sample (frames of [`TrainedModel::inputs`]).
+    pub fn windows_of(&self, frames: &Frames) -> Result<Windows, FitError> {
+        self.check_frames(frames)?;
+        let (n, c) = self.shape();
+        let mut w = Windows::empty(self.windowing.length, n, c);
         w.push_sample(frames, self.windowing, &self.normalizer);
-        w
+        Ok(w)
     }
 
     /// Scores already-normalized windows, each on its own (smoothing over consecutive windows,
@@ -321,7 +399,8 @@ impl TrainedModel {
                 stride: self.windowing.stride as u32,
                 rate_hz: self.rate.hz_f32(),
             },
-            channels: CHANNEL_NAMES.iter().map(|c| c.to_string()).collect(),
+            channels: self.inputs.reconstructed.clone(),
+            context_channels: self.inputs.context.clone(),
             normalization: Normalization {
                 mean: self.normalizer.mean.clone(),
                 std: self.normalizer.std.clone(),
@@ -345,11 +424,12 @@ impl TrainedModel {
         )
     }
 
-    /// Wraps a generator trained elsewhere (e.g. by the original PyTorch code): normalization is
-    /// fitted on all of `normal` and calibration on their windows.
+    /// Wraps a torque-only generator trained elsewhere (e.g. by the original PyTorch code):
+    /// normalization is fitted on all of `normal` (torque frames) and calibration on their
+    /// windows.
     pub fn from_generator(
         generator: Generator,
-        normal: &[&[Frame]],
+        normal: &[&Frames],
         rate: Rate,
         windowing: Windowing,
         threshold: ThresholdRule,
@@ -365,11 +445,17 @@ impl TrainedModel {
                 windowing: windowing.length,
             });
         }
+        let inputs = InputSet::Torques.channels();
+        let shape = (inputs.n_reconstructed(), 0);
+        for frames in normal {
+            check_shape(frames, shape)?;
+        }
         let normalizer = Normalizer::fit(normal.iter().copied());
-        let cal = SampleWindows::new(normal.iter().copied(), windowing, &normalizer);
+        let cal = SampleWindows::new(normal.iter().copied(), windowing, &normalizer, shape);
         let calibration = calibrate_on(&generator, &cal, threshold, scoring, device);
         Ok(TrainedModel {
             generator,
+            inputs,
             normalizer,
             windowing,
             rate,
@@ -396,12 +482,14 @@ impl TrainedModel {
         let generator = from_weights(
             &bundle.weights,
             &m.architecture,
-            N_CHANNELS,
+            m.channels.len(),
+            m.context_channels.len(),
             m.window.length as usize,
             device,
         )?;
         Ok(TrainedModel {
             generator,
+            inputs: m.inputs(),
             normalizer: Normalizer {
                 mean: m.normalization.mean.clone(),
                 std: m.normalization.std.clone(),

@@ -250,6 +250,7 @@ pub fn train(
                 continue;
             }
             let x = batch.tensor(0..n, device);
+            let context = batch.context_tensor(0..n, device);
             let eps_decoder = normal(&mut rng, [n, t, l], device);
             let eps_adversarial = normal(&mut rng, [n, t, l], device);
             let shards = data_parallel::shard_ranges(n, config.shards);
@@ -260,6 +261,7 @@ pub fn train(
                 let cut = |whole: &Tensor<3>| whole.clone().narrow(0, r.start, r.len());
                 let input = ShardInput {
                     x: cut(&x),
+                    context: context.as_ref().map(cut),
                     eps_decoder: cut(&eps_decoder),
                     eps_adversarial: cut(&eps_adversarial),
                     windows_in_batch: n,
@@ -347,6 +349,8 @@ pub fn train(
 /// One shard's windows and noise, cut from the batch's.
 struct ShardInput {
     x: Tensor<3>,
+    /// The windows' context (`None` for a torque-only model).
+    context: Option<Tensor<3>>,
     eps_decoder: Tensor<3>,
     eps_adversarial: Tensor<3>,
     /// The whole batch's windows: a shard's batch means weigh its share of them.
@@ -377,7 +381,9 @@ fn generator_shard(
 ) -> GeneratorShard {
     let n = input.x.dims()[0];
     let share = n as f64 / input.windows_in_batch as f64;
-    let posterior = generator.encoder.encode(input.x.clone());
+    let posterior = generator
+        .encoder
+        .encode(input.x.clone(), input.context.as_ref());
     let maf = &generator.encoder.maf;
     let (z, z_fake) = match discriminator {
         Some(_) => {
@@ -395,7 +401,7 @@ fn generator_shard(
         }
         None => (maf.forward(posterior.sample(Some(input.eps_decoder))), None),
     };
-    let x_hat = generator.decoder.forward(z);
+    let x_hat = generator.decoder.forward(z, input.context.as_ref());
     let reconstruction = (input.x - x_hat)
         .square()
         .sum()

@@ -19,18 +19,23 @@ const WINDOW: usize = 30;
 const LOSS_TOLERANCE: f64 = 2e-5;
 const WEIGHT_TOLERANCE: f32 = 2e-5;
 
+/// Context channels of the model trained here: sharding must split the context with the
+/// windows it belongs to.
+const CONTEXT: usize = 4;
+
 /// Six samples of five random windows each.
 fn data() -> SampleWindows {
     let mut rng = StdRng::seed_from_u64(3);
     let samples = 6;
     let per_sample = 5;
     let n = samples * per_sample;
+    let mut values =
+        |k: usize| -> Vec<f32> { (0..k).map(|_| rng.gen_range(-2.0f32..2.0)).collect() };
     SampleWindows {
         windows: Windows {
-            data: (0..n * WINDOW * 12)
-                .map(|_| rng.gen_range(-2.0f32..2.0))
-                .collect(),
-            length: WINDOW,
+            data: values(n * WINDOW * 12),
+            context: values(n * WINDOW * CONTEXT),
+            ..Windows::empty(WINDOW, 12, CONTEXT)
         },
         offsets: (0..=samples).map(|i| i * per_sample).collect(),
     }
@@ -39,7 +44,7 @@ fn data() -> SampleWindows {
 fn trained(shards: usize) -> TrainOutcome {
     let config = TrainingConfig::paper_preset(
         sentinel_protocol::Rate::Hz10,
-        ModelConfig::new().with_window(WINDOW),
+        ModelConfig::new().with_window(WINDOW).with_context(CONTEXT),
     )
     .with_epochs(3)
     .with_batch_samples(2)
@@ -110,7 +115,7 @@ fn the_gradients_of_two_replicas_add_up_to_the_whole_batch_gradient() {
     let x = Tensor::<3>::from_data(TensorData::new(x, [4, WINDOW, 12]), &device);
     let loss = |g: &sentinel_model::model::Generator, x: Tensor<3>| {
         g.decoder
-            .forward(g.encoder.encode(x.clone()).mean)
+            .forward(g.encoder.encode(x.clone(), None).mean, None)
             .sub(x)
             .abs()
             .sum()

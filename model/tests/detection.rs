@@ -1,13 +1,14 @@
 #![allow(clippy::unwrap_used)] // tests fail loudly by design
 //! Training on simulated normals: the losses fall, the trained model detects the simulator's
-//! anomalies far better than the same network untrained, and the bundle round trip keeps every
-//! score. Runs at 10 Hz (T = 30) on a small set so the suite stays short.
+//! anomalies far better than the same network untrained, torque-only (the paper) and
+//! conditioned on kinematics (the default), and the bundle round trip keeps every score. Runs
+//! at 10 Hz (T = 30) on a small set so the suite stays short.
 
 use rand::rngs::StdRng;
 use rand::SeedableRng;
+use sentinel_dataset::Frames;
 use sentinel_dataset::{voraus, Rate, VorausSample};
 use sentinel_model::cpu_device;
-use sentinel_model::data::Frame;
 use sentinel_model::evaluation::{evaluate, EvalReport};
 use sentinel_model::inference::Sampling;
 use sentinel_model::pipeline::{fit, FitOptions, TrainedModel};
@@ -15,13 +16,14 @@ use sentinel_model::training::no_progress;
 use sentinel_protocol::bundle::{ModelBundle, VerifyPolicy};
 use sentinel_protocol::ids::RobotId;
 use sentinel_protocol::signing::{TrainerKey, TrustedKeys};
+use sentinel_protocol::{InputChannels, InputSet};
 use sentinel_sim::dataset::{generate, DatasetSpec};
 use sentinel_sim::{RobotProfile, RobotSim, SimOptions};
 
 const RATE: Rate = Rate::Hz10;
 const EPOCHS: usize = 12;
 
-fn dataset() -> Vec<VorausSample> {
+fn dataset(inputs: &InputChannels) -> Vec<VorausSample> {
     let id = RobotId::new("arm-test").unwrap();
     let profile = RobotProfile::sample(id, &mut StdRng::seed_from_u64(11));
     let mut sim = RobotSim::new(profile, 11, SimOptions::default());
@@ -35,39 +37,67 @@ fn dataset() -> Vec<VorausSample> {
         },
     );
     // Through a real parquet file, as a user's data arrives.
-    let dir = std::env::temp_dir().join(format!("sentinel-model-detect-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join("sim.parquet");
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("sim.parquet");
     sentinel_sim::voraus::write(&path, &data).unwrap();
-    let samples = voraus::read(&path, RATE).unwrap();
-    std::fs::remove_dir_all(&dir).unwrap();
-    samples
+    voraus::read_inputs(&path, RATE, inputs).unwrap()
 }
 
-fn options(epochs: usize) -> FitOptions {
+fn options(epochs: usize, inputs: &InputChannels) -> FitOptions {
     // Two samples per step: enough optimizer steps on a small set to train in seconds.
-    FitOptions::paper(RATE).map_training(|t| t.with_epochs(epochs).with_batch_samples(2))
+    FitOptions::paper(RATE)
+        .with_inputs(inputs.clone())
+        .map_training(|t| t.with_epochs(epochs).with_batch_samples(2))
 }
 
-fn run(samples: &[VorausSample], epochs: usize) -> (TrainedModel, EvalReport) {
+fn run(
+    samples: &[VorausSample],
+    inputs: &InputChannels,
+    epochs: usize,
+) -> (TrainedModel, EvalReport) {
     let device = cpu_device();
-    let normal: Vec<&[Frame]> = samples
+    let normal: Vec<&Frames> = samples
         .iter()
         .filter(|s| s.is_train() && !s.anomaly)
-        .map(|s| s.torques.as_slice())
+        .map(|s| &s.frames)
         .collect();
-    let model = fit(&normal, &options(epochs), &device, &no_progress).unwrap();
+    let model = fit(&normal, &options(epochs, inputs), &device, &no_progress).unwrap();
     let test: Vec<&VorausSample> = samples.iter().filter(|s| !s.is_train()).collect();
-    let report = evaluate(&model, &test, &device, Sampling::Deterministic);
+    let report = evaluate(&model, &test, &device, Sampling::Deterministic).unwrap();
     (model, report)
 }
 
 #[test]
+fn a_conditioned_model_learns_and_separates_anomalies_far_better_than_untrained() {
+    let inputs = FitOptions::RECOMMENDED_INPUTS.channels();
+    let samples = dataset(&inputs);
+    let (_, before) = run(&samples, &inputs, 0);
+    let (trained, after) = run(&samples, &inputs, EPOCHS);
+    eprintln!("untrained\n{}\ntrained\n{}", before.table(), after.table());
+    assert_eq!(trained.generator.context_channels(), inputs.n_context());
+    let h = &trained.history;
+    assert!(
+        h[EPOCHS - 1].reconstruction < 0.5 * h[0].reconstruction,
+        "reconstruction loss must fall: {h:?}"
+    );
+    // Untrained it is at chance (0.54 on this set); trained for 12 epochs it reaches 0.71. The
+    // bound, 12 points over untrained, leaves 5 points of room for float differences between
+    // machines (the run is seeded, so it does not vary run to run on one machine).
+    assert!(
+        after.mean_auroc >= before.mean_auroc + 0.12,
+        "trained mean AUROC {:.3} vs untrained {:.3}",
+        after.mean_auroc,
+        before.mean_auroc
+    );
+}
+
+#[test]
 fn training_lowers_the_loss_and_lifts_detection_far_above_an_untrained_model() {
-    let samples = dataset();
-    let (untrained, before) = run(&samples, 0);
+    let inputs = InputSet::Torques.channels();
+    let samples = dataset(&inputs);
+    let (untrained, before) = run(&samples, &inputs, 0);
     assert!(untrained.history.is_empty());
-    let (trained, after) = run(&samples, EPOCHS);
+    let (trained, after) = run(&samples, &inputs, EPOCHS);
     eprintln!("untrained\n{}\ntrained\n{}", before.table(), after.table());
 
     let h = &trained.history;
@@ -107,7 +137,7 @@ fn training_lowers_the_loss_and_lifts_detection_far_above_an_untrained_model() {
     let device = cpu_device();
     let loaded = TrainedModel::from_bundle(&verified, &device).unwrap();
     let test: Vec<&VorausSample> = samples.iter().filter(|s| !s.is_train()).collect();
-    let again = evaluate(&loaded, &test, &device, Sampling::Deterministic);
+    let again = evaluate(&loaded, &test, &device, Sampling::Deterministic).unwrap();
     for (a, b) in after.samples.iter().zip(&again.samples) {
         assert_eq!(a.score, b.score, "sample {}", a.id);
     }

@@ -139,14 +139,14 @@ fn shapes_and_exported_tensors_for_every_window_length() {
     for t in [30, 75, 150] {
         let (g, device) = generator(t, 2);
         let x = Tensor::<3>::zeros([2, t, 12], &device);
-        let r = g.forward(x, None);
+        let r = g.forward(x, None, None);
         assert_eq!(r.x_hat.dims(), [2, t, 12]);
         assert_eq!(r.posterior.mean.dims(), [2, t, 24]);
         assert_eq!(r.posterior.log_var.dims(), [2, t, 24]);
         let arch = architecture(&g);
         let w = to_weights(&g);
-        w.check(&arch, 12, t).unwrap();
-        assert_eq!(w.len(), expected_tensors(&arch, 12, t).len());
+        w.check(&arch, 12, 0, t).unwrap();
+        assert_eq!(w.len(), expected_tensors(&arch, 12, 0, t).len());
         let d = ModelConfig::new()
             .with_window(t)
             .init_discriminator(&device, 2);
@@ -158,7 +158,7 @@ fn shapes_and_exported_tensors_for_every_window_length() {
 fn export_then_import_gives_the_same_weights_and_outputs() {
     let (g, device) = generator(30, 3);
     let w = to_weights(&g);
-    let back = from_weights(&w, &architecture(&g), 12, 30, &device).unwrap();
+    let back = from_weights(&w, &architecture(&g), 12, 0, 30, &device).unwrap();
     assert_eq!(to_weights(&back), w);
     let x = Tensor::<3>::from_data(
         TensorData::new(
@@ -170,11 +170,11 @@ fn export_then_import_gives_the_same_weights_and_outputs() {
         &device,
     );
     assert_eq!(
-        host(g.forward(x.clone(), None).x_hat),
-        host(back.forward(x, None).x_hat)
+        host(g.forward(x.clone(), None, None).x_hat),
+        host(back.forward(x, None, None).x_hat)
     );
     // A window length the MAF was not built for is refused with both numbers.
-    let err = from_weights(&w, &architecture(&g), 12, 75, &device).unwrap_err();
+    let err = from_weights(&w, &architecture(&g), 12, 0, 75, &device).unwrap_err();
     assert!(err.to_string().contains("75"), "{err}");
 }
 
@@ -191,7 +191,7 @@ fn unmasked_torch_weights_are_masked_on_import() {
             *v = 0.7;
         }
     }
-    let imported = from_weights(&w, &architecture(&g), 12, 30, &device).unwrap();
+    let imported = from_weights(&w, &architecture(&g), 12, 0, 30, &device).unwrap();
     assert_eq!(to_weights(&imported), to_weights(&g));
 }
 
@@ -245,7 +245,7 @@ fn bad_torch_state_dicts_and_too_little_data_get_typed_errors() {
 
     // A missing tensor is named when the generator is built.
     let dict = read_torch_state_dict(&w.to_safetensors(), &arch, 12).unwrap();
-    let err = from_weights(&dict.weights, &arch, 12, dict.window, &cpu_device()).unwrap_err();
+    let err = from_weights(&dict.weights, &arch, 12, 0, dict.window, &cpu_device()).unwrap_err();
     assert!(
         err.to_string().contains("decoder.reconstruction.bias"),
         "{err}"
@@ -253,13 +253,22 @@ fn bad_torch_state_dicts_and_too_little_data_get_typed_errors() {
 
     // One normal sample cannot be both trained and calibrated on.
     let options = FitOptions::recommended(sentinel_protocol::Rate::Hz10);
-    let one = vec![[0f32; 12]; 40];
-    let err = fit(
-        &[one.as_slice()],
-        &options,
-        &cpu_device(),
-        &sentinel_model::training::no_progress,
-    )
-    .unwrap_err();
+    let one = sentinel_dataset::Frames::from_rows(&[[0f32; 30]; 40]);
+    let no_progress = &sentinel_model::training::no_progress;
+    let err = fit(&[&one], &options, &cpu_device(), no_progress).unwrap_err();
     assert!(matches!(err, FitError::TooFewSamples(1)), "{err}");
+    // Frames that are not the model's inputs are refused by shape, before any training.
+    let torques = sentinel_dataset::Frames::from_rows(&[[0f32; 12]; 40]);
+    let err = fit(&[&torques, &torques], &options, &cpu_device(), no_progress).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            FitError::InputShape {
+                expected_context: 1..,
+                found_context: 0,
+                ..
+            }
+        ),
+        "{err}"
+    );
 }

@@ -5,22 +5,27 @@ use serde::{Deserialize, Serialize};
 use crate::channels::{N_CHANNELS, N_JOINTS};
 use crate::codec::{check_finite, check_len, check_text, InvalidMessage, Message, MessageKind};
 use crate::ids::RobotId;
+use crate::inputs::{is_known_channel, ChannelError, InputChannels, InputSet};
 
 /// Which channels a chunk's frames hold, in order.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub enum ChannelLayout {
-    /// [`crate::CHANNEL_NAMES`]: the 12 voraus-AD torque channels. One byte on the wire instead
-    /// of ~220, which keeps a 0.5 s chunk within 2 % of the raw frame bytes.
-    Standard,
-    /// Any other set of channels, named in order (for sources that are not voraus-AD torques).
+    /// The channels of a named input set, reconstructed then context
+    /// ([`InputSet::channels`]): two bytes on the wire instead of ~220 (or ~500 with
+    /// kinematics), which keeps a 0.5 s chunk within 2 % of the raw frame bytes.
+    Set(InputSet),
+    /// Any other set of channels, named in order (sources that are not a named set).
     Named(Vec<String>),
 }
 
 impl ChannelLayout {
+    /// The 12 voraus-AD torque channels ([`crate::CHANNEL_NAMES`]).
+    pub const STANDARD: ChannelLayout = ChannelLayout::Set(InputSet::Torques);
+
     /// Number of channels per frame.
     pub fn len(&self) -> usize {
         match self {
-            ChannelLayout::Standard => N_CHANNELS,
+            ChannelLayout::Set(set) => set.channels().width(),
             ChannelLayout::Named(names) => names.len(),
         }
     }
@@ -28,6 +33,22 @@ impl ChannelLayout {
     /// Whether the layout has no channels (never valid on the wire).
     pub fn is_empty(&self) -> bool {
         self.len() == 0
+    }
+
+    /// The channel names, in frame order.
+    pub fn names(&self) -> Vec<String> {
+        match self {
+            ChannelLayout::Set(set) => set.channels().all().map(str::to_owned).collect(),
+            ChannelLayout::Named(names) => names.clone(),
+        }
+    }
+
+    /// The layout of frames holding `inputs` (a named set where there is one).
+    pub fn of(inputs: &InputChannels) -> ChannelLayout {
+        match InputSet::of(inputs) {
+            Some(set) => ChannelLayout::Set(set),
+            None => ChannelLayout::Named(inputs.all().map(str::to_owned).collect()),
+        }
     }
 }
 
@@ -94,8 +115,15 @@ impl Message for TorqueChunk {
                     detail: format!("{} channels, expected 1..={MAX_CHANNELS}", names.len()),
                 });
             }
+            let mut seen = std::collections::BTreeSet::new();
             for name in names {
                 check_text("channels", name, 64)?;
+                if !is_known_channel(name) {
+                    return Err(ChannelError::Unknown { name: name.clone() }.into());
+                }
+                if !seen.insert(name) {
+                    return Err(ChannelError::Duplicate { name: name.clone() }.into());
+                }
             }
         }
         if self.frame_count == 0 || self.frame_count > MAX_FRAMES_PER_CHUNK {

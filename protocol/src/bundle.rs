@@ -25,6 +25,7 @@ use crate::codec::{
     MessageKind,
 };
 use crate::ids::RobotId;
+use crate::inputs::InputChannels;
 use crate::scoring::{ErrorScore, MAX_SMOOTHING_WINDOWS};
 use crate::signing::{PublicKey, TrainerKey, TrustedKeys};
 
@@ -144,9 +145,12 @@ pub struct Manifest {
     pub architecture: Architecture,
     /// Windowing the model was trained with.
     pub window: WindowSpec,
-    /// Input channel names in order (normally [`crate::CHANNEL_NAMES`]).
+    /// The reconstructed and scored channels, in order (normally [`crate::CHANNEL_NAMES`]).
     pub channels: Vec<String>,
-    /// Input normalization.
+    /// The context channels that condition the encoder and the decoder at every step, in order,
+    /// after the reconstructed ones in every frame (empty for a torque-only model).
+    pub context_channels: Vec<String>,
+    /// Normalization of every input: the reconstructed channels, then the context channels.
     pub normalization: Normalization,
     /// Score calibration and threshold.
     pub calibration: Calibration,
@@ -154,6 +158,17 @@ pub struct Manifest {
     pub training: TrainingSummary,
     /// Named evaluation figures (e.g. "calibration_false_alarm_rate"), sorted by name.
     pub metrics: BTreeMap<String, f64>,
+}
+
+impl Manifest {
+    /// The model's inputs: [`Manifest::channels`] reconstructed, [`Manifest::context_channels`]
+    /// as context.
+    pub fn inputs(&self) -> InputChannels {
+        InputChannels {
+            reconstructed: self.channels.clone(),
+            context: self.context_channels.clone(),
+        }
+    }
 }
 
 fn bad_manifest(field: &'static str, detail: String) -> InvalidMessage {
@@ -185,18 +200,14 @@ impl Manifest {
                 format!("{} Hz, expected a finite rate above 0", self.window.rate_hz),
             ));
         }
-        let n = self.channels.len();
-        if n == 0 || n > MAX_DIMENSION as usize {
-            return Err(bad_manifest(
-                "channels",
-                format!("{n} channels, expected 1..={MAX_DIMENSION}"),
-            ));
-        }
-        for name in &self.channels {
+        for name in self.channels.iter().chain(&self.context_channels) {
             check_text("channels", name, 64)?;
         }
-        check_len("normalization.mean", n, self.normalization.mean.len())?;
-        check_len("normalization.std", n, self.normalization.std.len())?;
+        let inputs = self.inputs();
+        inputs.validate().map_err(InvalidMessage::Channels)?;
+        let (n, width) = (inputs.n_reconstructed(), inputs.width());
+        check_len("normalization.mean", width, self.normalization.mean.len())?;
+        check_len("normalization.std", width, self.normalization.std.len())?;
         check_finite("normalization.mean", &self.normalization.mean)?;
         check_finite("normalization.std", &self.normalization.std)?;
         if let Some(s) = self.normalization.std.iter().find(|s| **s <= 0.0) {
@@ -285,10 +296,14 @@ pub struct TensorSpec {
 }
 
 /// The tensors of the Sparse MAF-AAE generator, with the original PyTorch module's state_dict
-/// names and shapes, for `n_channels` inputs and windows of `window_len` steps.
+/// names and shapes, for `n_channels` reconstructed channels, `n_context` context channels and
+/// windows of `window_len` steps. Context enters both LSTMs' first layer: the encoder reads
+/// `[x_t, c_t]` (`N + C` inputs), the decoder `[z_t, c_t]` (`L + C`); with `n_context = 0` the
+/// shapes are the original's exactly.
 pub fn expected_tensors(
     architecture: &Architecture,
     n_channels: usize,
+    n_context: usize,
     window_len: usize,
 ) -> Vec<TensorSpec> {
     let h = architecture.hidden_size as usize;
@@ -311,8 +326,8 @@ pub fn expected_tensors(
             out.push(spec(format!("{prefix}.bias_hh_l{layer}"), vec![4 * h]));
         }
     };
-    lstm("encoder.lstm", n_channels);
-    lstm("decoder.lstm", l);
+    lstm("encoder.lstm", n_channels + n_context);
+    lstm("decoder.lstm", l + n_context);
     for head in ["mean", "log_var"] {
         out.push(spec(format!("encoder.{head}.weight"), vec![l, h]));
         out.push(spec(format!("encoder.{head}.bias"), vec![l]));
@@ -469,9 +484,10 @@ impl Weights {
         &self,
         architecture: &Architecture,
         n_channels: usize,
+        n_context: usize,
         window_len: usize,
     ) -> Result<(), BundleError> {
-        let specs = expected_tensors(architecture, n_channels, window_len);
+        let specs = expected_tensors(architecture, n_channels, n_context, window_len);
         for spec in &specs {
             let tensor = self
                 .get(&spec.name)
@@ -675,6 +691,7 @@ impl UnsignedBundle {
         weights.check(
             &manifest.architecture,
             manifest.channels.len(),
+            manifest.context_channels.len(),
             manifest.window.length as usize,
         )?;
         Ok(Self { manifest, weights })
@@ -821,6 +838,7 @@ impl ModelBundle {
         weights.check(
             &manifest.architecture,
             manifest.channels.len(),
+            manifest.context_channels.len(),
             manifest.window.length as usize,
         )?;
         Ok(VerifiedBundle {

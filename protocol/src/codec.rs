@@ -23,11 +23,14 @@ pub const MAGIC: [u8; 2] = *b"SN";
 
 /// Version of the payload format. Bump it on any change to a message's fields or their
 /// encoding; the golden vectors in `tests/wire_format.rs` fail first to remind you.
-/// History: 2 — the bundle manifest's calibration gained `error_score` and
+/// History: 3 — the bundle manifest names context channels (`context_channels`, inputs that
+/// condition the model and are never scored), and a torque chunk's layout can be a named input
+/// set ([`crate::ChannelLayout::Set`]) so frames carry joint positions and velocities.
+/// 2 — the bundle manifest's calibration gained `error_score` and
 /// `smoothing_windows` (how window errors become scores). Message kinds 6-8 (retrain and
 /// rollback requests, their reply) were added within version 2: no existing message changed,
 /// and an older build refuses the new kinds by their kind byte.
-pub const FORMAT_VERSION: u8 = 2;
+pub const FORMAT_VERSION: u8 = 3;
 
 /// Length of the header before the postcard body.
 pub const HEADER_LEN: usize = 4;
@@ -97,6 +100,9 @@ pub enum InvalidMessage {
         /// The offending value.
         value: f32,
     },
+    /// Channel names that cannot be a model's inputs (unknown, repeated, none).
+    #[error("channels: {0}")]
+    Channels(#[from] crate::inputs::ChannelError),
     /// A value is outside its allowed range.
     #[error("{field} is out of range: {detail}")]
     OutOfRange {
@@ -189,6 +195,7 @@ impl DecodeError {
                 InvalidMessage::LengthMismatch { .. } => "length_mismatch",
                 InvalidMessage::NonFinite { .. } => "non_finite",
                 InvalidMessage::OutOfRange { .. } => "out_of_range",
+                InvalidMessage::Channels(e) => e.reason(),
             },
         }
     }

@@ -3,6 +3,8 @@
 //! - [`keys`]: the key-expression space `sentinel/v1/<fleet>/<robot>/<topic>`, built only here.
 //! - [`ids`]: [`FleetId`] and [`RobotId`], validated so they are always safe key chunks.
 //! - [`channels`]: the channel order `A1, B1, …, A6, B6`, stated once.
+//! - [`inputs`]: what a model reads ([`InputChannels`]: reconstructed and context channels) and
+//!   the named [`InputSet`]s.
 //! - [`rate`]: the supported frame rates ([`Rate`]), their dividers and the paper's windows.
 //! - [`agent_to_trainer`]: [`TorqueChunk`], [`AlarmEvent`], [`AgentStatus`], [`ModelAck`].
 //! - [`operator_to_trainer`]: [`RetrainRequest`], [`RollbackRequest`] and their [`ControlReply`].
@@ -24,7 +26,7 @@
 //!
 //! let chunk = TorqueChunk {
 //!     robot, stream: 7, seq: 0, first_frame: 0, timestamp_ns: 0, sample_rate_hz: 100.0,
-//!     channels: ChannelLayout::Standard, frame_count: 1, frames: vec![0.0; 12],
+//!     channels: ChannelLayout::STANDARD, frame_count: 1, frames: vec![0.0; 12],
 //! };
 //! let bytes = encode(&chunk)?;
 //! assert_eq!(decode::<TorqueChunk>(&bytes)?, chunk);
@@ -40,6 +42,7 @@ pub mod bundle;
 pub mod channels;
 pub mod codec;
 pub mod ids;
+pub mod inputs;
 pub mod keys;
 pub mod operator_to_trainer;
 pub mod rate;
@@ -61,6 +64,7 @@ pub use bundle::{
 pub use channels::{CHANNEL_NAMES, N_CHANNELS, N_JOINTS};
 pub use codec::{decode, decode_with_limits, encode, DecodeError, DecodeLimits, Message};
 pub use ids::{FleetId, IdError, RobotId};
+pub use inputs::{ChannelError, InputChannels, InputSet};
 pub use operator_to_trainer::{
     ControlOutcome, ControlRefusal, ControlReply, RetrainRequest, RollbackRequest,
 };

@@ -102,14 +102,14 @@ pub fn finite_f32<R: Rng>(rng: &mut R) -> f32 {
 
 /// A random valid torque chunk, mostly with the standard layout.
 pub fn torque_chunk<R: Rng>(rng: &mut R) -> TorqueChunk {
-    let channels = if rng.gen_bool(0.8) {
-        ChannelLayout::Standard
-    } else {
-        ChannelLayout::Named(
+    let channels = match rng.gen_range(0..10) {
+        0..=5 => ChannelLayout::STANDARD,
+        6 | 7 => ChannelLayout::Set(crate::InputSet::TorquesKinematics),
+        _ => ChannelLayout::Named(
             (0..rng.gen_range(1..6))
-                .map(|i| format!("ch_{i}"))
+                .map(|i| format!("joint_position_{}", i + 1))
                 .collect(),
-        )
+        ),
     };
     let frame_count = rng.gen_range(1..80u32);
     let frames = (0..frame_count as usize * channels.len())
@@ -234,7 +234,8 @@ pub fn control_reply<R: Rng>(rng: &mut R) -> ControlReply {
     }
 }
 
-/// A manifest for `robot` with the published architecture over the standard channels.
+/// A manifest for `robot` with the published architecture over the standard channels (no
+/// context; [`with_inputs`] gives it others).
 pub fn manifest(robot: RobotId, version: u64, window_len: u32) -> Manifest {
     Manifest {
         robot,
@@ -247,6 +248,7 @@ pub fn manifest(robot: RobotId, version: u64, window_len: u32) -> Manifest {
             rate_hz: 100.0,
         },
         channels: standard_channel_names(),
+        context_channels: Vec::new(),
         normalization: Normalization {
             mean: vec![0.5; N_CHANNELS],
             std: vec![2.0; N_CHANNELS],
@@ -273,6 +275,25 @@ pub fn manifest(robot: RobotId, version: u64, window_len: u32) -> Manifest {
     }
 }
 
+/// `manifest` reading `inputs`, its normalization and per-channel statistics resized to match.
+pub fn with_inputs(mut manifest: Manifest, inputs: &crate::InputChannels) -> Manifest {
+    let (n, width) = (inputs.n_reconstructed(), inputs.width());
+    manifest.channels = inputs.reconstructed.clone();
+    manifest.context_channels = inputs.context.clone();
+    manifest.normalization = Normalization {
+        mean: vec![0.5; width],
+        std: vec![2.0; width],
+    };
+    manifest.calibration.error_score = match manifest.calibration.error_score {
+        crate::ErrorScore::Total => crate::ErrorScore::Total,
+        _ => crate::ErrorScore::WorstChannel(crate::ChannelStats {
+            mu: vec![1.0; n],
+            sigma: vec![0.5; n],
+        }),
+    };
+    manifest
+}
+
 /// Random generator weights for a manifest's architecture, PyTorch-style uniform
 /// `±1/sqrt(hidden)`, with the MADE masks applied (zeros where a mask forbids).
 pub fn random_weights<R: Rng>(manifest: &Manifest, rng: &mut R) -> Weights {
@@ -281,6 +302,7 @@ pub fn random_weights<R: Rng>(manifest: &Manifest, rng: &mut R) -> Weights {
     for spec in expected_tensors(
         &manifest.architecture,
         manifest.channels.len(),
+        manifest.context_channels.len(),
         manifest.window.length as usize,
     ) {
         let cols = *spec

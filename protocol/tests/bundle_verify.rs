@@ -83,7 +83,7 @@ fn a_good_bundle_verifies_at_every_published_window_length() {
 #[test]
 fn the_generator_has_the_published_parameter_count() {
     let (m, _) = parts(150);
-    let specs = expected_tensors(&m.architecture, 12, 150);
+    let specs = expected_tensors(&m.architecture, 12, 0, 150);
     let dense: usize = specs
         .iter()
         .filter(|s| s.mask.is_none())
@@ -348,6 +348,97 @@ fn nan_weights_extra_tensors_and_bad_manifests_are_refused() {
         .verify(&trusted(), &VerifyPolicy::default())
         .unwrap();
     assert_eq!(verified.manifest.calibration, good.calibration);
+}
+
+/// A conditioned manifest with its weights.
+fn conditioned_parts() -> (Manifest, Weights) {
+    let inputs = sentinel_protocol::InputSet::TorquesKinematics.channels();
+    let manifest = test_util::with_inputs(
+        test_util::manifest(RobotId::new("arm-01").unwrap(), 5, 30),
+        &inputs,
+    );
+    let weights = test_util::random_weights(&manifest, &mut StdRng::seed_from_u64(4));
+    (manifest, weights)
+}
+
+#[test]
+fn a_conditioned_bundle_verifies_and_its_context_widens_both_lstms() {
+    let (m, w) = conditioned_parts();
+    let bytes = UnsignedBundle::new(m.clone(), w)
+        .unwrap()
+        .sign(&key())
+        .to_bytes();
+    let v = ModelBundle::from_bytes(&bytes)
+        .unwrap()
+        .verify(&trusted(), &VerifyPolicy::default())
+        .unwrap();
+    assert_eq!(v.manifest.inputs().width(), 24);
+    let read = |name: &str| v.weights.get(name).unwrap().shape.clone();
+    assert_eq!(
+        read("encoder.lstm.weight_ih_l0"),
+        vec![96, 24],
+        "[x_t, c_t]"
+    );
+    assert_eq!(
+        read("decoder.lstm.weight_ih_l0"),
+        vec![96, 36],
+        "[z_t, c_t]"
+    );
+    assert_eq!(
+        read("decoder.reconstruction.weight"),
+        vec![12, 24],
+        "only x is rebuilt"
+    );
+    // The same weights under a torque-only manifest do not fit.
+    let (torques, _) = parts(30);
+    assert!(matches!(
+        UnsignedBundle::new(torques, v.weights.clone()),
+        Err(BundleError::WrongShape { .. })
+    ));
+}
+
+#[test]
+fn unknown_missing_and_duplicate_channel_names_are_refused_by_name() {
+    use sentinel_protocol::codec::InvalidMessage;
+    use sentinel_protocol::ChannelError;
+    let refused = |edit: &dyn Fn(&mut Manifest)| {
+        let (mut m, w) = conditioned_parts();
+        edit(&mut m);
+        let bytes = signed(m, w);
+        match verify(&bytes, &VerifyPolicy::default()) {
+            Err(BundleError::BadManifest(InvalidMessage::Channels(e))) => e,
+            other => panic!("expected a channel error, got {other:?}"),
+        }
+    };
+    assert_eq!(
+        refused(&|m| m.context_channels[0] = "elbow_angle_1".into()),
+        ChannelError::Unknown {
+            name: "elbow_angle_1".into()
+        }
+    );
+    assert_eq!(
+        refused(&|m| m.context_channels[1] = "torque_sensor_a_1".into()),
+        ChannelError::Duplicate {
+            name: "torque_sensor_a_1".into()
+        }
+    );
+    assert!(matches!(
+        refused(&|m| m.channels.clear()),
+        ChannelError::Count {
+            role: "reconstructed",
+            ..
+        }
+    ));
+    // A context channel missing from the names: the normalization no longer matches them.
+    let (mut m, w) = conditioned_parts();
+    m.context_channels.pop();
+    assert!(matches!(
+        verify(&signed(m, w), &VerifyPolicy::default()),
+        Err(BundleError::BadManifest(InvalidMessage::LengthMismatch {
+            field: "normalization.mean",
+            ..
+        }))
+    ));
 }
 
 #[test]

@@ -7,9 +7,18 @@ use rand::rngs::StdRng;
 use rand::SeedableRng;
 use sentinel_protocol::test_util;
 use sentinel_protocol::{
-    decode, encode, AgentStatus, AlarmEvent, ChannelLayout, ControlReply, Message, ModelAck,
-    ModelBundle, RetrainRequest, RobotId, RollbackRequest, TorqueChunk, TrainerKey, UnsignedBundle,
+    decode, encode, AgentStatus, AlarmEvent, ChannelLayout, ControlReply, InputSet, Message,
+    ModelAck, ModelBundle, RetrainRequest, RobotId, RollbackRequest, TorqueChunk, TrainerKey,
+    UnsignedBundle,
 };
+
+/// Valid channel names: every voraus-AD axis signal of axes 1..=7.
+fn known_names() -> Vec<String> {
+    sentinel_protocol::inputs::AXIS_SIGNALS
+        .iter()
+        .flat_map(|s| (1..=7).map(move |a| format!("{s}_{a}")))
+        .collect()
+}
 
 fn round_trip<M: Message + PartialEq + std::fmt::Debug>(message: &M) {
     let bytes = encode(message).expect("valid message encodes");
@@ -27,12 +36,13 @@ proptest! {
         robot in "[A-Za-z0-9_-]{1,64}",
         stream: u64, seq: u64, first_frame: u64, timestamp_ns: u64,
         rate in 0.001f32..10_000.0,
-        named in proptest::option::of(proptest::collection::vec("[a-z0-9_]{1,64}", 1..16)),
+        named in proptest::option::of(proptest::sample::subsequence(known_names(), 1..16)),
+        set in 0usize..3,
         frames_seed in proptest::collection::vec(-1e6f32..1e6, 1..600),
     ) {
         let channels = match named {
             Some(names) => ChannelLayout::Named(names),
-            None => ChannelLayout::Standard,
+            None => ChannelLayout::Set(InputSet::ALL[set]),
         };
         let n = channels.len();
         let frame_count = (frames_seed.len() / n).max(1);

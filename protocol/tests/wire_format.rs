@@ -12,9 +12,9 @@ use sentinel_protocol::codec::FORMAT_VERSION;
 use sentinel_protocol::{
     encode, AckVerdict, AgentState, AgentStatus, AlarmEvent, AlarmState, Architecture, Calibration,
     ChannelLayout, ChannelStats, ControlOutcome, ControlRefusal, ControlReply, ErrorScore,
-    Manifest, ModelAck, ModelBundle, Normalization, RejectReason, RetrainRequest, RobotId,
-    RollbackRequest, TorqueChunk, TrainerKey, TrainingSummary, TrustedKeys, UnsignedBundle,
-    Weights, WindowSpec,
+    InputSet, Manifest, ModelAck, ModelBundle, Normalization, RejectReason, RetrainRequest,
+    RobotId, RollbackRequest, TorqueChunk, TrainerKey, TrainingSummary, TrustedKeys,
+    UnsignedBundle, Weights, WindowSpec,
 };
 
 fn robot() -> RobotId {
@@ -29,11 +29,21 @@ fn chunk() -> TorqueChunk {
         first_frame: 2100,
         timestamp_ns: 1_765_000_000_000_000_000,
         sample_rate_hz: 100.0,
-        channels: ChannelLayout::Standard,
+        channels: ChannelLayout::STANDARD,
         frame_count: 1,
         frames: vec![
             0.0, 1.0, -1.5, 29.25, -32.0, 0.5, 2.0, -2.0, 0.25, 0.125, 10.0, -10.0,
         ],
+    }
+}
+
+/// Two frames of the torques with joint positions and velocities (24 values each).
+fn chunk_with_kinematics() -> TorqueChunk {
+    TorqueChunk {
+        channels: ChannelLayout::Set(InputSet::TorquesKinematics),
+        frame_count: 2,
+        frames: (0..48).map(|k| k as f32 * 0.5 - 6.0).collect(),
+        ..chunk()
     }
 }
 
@@ -139,9 +149,10 @@ fn bundle_bytes() -> Vec<u8> {
             rate_hz: 100.0,
         },
         channels: vec!["torque_sensor_a_1".into()],
+        context_channels: vec!["joint_position_1".into()],
         normalization: Normalization {
-            mean: vec![1.0],
-            std: vec![2.0],
+            mean: vec![1.0, 0.5],
+            std: vec![2.0, 0.25],
         },
         calibration: Calibration {
             mu: 10.0,
@@ -164,7 +175,7 @@ fn bundle_bytes() -> Vec<u8> {
         metrics: BTreeMap::from([("auroc".to_owned(), 0.5)]),
     };
     let mut weights = Weights::new();
-    for spec in sentinel_protocol::expected_tensors(&architecture, 1, 2) {
+    for spec in sentinel_protocol::expected_tensors(&architecture, 1, 1, 2) {
         let n: usize = spec.shape.iter().product();
         let data = (0..n)
             .map(|k| match spec.mask {
@@ -192,7 +203,7 @@ fn fnv1a(bytes: &[u8]) -> u64 {
 #[test]
 fn format_version_is_pinned() {
     assert_eq!(
-        FORMAT_VERSION, 2,
+        FORMAT_VERSION, 3,
         "bumped the version? update the vectors below too"
     );
 }
@@ -200,6 +211,10 @@ fn format_version_is_pinned() {
 #[test]
 fn torque_chunk_bytes() {
     assert_eq!(hex::encode(encode(&chunk()).unwrap()), GOLDEN_CHUNK);
+    assert_eq!(
+        hex::encode(encode(&chunk_with_kinematics()).unwrap()),
+        GOLDEN_CHUNK_KINEMATICS
+    );
 }
 
 #[test]
@@ -262,23 +277,25 @@ fn model_bundle_bytes() {
 }
 
 const GOLDEN_CHUNK: &str =
-    "534e02010661726d2d3031888e98a8c0e08081012ab4108080c2e4e0c4a2bf180000c84200010c000000000000803f0000c0bf0000ea41000000c20000003f00000040000000c00000803e0000003e00002041000020c1";
+    "534e03010661726d2d3031888e98a8c0e08081012ab4108080c2e4e0c4a2bf180000c8420000010c000000000000803f0000c0bf0000ea41000000c20000003f00000040000000c00000803e0000003e00002041000020c1";
+const GOLDEN_CHUNK_KINEMATICS: &str =
+    "534e03010661726d2d3031888e98a8c0e08081012ab4108080c2e4e0c4a2bf180000c842000102300000c0c00000b0c00000a0c0000090c0000080c0000060c0000040c0000020c0000000c00000c0bf000080bf000000bf000000000000003f0000803f0000c03f0000004000002040000040400000604000008040000090400000a0400000b0400000c0400000d0400000e0400000f0400000004100000841000010410000184100002041000028410000304100003841000040410000484100005041000058410000604100006841000070410000784100008041000084410000884100008c41";
 const GOLDEN_ALARM: &str =
-    "534e02020661726d2d3031008094ebdc0380f28ba80900009040000040400c0000003f0000003f0000000000000000000000000000000000000000000000000000000000000000000000000000000003";
+    "534e03020661726d2d3031008094ebdc0380f28ba80900009040000040400c0000003f0000003f0000000000000000000000000000000000000000000000000000000000000000000000000000000003";
 const GOLDEN_STATUS: &str =
-    "534e02030661726d2d30318080c2e4e0c4a2bf18010103e8070001000000bfd0860302000005302e312e30";
-const GOLDEN_ACK: &str = "534e02040661726d2d30310401020874616d7065726564";
-const GOLDEN_BUNDLE: (usize, u64) = (1707, 0x64e5_d505_0288_e2a7);
-const GOLDEN_RETRAIN: &str = "534e02060661726d2d3031";
-const GOLDEN_ROLLBACK: &str = "534e02070661726d2d303103";
+    "534e03030661726d2d30318080c2e4e0c4a2bf18010103e8070001000000bfd0860302000005302e312e30";
+const GOLDEN_ACK: &str = "534e03040661726d2d30310401020874616d7065726564";
+const GOLDEN_BUNDLE: (usize, u64) = (1766, 0x8142_37b0_58b1_2e83);
+const GOLDEN_RETRAIN: &str = "534e03060661726d2d3031";
+const GOLDEN_ROLLBACK: &str = "534e03070661726d2d303103";
 const GOLDEN_REPLIES: [&str; 3] = [
-    "534e02080661726d2d303100",
-    "534e02080661726d2d3031010903",
-    "534e02080661726d2d30310203056e6f207633",
+    "534e03080661726d2d303100",
+    "534e03080661726d2d3031010903",
+    "534e03080661726d2d30310203056e6f207633",
 ];
 /// Total (the manifest default), WorstChannel, WorstChannelOrRipple.
 const GOLDEN_BUNDLE_PER_RULE: [(usize, u64); 3] = [
-    (1707, 0x64e5_d505_0288_e2a7),
-    (1717, 0x5411_2aed_aebf_7378),
-    (1727, 0xed8d_d152_5c73_c170),
+    (1766, 0x8142_37b0_58b1_2e83),
+    (1776, 0x91d9_5fe6_b9e6_8473),
+    (1786, 0x43dc_36ff_2c10_e8e3),
 ];

@@ -12,9 +12,7 @@ pub enum ScorerError {
     #[error("tensor {0} is missing")]
     MissingTensor(String),
     /// A window of the wrong shape was passed.
-    #[error(
-        "window has {found} values, expected {expected} ({steps} steps x {channels} channels)"
-    )]
+    #[error("window has {found} values, expected {expected} ({steps} steps x {channels} inputs)")]
     WindowShape {
         /// Values passed.
         found: usize,
@@ -22,7 +20,7 @@ pub enum ScorerError {
         expected: usize,
         /// Window length.
         steps: usize,
-        /// Channels.
+        /// Inputs per step (reconstructed and context channels).
         channels: usize,
     },
 }
@@ -134,8 +132,11 @@ pub struct MadeFlow {
 pub struct Generator {
     /// Window length `T`.
     pub steps: usize,
-    /// Input channels `N`.
+    /// Reconstructed channels `N`.
     pub channels: usize,
+    /// Context channels `C`: read by both LSTMs' first layer next to `x_t` and `z_t`, never
+    /// reconstructed (0 for a torque-only model).
+    pub context: usize,
     /// Hidden size `H`.
     pub hidden: usize,
     /// Latent size `L`.
@@ -212,15 +213,18 @@ impl Generator {
         Self::from_weights(
             &m.architecture,
             m.channels.len(),
+            m.context_channels.len(),
             m.window.length as usize,
             &bundle.weights,
         )
     }
 
-    /// Lays out weights with the protocol's tensor names (masks applied here).
+    /// Lays out weights with the protocol's tensor names (masks applied here) for `channels`
+    /// reconstructed and `context` context channels.
     pub fn from_weights(
         a: &Architecture,
         channels: usize,
+        context: usize,
         steps: usize,
         w: &Weights,
     ) -> Result<Generator, ScorerError> {
@@ -237,6 +241,7 @@ impl Generator {
         Ok(Generator {
             steps,
             channels,
+            context,
             hidden: a.hidden_size as usize,
             latent: a.latent_size as usize,
             encoder: lstm(w, "encoder.lstm", a.lstm_layers as usize)?,

@@ -1,6 +1,10 @@
 //! Scoring one window: normalize, encoder LSTM, mean head (eps = 0), MAF over time, decoder
 //! LSTM, reconstruction, L1 error, anomaly score and per-channel attribution. Every buffer is
 //! allocated in [`Scorer::new`]; [`Scorer::score`] allocates nothing.
+//!
+//! A window is `T` steps of `N + C` values: the `N` reconstructed channels, then the `C`
+//! context channels (none for a torque-only model). The encoder reads all of them; the decoder
+//! reads `[z_t, c_t]`; the error and the score read the reconstructed channels only.
 
 use sentinel_protocol::{Calibration, Normalization, ScoreSmoother, VerifiedBundle};
 
@@ -131,7 +135,10 @@ struct LstmScratch {
 /// Scratch buffers, sized once.
 #[derive(Debug, Clone)]
 struct Scratch {
+    /// The normalized window, `T x (N + C)`: the encoder's input.
     x: Vec<f32>,
+    /// `[z_t, c_t]` per step, `T x (L + C)`: the decoder's input (unused without context).
+    decoder_input: Vec<f32>,
     seq_a: Vec<f32>,
     seq_b: Vec<f32>,
     z: Vec<f32>,
@@ -344,15 +351,21 @@ impl Scorer {
         cal: &Calibration,
         version: u64,
     ) -> Scorer {
-        let (t, n, h, l) = (
+        let (t, n, c, h, l) = (
             generator.steps,
             generator.channels,
+            generator.context,
             generator.hidden,
             generator.latent,
         );
         let wide = h.max(l);
         let s = Scratch {
-            x: vec![0.0; t * n],
+            x: vec![0.0; t * (n + c)],
+            decoder_input: if c == 0 {
+                Vec::new()
+            } else {
+                vec![0.0; t * (l + c)]
+            },
             seq_a: vec![0.0; t * wide],
             seq_b: vec![0.0; t * wide],
             z: vec![0.0; t * l],
@@ -384,9 +397,19 @@ impl Scorer {
         self.generator.steps
     }
 
-    /// Channels per step.
+    /// Reconstructed channels per step `N`.
     pub fn channels(&self) -> usize {
         self.generator.channels
+    }
+
+    /// Context channels per step `C`.
+    pub fn context_channels(&self) -> usize {
+        self.generator.context
+    }
+
+    /// Values per step of a window, `N + C`.
+    pub fn inputs(&self) -> usize {
+        self.generator.channels + self.generator.context
     }
 
     /// The bundle version it runs.
@@ -411,7 +434,7 @@ impl Scorer {
     }
 
     fn check(&self, window: &[f32]) -> Result<(), ScorerError> {
-        let expected = self.steps() * self.channels();
+        let expected = self.steps() * self.inputs();
         if window.len() == expected {
             Ok(())
         } else {
@@ -419,12 +442,13 @@ impl Scorer {
                 found: window.len(),
                 expected,
                 steps: self.steps(),
-                channels: self.channels(),
+                channels: self.inputs(),
             })
         }
     }
 
-    /// Reconstructs an already normalized window (`T x N`, step-major); returns `x̂`.
+    /// Reconstructs an already normalized window (`T x (N + C)`, step-major); returns `x̂`
+    /// (`T x N`).
     pub fn reconstruct_normalized(&mut self, x: &[f32]) -> Result<&[f32], ScorerError> {
         self.check(x)?;
         self.s.x.copy_from_slice(x);
@@ -432,26 +456,35 @@ impl Scorer {
         Ok(&self.s.x_hat)
     }
 
-    /// Scores a raw window (`T x N` torques, step-major, channel order of the manifest).
+    /// Scores a raw window (`T x (N + C)` values, step-major, the manifest's reconstructed
+    /// channels then its context channels in each step).
     pub fn score(&mut self, window: &[f32]) -> Result<WindowScore, ScorerError> {
         self.check(window)?;
-        let n = self.channels();
-        for (k, (x, raw)) in self.s.x.iter_mut().zip(window).enumerate() {
-            let c = k % n;
-            *x = (raw - self.mean[c]) * self.inv_std[c];
+        let (n, width) = (self.channels(), self.inputs());
+        for (x, raw) in self
+            .s
+            .x
+            .chunks_exact_mut(width)
+            .zip(window.chunks_exact(width))
+        {
+            for (c, (x, raw)) in x.iter_mut().zip(raw).enumerate() {
+                *x = (raw - self.mean[c]) * self.inv_std[c];
+            }
         }
         self.forward();
         self.s.contributions.fill(0.0);
-        for (k, ((x, y), r)) in self
+        // Only the reconstructed channels: context is an input, never an error.
+        for ((x, y), r) in self
             .s
             .x
-            .iter()
-            .zip(&self.s.x_hat)
-            .zip(&mut self.s.residual)
-            .enumerate()
+            .chunks_exact(width)
+            .zip(self.s.x_hat.chunks_exact(n))
+            .zip(self.s.residual.chunks_exact_mut(n))
         {
-            *r = x - y;
-            self.s.contributions[k % n] += r.abs();
+            for c in 0..n {
+                r[c] = x[c] - y[c];
+                self.s.contributions[c] += r[c].abs();
+            }
         }
         let error: f32 = self.s.contributions.iter().sum();
         let window_score = self.calibration.window_score(&self.s.residual, n, error);
@@ -520,7 +553,7 @@ impl Kernel for ForwardPass<'_> {
 /// its two callers, portable and AVX2.
 #[inline(always)]
 fn forward_impl<M: MulAdd>(g: &Generator, s: &mut Scratch) {
-    let (t, h, l) = (g.steps, g.hidden, g.latent);
+    let (t, h, l, c) = (g.steps, g.hidden, g.latent, g.context);
     // Encoder: x -> seq_a.
     run_stack::<M>(&g.encoder, t, &s.x, &mut s.seq_a, &mut s.seq_b, &mut s.lstm);
     // Deterministic scoring: z0 = mean (eps = 0).
@@ -534,7 +567,28 @@ fn forward_impl<M: MulAdd>(g: &Generator, s: &mut Scratch) {
             _ => made_flow_any::<M>(t, l, flow, &mut s.z, &mut s.a),
         }
     }
-    // Decoder: z -> seq_a.
-    run_stack::<M>(&g.decoder, t, &s.z, &mut s.seq_a, &mut s.seq_b, &mut s.lstm);
+    // Decoder: z (with the context beside it) -> seq_a.
+    if c == 0 {
+        run_stack::<M>(&g.decoder, t, &s.z, &mut s.seq_a, &mut s.seq_b, &mut s.lstm);
+    } else {
+        let width = g.channels + c;
+        for ((d, z), x) in s
+            .decoder_input
+            .chunks_exact_mut(l + c)
+            .zip(s.z.chunks_exact(l))
+            .zip(s.x.chunks_exact(width))
+        {
+            d[..l].copy_from_slice(z);
+            d[l..].copy_from_slice(&x[g.channels..]);
+        }
+        run_stack::<M>(
+            &g.decoder,
+            t,
+            &s.decoder_input,
+            &mut s.seq_a,
+            &mut s.seq_b,
+            &mut s.lstm,
+        );
+    }
     run_linear::<M>(&g.reconstruction, t, &s.seq_a[..t * h], &mut s.x_hat);
 }

@@ -43,7 +43,11 @@ static GLOBAL: Counting = Counting;
 #[test]
 fn scoring_allocates_nothing_after_load() {
     let mut rng = StdRng::seed_from_u64(1);
-    let mut m = test_util::manifest(RobotId::new("arm-01").unwrap(), 1, 150);
+    // Conditioned on kinematics: the decoder's input is assembled per window, in place.
+    let mut m = test_util::with_inputs(
+        test_util::manifest(RobotId::new("arm-01").unwrap(), 1, 150),
+        &sentinel_protocol::InputSet::TorquesKinematics.channels(),
+    );
     // The costliest scoring options: every channel scored on its own, smoothed over 4 windows.
     let stats = |mu: f32, sigma: f32| sentinel_protocol::ChannelStats {
         mu: vec![mu; 12],
@@ -63,7 +67,7 @@ fn scoring_allocates_nothing_after_load() {
         .unwrap();
     let mut scorer = Scorer::from_bundle(&verified).unwrap();
     let windows: Vec<Vec<f32>> = (0..20)
-        .map(|_| (0..150 * 12).map(|_| rng.gen_range(-30.0..30.0)).collect())
+        .map(|_| (0..150 * 24).map(|_| rng.gen_range(-30.0..30.0)).collect())
         .collect();
     let before = ALLOCATIONS.load(Ordering::Relaxed);
     let mut checksum = 0.0;

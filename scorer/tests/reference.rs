@@ -8,6 +8,7 @@
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use sentinel_protocol::test_util;
+use sentinel_protocol::InputSet;
 use sentinel_protocol::{
     RobotId, TrainerKey, TrustedKeys, UnsignedBundle, VerifiedBundle, Weights,
 };
@@ -84,7 +85,9 @@ fn linear(w: &Weights, prefix: &str, xs: &[Vec<f64>]) -> Vec<Vec<f64>> {
         .collect()
 }
 
-fn reference(w: &Weights, flows: usize, x: &[Vec<f64>]) -> Vec<Vec<f64>> {
+/// The forward in plain f64 loops; each row of `x` holds `n` reconstructed values, then the
+/// context, which the decoder reads next to `z` (docs/model-spec.md, "Context").
+fn reference(w: &Weights, flows: usize, x: &[Vec<f64>], n: usize) -> Vec<Vec<f64>> {
     let t = x.len();
     let h = lstm(w, "encoder.lstm", 1, &lstm(w, "encoder.lstm", 0, x));
     let mut z = linear(w, "encoder.mean", &h); // eps = 0
@@ -111,13 +114,30 @@ fn reference(w: &Weights, flows: usize, x: &[Vec<f64>]) -> Vec<Vec<f64>> {
             }
         }
     }
-    let hd = lstm(w, "decoder.lstm", 1, &lstm(w, "decoder.lstm", 0, &z));
+    let decoder_input: Vec<Vec<f64>> = z
+        .iter()
+        .zip(x)
+        .map(|(z, x)| z.iter().chain(&x[n..]).copied().collect())
+        .collect();
+    let hd = lstm(
+        w,
+        "decoder.lstm",
+        1,
+        &lstm(w, "decoder.lstm", 0, &decoder_input),
+    );
     linear(w, "decoder.reconstruction", &hd)
 }
 
 fn bundle(t: u32, seed: u64) -> VerifiedBundle {
+    bundle_with(t, seed, InputSet::Torques)
+}
+
+fn bundle_with(t: u32, seed: u64, inputs: InputSet) -> VerifiedBundle {
     let mut rng = StdRng::seed_from_u64(seed);
-    let m = test_util::manifest(RobotId::new("arm-01").unwrap(), 1, t);
+    let m = test_util::with_inputs(
+        test_util::manifest(RobotId::new("arm-01").unwrap(), 1, t),
+        &inputs.channels(),
+    );
     let w = test_util::random_weights(&m, &mut rng);
     let key = TrainerKey::from_seed([4; 32]);
     UnsignedBundle::new(m, w)
@@ -145,10 +165,10 @@ fn reconstruction_matches_the_naive_reference_at_every_published_window_length()
 fn assert_matches_reference(scorer: &mut Scorer, b: &VerifiedBundle, x: &[f32], what: &str) {
     let fast = scorer.reconstruct_normalized(x).unwrap().to_vec();
     let rows: Vec<Vec<f64>> = x
-        .chunks(12)
+        .chunks(scorer.inputs())
         .map(|r| r.iter().map(|v| *v as f64).collect())
         .collect();
-    let slow: Vec<f64> = reference(&b.weights, 4, &rows).concat();
+    let slow: Vec<f64> = reference(&b.weights, 4, &rows, scorer.channels()).concat();
     let scale = slow.iter().fold(0.0f64, |m, v| m.max(v.abs()));
     let worst = fast
         .iter()
@@ -158,6 +178,57 @@ fn assert_matches_reference(scorer: &mut Scorer, b: &VerifiedBundle, x: &[f32], 
         worst / scale < 1e-4,
         "{what}: max |diff| {worst} against max |x̂| {scale}"
     );
+}
+
+#[test]
+fn a_conditioned_reconstruction_matches_the_naive_reference() {
+    for (t, seed) in [(30, 11), (150, 12)] {
+        let b = bundle_with(t, seed, InputSet::TorquesKinematics);
+        let mut scorer = Scorer::from_bundle(&b).unwrap();
+        assert_eq!((scorer.channels(), scorer.context_channels()), (12, 12));
+        let mut rng = StdRng::seed_from_u64(seed + 100);
+        let x: Vec<f32> = (0..t as usize * 24)
+            .map(|_| rng.gen_range(-2.0..2.0))
+            .collect();
+        assert_matches_reference(&mut scorer, &b, &x, &format!("T={t} with context"));
+    }
+}
+
+#[test]
+fn the_score_reads_the_reconstructed_channels_only() {
+    let b = bundle_with(30, 13, InputSet::TorquesKinematics);
+    let m = &b.manifest;
+    let mut scorer = Scorer::from_bundle(&b).unwrap();
+    let mut rng = StdRng::seed_from_u64(6);
+    // Context values far outside anything the torques reach: counted, they would dominate.
+    let raw: Vec<f32> = (0..30 * 24)
+        .map(|k| {
+            if k % 24 < 12 {
+                rng.gen_range(-40.0..40.0)
+            } else {
+                rng.gen_range(-4000.0..4000.0)
+            }
+        })
+        .collect();
+    let s = scorer.score(&raw).unwrap();
+    let x_hat = scorer.reconstruction().to_vec();
+    assert_eq!(x_hat.len(), 30 * 12, "only the torques are reconstructed");
+    let error: f32 = raw
+        .chunks(24)
+        .zip(x_hat.chunks(12))
+        .flat_map(|(r, y)| {
+            (0..12).map(move |c| {
+                ((r[c] - m.normalization.mean[c]) / m.normalization.std[c] - y[c]).abs()
+            })
+        })
+        .sum();
+    assert!(
+        (s.error - error).abs() < 1e-3 * error,
+        "{} vs {error}",
+        s.error
+    );
+    assert_eq!(scorer.contributions().len(), 12);
+    assert!((scorer.contributions().iter().sum::<f32>() - 1.0).abs() < 1e-5);
 }
 
 #[test]
@@ -295,8 +366,8 @@ fn weights_without_a_required_tensor_are_refused() {
     let b = bundle(30, 3);
     let mut w = b.weights.clone();
     w.remove("decoder.reconstruction.bias").unwrap();
-    let err =
-        sentinel_scorer::Generator::from_weights(&b.manifest.architecture, 12, 30, &w).unwrap_err();
+    let err = sentinel_scorer::Generator::from_weights(&b.manifest.architecture, 12, 0, 30, &w)
+        .unwrap_err();
     assert_eq!(
         err,
         ScorerError::MissingTensor("decoder.reconstruction.bias".into())

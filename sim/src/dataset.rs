@@ -9,7 +9,8 @@ use crate::robot::{RobotSim, Sample};
 use crate::trajectory::Action;
 
 pub use sentinel_dataset::voraus::{ANOMALY_SETTING, TEST_NORMAL_SETTING, TRAIN_SETTING};
-use sentinel_dataset::VorausSample;
+use sentinel_dataset::{voraus, VorausSample};
+use sentinel_protocol::InputChannels;
 
 /// How many samples of each kind.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -55,22 +56,23 @@ impl LabeledSample {
         self.setting == TRAIN_SETTING
     }
 
-    /// The sample as a voraus-AD reader would load it at 100 Hz (torques only).
-    pub fn to_voraus(&self) -> VorausSample {
+    /// The sample as a voraus-AD reader would load `inputs` of it at 100 Hz.
+    pub fn to_voraus(&self, inputs: &InputChannels) -> VorausSample {
         VorausSample {
             id: self.id,
             category: self.sample.category as i64,
             anomaly: self.sample.category != Category::Normal,
             setting: self.setting,
             time: self.sample.frames.iter().map(|f| f.t_s).collect(),
-            torques: self.sample.frames.iter().map(|f| f.torques()).collect(),
+            action: self.sample.frames.iter().map(|f| f.action as u8).collect(),
+            frames: voraus::select(&self.sample.frames, inputs),
         }
     }
 }
 
-/// A whole simulated set as voraus-AD samples ([`LabeledSample::to_voraus`]).
-pub fn to_voraus(samples: &[LabeledSample]) -> Vec<VorausSample> {
-    samples.iter().map(LabeledSample::to_voraus).collect()
+/// A whole simulated set as voraus-AD samples of `inputs` ([`LabeledSample::to_voraus`]).
+pub fn to_voraus(samples: &[LabeledSample], inputs: &InputChannels) -> Vec<VorausSample> {
+    samples.iter().map(|s| s.to_voraus(inputs)).collect()
 }
 
 /// Runs `sim` through a dataset: training normals first (in time order, so wear grows through

@@ -17,6 +17,7 @@ pub enum Pacing {
     AsFastAsPossible,
 }
 
+use sentinel_dataset::Kinematics;
 pub use sentinel_dataset::StreamFrame;
 
 /// Decides the anomaly of each upcoming cycle (cycle index from 0), seeing the robot and the
@@ -88,6 +89,11 @@ impl FrameStream {
                     index,
                     timestamp_ns: self.start_ns + (t_s * 1e9).round() as u64,
                     torques: f.torques(),
+                    kinematics: Some(Kinematics {
+                        joint_position: f.q.map(|v| v as f32),
+                        joint_velocity: f.qd.map(|v| v as f32),
+                        target_torque: f.target_torque.map(|v| v as f32),
+                    }),
                     action: f.action,
                     category: sample.category,
                 },

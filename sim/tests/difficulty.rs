@@ -25,7 +25,10 @@ fn the_z_score_baseline_neither_solves_nor_misses_everything() {
     );
     let data = generate(&mut RobotSim::new(profile, 3, SimOptions::default()), &spec);
     assert_eq!(data.len(), spec.len());
-    let report = evaluate(&to_voraus(&data));
+    let report = evaluate(&to_voraus(
+        &data,
+        &sentinel_protocol::InputSet::Torques.channels(),
+    ));
     let mean = report.mean();
     assert!((0.6..0.92).contains(&mean), "mean AUROC {mean}: {report:?}");
     // Some categories stay hard for it, so a good model has room to show.

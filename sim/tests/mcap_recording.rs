@@ -49,9 +49,11 @@ fn a_recording_round_trips_exactly() {
         assert_eq!(r, &robot);
         assert_eq!(got, want);
     }
-    // Compressed: well under the ~180 bytes of JSON per frame.
+    // Compressed: well under the ~560 bytes of JSON per frame (12 torques and 18 kinematics
+    // values; 169 B measured).
+    assert!(frames.iter().all(|f| f.kinematics.is_some()));
     let size = std::fs::metadata(&path).unwrap().len() as f64 / frames.len() as f64;
-    assert!(size < 120.0, "{size} bytes per frame");
+    assert!(size < 250.0, "{size} bytes per frame");
 }
 
 #[test]
@@ -95,6 +97,16 @@ fn the_python_mcap_package_reads_our_recording() {
         .map(|v| v.as_f64().unwrap() as f32)
         .collect();
     assert_eq!(torques, frames[0].torques.to_vec());
+    let velocity: Vec<f32> = first["joint_velocity"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap() as f32)
+        .collect();
+    assert_eq!(
+        velocity,
+        frames[0].kinematics.unwrap().joint_velocity.to_vec()
+    );
     assert_eq!(found["last"]["index"], 599);
 }
 

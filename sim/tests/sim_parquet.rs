@@ -5,9 +5,9 @@
 
 use rand::rngs::StdRng;
 use rand::SeedableRng;
-use sentinel_dataset::voraus::read;
+use sentinel_dataset::voraus::read_inputs;
 use sentinel_dataset::Rate;
-use sentinel_protocol::RobotId;
+use sentinel_protocol::{InputSet, RobotId};
 use sentinel_sim::dataset::{generate, DatasetSpec};
 use sentinel_sim::voraus::write;
 use sentinel_sim::{RobotProfile, RobotSim, SimOptions};
@@ -31,14 +31,25 @@ fn a_simulated_set_round_trips_and_the_same_seed_writes_the_same_bytes() {
     let dir = dir.path();
     let path = dir.join("sim.parquet");
     write(&path, &data).unwrap();
-    let back = read(&path, Rate::Hz100).unwrap();
+    let inputs = InputSet::TorquesKinematicsTarget.channels();
+    let back = read_inputs(&path, Rate::Hz100, &inputs).unwrap();
     assert_eq!(back.len(), data.len());
     for (b, d) in back.iter().zip(&data) {
         assert_eq!(b.id, d.id);
         assert_eq!(b.category, d.sample.category as i64);
         assert_eq!(b.setting, d.setting);
-        let torques: Vec<[f32; 12]> = d.sample.frames.iter().map(|f| f.torques()).collect();
-        assert_eq!(b.torques, torques);
+        assert_eq!(b.frames.len(), d.sample.frames.len());
+        for (t, f) in d.sample.frames.iter().enumerate() {
+            assert_eq!(b.frames.reconstructed(t), f.torques());
+            // Context in the set's order: positions, velocities, target torques per joint.
+            let c = b.frames.context(t);
+            assert_eq!(c[2], f.q[2] as f32);
+            assert_eq!(c[6 + 4], f.qd[4] as f32);
+            assert_eq!(c[12 + 5], f.target_torque[5] as f32);
+            assert_eq!(b.action[t], f.action as u8);
+        }
+        // What the reader loads is what the simulator hands out in memory.
+        assert_eq!(b.frames, d.to_voraus(&inputs).frames);
     }
     // Same seed, same bytes.
     let again = dir.join("again.parquet");

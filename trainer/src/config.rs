@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use sentinel_model::calibration::{ErrorRule, HoldOut, ScoringOptions, ThresholdRule};
 use sentinel_protocol::scoring::MAX_SMOOTHING_WINDOWS;
-use sentinel_protocol::{FleetId, Rate, ZenohArgs};
+use sentinel_protocol::{FleetId, InputSet, Rate, ZenohArgs};
 use serde::{Deserialize, Serialize};
 
 /// Which burn backend trains.
@@ -59,6 +59,10 @@ impl Default for Triggers {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainingSettings {
+    /// What the models read: `torques` (the paper), `torques+kinematics` (the default:
+    /// conditioned on joint positions and velocities) or `torques+kinematics+target`. Chunks
+    /// lacking these channels are refused.
+    pub inputs: InputSet,
     /// Epochs (the paper: 15).
     pub epochs: usize,
     /// Samples (cycles) per optimizer step (the paper: 8).
@@ -85,6 +89,7 @@ pub struct TrainingSettings {
 impl Default for TrainingSettings {
     fn default() -> Self {
         TrainingSettings {
+            inputs: sentinel_model::pipeline::FitOptions::RECOMMENDED_INPUTS,
             epochs: 15,
             batch_samples: sentinel_model::training::TrainingConfig::RECOMMENDED_BATCH_SAMPLES,
             max_cycles: 300,

@@ -3,8 +3,8 @@
 
 use std::time::{SystemTime, UNIX_EPOCH};
 
+use sentinel_dataset::Frames;
 use sentinel_model::calibration::ScoringOptions;
-use sentinel_model::data::Frame;
 use sentinel_model::inference::Sampling;
 use sentinel_model::pipeline::{fit, FitOptions, TrainedModel};
 use sentinel_model::training::no_progress;
@@ -83,6 +83,7 @@ pub fn fit_options(config: &TrainerConfig) -> FitOptions {
                 .with_seed(t.seed)
                 .with_shards(t.shards.max(1))
         })
+        .with_inputs(t.inputs.channels())
         .with_calibration_fraction(t.calibration_fraction)
         .with_holdout(t.calibration_holdout)
         .with_threshold(t.threshold)
@@ -102,13 +103,13 @@ pub fn train_version(
     robot: &RobotId,
     version: u64,
     trigger: Trigger,
-    cycles: &[Vec<Frame>],
+    cycles: &[Frames],
     config: &TrainerConfig,
     key: &TrainerKey,
     device: &Device,
 ) -> anyhow::Result<Published> {
     let options = fit_options(config);
-    let normal: Vec<&[Frame]> = cycles.iter().map(Vec::as_slice).collect();
+    let normal: Vec<&Frames> = cycles.iter().collect();
     let model = fit(&normal, &options, device, &no_progress)?;
     let created_at_ns = now_ns();
     let unsigned = model.to_bundle(robot.clone(), version, created_at_ns)?;
@@ -169,13 +170,24 @@ pub fn rollback_version(
 /// (not changed here: the drift trigger's behaviour stays as it was).
 pub fn drift_score(
     model: &TrainedModel,
-    recent: &[Vec<Frame>],
+    recent: &[Frames],
     windows: usize,
     device: &Device,
 ) -> Option<f32> {
-    let mut all = sentinel_model::data::Windows::empty(model.windowing.length);
+    let (n, c) = model.shape();
+    let mut all = sentinel_model::data::Windows::empty(model.windowing.length, n, c);
     for cycle in recent.iter().rev() {
-        all.extend(&model.windows_of(cycle));
+        // The store holds the trainer's inputs; a model trained on other inputs (before a
+        // change of input set) reads the torques alone, or cannot judge drift at all.
+        let cut = match model.windows_of(cycle) {
+            Ok(w) => w,
+            Err(_) if c == 0 => model.windows_of(&cycle.without_context()).ok()?,
+            Err(e) => {
+                tracing::warn!(error = %e, "drift check skipped: the stored data lacks the model's inputs");
+                return None;
+            }
+        };
+        all.extend(&cut);
         if all.len() >= windows {
             break;
         }

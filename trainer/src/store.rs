@@ -11,9 +11,9 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use mcap::records::MessageHeader;
-use sentinel_model::data::Frame;
+use sentinel_dataset::Frames;
 use sentinel_protocol::{
-    decode, AlarmEvent, AlarmState, ChannelLayout, Rate, TorqueChunk, N_CHANNELS,
+    decode, AlarmEvent, AlarmState, ChannelError, InputChannels, Rate, TorqueChunk,
 };
 
 /// A store operation failed.
@@ -48,9 +48,9 @@ pub enum Refused {
         /// Sequence number.
         seq: u64,
     },
-    /// Not the 12 standard channels.
-    #[error("chunk has {0} named channels; the model needs the 12 standard torques")]
-    Channels(usize),
+    /// The chunk lacks a channel the trainer's models read.
+    #[error("chunk channels: {0}")]
+    Channels(ChannelError),
     /// Another rate than the fleet's.
     #[error("chunk at {found} Hz, the fleet runs at {expected} Hz")]
     Rate {
@@ -72,13 +72,13 @@ impl Refused {
     }
 }
 
-/// A stored chunk, decoded.
+/// A stored chunk, decoded: the trainer's inputs picked out of its frames.
 #[derive(Debug, Clone)]
 struct StoredChunk {
     stream: u64,
     first_frame: u64,
     timestamp_ns: u64,
-    frames: Vec<Frame>,
+    frames: Frames,
 }
 
 const TORQUE: &str = "torque";
@@ -97,6 +97,12 @@ struct OpenFile {
 pub struct RobotStore {
     dir: PathBuf,
     rate: Rate,
+    /// What training reads: each chunk's frames are reduced to these channels in memory (the
+    /// disk keeps the chunk as it arrived).
+    inputs: InputChannels,
+    /// Stored chunks that lack `inputs` (recorded before a change of input set): on disk,
+    /// not trainable.
+    unusable: usize,
     rotate_after: usize,
     file: Option<OpenFile>,
     next_file: u32,
@@ -133,11 +139,13 @@ fn mcap_err(path: &Path) -> impl FnOnce(mcap::McapError) -> StoreError + '_ {
 }
 
 impl RobotStore {
-    /// Opens (or creates) the store in `dir`, reading back every file already there. At most
-    /// `memory_frames` of the newest frames are kept in memory for training and drift checks.
+    /// Opens (or creates) the store in `dir` for models reading `inputs`, reading back every
+    /// file already there. At most `memory_frames` of the newest frames are kept in memory for
+    /// training and drift checks.
     pub fn open(
         dir: &Path,
         rate: Rate,
+        inputs: &InputChannels,
         rotate_after: usize,
         memory_frames: usize,
     ) -> Result<RobotStore, StoreError> {
@@ -158,6 +166,8 @@ impl RobotStore {
         let mut store = RobotStore {
             dir: dir.to_owned(),
             rate,
+            inputs: inputs.clone(),
+            unusable: 0,
             rotate_after: rotate_after.max(1),
             file: None,
             next_file: files.keys().next_back().map_or(0, |n| n + 1),
@@ -198,9 +208,12 @@ impl RobotStore {
             };
             match message.channel.topic.as_str() {
                 TORQUE => match decode::<TorqueChunk>(&message.data) {
-                    Ok(chunk) => {
-                        self.index_chunk(&chunk);
-                    }
+                    Ok(chunk) => match self.columns(&chunk) {
+                        Ok(columns) => {
+                            self.index_chunk(&chunk, &columns);
+                        }
+                        Err(_) => self.unusable += 1,
+                    },
                     Err(e) => tracing::warn!(error = %e, "stored chunk unreadable; skipped"),
                 },
                 ALARM => match decode::<AlarmEvent>(&message.data) {
@@ -222,7 +235,12 @@ impl RobotStore {
         })
     }
 
-    fn index_chunk(&mut self, chunk: &TorqueChunk) -> bool {
+    /// Where the trainer's inputs sit in `chunk`'s frames.
+    fn columns(&self, chunk: &TorqueChunk) -> Result<Vec<usize>, ChannelError> {
+        self.inputs.indices_in(&chunk.channels.names())
+    }
+
+    fn index_chunk(&mut self, chunk: &TorqueChunk, columns: &[usize]) -> bool {
         if self.is_seen(chunk.stream, chunk.seq) {
             return false;
         }
@@ -231,16 +249,14 @@ impl RobotStore {
         if set.len() > DEDUP_WINDOW {
             set.pop_first();
         }
-        let frames = chunk
-            .frames
-            .chunks_exact(N_CHANNELS)
-            .map(|f| {
-                let mut frame = [0f32; N_CHANNELS];
-                frame.copy_from_slice(f);
-                frame
-            })
-            .collect();
-        let frames: Vec<Frame> = frames;
+        let mut frames = Frames::new(self.inputs.n_reconstructed(), self.inputs.n_context());
+        let mut row = vec![0f32; columns.len()];
+        for f in chunk.iter_frames() {
+            for (v, c) in row.iter_mut().zip(columns) {
+                *v = f[*c];
+            }
+            frames.push(&row);
+        }
         self.chunks_total += 1;
         self.frames_total += frames.len();
         self.frames_in_memory += frames.len();
@@ -335,9 +351,10 @@ impl RobotStore {
         chunk: &TorqueChunk,
         raw: &[u8],
     ) -> Result<Result<(), Refused>, StoreError> {
-        if chunk.channels != ChannelLayout::Standard {
-            return Ok(Err(Refused::Channels(chunk.channels.len())));
-        }
+        let columns = match self.columns(chunk) {
+            Ok(c) => c,
+            Err(e) => return Ok(Err(Refused::Channels(e))),
+        };
         if chunk.sample_rate_hz.round() as u32 != self.rate.hz() {
             return Ok(Err(Refused::Rate {
                 found: chunk.sample_rate_hz,
@@ -352,7 +369,7 @@ impl RobotStore {
         }
         // Disk first: a chunk is accepted only once it is in the file.
         self.append(false, chunk.timestamp_ns, raw)?;
-        self.index_chunk(chunk);
+        self.index_chunk(chunk, &columns);
         Ok(Ok(()))
     }
 
@@ -386,6 +403,11 @@ impl RobotStore {
         self.frames_in_memory
     }
 
+    /// Stored chunks read back that lack the trainer's inputs (kept on disk, not trained on).
+    pub fn unusable(&self) -> usize {
+        self.unusable
+    }
+
     /// Files that ended in a partial record when read back.
     pub fn recovered_partial(&self) -> usize {
         self.recovered_partial
@@ -403,28 +425,29 @@ impl RobotStore {
     /// The trainable data as cycles of `cycle_frames` frames, oldest first: runs of consecutive
     /// frames (same stream, no index gap), cut where an alarm covered a frame, then split into
     /// cycles; a run's tail shorter than `min_frames` is left out.
-    pub fn cycles(&self, cycle_frames: usize, min_frames: usize) -> Vec<Vec<Frame>> {
+    pub fn cycles(&self, cycle_frames: usize, min_frames: usize) -> Vec<Frames> {
         self.cut(cycle_frames, min_frames, true)
     }
 
     /// Like [`RobotStore::cycles`] but keeping alarmed frames: what the robot really did lately,
     /// for drift checks (a persistent shift alarms too; it must still count as drift).
-    pub fn recent_cycles(&self, cycle_frames: usize, min_frames: usize) -> Vec<Vec<Frame>> {
+    pub fn recent_cycles(&self, cycle_frames: usize, min_frames: usize) -> Vec<Frames> {
         self.cut(cycle_frames, min_frames, false)
     }
 
-    fn cut(&self, cycle_frames: usize, min_frames: usize, skip_alarmed: bool) -> Vec<Vec<Frame>> {
+    fn cut(&self, cycle_frames: usize, min_frames: usize, skip_alarmed: bool) -> Vec<Frames> {
         let mut order: Vec<&StoredChunk> = self.chunks.iter().collect();
         order.sort_by_key(|c| (c.timestamp_ns, c.first_frame));
         let period_ns = 1e9 / self.rate.hz() as f64;
         let mut out = Vec::new();
-        let mut run: Vec<Frame> = Vec::new();
+        let empty = || Frames::new(self.inputs.n_reconstructed(), self.inputs.n_context());
+        let mut run = empty();
         let mut expect: Option<(u64, u64)> = None;
-        let close = |run: &mut Vec<Frame>, out: &mut Vec<Vec<Frame>>| {
+        let close = |run: &mut Frames, out: &mut Vec<Frames>| {
             if run.len() >= min_frames {
-                out.push(std::mem::take(run));
+                out.push(std::mem::replace(run, empty()));
             } else {
-                run.clear();
+                *run = empty();
             }
         };
         for c in order {
@@ -437,7 +460,7 @@ impl RobotStore {
                     close(&mut run, &mut out);
                     continue;
                 }
-                run.push(*frame);
+                run.push(frame);
                 if run.len() == cycle_frames {
                     close(&mut run, &mut out);
                 }
@@ -460,7 +483,11 @@ impl Drop for RobotStore {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use sentinel_protocol::{encode, RobotId};
+    use sentinel_protocol::{encode, ChannelLayout, InputSet, RobotId, N_CHANNELS};
+
+    fn torques() -> InputChannels {
+        InputSet::Torques.channels()
+    }
 
     fn chunk(stream: u64, seq: u64, first: u64, n: u32) -> TorqueChunk {
         TorqueChunk {
@@ -470,7 +497,7 @@ mod tests {
             first_frame: first,
             timestamp_ns: first * 10_000_000,
             sample_rate_hz: 100.0,
-            channels: ChannelLayout::Standard,
+            channels: ChannelLayout::STANDARD,
             frame_count: n,
             frames: (0..n as usize * N_CHANNELS)
                 .map(|i| (first as usize * N_CHANNELS + i) as f32)
@@ -486,7 +513,8 @@ mod tests {
     fn survives_a_kill_and_deduplicates_across_restarts() {
         let dir = tempfile::tempdir().unwrap();
         {
-            let mut store = RobotStore::open(dir.path(), Rate::Hz100, 3, usize::MAX).unwrap();
+            let mut store =
+                RobotStore::open(dir.path(), Rate::Hz100, &torques(), 3, usize::MAX).unwrap();
             for seq in 0..5 {
                 assert_eq!(put(&mut store, &chunk(1, seq, seq * 50, 50)), Ok(()));
             }
@@ -497,7 +525,8 @@ mod tests {
             // A kill: no finish(), no Drop.
             std::mem::forget(store);
         }
-        let mut store = RobotStore::open(dir.path(), Rate::Hz100, 3, usize::MAX).unwrap();
+        let mut store =
+            RobotStore::open(dir.path(), Rate::Hz100, &torques(), 3, usize::MAX).unwrap();
         assert_eq!(store.chunks(), 5, "every accepted chunk is back");
         assert!(matches!(
             put(&mut store, &chunk(1, 4, 200, 50)),
@@ -505,7 +534,7 @@ mod tests {
         ));
         assert_eq!(put(&mut store, &chunk(1, 5, 250, 50)), Ok(()));
         drop(store);
-        let store = RobotStore::open(dir.path(), Rate::Hz100, 3, usize::MAX).unwrap();
+        let store = RobotStore::open(dir.path(), Rate::Hz100, &torques(), 3, usize::MAX).unwrap();
         assert_eq!(store.frames(), 300);
     }
 
@@ -513,7 +542,8 @@ mod tests {
     fn a_truncated_file_keeps_its_whole_records() {
         let dir = tempfile::tempdir().unwrap();
         {
-            let mut store = RobotStore::open(dir.path(), Rate::Hz100, 100, usize::MAX).unwrap();
+            let mut store =
+                RobotStore::open(dir.path(), Rate::Hz100, &torques(), 100, usize::MAX).unwrap();
             for seq in 0..4 {
                 put(&mut store, &chunk(1, seq, seq * 50, 50)).unwrap();
             }
@@ -523,7 +553,7 @@ mod tests {
         let len = std::fs::metadata(&file).unwrap().len();
         let f = std::fs::OpenOptions::new().write(true).open(&file).unwrap();
         f.set_len(len - 100).unwrap(); // cut into the last record
-        let store = RobotStore::open(dir.path(), Rate::Hz100, 100, usize::MAX).unwrap();
+        let store = RobotStore::open(dir.path(), Rate::Hz100, &torques(), 100, usize::MAX).unwrap();
         assert_eq!(store.chunks(), 3);
         assert_eq!(store.recovered_partial(), 1);
     }
@@ -531,13 +561,17 @@ mod tests {
     #[test]
     fn foreign_channels_and_rates_are_refused_and_not_stored() {
         let dir = tempfile::tempdir().unwrap();
-        let mut store = RobotStore::open(dir.path(), Rate::Hz100, 100, usize::MAX).unwrap();
+        let mut store =
+            RobotStore::open(dir.path(), Rate::Hz100, &torques(), 100, usize::MAX).unwrap();
         let named = TorqueChunk {
-            channels: ChannelLayout::Named(vec!["x".into()]),
+            channels: ChannelLayout::Named(vec!["joint_position_1".into()]),
             frames: vec![0.0; 50],
             ..chunk(1, 0, 0, 50)
         };
-        assert_eq!(put(&mut store, &named), Err(Refused::Channels(1)));
+        assert!(matches!(
+            put(&mut store, &named),
+            Err(Refused::Channels(ChannelError::Missing { .. }))
+        ));
         let slow = TorqueChunk {
             sample_rate_hz: 50.0,
             ..chunk(1, 1, 50, 50)
@@ -557,25 +591,64 @@ mod tests {
     }
 
     #[test]
+    fn the_trainer_keeps_the_inputs_it_trains_on_out_of_wider_chunks() {
+        let with_kinematics = |seq: u64| TorqueChunk {
+            channels: ChannelLayout::Set(InputSet::TorquesKinematics),
+            frames: (0..50 * 24).map(|i| (i % 24) as f32).collect(),
+            ..chunk(1, seq, seq * 50, 50)
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let conditioned = InputSet::TorquesKinematics.channels();
+        {
+            let mut store =
+                RobotStore::open(dir.path(), Rate::Hz100, &conditioned, 100, usize::MAX).unwrap();
+            assert!(
+                matches!(
+                    put(&mut store, &chunk(1, 0, 0, 50)),
+                    Err(Refused::Channels(ChannelError::Missing { .. }))
+                ),
+                "torque-only frames cannot train a conditioned model"
+            );
+            assert_eq!(put(&mut store, &with_kinematics(1)), Ok(()));
+            let cycles = store.cycles(50, 50);
+            assert_eq!(
+                (cycles[0].n_reconstructed(), cycles[0].n_context()),
+                (12, 12)
+            );
+            assert_eq!(cycles[0].context(3)[0], 12.0);
+        }
+        // A torque-only trainer reads the same file: the torques of each frame, in order.
+        let store = RobotStore::open(dir.path(), Rate::Hz100, &torques(), 100, usize::MAX).unwrap();
+        let cycles = store.cycles(50, 50);
+        assert_eq!(cycles[0].width(), 12);
+        assert_eq!(cycles[0].frame(0)[11], 11.0);
+    }
+
+    #[test]
     fn memory_keeps_the_newest_frames_while_the_disk_keeps_all() {
         let dir = tempfile::tempdir().unwrap();
         {
-            let mut store = RobotStore::open(dir.path(), Rate::Hz100, 100, 200).unwrap();
+            let mut store =
+                RobotStore::open(dir.path(), Rate::Hz100, &torques(), 100, 200).unwrap();
             for seq in 0..10 {
                 put(&mut store, &chunk(1, seq, seq * 50, 50)).unwrap();
             }
             assert_eq!((store.frames(), store.frames_in_memory()), (500, 200));
             // The newest 200 frames: 300..500.
-            assert_eq!(store.cycles(200, 200)[0][0][0], (300 * N_CHANNELS) as f32);
+            assert_eq!(
+                store.cycles(200, 200)[0].frame(0)[0],
+                (300 * N_CHANNELS) as f32
+            );
         }
-        let store = RobotStore::open(dir.path(), Rate::Hz100, 100, 200).unwrap();
+        let store = RobotStore::open(dir.path(), Rate::Hz100, &torques(), 100, 200).unwrap();
         assert_eq!((store.frames(), store.frames_in_memory()), (500, 200));
     }
 
     #[test]
     fn cycles_split_at_gaps_and_skip_alarmed_frames() {
         let dir = tempfile::tempdir().unwrap();
-        let mut store = RobotStore::open(dir.path(), Rate::Hz100, 100, usize::MAX).unwrap();
+        let mut store =
+            RobotStore::open(dir.path(), Rate::Hz100, &torques(), 100, usize::MAX).unwrap();
         for seq in 0..8 {
             put(&mut store, &chunk(1, seq, seq * 50, 50)).unwrap();
         }
@@ -587,7 +660,7 @@ mod tests {
             store
                 .cycles(150, 150)
                 .iter()
-                .map(Vec::len)
+                .map(Frames::len)
                 .collect::<Vec<_>>(),
             vec![150, 150, 150]
         );
@@ -612,7 +685,7 @@ mod tests {
             .record_alarm(&cleared, &encode(&cleared).unwrap())
             .unwrap();
         // Frames 0..=149 were under the alarm: the first run restarts at frame 150.
-        let lens: Vec<usize> = store.cycles(150, 150).iter().map(Vec::len).collect();
+        let lens: Vec<usize> = store.cycles(150, 150).iter().map(Frames::len).collect();
         assert_eq!(lens, vec![150, 150]);
         // Drift checks see them all.
         assert_eq!(store.recent_cycles(150, 150).len(), 3);

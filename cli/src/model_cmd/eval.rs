@@ -37,7 +37,15 @@ pub struct EvalCmd {
 }
 
 pub fn eval(cmd: EvalCmd) -> anyhow::Result<()> {
-    let samples = read_data(&cmd.data)?;
+    // The data is read with the inputs of the model evaluated: the bundle's, or the flags'.
+    let loaded = match &cmd.model {
+        Some(path) => Some(load_model(path, cmd.trust)?),
+        None => None,
+    };
+    let inputs = loaded
+        .as_ref()
+        .map_or_else(|| cmd.train.inputs(), |m| m.inputs.clone());
+    let samples = read_data(&cmd.data, &inputs)?;
     let test: Vec<&VorausSample> = samples.iter().filter(|s| !s.is_train()).collect();
     if test.is_empty() {
         bail!(
@@ -58,8 +66,7 @@ pub fn eval(cmd: EvalCmd) -> anyhow::Result<()> {
         EvalReport,
         Vec<sentinel_model::training::EpochStats>,
     )> = Vec::new();
-    if let Some(path) = &cmd.model {
-        let mut model = load_model(path, cmd.trust)?;
+    if let (Some(path), Some(mut model)) = (&cmd.model, loaded) {
         let scoring = cmd.train.scoring();
         if cmd.recalibrate {
             model.recalibrate(
@@ -78,7 +85,7 @@ pub fn eval(cmd: EvalCmd) -> anyhow::Result<()> {
                     model.calibration.error_score.name().to_string()
                 }
             ),
-            evaluate(&model, &test, &device, sampling),
+            evaluate(&model, &test, &device, sampling)?,
             Vec::new(),
         ));
     } else {
@@ -94,8 +101,13 @@ pub fn eval(cmd: EvalCmd) -> anyhow::Result<()> {
         }
         for args in runs {
             let model = train_model(&samples, &args, cmd.data.rate)?;
-            let report = evaluate(&model, &test, &device, sampling);
-            variants.push((args.variant().to_string(), report, model.history));
+            let report = evaluate(&model, &test, &device, sampling)?;
+            let name = format!(
+                "{} [{}]",
+                args.variant(),
+                InputSet::of(&model.inputs).map_or("custom inputs", InputSet::name)
+            );
+            variants.push((name, report, model.history));
         }
     }
     let baseline = baseline_mean_auroc(&samples);

@@ -47,19 +47,23 @@ pub fn import_torch(cmd: ImportTorchCmd) -> anyhow::Result<()> {
         &dict.weights,
         &architecture,
         N_CHANNELS,
+        0,
         dict.window,
         &device,
     )?;
-    let samples = read_data(&DataArgs {
-        data: cmd.calibrate.clone(),
-        rate: cmd.rate,
-    })?;
+    let samples = read_data(
+        &DataArgs {
+            data: cmd.calibrate.clone(),
+            rate: cmd.rate,
+        },
+        &InputSet::Torques.channels(),
+    )?;
     let mut normal = training_normals(&samples);
     if normal.is_empty() {
         normal = samples
             .iter()
             .filter(|s| !s.anomaly)
-            .map(|s| s.torques.as_slice())
+            .map(|s| &s.frames)
             .collect();
     }
     let model = TrainedModel::from_generator(

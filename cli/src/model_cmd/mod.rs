@@ -16,9 +16,10 @@ use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
+use sentinel_dataset::Frames;
 use sentinel_dataset::{baseline, voraus, VorausSample};
 use sentinel_model::calibration::{ErrorRule, HoldOut, ScoringOptions, ThresholdRule};
-use sentinel_model::data::{Frame, Windowing};
+use sentinel_model::data::Windowing;
 use sentinel_model::evaluation::{evaluate, EvalReport};
 use sentinel_model::inference::Sampling;
 use sentinel_model::pipeline::{fit, FitOptions, TrainedModel};
@@ -26,7 +27,7 @@ use sentinel_model::training::{StepProgress, TrainingConfig};
 use sentinel_protocol::bundle::VerifyPolicy;
 use sentinel_protocol::ids::RobotId;
 use sentinel_protocol::signing::{PublicKey, TrustedKeys};
-use sentinel_protocol::Rate;
+use sentinel_protocol::{InputChannels, InputSet, Rate};
 
 /// Data to read.
 #[derive(clap::Args, Debug, Clone)]
@@ -44,10 +45,15 @@ pub struct DataArgs {
 /// restores the paper exactly.
 #[derive(clap::Args, Debug, Clone)]
 pub struct TrainArgs {
-    /// The paper-faithful configuration: its batch of 8 samples and its total-error score, with
-    /// a random calibration hold-out (overrides --batch-samples, --error, --smooth, --holdout).
+    /// The paper-faithful configuration: the torques alone, its batch of 8 samples and its
+    /// total-error score, with a random calibration hold-out (overrides --inputs,
+    /// --batch-samples, --error, --smooth, --holdout).
     #[arg(long)]
     paper: bool,
+    /// What the model reads: the channels it reconstructs and scores, and the context that
+    /// conditions it [default: torques+kinematics+target; with --paper: torques]
+    #[arg(long, value_enum, value_name = "SET")]
+    inputs: Option<InputSet>,
     /// Epochs (paper: 15).
     #[arg(long)]
     epochs: Option<usize>,
@@ -157,10 +163,21 @@ impl TrainArgs {
             t.adversarial = false;
         }
         base.with_training(t)
+            .with_inputs(self.inputs())
             .with_calibration_fraction(self.calibration_fraction)
             .with_holdout(self.holdout())
             .with_threshold(self.threshold)
             .with_scoring(self.scoring())
+    }
+
+    /// The inputs: `--inputs`, the torques under `--paper`, else the recommended set.
+    fn inputs(&self) -> InputChannels {
+        match (self.paper, self.inputs) {
+            (true, _) => InputSet::Torques,
+            (false, Some(set)) => set,
+            (false, None) => FitOptions::RECOMMENDED_INPUTS,
+        }
+        .channels()
     }
 
     /// The calibration hold-out, random under `--paper` (the paper itself calibrates on the
@@ -225,13 +242,15 @@ impl BundleOut {
     }
 }
 
-fn read_data(args: &DataArgs) -> anyhow::Result<Vec<VorausSample>> {
+/// Reads `inputs` (reconstructed, then context) of every sample of the data file.
+fn read_data(args: &DataArgs, inputs: &InputChannels) -> anyhow::Result<Vec<VorausSample>> {
     let started = Instant::now();
-    let samples = voraus::read(&args.data, args.rate)
+    let samples = voraus::read_inputs(&args.data, args.rate, inputs)
         .with_context(|| format!("reading {}", args.data.display()))?;
     tracing::info!(
         samples = samples.len(),
         rate_hz = args.rate.hz(),
+        inputs = inputs.width(),
         seconds = started.elapsed().as_secs_f64(),
         "read {}",
         args.data.display()
@@ -239,11 +258,11 @@ fn read_data(args: &DataArgs) -> anyhow::Result<Vec<VorausSample>> {
     Ok(samples)
 }
 
-fn training_normals(samples: &[VorausSample]) -> Vec<&[Frame]> {
+fn training_normals(samples: &[VorausSample]) -> Vec<&Frames> {
     samples
         .iter()
         .filter(|s| s.is_train() && !s.anomaly)
-        .map(|s| s.torques.as_slice())
+        .map(|s| &s.frames)
         .collect()
 }
 

@@ -20,13 +20,14 @@ pub struct ScoreCmd {
     /// Trusted trainer public key (without it the bundle's own signer is used, with a warning).
     #[arg(long, value_name = "PUBLIC_KEY")]
     trust: Option<PublicKey>,
-    /// voraus-AD parquet (raw torques, windowed and normalized here) or safetensors with a
-    /// tensor `x` of shape (n, T, 12), already normalized.
+    /// voraus-AD parquet (raw values of the model's inputs, windowed and normalized here) or
+    /// safetensors with a tensor `x` of shape (n, T, N + C), already normalized: each step's N
+    /// reconstructed channels, then its C context channels (C = 0 for a torque-only model).
     #[arg(long, value_name = "FILE")]
     data: PathBuf,
     /// Output: `.json` (per-window records) or `.safetensors` (tensors `error`, `score`,
-    /// `contributions` (n, 12), `joint_contributions` (n, 6), `reconstruction` (n, T, 12),
-    /// `input` (n, T, 12, normalized), `sample` and `window` (n, ids)).
+    /// `contributions` (n, N), `joint_contributions` (n, 6), `reconstruction` (n, T, N),
+    /// `input` (n, T, N, normalized), `sample` and `window` (n, ids)).
     #[arg(long, value_name = "FILE")]
     out: PathBuf,
     /// Which forward to use.
@@ -36,9 +37,10 @@ pub struct ScoreCmd {
 
 pub fn score(cmd: ScoreCmd) -> anyhow::Result<()> {
     use sentinel_model::data::Windows;
-    use sentinel_protocol::channels::{joint_shares, N_CHANNELS, N_JOINTS};
+    use sentinel_protocol::channels::{joint_shares, N_JOINTS};
     let model = load_model(&cmd.model, cmd.trust)?;
     let t = model.windowing.length;
+    let (n_rec, n_ctx) = model.shape();
     let is_safetensors = cmd.data.extension().is_some_and(|e| e == "safetensors");
     let (windows, origin): (Windows, Vec<(i64, usize)>) = if is_safetensors {
         let bytes =
@@ -47,29 +49,30 @@ pub fn score(cmd: ScoreCmd) -> anyhow::Result<()> {
         let Some(x) = w.get("x") else {
             bail!("{} has no tensor named x", cmd.data.display())
         };
-        if x.shape.len() != 3 || x.shape[1] != t || x.shape[2] != N_CHANNELS {
+        let width = n_rec + n_ctx;
+        if x.shape.len() != 3 || x.shape[1] != t || x.shape[2] != width {
             bail!(
-                "x has shape {:?}; the model needs (n, {t}, {N_CHANNELS})",
+                "x has shape {:?}; the model needs (n, {t}, {width}): {n_rec} reconstructed and {n_ctx} context channels per step",
                 x.shape
             );
         }
         let n = x.shape[0];
         (
-            Windows {
-                data: x.data.clone(),
-                length: t,
-            },
+            Windows::from_interleaved(&x.data, t, n_rec, n_ctx),
             (0..n).map(|i| (-1, i)).collect(),
         )
     } else {
-        let samples = read_data(&DataArgs {
-            data: cmd.data.clone(),
-            rate: model.rate,
-        })?;
-        let mut all = Windows::empty(t);
+        let samples = read_data(
+            &DataArgs {
+                data: cmd.data.clone(),
+                rate: model.rate,
+            },
+            &model.inputs,
+        )?;
+        let mut all = Windows::empty(t, n_rec, n_ctx);
         let mut origin = Vec::new();
         for s in &samples {
-            let w = model.windows_of(&s.torques);
+            let w = model.windows_of(&s.frames)?;
             origin.extend((0..w.len()).map(|i| (s.id, i)));
             all.extend(&w);
         }
@@ -92,16 +95,17 @@ pub fn score(cmd: ScoreCmd) -> anyhow::Result<()> {
             let m = model.manifest(RobotId::new("offline")?, 1, 0);
             let generator = sentinel_scorer::Generator::from_weights(
                 &m.architecture,
-                N_CHANNELS,
+                n_rec,
+                n_ctx,
                 t,
                 &verified_weights,
             )?;
             let mut scorer =
                 sentinel_scorer::Scorer::new(generator, &m.normalization, &m.calibration, 1);
-            let mut rec = Windows::empty(t);
+            let mut rec = Windows::empty(t, n_rec, 0);
             for i in 0..windows.len() {
                 rec.data
-                    .extend_from_slice(scorer.reconstruct_normalized(windows.window(i))?);
+                    .extend_from_slice(scorer.reconstruct_normalized(&windows.interleaved(i))?);
             }
             let we = sentinel_model::inference::window_errors(&windows, &rec);
             let scores =
@@ -118,7 +122,7 @@ pub fn score(cmd: ScoreCmd) -> anyhow::Result<()> {
         w.insert("score", vec![n], scores.clone())?;
         w.insert(
             "contributions",
-            vec![n, N_CHANNELS],
+            vec![n, n_rec],
             contributions.iter().flatten().copied().collect(),
         )?;
         w.insert(
@@ -126,10 +130,10 @@ pub fn score(cmd: ScoreCmd) -> anyhow::Result<()> {
             vec![n, N_JOINTS],
             joints.iter().flatten().copied().collect(),
         )?;
-        w.insert("reconstruction", vec![n, t, N_CHANNELS], reconstruction)?;
+        w.insert("reconstruction", vec![n, t, n_rec], reconstruction)?;
         // What was scored, so the file stands on its own: the normalized input windows and
         // where each came from (sample id, -1 for safetensors input, and window index).
-        w.insert("input", vec![n, t, N_CHANNELS], windows.data.clone())?;
+        w.insert("input", vec![n, t, n_rec], windows.data.clone())?;
         w.insert(
             "sample",
             vec![n],
@@ -148,7 +152,7 @@ pub fn score(cmd: ScoreCmd) -> anyhow::Result<()> {
                     "sample": origin[i].0, "window": origin[i].1, "error": errors[i], "score": scores[i],
                     "alarm": scores[i] > model.calibration.threshold, "joint_contributions": joints[i],
                     "channel_contributions": contributions[i],
-                    "reconstruction": &reconstruction[i * t * N_CHANNELS..(i + 1) * t * N_CHANNELS],
+                    "reconstruction": &reconstruction[i * t * n_rec..(i + 1) * t * n_rec],
                 })
             })
             .collect();

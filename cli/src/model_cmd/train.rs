@@ -16,7 +16,7 @@ pub struct TrainCmd {
 pub fn train(cmd: TrainCmd) -> anyhow::Result<()> {
     // Fail on a bad key before training, not after.
     crate::keys_cmd::read_key(&cmd.bundle.key)?;
-    let samples = read_data(&cmd.data)?;
+    let samples = read_data(&cmd.data, &cmd.train.inputs())?;
     let model = train_model(&samples, &cmd.train, cmd.data.rate)?;
     cmd.bundle.write(&model)?;
     println!(
