@@ -3,6 +3,7 @@
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
+pub use sentinel_protocol::alarm::AlarmPolicy;
 use sentinel_protocol::{ChannelLayout, FleetId, InputSet, Rate, RobotId, ZenohArgs};
 use serde::{Deserialize, Serialize};
 
@@ -45,26 +46,6 @@ impl Default for SourceConfig {
             seed: default_seed(),
             wear_hours: 0.0,
             anomaly_every_cycles: None,
-        }
-    }
-}
-
-/// Alarm hysteresis: raise after `raise_after` consecutive windows above the threshold, clear
-/// after `clear_after` consecutive windows at or below it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct AlarmPolicy {
-    /// Windows above the threshold that raise an alarm (>= 1).
-    pub raise_after: u32,
-    /// Windows below the threshold that clear it (>= 1).
-    pub clear_after: u32,
-}
-
-impl Default for AlarmPolicy {
-    fn default() -> Self {
-        AlarmPolicy {
-            raise_after: 2,
-            clear_after: 4,
         }
     }
 }

@@ -1,5 +1,5 @@
 //! The per-robot agent: data sources, windowing, scoring with the allocation-free f32 scorer
-//! (`sentinel-scorer`), alarm hysteresis, Prometheus metrics, an offline buffer and signed
+//! (`sentinel-scorer`), alarm hysteresis (`sentinel_protocol::alarm`), Prometheus metrics, an offline buffer and signed
 //! model hot-swap.
 //!
 //! It depends on `sentinel-protocol`, `sentinel-dataset` (replay formats), zenoh and tokio,
@@ -14,7 +14,6 @@
 //! - `sim` (default): the embedded simulator as a source (`[source] kind = "sim"`). Without
 //!   it the agent links no simulator and replays files only.
 
-pub mod alarm;
 pub mod config;
 pub mod frames;
 pub mod metrics;

@@ -11,12 +11,11 @@ use std::time::Instant;
 
 use sentinel_protocol::{AlarmEvent, AlarmState, ChannelLayout, RobotId, TorqueChunk};
 
-use crate::alarm::{Hysteresis, Transition};
-use crate::config::AlarmPolicy;
 use crate::frames::{Chunker, FrameError, FrameValidator, WindowCutter};
 use crate::metrics::{AgentMetrics, SkipReason};
 use crate::runtime::LiveView;
 use crate::update::LoadedModel;
+use sentinel_protocol::alarm::{AlarmPolicy, Hysteresis, Transition};
 
 /// One scored window.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -1,10 +1,12 @@
 //! The paper's evaluation protocol on voraus-AD-format data: a sample's score is the maximum
 //! `AS` over its windows (smoothed first where the calibration asks for it); per anomaly category, AUROC of its samples against all normal test
-//! samples; plus AUPRC and false alarms per hour of normal operation at the model's threshold.
+//! samples; plus AUPRC and false alarms per hour of normal operation at the model's threshold
+//! (raised as an agent raises them, [`sentinel_protocol::alarm`]).
 
 use burn::prelude::*;
 use sentinel_dataset::ranking::{auroc, average_precision};
 use sentinel_dataset::{Category, VorausSample};
+use sentinel_protocol::alarm::{AlarmPolicy, Hysteresis, Transition};
 use serde::Serialize;
 
 use crate::calibration::stream_scores;
@@ -74,8 +76,11 @@ pub struct EvalReport {
     pub normal_samples: usize,
     /// Hours of normal test operation.
     pub normal_hours: f64,
-    /// Alarm onsets (a window above threshold after one below, or the first window) per hour of
-    /// normal test operation.
+    /// Window onsets (a window above threshold after one below, or the first window) per hour
+    /// of normal test operation.
+    pub window_onsets_per_hour: f64,
+    /// Alarms an agent would raise (the default [`AlarmPolicy`]: two consecutive windows above
+    /// the threshold) per hour of normal test operation: the false alarms an operator sees.
     pub false_alarms_per_hour: f64,
     /// Every test sample's score.
     pub samples: Vec<SampleScore>,
@@ -108,8 +113,8 @@ impl EvalReport {
             100.0 * self.auprc_all
         ));
         out.push_str(&format!(
-            "threshold AS > {:.3}: {:.2} false alarms per hour over {:.2} h of normal test operation\n",
-            self.threshold, self.false_alarms_per_hour, self.normal_hours
+            "threshold AS > {:.3}: {:.2} false alarms per hour (an agent's default hysteresis; {:.2} single-window onsets) over {:.2} h of normal test operation\n",
+            self.threshold, self.false_alarms_per_hour, self.window_onsets_per_hour, self.normal_hours
         ));
         out
     }
@@ -140,6 +145,7 @@ pub fn evaluate(
     let mut samples = Vec::with_capacity(test.len());
     let mut top: Option<(usize, usize)> = None;
     let mut onsets = 0usize;
+    let mut alarms = 0usize;
     let mut normal_frames = 0usize;
     for (i, sample) in test.iter().enumerate() {
         let range = windows.range(i);
@@ -156,10 +162,12 @@ pub fn evaluate(
         if !sample.anomaly {
             normal_frames += sample.frames.len();
             let mut above = false;
+            let mut hysteresis = Hysteresis::new(AlarmPolicy::default());
             for s in scores {
                 let now = *s > threshold;
                 onsets += usize::from(now && !above);
                 above = now;
+                alarms += usize::from(hysteresis.update(now) == Some(Transition::Raised));
             }
         }
         samples.push(SampleScore {
@@ -217,6 +225,13 @@ pub fn evaluate(
         .map(|(s, _)| f64::from(s.score))
         .collect();
     let normal_hours = normal_frames as f64 / f64::from(model.rate.hz()) / 3600.0;
+    let per_hour = |count: usize| {
+        if normal_hours > 0.0 {
+            count as f64 / normal_hours
+        } else {
+            f64::NAN
+        }
+    };
     let top_window = top.map(|(i, w)| TopWindow {
         sample: test[i].id,
         category: test[i].category,
@@ -237,11 +252,8 @@ pub fn evaluate(
         threshold,
         normal_samples: normal.len(),
         normal_hours,
-        false_alarms_per_hour: if normal_hours > 0.0 {
-            onsets as f64 / normal_hours
-        } else {
-            f64::NAN
-        },
+        window_onsets_per_hour: per_hour(onsets),
+        false_alarms_per_hour: per_hour(alarms),
         samples,
         top_window,
     })

@@ -10,6 +10,8 @@
 //! - [`operator_to_trainer`]: [`RetrainRequest`], [`RollbackRequest`] and their [`ControlReply`].
 //! - [`bundle`]: the signed [`ModelBundle`] (trainer → agent): manifest, safetensors weights with
 //!   the PyTorch state_dict names, ed25519 signature.
+//! - [`alarm`]: how window decisions become alarms ([`alarm::Hysteresis`] under an
+//!   [`alarm::AlarmPolicy`]), for agents and for the evaluation's false-alarm count.
 //! - [`scoring`]: how window errors become anomaly scores ([`ErrorScore`], [`ScoreSmoother`]),
 //!   as calibrated by the trainer and applied by every agent.
 //! - [`codec`]: [`encode`] / [`decode`], a versioned, strict binary format.
@@ -38,6 +40,7 @@
 //!   ([`test_util`]), for tests in other crates.
 
 pub mod agent_to_trainer;
+pub mod alarm;
 pub mod bundle;
 pub mod channels;
 pub mod codec;

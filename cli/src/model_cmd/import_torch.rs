@@ -55,6 +55,7 @@ pub fn import_torch(cmd: ImportTorchCmd) -> anyhow::Result<()> {
         &DataArgs {
             data: cmd.calibrate.clone(),
             rate: cmd.rate,
+            rest_reference: false,
         },
         &InputSet::Torques.channels(),
     )?;

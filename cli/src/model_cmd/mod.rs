@@ -38,6 +38,11 @@ pub struct DataArgs {
     /// Rate to train and score at, Hz (every n-th frame of the 100 Hz file).
     #[arg(long, value_enum, default_value_t = Rate::Hz100)]
     rate: Rate,
+    /// Measurement only (bundles do not record it yet): take each torque sensor's offset,
+    /// measured against the target torque at the latest rest, off the frames that follow
+    /// (needs torques+kinematics+target).
+    #[arg(long)]
+    rest_reference: bool,
 }
 
 /// Hyper-parameters; unset ones take the paper's preset for the rate, except the two defaults
@@ -247,6 +252,18 @@ fn read_data(args: &DataArgs, inputs: &InputChannels) -> anyhow::Result<Vec<Vora
     let started = Instant::now();
     let samples = voraus::read_inputs(&args.data, args.rate, inputs)
         .with_context(|| format!("reading {}", args.data.display()))?;
+    let samples = if args.rest_reference {
+        let columns = sentinel_dataset::reference::ReferenceColumns::new(inputs)?;
+        samples
+            .into_iter()
+            .map(|s| VorausSample {
+                frames: sentinel_dataset::reference::RestReference::referenced(&columns, &s.frames),
+                ..s
+            })
+            .collect()
+    } else {
+        samples
+    };
     tracing::info!(
         samples = samples.len(),
         rate_hz = args.rate.hz(),

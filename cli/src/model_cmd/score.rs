@@ -66,6 +66,7 @@ pub fn score(cmd: ScoreCmd) -> anyhow::Result<()> {
             &DataArgs {
                 data: cmd.data.clone(),
                 rate: model.rate,
+                rest_reference: false,
             },
             &model.inputs,
         )?;

@@ -1,6 +1,27 @@
 //! Alarm hysteresis: one window over the threshold is not an alarm, one below does not end it.
+//! Stated once here: agents raise alarms with it and the evaluation counts false alarms with it.
 
-use crate::config::AlarmPolicy;
+use serde::{Deserialize, Serialize};
+
+/// Alarm hysteresis: raise after `raise_after` consecutive windows above the threshold, clear
+/// after `clear_after` consecutive windows at or below it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AlarmPolicy {
+    /// Windows above the threshold that raise an alarm (>= 1).
+    pub raise_after: u32,
+    /// Windows below the threshold that clear it (>= 1).
+    pub clear_after: u32,
+}
+
+impl Default for AlarmPolicy {
+    fn default() -> Self {
+        AlarmPolicy {
+            raise_after: 2,
+            clear_after: 4,
+        }
+    }
+}
 
 /// What a window did to the alarm.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
