@@ -13,7 +13,7 @@ use rand::SeedableRng;
 use sentinel_protocol::bundle::Calibration;
 pub use sentinel_protocol::scoring::ErrorRule;
 use sentinel_protocol::scoring::{
-    channel_l1, channel_ripple, ChannelStats, ErrorScore, ScoreSmoother, UnknownName,
+    channel_bias, channel_l1, channel_ripple, ChannelStats, ErrorScore, ScoreSmoother, UnknownName,
     MAX_SMOOTHING_WINDOWS,
 };
 use serde::{Deserialize, Serialize};
@@ -298,6 +298,11 @@ pub fn calibrate(
         ErrorRule::WorstChannelOrRipple => ErrorScore::WorstChannelOrRipple {
             l1: channel_stats(&residuals, n, channel_l1),
             ripple: channel_stats(&residuals, n, channel_ripple),
+        },
+        ErrorRule::WorstChannelRippleOrBias => ErrorScore::WorstChannelRippleOrBias {
+            l1: channel_stats(&residuals, n, channel_l1),
+            ripple: channel_stats(&residuals, n, channel_ripple),
+            bias: channel_stats(&residuals, n, channel_bias),
         },
     };
     let mut calibration = Calibration {

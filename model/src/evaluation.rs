@@ -9,9 +9,11 @@ use sentinel_dataset::{Category, VorausSample};
 use sentinel_protocol::alarm::{AlarmPolicy, Hysteresis, Transition};
 use serde::Serialize;
 
-use crate::calibration::stream_scores;
-use crate::data::SampleWindows;
-use crate::inference::Sampling;
+use sentinel_protocol::Calibration;
+
+use crate::calibration::{calibrate, stream_scores, window_scores, ScoringOptions, ThresholdRule};
+use crate::data::{SampleWindows, Windows};
+use crate::inference::{reconstruct, Sampling};
 use crate::pipeline::{FitError, TrainedModel};
 
 /// One anomaly category's result.
@@ -140,6 +142,131 @@ pub fn evaluate(
     let scored = model.score_windows(&windows.windows, device, sampling);
     // What an agent would have seen: smoothed within each sample where the calibration says so.
     let streamed = stream_scores(&model.calibration, &scored.scores, &windows.sample_ranges());
+    Ok(report(
+        model,
+        test,
+        &windows,
+        &streamed,
+        &scored.reconstructions,
+    ))
+}
+
+/// The task phase of each window of `samples`: the `action` of its middle frame.
+fn window_phases(model: &TrainedModel, samples: &[&VorausSample]) -> Vec<u8> {
+    let w = model.windowing;
+    samples
+        .iter()
+        .flat_map(|s| {
+            w.starts(s.frames.len())
+                .into_iter()
+                .map(|start| s.action[(start + w.length / 2) % s.action.len().max(1)])
+        })
+        .collect()
+}
+
+/// Phase-aware scoring, measured against global statistics (`docs/model-spec.md` keeps global
+/// ones unless this wins on validation): the model's scoring rule is calibrated once per task
+/// phase (the `action` of a window's middle frame) on the `calibration` normals' windows of that
+/// phase, and each test window is scored against its phase's statistics (a phase with fewer
+/// than [`MIN_PHASE_WINDOWS`] calibration windows keeps the global ones). Scores are shifted
+/// so that each phase's own threshold lands on the model's: the report's counts stay meaningful.
+pub fn evaluate_phase_calibrated(
+    model: &TrainedModel,
+    calibration: &[&VorausSample],
+    test: &[&VorausSample],
+    device: &Device,
+) -> Result<EvalReport, FitError> {
+    for s in calibration.iter().chain(test) {
+        model.check_frames(&s.frames)?;
+    }
+    let cut = |samples: &[&VorausSample]| {
+        SampleWindows::new(
+            samples.iter().map(|s| &s.frames),
+            model.windowing,
+            &model.normalizer,
+            model.shape(),
+        )
+    };
+    let (cal, tests) = (cut(calibration), cut(test));
+    let cal_rec = reconstruct(
+        &model.generator,
+        &cal.windows,
+        device,
+        Sampling::Deterministic,
+    );
+    let (cal_phase, test_phase) = (
+        window_phases(model, calibration),
+        window_phases(model, test),
+    );
+    let rule: ThresholdRule = model.calibration.threshold_rule.parse().unwrap_or_default();
+    let scoring = ScoringOptions {
+        error: model.calibration.error_score.rule(),
+        smoothing_windows: 1,
+    };
+    let mut per_phase: Vec<Option<Calibration>> = vec![None; 256];
+    for phase in 0..=u8::MAX {
+        let picked: Vec<usize> = (0..cal.windows.len())
+            .filter(|i| cal_phase[*i] == phase)
+            .collect();
+        if picked.len() < MIN_PHASE_WINDOWS {
+            continue;
+        }
+        let take = |w: &Windows| {
+            let mut out = Windows::empty(w.length, w.channels, w.context_channels);
+            for i in &picked {
+                out.data.extend_from_slice(w.window(*i));
+                out.context.extend_from_slice(w.window_context(*i));
+            }
+            out
+        };
+        let ranges: Vec<std::ops::Range<usize>> = (0..picked.len()).map(|i| i..i + 1).collect();
+        per_phase[usize::from(phase)] = Some(calibrate(
+            &take(&cal.windows),
+            &take(&cal_rec),
+            &ranges,
+            rule,
+            scoring,
+        ));
+    }
+    let scored = model.score_windows(&tests.windows, device, Sampling::Deterministic);
+    let global = &model.calibration;
+    let scores: Vec<f32> = (0..tests.windows.len())
+        .map(|i| {
+            let one = |w: &Windows| Windows {
+                data: w.window(i).to_vec(),
+                context: Vec::new(),
+                ..Windows::empty(w.length, w.channels, 0)
+            };
+            match &per_phase[usize::from(test_phase[i])] {
+                Some(c) => {
+                    window_scores(c, &one(&tests.windows), &one(&scored.reconstructions))[0]
+                        - c.threshold
+                        + global.threshold
+                }
+                None => scored.scores[i],
+            }
+        })
+        .collect();
+    Ok(report(
+        model,
+        test,
+        &tests,
+        &scores,
+        &scored.reconstructions,
+    ))
+}
+
+/// Calibration windows a phase needs for statistics of its own.
+pub const MIN_PHASE_WINDOWS: usize = 50;
+
+/// The report of `test`'s windows scored `streamed` (in window order).
+fn report(
+    model: &TrainedModel,
+    test: &[&VorausSample],
+    windows: &SampleWindows,
+    streamed: &[f32],
+    reconstructions: &Windows,
+) -> EvalReport {
     let threshold = model.calibration.threshold;
 
     let mut samples = Vec::with_capacity(test.len());
@@ -238,9 +365,9 @@ pub fn evaluate(
         window: w - windows.offsets[i],
         score: streamed[w],
         input: windows.windows.window(w).to_vec(),
-        reconstruction: scored.reconstructions.window(w).to_vec(),
+        reconstruction: reconstructions.window(w).to_vec(),
     });
-    Ok(EvalReport {
+    EvalReport {
         rate_hz: model.rate.hz(),
         mean_auroc: valid.iter().sum::<f64>() / valid.len().max(1) as f64,
         auprc_all: if all_anomalous.is_empty() || normal.is_empty() {
@@ -256,7 +383,7 @@ pub fn evaluate(
         false_alarms_per_hour: per_hour(alarms),
         samples,
         top_window,
-    })
+    }
 }
 
 fn fraction_above(scores: &[f64], threshold: f64) -> f64 {

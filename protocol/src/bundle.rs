@@ -231,6 +231,10 @@ impl Manifest {
                     "calibration.error_score.l1.mu",
                     "calibration.error_score.l1.sigma",
                 ),
+                "bias" => (
+                    "calibration.error_score.bias.mu",
+                    "calibration.error_score.bias.sigma",
+                ),
                 _ => (
                     "calibration.error_score.ripple.mu",
                     "calibration.error_score.ripple.sigma",

@@ -7,6 +7,9 @@
 //!   (friction on one axis, commutation ripple on one motor) is then not averaged away by the
 //!   eleven channels that behave, and channels whose normal error is small weigh as much as the
 //!   busy ones.
+//! - [`ErrorScore::WorstChannelRippleOrBias`] adds each channel's bias: the absolute mean of
+//!   its residual over the window. A small lasting offset (a heavier can, a load off-centre)
+//!   moves the mean; riding on reconstruction noise, it barely moves the L1 error.
 //! - [`ScoreSmoother`] averages the scores of the last `k` windows of one stream (`k` =
 //!   [`Calibration::smoothing_windows`](crate::Calibration), 1 = off). A lasting fault keeps the
 //!   average up; one window's noise does not.
@@ -43,6 +46,13 @@ pub const RIPPLE_SPAN: usize = 9;
 #[inline]
 pub fn channel_l1(residual: &[f32], n: usize, c: usize) -> f32 {
     residual.iter().skip(c).step_by(n).map(|r| r.abs()).sum()
+}
+
+/// Channel `c`'s bias: the absolute mean of its residual over the window.
+#[inline]
+pub fn channel_bias(residual: &[f32], n: usize, c: usize) -> f32 {
+    let steps = (residual.len() / n).max(1);
+    (residual.iter().skip(c).step_by(n).sum::<f32>() / steps as f32).abs()
 }
 
 /// Channel `c`'s ripple energy: the mean square of the residual minus its centered
@@ -85,14 +95,18 @@ pub enum ErrorRule {
     #[default]
     #[serde(rename = "worst-channel+ripple")]
     WorstChannelOrRipple,
+    /// The worst channel of L1 error, ripple energy or bias (the residual's window mean).
+    #[serde(rename = "worst-channel+ripple+bias")]
+    WorstChannelRippleOrBias,
 }
 
 impl ErrorRule {
     /// Every rule, the paper's first.
-    pub const ALL: [ErrorRule; 3] = [
+    pub const ALL: [ErrorRule; 4] = [
         ErrorRule::Total,
         ErrorRule::WorstChannel,
         ErrorRule::WorstChannelOrRipple,
+        ErrorRule::WorstChannelRippleOrBias,
     ];
 
     /// Its name on the command line, in config files and in reports.
@@ -101,6 +115,7 @@ impl ErrorRule {
             ErrorRule::Total => "total",
             ErrorRule::WorstChannel => "worst-channel",
             ErrorRule::WorstChannelOrRipple => "worst-channel+ripple",
+            ErrorRule::WorstChannelRippleOrBias => "worst-channel+ripple+bias",
         }
     }
 }
@@ -176,6 +191,16 @@ pub enum ErrorScore {
         /// Per-channel ripple statistics.
         ripple: ChannelStats,
     },
+    /// [`ErrorScore::WorstChannelOrRipple`], and each channel's [`channel_bias`] against its own
+    /// calibration: the worst of all 3n standardized values.
+    WorstChannelRippleOrBias {
+        /// Per-channel L1 statistics.
+        l1: ChannelStats,
+        /// Per-channel ripple statistics.
+        ripple: ChannelStats,
+        /// Per-channel bias statistics.
+        bias: ChannelStats,
+    },
 }
 
 impl ErrorScore {
@@ -190,6 +215,10 @@ impl ErrorScore {
             ErrorScore::WorstChannelOrRipple { l1, ripple } => l1
                 .worst(|c| channel_l1(residual, n, c))
                 .max(ripple.worst(|c| channel_ripple(residual, n, c))),
+            ErrorScore::WorstChannelRippleOrBias { l1, ripple, bias } => l1
+                .worst(|c| channel_l1(residual, n, c))
+                .max(ripple.worst(|c| channel_ripple(residual, n, c)))
+                .max(bias.worst(|c| channel_bias(residual, n, c))),
         }
     }
 
@@ -199,6 +228,7 @@ impl ErrorScore {
             ErrorScore::Total => ErrorRule::Total,
             ErrorScore::WorstChannel(_) => ErrorRule::WorstChannel,
             ErrorScore::WorstChannelOrRipple { .. } => ErrorRule::WorstChannelOrRipple,
+            ErrorScore::WorstChannelRippleOrBias { .. } => ErrorRule::WorstChannelRippleOrBias,
         }
     }
 
@@ -214,6 +244,9 @@ impl ErrorScore {
             ErrorScore::WorstChannel(l1) => vec![("l1", l1)],
             ErrorScore::WorstChannelOrRipple { l1, ripple } => {
                 vec![("l1", l1), ("ripple", ripple)]
+            }
+            ErrorScore::WorstChannelRippleOrBias { l1, ripple, bias } => {
+                vec![("l1", l1), ("ripple", ripple), ("bias", bias)]
             }
         }
     }
@@ -274,7 +307,7 @@ mod tests {
         let err = "median".parse::<ErrorRule>().unwrap_err().to_string();
         assert_eq!(
             err,
-            "`median` is not a scoring rule; expected one of total, worst-channel, worst-channel+ripple"
+            "`median` is not a scoring rule; expected one of total, worst-channel, worst-channel+ripple, worst-channel+ripple+bias"
         );
     }
 

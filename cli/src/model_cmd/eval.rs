@@ -24,6 +24,10 @@ pub struct EvalCmd {
     /// Also train and report the three ablations (no MAF, no L1, no adversarial).
     #[arg(long)]
     ablations: bool,
+    /// Measurement: also score with the scoring rule calibrated per task phase (the `action` of
+    /// a window's middle frame) on the held-out training normals, against the global statistics.
+    #[arg(long)]
+    phase_calibration: bool,
     /// Score with a random latent per window, as the original evaluation does.
     #[arg(long)]
     stochastic: bool,
@@ -34,6 +38,34 @@ pub struct EvalCmd {
     /// `-reconstruction.png`, and one set per ablation).
     #[arg(long)]
     no_plots: bool,
+}
+
+/// The per-phase measurement on the training normals that `args` hold out for calibration.
+fn phase_calibrated(
+    model: &TrainedModel,
+    samples: &[VorausSample],
+    args: &TrainArgs,
+    rate: Rate,
+    test: &[&VorausSample],
+) -> anyhow::Result<EvalReport> {
+    let normal: Vec<&VorausSample> = samples
+        .iter()
+        .filter(|s| s.is_train() && !s.anomaly)
+        .collect();
+    let options = args.options(rate);
+    let (_, held) = sentinel_model::calibration::holdout_split(
+        normal.len(),
+        options.calibration_fraction,
+        options.training.seed,
+        options.holdout,
+    );
+    let calibration: Vec<&VorausSample> = held.iter().map(|i| normal[*i]).collect();
+    Ok(sentinel_model::evaluation::evaluate_phase_calibrated(
+        model,
+        &calibration,
+        test,
+        &sentinel_model::cpu_device(),
+    )?)
 }
 
 pub fn eval(cmd: EvalCmd) -> anyhow::Result<()> {
@@ -75,6 +107,10 @@ pub fn eval(cmd: EvalCmd) -> anyhow::Result<()> {
                 &device,
             )?;
         }
+        let per_phase = cmd
+            .phase_calibration
+            .then(|| phase_calibrated(&model, &samples, &cmd.train, cmd.data.rate, &test))
+            .transpose()?;
         variants.push((
             format!(
                 "bundle {}, scoring {}",
@@ -88,6 +124,13 @@ pub fn eval(cmd: EvalCmd) -> anyhow::Result<()> {
             evaluate(&model, &test, &device, sampling)?,
             Vec::new(),
         ));
+        if let Some(report) = per_phase {
+            variants.push((
+                format!("bundle {}, per-phase", path.display()),
+                report,
+                Vec::new(),
+            ));
+        }
     } else {
         let mut runs = vec![cmd.train.clone()];
         if cmd.ablations {
@@ -107,7 +150,14 @@ pub fn eval(cmd: EvalCmd) -> anyhow::Result<()> {
                 args.variant(),
                 InputSet::of(&model.inputs).map_or("custom inputs", InputSet::name)
             );
-            variants.push((name, report, model.history));
+            let per_phase = cmd
+                .phase_calibration
+                .then(|| phase_calibrated(&model, &samples, &args, cmd.data.rate, &test))
+                .transpose()?;
+            variants.push((name.clone(), report, model.history));
+            if let Some(report) = per_phase {
+                variants.push((format!("{name}, per-phase"), report, Vec::new()));
+            }
         }
     }
     let baseline = baseline_mean_auroc(&samples);

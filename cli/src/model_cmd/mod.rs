@@ -114,8 +114,9 @@ pub struct TrainArgs {
 #[derive(clap::Args, Debug, Clone)]
 pub struct ScoringArgs {
     /// Scoring option: `total` (the paper: the window's L1 error), `worst-channel` (each
-    /// channel's L1 error against its own calibration) or `worst-channel+ripple` (also each
-    /// channel's high-frequency residual energy; chosen on a validation set)
+    /// channel's L1 error against its own calibration), `worst-channel+ripple` (also each
+    /// channel's high-frequency residual energy; chosen on a validation set) or
+    /// `worst-channel+ripple+bias` (also each channel's window-mean residual)
     #[arg(long, value_name = "RULE", value_enum, default_value_t = ErrorRule::WorstChannelOrRipple)]
     error: ErrorRule,
     /// Scoring option: average the scores of N consecutive windows before the threshold and
