@@ -13,8 +13,8 @@ use rand::SeedableRng;
 use sentinel_protocol::bundle::Calibration;
 pub use sentinel_protocol::scoring::ErrorRule;
 use sentinel_protocol::scoring::{
-    channel_bias, channel_l1, channel_ripple, ChannelStats, ErrorScore, ScoreSmoother, UnknownName,
-    MAX_SMOOTHING_WINDOWS,
+    channel_band, channel_bias, channel_l1, channel_ripple, ChannelStats, ErrorScore,
+    ScoreSmoother, UnknownName, MAX_SMOOTHING_WINDOWS,
 };
 use serde::{Deserialize, Serialize};
 
@@ -303,6 +303,11 @@ pub fn calibrate(
             l1: channel_stats(&residuals, n, channel_l1),
             ripple: channel_stats(&residuals, n, channel_ripple),
             bias: channel_stats(&residuals, n, channel_bias),
+        },
+        ErrorRule::WorstChannelRippleOrBand => ErrorScore::WorstChannelRippleOrBand {
+            l1: channel_stats(&residuals, n, channel_l1),
+            ripple: channel_stats(&residuals, n, channel_ripple),
+            band: channel_stats(&residuals, n, channel_band),
         },
     };
     let mut calibration = Calibration {

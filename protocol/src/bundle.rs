@@ -235,6 +235,10 @@ impl Manifest {
                     "calibration.error_score.bias.mu",
                     "calibration.error_score.bias.sigma",
                 ),
+                "band" => (
+                    "calibration.error_score.band.mu",
+                    "calibration.error_score.band.sigma",
+                ),
                 _ => (
                     "calibration.error_score.ripple.mu",
                     "calibration.error_score.ripple.sigma",

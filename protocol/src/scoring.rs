@@ -10,6 +10,8 @@
 //! - [`ErrorScore::WorstChannelRippleOrBias`] adds each channel's bias: the absolute mean of
 //!   its residual over the window. A small lasting offset (a heavier can, a load off-centre)
 //!   moves the mean; riding on reconstruction noise, it barely moves the L1 error.
+//! - [`ErrorScore::WorstChannelRippleOrBand`] adds each channel's band energy (oscillations of
+//!   a few Hz: a wobbling platform), which neither the L1 error nor the ripple isolates.
 //! - [`ScoreSmoother`] averages the scores of the last `k` windows of one stream (`k` =
 //!   [`Calibration::smoothing_windows`](crate::Calibration), 1 = off). A lasting fault keeps the
 //!   average up; one window's noise does not.
@@ -46,6 +48,41 @@ pub const RIPPLE_SPAN: usize = 9;
 #[inline]
 pub fn channel_l1(residual: &[f32], n: usize, c: usize) -> f32 {
     residual.iter().skip(c).step_by(n).map(|r| r.abs()).sum()
+}
+
+/// Steps of the slow centered moving average that [`channel_band`] subtracts from the
+/// [`RIPPLE_SPAN`]-step one: the band in between (about 2-11 Hz at 100 Hz) is where a wobbling
+/// platform or a loose mount oscillates.
+pub const BAND_SPAN: usize = 51;
+
+/// Channel `c`'s mean of `residual` over the centered `span` steps around `t`.
+#[inline]
+fn centered_mean(residual: &[f32], n: usize, c: usize, t: usize, span: usize) -> f32 {
+    let half = span / 2;
+    (t - half..=t + half)
+        .map(|k| residual[k * n + c])
+        .sum::<f32>()
+        / span as f32
+}
+
+/// Channel `c`'s band energy: the mean square of the residual's [`RIPPLE_SPAN`]-step centered
+/// moving average minus its [`BAND_SPAN`]-step one, over the steps where both are complete
+/// (0 for windows shorter than [`BAND_SPAN`]): the oscillations too slow for
+/// [`channel_ripple`] and too fast to be an offset. No allocation.
+#[inline]
+pub fn channel_band(residual: &[f32], n: usize, c: usize) -> f32 {
+    let steps = residual.len() / n;
+    if steps < BAND_SPAN {
+        return 0.0;
+    }
+    let half = BAND_SPAN / 2;
+    let mut energy = 0.0;
+    for t in half..steps - half {
+        let band = centered_mean(residual, n, c, t, RIPPLE_SPAN)
+            - centered_mean(residual, n, c, t, BAND_SPAN);
+        energy += band * band;
+    }
+    energy / (steps - 2 * half) as f32
 }
 
 /// Channel `c`'s bias: the absolute mean of its residual over the window.
@@ -98,15 +135,19 @@ pub enum ErrorRule {
     /// The worst channel of L1 error, ripple energy or bias (the residual's window mean).
     #[serde(rename = "worst-channel+ripple+bias")]
     WorstChannelRippleOrBias,
+    /// The worst channel of L1 error, ripple energy or band energy (oscillations of a few Hz).
+    #[serde(rename = "worst-channel+ripple+band")]
+    WorstChannelRippleOrBand,
 }
 
 impl ErrorRule {
     /// Every rule, the paper's first.
-    pub const ALL: [ErrorRule; 4] = [
+    pub const ALL: [ErrorRule; 5] = [
         ErrorRule::Total,
         ErrorRule::WorstChannel,
         ErrorRule::WorstChannelOrRipple,
         ErrorRule::WorstChannelRippleOrBias,
+        ErrorRule::WorstChannelRippleOrBand,
     ];
 
     /// Its name on the command line, in config files and in reports.
@@ -116,6 +157,7 @@ impl ErrorRule {
             ErrorRule::WorstChannel => "worst-channel",
             ErrorRule::WorstChannelOrRipple => "worst-channel+ripple",
             ErrorRule::WorstChannelRippleOrBias => "worst-channel+ripple+bias",
+            ErrorRule::WorstChannelRippleOrBand => "worst-channel+ripple+band",
         }
     }
 }
@@ -201,6 +243,16 @@ pub enum ErrorScore {
         /// Per-channel bias statistics.
         bias: ChannelStats,
     },
+    /// [`ErrorScore::WorstChannelOrRipple`], and each channel's [`channel_band`] against its own
+    /// calibration: the worst of all 3n standardized values.
+    WorstChannelRippleOrBand {
+        /// Per-channel L1 statistics.
+        l1: ChannelStats,
+        /// Per-channel ripple statistics.
+        ripple: ChannelStats,
+        /// Per-channel band-energy statistics.
+        band: ChannelStats,
+    },
 }
 
 impl ErrorScore {
@@ -219,6 +271,10 @@ impl ErrorScore {
                 .worst(|c| channel_l1(residual, n, c))
                 .max(ripple.worst(|c| channel_ripple(residual, n, c)))
                 .max(bias.worst(|c| channel_bias(residual, n, c))),
+            ErrorScore::WorstChannelRippleOrBand { l1, ripple, band } => l1
+                .worst(|c| channel_l1(residual, n, c))
+                .max(ripple.worst(|c| channel_ripple(residual, n, c)))
+                .max(band.worst(|c| channel_band(residual, n, c))),
         }
     }
 
@@ -229,6 +285,7 @@ impl ErrorScore {
             ErrorScore::WorstChannel(_) => ErrorRule::WorstChannel,
             ErrorScore::WorstChannelOrRipple { .. } => ErrorRule::WorstChannelOrRipple,
             ErrorScore::WorstChannelRippleOrBias { .. } => ErrorRule::WorstChannelRippleOrBias,
+            ErrorScore::WorstChannelRippleOrBand { .. } => ErrorRule::WorstChannelRippleOrBand,
         }
     }
 
@@ -247,6 +304,9 @@ impl ErrorScore {
             }
             ErrorScore::WorstChannelRippleOrBias { l1, ripple, bias } => {
                 vec![("l1", l1), ("ripple", ripple), ("bias", bias)]
+            }
+            ErrorScore::WorstChannelRippleOrBand { l1, ripple, band } => {
+                vec![("l1", l1), ("ripple", ripple), ("band", band)]
             }
         }
     }
@@ -307,7 +367,7 @@ mod tests {
         let err = "median".parse::<ErrorRule>().unwrap_err().to_string();
         assert_eq!(
             err,
-            "`median` is not a scoring rule; expected one of total, worst-channel, worst-channel+ripple, worst-channel+ripple+bias"
+            "`median` is not a scoring rule; expected one of total, worst-channel, worst-channel+ripple, worst-channel+ripple+bias, worst-channel+ripple+band"
         );
     }
 

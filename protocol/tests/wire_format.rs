@@ -261,6 +261,11 @@ fn every_scoring_rule_has_pinned_bundle_bytes() {
             ripple: stats(0.5),
             bias: stats(0.25),
         },
+        ErrorScore::WorstChannelRippleOrBand {
+            l1: stats(1.0),
+            ripple: stats(0.5),
+            band: stats(0.125),
+        },
     ];
     let pinned: Vec<(usize, u64)> = rules
         .into_iter()
@@ -298,10 +303,12 @@ const GOLDEN_REPLIES: [&str; 3] = [
     "534e03080661726d2d3031010903",
     "534e03080661726d2d30310203056e6f207633",
 ];
-/// Total (the manifest default), WorstChannel, WorstChannelOrRipple, WorstChannelRippleOrBias.
-const GOLDEN_BUNDLE_PER_RULE: [(usize, u64); 4] = [
+/// Total (the manifest default), WorstChannel, WorstChannelOrRipple, WorstChannelRippleOrBias,
+/// WorstChannelRippleOrBand.
+const GOLDEN_BUNDLE_PER_RULE: [(usize, u64); 5] = [
     (1766, 0x8142_37b0_58b1_2e83),
     (1776, 0x91d9_5fe6_b9e6_8473),
     (1786, 0x43dc_36ff_2c10_e8e3),
     (1796, 0xaf65_e149_2642_f6fa),
+    (1796, 0x056b_5e8b_c89d_4847),
 ];
