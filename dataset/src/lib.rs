@@ -6,7 +6,7 @@
 //!   writer (any [`voraus::SignalSource`]); [`VorausSample`], the sample type every consumer uses.
 //! - [`frames`]: [`Frames`], a recording's frames of reconstructed and context channels.
 //! - [`recording`]: MCAP recordings of a robot's labelled frame stream ([`StreamFrame`]).
-//! - [`reference`]: the per-cycle rest reference that takes sensor offset drift off torques.
+//! - [`mod@reference`]: the per-cycle rest reference that takes sensor offset drift off torques.
 //! - [`labels`]: the anomaly [`Category`] codes and the task phase [`Action`] codes.
 //! - [`ranking`]: AUROC, average precision, ROC points.
 //! - [`baseline`]: the per-time-step z-score baseline the model must beat.
