@@ -40,7 +40,7 @@ impl ScoringOptions {
     /// validation set simulated with another seed than the reported test set (figures in
     /// `model/EXPERIMENTS.md`).
     pub const RECOMMENDED: ScoringOptions = ScoringOptions {
-        error: ErrorRule::WorstChannelOrRipple,
+        error: ErrorRule::WorstChannelRippleOrBand,
         smoothing_windows: 1,
     };
 

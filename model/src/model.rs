@@ -437,6 +437,23 @@ impl Generator {
         }
     }
 
+    /// The generator with its encoder blind to the reconstructed channels: the first LSTM
+    /// layer's input weights on them are zero, so the posterior, and the reconstruction, come
+    /// from the context alone ([`crate::training::TrainingConfig::torque_masking`]). A bundle
+    /// of it is an ordinary bundle: every scorer computes the same thing.
+    pub fn reading_context_only(mut self) -> Generator {
+        let n = self.channels();
+        let layer = &mut self.encoder.lstm.layers[0];
+        let w = layer.weight_ih.val();
+        let [gates, inputs] = w.dims();
+        let mask: Vec<f32> = (0..gates * inputs)
+            .map(|k| if k % inputs < n { 0.0 } else { 1.0 })
+            .collect();
+        let mask = Tensor::<2>::from_data(TensorData::new(mask, [gates, inputs]), &w.device());
+        layer.weight_ih = Param::from_tensor(w * mask);
+        self
+    }
+
     /// Reconstructed channels N (the output layer's width).
     pub fn channels(&self) -> usize {
         self.decoder.reconstruction.weight.val().dims()[0]

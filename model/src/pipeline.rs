@@ -63,7 +63,8 @@ impl FitOptions {
             rate,
             inputs,
             windowing,
-            training: TrainingConfig::recommended(rate, model),
+            training: TrainingConfig::recommended(rate, model)
+                .with_torque_masking(Self::RECOMMENDED_TORQUE_MASKING),
             calibration_fraction: 0.2,
             holdout: HoldOut::Random,
             threshold: ThresholdRule::default(),
@@ -75,6 +76,11 @@ impl FitOptions {
     /// The input set [`FitOptions::recommended`] trains on (chosen on the validation set, see
     /// `model/EXPERIMENTS.md`).
     pub const RECOMMENDED_INPUTS: InputSet = InputSet::TorquesKinematicsTarget;
+
+    /// The share of training windows whose torques [`FitOptions::recommended`] hides from the
+    /// encoder ([`TrainingConfig::torque_masking`]): all of them, so the model reconstructs
+    /// what the motion explains (chosen on the validation set, `model/EXPERIMENTS.md`).
+    pub const RECOMMENDED_TORQUE_MASKING: f64 = 1.0;
 
     /// The paper exactly at `rate`: its preset (batches of 8 samples), the torques alone and its
     /// total-error score, with a random calibration hold-out (the paper calibrates on test

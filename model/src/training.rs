@@ -24,7 +24,7 @@ use burn::tensor::activation::log_sigmoid;
 use burn::tensor::TensorData;
 use rand::rngs::StdRng;
 use rand::seq::SliceRandom;
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
 use serde::Serialize;
 
@@ -71,6 +71,15 @@ pub struct TrainingConfig {
     /// machine; 1 runs the batch whole.
     #[config(default = "TrainingConfig::DEFAULT_SHARDS")]
     pub shards: usize,
+    /// Share of the training windows whose reconstructed channels the encoder does not see
+    /// (they read as zeros, the normalized mean); the decoder still has to reconstruct them,
+    /// from the context and the latent. With any masking the trained generator reconstructs
+    /// from the context alone: its encoder's weights on the reconstructed channels are zeroed
+    /// after training ([`crate::model::Generator::reading_context_only`]), so a small lasting fault can no
+    /// longer pass through the latent into its own reconstruction. 0 = the paper's training;
+    /// ignored without context channels.
+    #[config(default = 0.0)]
+    pub torque_masking: f64,
 }
 
 impl TrainingConfig {
@@ -228,6 +237,13 @@ pub fn train(
     let mut optim_d = adamw.init();
     let mut rng = StdRng::seed_from_u64(config.seed.wrapping_add(1));
     let (t, l) = (config.model.window, config.model.latent);
+    // Without context there is nothing to reconstruct from: masking applies to conditioned
+    // models only.
+    let masking = if config.model.context > 0 {
+        config.torque_masking
+    } else {
+        0.0
+    };
 
     let batches_per_epoch = data.samples().div_ceil(config.batch_samples.max(1));
     let total_steps = (config.epochs * batches_per_epoch) as u64;
@@ -251,6 +267,9 @@ pub fn train(
             }
             let x = batch.tensor(0..n, device);
             let context = batch.context_tensor(0..n, device);
+            // Drawn only when masking, so every other configuration draws the same noise as
+            // before it existed.
+            let keep = (masking > 0.0).then(|| keep_mask(&mut rng, n, masking, device));
             let eps_decoder = normal(&mut rng, [n, t, l], device);
             let eps_adversarial = normal(&mut rng, [n, t, l], device);
             let shards = data_parallel::shard_ranges(n, config.shards);
@@ -262,6 +281,7 @@ pub fn train(
                 let input = ShardInput {
                     x: cut(&x),
                     context: context.as_ref().map(cut),
+                    keep: keep.as_ref().map(cut),
                     eps_decoder: cut(&eps_decoder),
                     eps_adversarial: cut(&eps_adversarial),
                     windows_in_batch: n,
@@ -340,8 +360,13 @@ pub fn train(
         );
         history.push(stats);
     }
+    let generator = generator.valid();
     TrainOutcome {
-        generator: generator.valid(),
+        generator: if masking > 0.0 {
+            generator.reading_context_only()
+        } else {
+            generator
+        },
         history,
     }
 }
@@ -351,6 +376,9 @@ struct ShardInput {
     x: Tensor<3>,
     /// The windows' context (`None` for a torque-only model).
     context: Option<Tensor<3>>,
+    /// Per window 1 (the encoder sees its reconstructed channels) or 0 (it sees zeros),
+    /// `[n, 1, 1]`; `None` without [`TrainingConfig::torque_masking`].
+    keep: Option<Tensor<3>>,
     eps_decoder: Tensor<3>,
     eps_adversarial: Tensor<3>,
     /// The whole batch's windows: a shard's batch means weigh its share of them.
@@ -381,9 +409,11 @@ fn generator_shard(
 ) -> GeneratorShard {
     let n = input.x.dims()[0];
     let share = n as f64 / input.windows_in_batch as f64;
-    let posterior = generator
-        .encoder
-        .encode(input.x.clone(), input.context.as_ref());
+    let seen = match &input.keep {
+        Some(keep) => input.x.clone() * keep.clone(),
+        None => input.x.clone(),
+    };
+    let posterior = generator.encoder.encode(seen, input.context.as_ref());
     let maf = &generator.encoder.maf;
     let (z, z_fake) = match discriminator {
         Some(_) => {
@@ -440,6 +470,14 @@ fn discriminator_shard(
     .mul_scalar(0.5 * share);
     let grads = GradientsParams::from_grads(loss.backward(), &discriminator);
     (grads, scalar(loss))
+}
+
+/// Per window, 0 with probability `p` and 1 otherwise, as a `[n, 1, 1]` tensor.
+fn keep_mask(rng: &mut StdRng, n: usize, p: f64, device: &Device) -> Tensor<3> {
+    let keep: Vec<f32> = (0..n)
+        .map(|_| f32::from(u8::from(!rng.gen_bool(p.clamp(0.0, 1.0)))))
+        .collect();
+    Tensor::from_data(TensorData::new(keep, [n, 1, 1]), device)
 }
 
 /// `Σ |p|` over every encoder parameter (LSTM, heads, MAF, raw as the original sums them).

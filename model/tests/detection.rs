@@ -44,10 +44,15 @@ fn dataset(inputs: &InputChannels) -> Vec<VorausSample> {
 }
 
 fn options(epochs: usize, inputs: &InputChannels) -> FitOptions {
-    // Two samples per step: enough optimizer steps on a small set to train in seconds.
+    // Two samples per step: enough optimizer steps on a small set to train in seconds. A
+    // conditioned model trains as the default does: from the context alone.
     FitOptions::paper(RATE)
         .with_inputs(inputs.clone())
-        .map_training(|t| t.with_epochs(epochs).with_batch_samples(2))
+        .map_training(|t| {
+            t.with_epochs(epochs)
+                .with_batch_samples(2)
+                .with_torque_masking(FitOptions::RECOMMENDED_TORQUE_MASKING)
+        })
 }
 
 fn run(
@@ -80,8 +85,8 @@ fn a_conditioned_model_learns_and_separates_anomalies_far_better_than_untrained(
         h[EPOCHS - 1].reconstruction < 0.5 * h[0].reconstruction,
         "reconstruction loss must fall: {h:?}"
     );
-    // Untrained it is at chance (0.54 on this set); trained for 12 epochs it reaches 0.71. The
-    // bound, 12 points over untrained, leaves 5 points of room for float differences between
+    // Untrained it is at chance (0.54 on this set); trained for 12 epochs from the context
+    // alone it reaches 0.72. The bound, 12 points over untrained, leaves 6 points of room for float differences between
     // machines (the run is seeded, so it does not vary run to run on one machine).
     assert!(
         after.mean_auroc >= before.mean_auroc + 0.12,

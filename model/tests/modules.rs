@@ -4,6 +4,8 @@
 use burn::module::Param;
 use burn::prelude::*;
 use burn::tensor::TensorData;
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
 use sentinel_model::cpu_device;
 use sentinel_model::export::{architecture, from_weights, host, to_weights};
 use sentinel_model::model::{Generator, LstmLayer, ModelConfig};
@@ -271,4 +273,31 @@ fn bad_torch_state_dicts_and_too_little_data_get_typed_errors() {
         ),
         "{err}"
     );
+}
+
+#[test]
+fn a_generator_reading_context_only_ignores_the_reconstructed_channels() {
+    let device = cpu_device();
+    let config = ModelConfig::new().with_window(30).with_context(6);
+    let g = config.init_generator(&device, 3).reading_context_only();
+    let mut rng = StdRng::seed_from_u64(4);
+    let mut values = |k: usize| -> Vec<f32> { (0..k).map(|_| rng.gen_range(-2.0..2.0)).collect() };
+    let context = Tensor::<3>::from_data(TensorData::new(values(2 * 30 * 6), [2, 30, 6]), &device);
+    let x = Tensor::<3>::from_data(TensorData::new(values(2 * 30 * 12), [2, 30, 12]), &device);
+    let other = Tensor::<3>::from_data(TensorData::new(values(2 * 30 * 12), [2, 30, 12]), &device);
+    let a = host(g.forward(x, Some(&context), None).x_hat);
+    let b = host(g.forward(other, Some(&context), None).x_hat);
+    assert_eq!(a, b, "the torques never reach the reconstruction");
+    // The context does.
+    let shifted = context.add_scalar(1.0);
+    let c = host(
+        g.forward(Tensor::zeros([2, 30, 12], &device), Some(&shifted), None)
+            .x_hat,
+    );
+    assert_ne!(a, c);
+    // Only the torques' columns of the first encoder layer are zero.
+    let w = host(g.encoder.lstm.layers[0].weight_ih.val());
+    assert!(w
+        .chunks(18)
+        .all(|row| row[..12].iter().all(|v| *v == 0.0) && row[12..].iter().any(|v| *v != 0.0)));
 }

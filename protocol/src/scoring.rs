@@ -128,14 +128,16 @@ pub enum ErrorRule {
     #[serde(rename = "worst-channel")]
     WorstChannel,
     /// The worst channel of L1 error or ripple energy (the residual's fast part): the default
-    /// of training, chosen on a validation set (`model/EXPERIMENTS.md`).
-    #[default]
+    /// of torque-only training, chosen on a validation set (`model/EXPERIMENTS.md`).
     #[serde(rename = "worst-channel+ripple")]
     WorstChannelOrRipple,
     /// The worst channel of L1 error, ripple energy or bias (the residual's window mean).
     #[serde(rename = "worst-channel+ripple+bias")]
     WorstChannelRippleOrBias,
-    /// The worst channel of L1 error, ripple energy or band energy (oscillations of a few Hz).
+    /// The worst channel of L1 error, ripple energy or band energy (oscillations of a few Hz):
+    /// the default of training since models reconstruct from the context (chosen on a
+    /// validation set, `model/EXPERIMENTS.md`).
+    #[default]
     #[serde(rename = "worst-channel+ripple+band")]
     WorstChannelRippleOrBand,
 }

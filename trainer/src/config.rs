@@ -63,6 +63,9 @@ pub struct TrainingSettings {
     /// conditioned on joint positions and velocities) or `torques+kinematics+target`. Chunks
     /// lacking these channels are refused.
     pub inputs: InputSet,
+    /// Share of training windows whose torques the encoder does not see (1 = the model scores
+    /// from the context alone, the default; 0 = the paper). Ignored for `inputs = "torques"`.
+    pub torque_masking: f64,
     /// Epochs (the paper: 15).
     pub epochs: usize,
     /// Samples (cycles) per optimizer step (the paper: 8).
@@ -75,7 +78,8 @@ pub struct TrainingSettings {
     pub calibration_holdout: HoldOut,
     /// Threshold rule: `far:RATE` or `fixed:AS`.
     pub threshold: ThresholdRule,
-    /// Scoring option: `total` (the paper), `worst-channel` or `worst-channel+ripple`.
+    /// Scoring option: `total` (the paper), `worst-channel`, `worst-channel+ripple`,
+    /// `worst-channel+ripple+bias` or `worst-channel+ripple+band` (the default).
     pub error_score: ErrorRule,
     /// Scoring option: windows averaged per score (1 = off, the paper).
     pub smoothing_windows: u32,
@@ -90,6 +94,7 @@ impl Default for TrainingSettings {
     fn default() -> Self {
         TrainingSettings {
             inputs: sentinel_model::pipeline::FitOptions::RECOMMENDED_INPUTS,
+            torque_masking: sentinel_model::pipeline::FitOptions::RECOMMENDED_TORQUE_MASKING,
             epochs: 15,
             batch_samples: sentinel_model::training::TrainingConfig::RECOMMENDED_BATCH_SAMPLES,
             max_cycles: 300,
@@ -195,6 +200,11 @@ impl TrainerConfig {
         );
         anyhow::ensure!(self.training.epochs >= 1, "training.epochs must be >= 1");
         anyhow::ensure!(
+            (0.0..=1.0).contains(&self.training.torque_masking),
+            "training.torque_masking must be a share in 0..=1, got {}",
+            self.training.torque_masking
+        );
+        anyhow::ensure!(
             (1..=MAX_SMOOTHING_WINDOWS).contains(&self.training.smoothing_windows),
             "training.smoothing_windows must be 1..={MAX_SMOOTHING_WINDOWS}"
         );
@@ -245,7 +255,7 @@ mod tests {
         }
         assert_eq!(
             TrainerConfig::default().training.error_score,
-            ErrorRule::WorstChannelOrRipple
+            ErrorRule::WorstChannelRippleOrBand
         );
         assert_eq!(TrainingSettings::fast().error_score, ErrorRule::Total);
     }

@@ -82,6 +82,7 @@ pub fn fit_options(config: &TrainerConfig) -> FitOptions {
                 .with_batch_samples(t.batch_samples.max(1))
                 .with_seed(t.seed)
                 .with_shards(t.shards.max(1))
+                .with_torque_masking(t.torque_masking.clamp(0.0, 1.0))
         })
         .with_inputs(t.inputs.channels())
         .with_calibration_fraction(t.calibration_fraction)

@@ -45,9 +45,10 @@ pub struct DataArgs {
     rest_reference: bool,
 }
 
-/// Hyper-parameters; unset ones take the paper's preset for the rate, except the two defaults
-/// chosen on a validation set (2 samples per batch, worst-channel+ripple scoring); `--paper`
-/// restores the paper exactly.
+/// Hyper-parameters; unset ones take the paper's preset for the rate, except the defaults chosen
+/// on a validation set (the torques with kinematics and target torques as context, every
+/// window's torques hidden from the encoder, 2 samples per batch, worst-channel+ripple+band
+/// scoring); `--paper` restores the paper exactly.
 #[derive(clap::Args, Debug, Clone)]
 pub struct TrainArgs {
     /// The paper-faithful configuration: the torques alone, its batch of 8 samples and its
@@ -77,6 +78,11 @@ pub struct TrainArgs {
     /// MultiStepLR factor.
     #[arg(long)]
     gamma: Option<f64>,
+    /// Share of training windows whose torques the encoder does not see; with any, the model
+    /// scores from the context alone (what the motion explains) [default: the recommended
+    /// options' share; with --paper: 0]
+    #[arg(long, value_name = "SHARE")]
+    torque_masking: Option<f64>,
     /// Seed of initialization, shuffling, noise and the calibration split.
     #[arg(long, default_value_t = 42)]
     seed: u64,
@@ -115,9 +121,10 @@ pub struct TrainArgs {
 pub struct ScoringArgs {
     /// Scoring option: `total` (the paper: the window's L1 error), `worst-channel` (each
     /// channel's L1 error against its own calibration), `worst-channel+ripple` (also each
-    /// channel's high-frequency residual energy; chosen on a validation set) or
-    /// `worst-channel+ripple+bias` (also each channel's window-mean residual)
-    #[arg(long, value_name = "RULE", value_enum, default_value_t = ErrorRule::WorstChannelOrRipple)]
+    /// channel's high-frequency residual energy), `worst-channel+ripple+bias` (also each
+    /// channel's window-mean residual) or `worst-channel+ripple+band` (also each channel's
+    /// energy of a few Hz; the default, chosen on a validation set)
+    #[arg(long, value_name = "RULE", value_enum, default_value_t = ScoringOptions::RECOMMENDED.error)]
     error: ErrorRule,
     /// Scoring option: average the scores of N consecutive windows before the threshold and
     /// the per-sample maximum (1 = off, the paper).
@@ -162,6 +169,10 @@ impl TrainArgs {
         t.max_beta = self.max_beta.unwrap_or(t.max_beta);
         t.l1_weight = self.l1_weight.unwrap_or(t.l1_weight);
         t.gamma = self.gamma.unwrap_or(t.gamma);
+        t.torque_masking = self
+            .torque_masking
+            .unwrap_or(t.torque_masking)
+            .clamp(0.0, 1.0);
         if self.no_l1 {
             t.l1_weight = 0.0;
         }
