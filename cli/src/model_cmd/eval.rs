@@ -160,7 +160,8 @@ pub fn eval(cmd: EvalCmd) -> anyhow::Result<()> {
             }
         }
     }
-    let baseline = baseline_mean_auroc(&samples);
+    let baseline_report = baseline::evaluate(&samples);
+    let baseline = baseline_report.mean();
     for (name, report, _) in &variants {
         println!(
             "== {name} ({} Hz, {} test samples)\n{}",
@@ -170,8 +171,14 @@ pub fn eval(cmd: EvalCmd) -> anyhow::Result<()> {
         );
     }
     println!(
-        "z-score baseline (same split): mean AUROC {:.2} %",
-        100.0 * baseline
+        "z-score baseline (same split): mean AUROC {:.2} %; per category {}",
+        100.0 * baseline,
+        baseline_report
+            .per_category
+            .iter()
+            .map(|(_, a)| format!("{:.1}", 100.0 * a))
+            .collect::<Vec<_>>()
+            .join(" / ")
     );
     if variants.len() > 1 {
         println!("\n{:<16} {:>10}", "variant", "mean AUROC %");
@@ -184,6 +191,9 @@ pub fn eval(cmd: EvalCmd) -> anyhow::Result<()> {
         "rate_hz": cmd.data.rate,
         "stochastic": cmd.stochastic,
         "baseline_mean_auroc": baseline,
+        "baseline_per_category": baseline_report.per_category.iter().map(|(c, a)| serde_json::json!({
+            "code": *c as i64, "name": c.name(), "auroc": a,
+        })).collect::<Vec<_>>(),
         "variants": variants.iter().map(|(name, report, history)| serde_json::json!({
             "variant": name, "report": report, "history": history,
         })).collect::<Vec<_>>(),

@@ -373,8 +373,3 @@ fn load_model(path: &PathBuf, trust: Option<PublicKey>) -> anyhow::Result<Traine
         &sentinel_model::cpu_device(),
     )?)
 }
-
-/// The z-score baseline on the same split, for the side-by-side line.
-fn baseline_mean_auroc(samples: &[VorausSample]) -> f64 {
-    baseline::evaluate(samples).mean()
-}
