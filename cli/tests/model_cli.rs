@@ -49,24 +49,15 @@ fn train_score_eval_and_import_a_torch_state_dict() {
     let public = String::from_utf8(sentinel(&["keygen", "--out", s(&key)]).stdout).unwrap();
     let public = public.trim();
 
+    // `sentinel train` at 10 Hz on the simulated file, signed with `key`, written to `out`.
+    let train = |out: &Path, flags: &[&str]| {
+        let mut args = vec!["train", "--data", s(&parquet), "--rate", "10"];
+        args.extend_from_slice(flags);
+        args.extend(["--out", s(out), "--key", s(&key), "--robot", "arm-01"]);
+        sentinel(&args);
+    };
     let bundle = dir.join("model.bundle");
-    sentinel(&[
-        "train",
-        "--data",
-        s(&parquet),
-        "--rate",
-        "10",
-        "--epochs",
-        "2",
-        "--batch-samples",
-        "2",
-        "--out",
-        s(&bundle),
-        "--key",
-        s(&key),
-        "--robot",
-        "arm-01",
-    ]);
+    train(&bundle, &["--epochs", "2", "--batch-samples", "2"]);
     sentinel(&["bundle", "verify", "--trust", public, s(&bundle)]);
 
     // Both engines give the same scores (within float tolerance) on the same windows.
@@ -149,27 +140,11 @@ fn train_score_eval_and_import_a_torch_state_dict() {
         assert!(bytes.len() > 10_000, "{} has content", png.display());
     }
 
-    // The bundle above is conditioned on kinematics (the default inputs): its encoder reads 24
-    // values per step. The PyTorch module is torque-only, so the import round trip starts from
-    // a torque-only bundle.
+    // The bundle above is conditioned on the default context: its encoder reads 30 values per
+    // step. The PyTorch module is torque-only, so the import round trip starts from a
+    // torque-only bundle.
     let torque_only = dir.join("torques.bundle");
-    sentinel(&[
-        "train",
-        "--data",
-        s(&parquet),
-        "--rate",
-        "10",
-        "--epochs",
-        "1",
-        "--inputs",
-        "torques",
-        "--out",
-        s(&torque_only),
-        "--key",
-        s(&key),
-        "--robot",
-        "arm-01",
-    ]);
+    train(&torque_only, &["--epochs", "1", "--inputs", "torques"]);
     let conditioned = sentinel_protocol::ModelBundle::from_bytes(&std::fs::read(&bundle).unwrap())
         .unwrap()
         .unverified_manifest()
