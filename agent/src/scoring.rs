@@ -175,7 +175,7 @@ impl ScoringCore {
             .store(s.score.to_bits(), Ordering::Relaxed);
         self.view.windows_scored.fetch_add(1, Ordering::Relaxed);
         let contributions = m.scorer.contributions();
-        let joints = sentinel_protocol::channels::joint_shares(contributions);
+        let joints = m.joints.shares(contributions);
         for (gauge, share) in self.metrics.joint_contribution_gauges.iter().zip(joints) {
             gauge.set(share as f64);
         }

@@ -187,3 +187,65 @@ pub fn open(
         SourceConfig::Mcap { path } => Box::new(ReplaySource::mcap(path, robot, inputs)?),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sentinel_dataset::recording::Recorder;
+    use sentinel_dataset::{Action, Category, Kinematics, StreamFrame};
+    use sentinel_protocol::InputSet;
+
+    fn record(path: &Path, robot: &RobotId, kinematics: Option<Kinematics>) {
+        let mut recorder = Recorder::create(path, robot).unwrap();
+        for i in 0..5u64 {
+            recorder
+                .record(&StreamFrame {
+                    index: i,
+                    timestamp_ns: i * 10_000_000,
+                    torques: [i as f32; 12],
+                    kinematics,
+                    action: Action::Carry,
+                    category: Category::Normal,
+                })
+                .unwrap();
+        }
+        recorder.finish().unwrap();
+    }
+
+    #[test]
+    fn an_mcap_replay_delivers_the_inputs_or_names_what_the_recording_lacks() {
+        let dir = tempfile::tempdir().unwrap();
+        let robot = RobotId::new("arm-01").unwrap();
+        let old = dir.path().join("torques-only.mcap");
+        record(&old, &robot, None);
+        let inputs = InputSet::TorquesKinematicsTarget.channels();
+        assert!(matches!(
+            ReplaySource::mcap(&old, &robot, &inputs),
+            Err(SourceError::Channels {
+                source: ChannelError::Missing { .. },
+                ..
+            })
+        ));
+        // The same recording serves a torque-only agent.
+        let mut source = ReplaySource::mcap(&old, &robot, &InputSet::Torques.channels()).unwrap();
+        let mut frame = Vec::new();
+        assert_eq!(source.next_frame(&mut frame), Some(0));
+        assert_eq!(frame.len(), 12);
+
+        let new = dir.path().join("with-kinematics.mcap");
+        let kinematics = Kinematics {
+            joint_position: [1.0; 6],
+            joint_velocity: [2.0; 6],
+            target_torque: [3.0; 6],
+        };
+        record(&new, &robot, Some(kinematics));
+        let mut source = ReplaySource::mcap(&new, &robot, &inputs).unwrap();
+        source.next_frame(&mut frame);
+        source.next_frame(&mut frame);
+        assert_eq!(frame.len(), 30);
+        assert_eq!(
+            (frame[0], frame[12], frame[18], frame[29]),
+            (1.0, 1.0, 2.0, 3.0)
+        );
+    }
+}

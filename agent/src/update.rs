@@ -5,6 +5,7 @@
 //! passed every step is stored and swapped in.
 
 use sentinel_protocol::bundle::VerifyPolicy;
+use sentinel_protocol::channels::JointMap;
 use sentinel_protocol::{ModelBundle, Rate, RejectReason, RobotId, TrustedKeys};
 use sentinel_scorer::{Scorer, ScorerError, WindowScore};
 
@@ -62,6 +63,8 @@ pub struct LoadedModel {
     pub scorer: Scorer,
     /// What it reads of the agent's frames.
     pub pick: ColumnPick,
+    /// The joint of each reconstructed channel (for the per-joint contribution gauges).
+    pub joints: JointMap,
     /// Manifest version.
     pub version: u64,
     /// When the trainer made it, ns since the Unix epoch.
@@ -152,6 +155,7 @@ pub fn load(
     let scorer = Scorer::from_bundle(&verified).map_err(|e| incompatible(e.to_string()))?;
     Ok(LoadedModel {
         pick: ColumnPick::new(columns, compat.channels.len(), window.0),
+        joints: JointMap::of(&m.channels),
         version: m.version,
         created_at_ns: m.created_at_ns,
         threshold: m.calibration.threshold,

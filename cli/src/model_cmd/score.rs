@@ -37,7 +37,7 @@ pub struct ScoreCmd {
 
 pub fn score(cmd: ScoreCmd) -> anyhow::Result<()> {
     use sentinel_model::data::Windows;
-    use sentinel_protocol::channels::{joint_shares, N_JOINTS};
+    use sentinel_protocol::channels::{JointMap, N_JOINTS};
     let model = load_model(&cmd.model, cmd.trust)?;
     let t = model.windowing.length;
     let (n_rec, n_ctx) = model.shape();
@@ -115,7 +115,8 @@ pub fn score(cmd: ScoreCmd) -> anyhow::Result<()> {
         }
     };
     let elapsed = started.elapsed().as_secs_f64();
-    let joints: Vec<[f32; N_JOINTS]> = contributions.iter().map(|c| joint_shares(c)).collect();
+    let joint_map = JointMap::of(&model.inputs.reconstructed);
+    let joints: Vec<[f32; N_JOINTS]> = contributions.iter().map(|c| joint_map.shares(c)).collect();
     let n = errors.len();
     if cmd.out.extension().is_some_and(|e| e == "safetensors") {
         let mut w = sentinel_protocol::bundle::Weights::new();
