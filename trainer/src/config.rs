@@ -253,6 +253,16 @@ mod tests {
             let err = c.validate().unwrap_err().to_string();
             assert!(err.contains("smoothing_windows"), "{value}: {err}");
         }
+        for value in ["-0.1", "1.5", "nan"] {
+            let c: TrainerConfig =
+                toml::from_str(&format!("[training]\ntorque_masking = {value}\n")).unwrap();
+            let err = c.validate().unwrap_err().to_string();
+            assert!(err.contains("torque_masking"), "{value}: {err}");
+        }
+        let err = toml::from_str::<TrainerConfig>("[training]\ninputs = \"torques+pose\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("torques+kinematics+target"), "{err}");
         assert_eq!(
             TrainerConfig::default().training.error_score,
             ErrorRule::WorstChannelRippleOrBand
