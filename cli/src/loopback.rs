@@ -161,6 +161,7 @@ async fn robot_task(
             robot: robot.clone(),
             stream,
             seq: sent.chunks,
+            oldest_unacked_seq: sent.chunks,
             first_frame,
             timestamp_ns: start_ns + (first_frame as f64 * 1e9 / rate_hz as f64) as u64,
             sample_rate_hz: rate_hz,

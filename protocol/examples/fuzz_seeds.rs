@@ -39,6 +39,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     write(&out, "decode_alarm_event", test_util::alarm_event)?;
     write(&out, "decode_agent_status", test_util::agent_status)?;
     write(&out, "decode_model_ack", test_util::model_ack)?;
+    write(&out, "decode_stored_ack", test_util::stored_ack)?;
     write(&out, "decode_retrain_request", test_util::retrain_request)?;
     write(&out, "decode_rollback_request", test_util::rollback_request)?;
     write(&out, "decode_control_reply", test_util::control_reply)?;

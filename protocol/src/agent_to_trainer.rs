@@ -3,7 +3,10 @@
 use serde::{Deserialize, Serialize};
 
 use crate::channels::{N_CHANNELS, N_JOINTS};
-use crate::codec::{check_finite, check_len, check_text, InvalidMessage, Message, MessageKind};
+use crate::codec::{
+    check_counter, check_finite, check_len, check_plausible, check_text, InvalidMessage, Message,
+    MessageKind,
+};
 use crate::ids::RobotId;
 use crate::inputs::{is_known_channel, ChannelError, InputChannels, InputSet};
 
@@ -56,6 +59,21 @@ impl ChannelLayout {
 /// cap only bounds what a confused peer can make a trainer allocate per message.
 pub const MAX_FRAMES_PER_CHUNK: u32 = 6000;
 
+/// The largest sequence number, frame index or robot-clock timestamp (ns) a message may carry:
+/// 2^62. No real stream comes near it (2^62 ns after 1970 is the year 2116; 2^62 frames at
+/// 1 kHz take 146 million years), and it leaves receivers room to add a chunk's length or a
+/// window's duration without overflowing a `u64`.
+pub const MAX_COUNTER: u64 = 1 << 62;
+
+/// The largest magnitude of a frame value: 10^6. Joint torques of industrial arms stay under
+/// 10^4 N m, positions under 10^2 rad, velocities under 10^3 rad/s; a value beyond 10^6 is a
+/// broken sensor or a crafted message, and refusing it keeps the squares and sums that
+/// normalization and scoring compute (over at most 6000 frames) far below `f32::MAX`.
+pub const MAX_ABS_VALUE: f32 = 1.0e6;
+
+/// The highest sample rate a chunk may state, Hz (joint controllers run at 1-8 kHz).
+pub const MAX_SAMPLE_RATE_HZ: f32 = 100_000.0;
+
 /// Most channels a [`ChannelLayout::Named`] layout may have.
 pub const MAX_CHANNELS: usize = 256;
 
@@ -70,6 +88,11 @@ pub struct TorqueChunk {
     pub stream: u64,
     /// Chunk sequence number within the stream, starting at 0, +1 per chunk.
     pub seq: u64,
+    /// The lowest sequence number of this stream the agent still holds unacknowledged
+    /// (at most `seq`). Every chunk below it was acknowledged by a trainer or dropped by the
+    /// agent (and counted there), so the trainer's stored-through watermark
+    /// ([`crate::StoredAck`]) may pass over what is missing below it.
+    pub oldest_unacked_seq: u64,
     /// Index of the first frame in the robot's frame stream. Frames rejected at the source (NaN,
     /// wrong shape) are never sent, so a gap here tells the trainer where windows must not span.
     pub first_frame: u64,
@@ -102,10 +125,25 @@ impl Message for TorqueChunk {
     const KIND: MessageKind = MessageKind::TorqueChunk;
 
     fn validate(&self) -> Result<(), InvalidMessage> {
-        if !(self.sample_rate_hz.is_finite() && self.sample_rate_hz > 0.0) {
+        check_counter("seq", self.seq)?;
+        if self.oldest_unacked_seq > self.seq {
+            return Err(InvalidMessage::OutOfRange {
+                field: "oldest_unacked_seq",
+                detail: format!(
+                    "{}, above the chunk's own seq {}",
+                    self.oldest_unacked_seq, self.seq
+                ),
+            });
+        }
+        check_counter("first_frame", self.first_frame)?;
+        check_counter("timestamp_ns", self.timestamp_ns)?;
+        if !(self.sample_rate_hz > 0.0 && self.sample_rate_hz <= MAX_SAMPLE_RATE_HZ) {
             return Err(InvalidMessage::OutOfRange {
                 field: "sample_rate_hz",
-                detail: format!("{} Hz, expected a finite rate above 0", self.sample_rate_hz),
+                detail: format!(
+                    "{} Hz, expected above 0 and at most {MAX_SAMPLE_RATE_HZ}",
+                    self.sample_rate_hz
+                ),
             });
         }
         if let ChannelLayout::Named(names) = &self.channels {
@@ -140,7 +178,7 @@ impl Message for TorqueChunk {
             self.frame_count as usize * self.channels.len(),
             self.frames.len(),
         )?;
-        check_finite("frames", &self.frames)
+        check_plausible("frames", &self.frames, MAX_ABS_VALUE)
     }
 }
 
@@ -186,6 +224,7 @@ impl Message for AlarmEvent {
     const KIND: MessageKind = MessageKind::AlarmEvent;
 
     fn validate(&self) -> Result<(), InvalidMessage> {
+        check_counter("window_end_ns", self.window_end_ns)?;
         if self.window_end_ns < self.window_start_ns {
             return Err(InvalidMessage::OutOfRange {
                 field: "window_end_ns",

@@ -23,14 +23,17 @@ pub const MAGIC: [u8; 2] = *b"SN";
 
 /// Version of the payload format. Bump it on any change to a message's fields or their
 /// encoding; the golden vectors in `tests/wire_format.rs` fail first to remind you.
-/// History: 3 — the bundle manifest names context channels (`context_channels`, inputs that
+/// History: 4 — a torque chunk says the oldest chunk its agent still holds
+/// (`oldest_unacked_seq`), and the trainer acknowledges what it stored ([`crate::StoredAck`],
+/// kind 9), so agents free buffered chunks only once they are stored.
+/// 3 — the bundle manifest names context channels (`context_channels`, inputs that
 /// condition the model and are never scored), and a torque chunk's layout can be a named input
 /// set ([`crate::ChannelLayout::Set`]) so frames carry joint positions and velocities.
 /// 2 — the bundle manifest's calibration gained `error_score` and
 /// `smoothing_windows` (how window errors become scores). Message kinds 6-8 (retrain and
 /// rollback requests, their reply) were added within version 2: no existing message changed,
 /// and an older build refuses the new kinds by their kind byte.
-pub const FORMAT_VERSION: u8 = 3;
+pub const FORMAT_VERSION: u8 = 4;
 
 /// Length of the header before the postcard body.
 pub const HEADER_LEN: usize = 4;
@@ -55,6 +58,8 @@ pub enum MessageKind {
     RollbackRequest = 7,
     /// [`crate::ControlReply`].
     ControlReply = 8,
+    /// [`crate::StoredAck`].
+    StoredAck = 9,
 }
 
 /// Size limits applied before a payload is parsed.
@@ -103,6 +108,19 @@ pub enum InvalidMessage {
     /// Channel names that cannot be a model's inputs (unknown, repeated, none).
     #[error("channels: {0}")]
     Channels(#[from] crate::inputs::ChannelError),
+    /// A finite value beyond what any robot can measure ([`crate::agent_to_trainer::MAX_ABS_VALUE`]):
+    /// refused before it can overflow sums of squares in normalization or scoring.
+    #[error("{field}[{index}] is implausible ({value}); values are at most {bound} in magnitude")]
+    Implausible {
+        /// The field holding the value.
+        field: &'static str,
+        /// Index within the field.
+        index: usize,
+        /// The offending value.
+        value: f32,
+        /// The bound in force.
+        bound: f32,
+    },
     /// A value is outside its allowed range.
     #[error("{field} is out of range: {detail}")]
     OutOfRange {
@@ -194,6 +212,7 @@ impl DecodeError {
             DecodeError::Invalid { source, .. } => match source {
                 InvalidMessage::LengthMismatch { .. } => "length_mismatch",
                 InvalidMessage::NonFinite { .. } => "non_finite",
+                InvalidMessage::Implausible { .. } => "implausible",
                 InvalidMessage::OutOfRange { .. } => "out_of_range",
                 InvalidMessage::Channels(e) => e.reason(),
             },
@@ -297,6 +316,39 @@ pub(crate) fn check_finite(field: &'static str, values: &[f32]) -> Result<(), In
             value: values[index],
         }),
         None => Ok(()),
+    }
+}
+
+/// Checks that every value of a float field is finite and at most `bound` in magnitude.
+pub(crate) fn check_plausible(
+    field: &'static str,
+    values: &[f32],
+    bound: f32,
+) -> Result<(), InvalidMessage> {
+    check_finite(field, values)?;
+    match values.iter().position(|v| v.abs() > bound) {
+        Some(index) => Err(InvalidMessage::Implausible {
+            field,
+            index,
+            value: values[index],
+            bound,
+        }),
+        None => Ok(()),
+    }
+}
+
+/// Checks that a wire counter (a sequence number, frame index or timestamp) stays at most
+/// [`crate::agent_to_trainer::MAX_COUNTER`], so that the arithmetic receivers do on it
+/// (a chunk's end, a window's span) cannot overflow.
+pub(crate) fn check_counter(field: &'static str, value: u64) -> Result<(), InvalidMessage> {
+    let max = crate::agent_to_trainer::MAX_COUNTER;
+    if value <= max {
+        Ok(())
+    } else {
+        Err(InvalidMessage::OutOfRange {
+            field,
+            detail: format!("{value}, expected at most {max} (2^62)"),
+        })
     }
 }
 

@@ -21,6 +21,8 @@ pub const PREFIX: &str = "sentinel/v1";
 pub enum Topic {
     /// Torque frame chunks, agent → trainer ([`crate::TorqueChunk`]).
     Torque,
+    /// What the trainer stored of them, trainer → agent ([`crate::StoredAck`]).
+    TorqueAck,
     /// Alarm raised/cleared events, agent → operators and trainer ([`crate::AlarmEvent`]).
     Alarm,
     /// Periodic agent status ([`crate::AgentStatus`]).
@@ -43,8 +45,9 @@ pub enum Topic {
 
 impl Topic {
     /// Every topic, in table order.
-    pub const ALL: [Topic; 9] = [
+    pub const ALL: [Topic; 10] = [
         Topic::Torque,
+        Topic::TorqueAck,
         Topic::Alarm,
         Topic::Status,
         Topic::Alive,
@@ -59,6 +62,7 @@ impl Topic {
     pub fn suffix(self) -> &'static str {
         match self {
             Topic::Torque => "torque",
+            Topic::TorqueAck => "torque/ack",
             Topic::Alarm => "alarm",
             Topic::Status => "status",
             Topic::Alive => "alive",

@@ -27,7 +27,8 @@
 //! assert_eq!(key, "sentinel/v1/plant-a/arm-01/torque");
 //!
 //! let chunk = TorqueChunk {
-//!     robot, stream: 7, seq: 0, first_frame: 0, timestamp_ns: 0, sample_rate_hz: 100.0,
+//!     robot, stream: 7, seq: 0, oldest_unacked_seq: 0, first_frame: 0, timestamp_ns: 0,
+//!     sample_rate_hz: 100.0,
 //!     channels: ChannelLayout::STANDARD, frame_count: 1, frames: vec![0.0; 12],
 //! };
 //! let bytes = encode(&chunk)?;
@@ -54,6 +55,7 @@ pub mod session;
 pub mod signing;
 #[cfg(feature = "test-util")]
 pub mod test_util;
+pub mod trainer_to_agent;
 pub mod zenoh_config;
 
 pub use agent_to_trainer::{
@@ -74,4 +76,5 @@ pub use operator_to_trainer::{
 pub use rate::{Rate, RateError};
 pub use scoring::{ChannelStats, ErrorRule, ErrorScore, ScoreSmoother, UnknownName};
 pub use signing::{KeyError, PublicKey, TrainerKey, TrustedKeys};
+pub use trainer_to_agent::StoredAck;
 pub use zenoh_config::{ConfigError, ZenohArgs, ZenohFlags};

@@ -100,6 +100,30 @@ pub fn finite_f32<R: Rng>(rng: &mut R) -> f32 {
     }
 }
 
+/// A random frame value, edge cases included: zeros, a subnormal, the plausible extremes
+/// ([`crate::agent_to_trainer::MAX_ABS_VALUE`]).
+pub fn frame_value<R: Rng>(rng: &mut R) -> f32 {
+    let max = crate::agent_to_trainer::MAX_ABS_VALUE;
+    match rng.gen_range(0..20) {
+        0 => 0.0,
+        1 => -0.0,
+        2 => f32::MIN_POSITIVE / 2.0,
+        3 => max,
+        4 => -max,
+        _ => rng.gen_range(-200.0..200.0),
+    }
+}
+
+/// A random wire counter, edge cases included (0 and [`crate::agent_to_trainer::MAX_COUNTER`]).
+pub fn counter<R: Rng>(rng: &mut R) -> u64 {
+    let max = crate::agent_to_trainer::MAX_COUNTER;
+    match rng.gen_range(0..10) {
+        0 => 0,
+        1 => max,
+        _ => rng.gen_range(0..=max),
+    }
+}
+
 /// A random valid torque chunk, mostly with the standard layout.
 pub fn torque_chunk<R: Rng>(rng: &mut R) -> TorqueChunk {
     let channels = match rng.gen_range(0..10) {
@@ -113,14 +137,16 @@ pub fn torque_chunk<R: Rng>(rng: &mut R) -> TorqueChunk {
     };
     let frame_count = rng.gen_range(1..80u32);
     let frames = (0..frame_count as usize * channels.len())
-        .map(|_| finite_f32(rng))
+        .map(|_| frame_value(rng))
         .collect();
+    let seq = counter(rng);
     TorqueChunk {
         robot: robot(rng),
         stream: rng.gen(),
-        seq: rng.gen(),
-        first_frame: rng.gen(),
-        timestamp_ns: rng.gen(),
+        seq,
+        oldest_unacked_seq: rng.gen_range(0..=seq),
+        first_frame: counter(rng),
+        timestamp_ns: counter(rng),
         sample_rate_hz: [100.0, 50.0, 25.0, 10.0][rng.gen_range(0..4)],
         channels,
         frame_count,
@@ -130,7 +156,7 @@ pub fn torque_chunk<R: Rng>(rng: &mut R) -> TorqueChunk {
 
 /// A random valid alarm event.
 pub fn alarm_event<R: Rng>(rng: &mut R) -> AlarmEvent {
-    let start: u64 = rng.gen_range(0..u64::MAX / 2);
+    let start: u64 = rng.gen_range(0..crate::agent_to_trainer::MAX_COUNTER / 2);
     AlarmEvent {
         robot: robot(rng),
         state: if rng.gen() {
@@ -166,6 +192,15 @@ pub fn agent_status<R: Rng>(rng: &mut R) -> AgentStatus {
         frames_buffered: rng.gen(),
         frames_dropped: rng.gen(),
         agent_version: format!("0.{}.{}", rng.gen_range(0..9), rng.gen_range(0..99)),
+    }
+}
+
+/// A random valid stored-through acknowledgement.
+pub fn stored_ack<R: Rng>(rng: &mut R) -> crate::StoredAck {
+    crate::StoredAck {
+        robot: robot(rng),
+        stream: rng.gen(),
+        next_seq: counter(rng),
     }
 }
 

@@ -4,6 +4,7 @@
 
 use rand::rngs::StdRng;
 use rand::SeedableRng;
+use sentinel_protocol::agent_to_trainer::{MAX_ABS_VALUE, MAX_COUNTER};
 use sentinel_protocol::codec::{InvalidMessage, FORMAT_VERSION, HEADER_LEN};
 use sentinel_protocol::test_util;
 use sentinel_protocol::{
@@ -143,6 +144,118 @@ fn length_mismatch_between_frame_count_and_frames() {
         encode(&c),
         Err(InvalidMessage::LengthMismatch { .. })
     ));
+}
+
+#[test]
+fn counters_beyond_the_documented_limit_are_refused_by_field() {
+    // A crafted chunk near u64::MAX once overflowed the trainer's frame arithmetic.
+    let over = MAX_COUNTER + 1;
+    type SetCounter = fn(&mut TorqueChunk, u64);
+    let cases: [(&str, SetCounter); 3] = [
+        ("seq", |c, v| c.seq = v),
+        ("first_frame", |c, v| c.first_frame = v),
+        ("timestamp_ns", |c, v| c.timestamp_ns = v),
+    ];
+    for (field, set) in cases {
+        let mut c = chunk();
+        set(&mut c, MAX_COUNTER);
+        assert!(
+            decode::<TorqueChunk>(&encode(&c).unwrap()).is_ok(),
+            "{field} at the limit"
+        );
+        for value in [over, u64::MAX] {
+            set(&mut c, value);
+            let err = decode::<TorqueChunk>(&encode_unchecked(&c)).unwrap_err();
+            match &err {
+                DecodeError::Invalid {
+                    source: InvalidMessage::OutOfRange { field: f, detail },
+                    ..
+                } => {
+                    assert_eq!(*f, field);
+                    assert!(detail.contains(&value.to_string()), "{detail}");
+                }
+                other => panic!("{field} = {value}: {other:?}"),
+            }
+            assert_eq!(err.reason(), "out_of_range");
+            assert!(encode(&c).is_err(), "the sender refuses it too");
+        }
+    }
+    let mut a = test_util::alarm_event(&mut StdRng::seed_from_u64(5));
+    a.window_end_ns = u64::MAX;
+    assert!(matches!(
+        decode::<AlarmEvent>(&encode_unchecked(&a)),
+        Err(DecodeError::Invalid {
+            source: InvalidMessage::OutOfRange {
+                field: "window_end_ns",
+                ..
+            },
+            ..
+        })
+    ));
+}
+
+#[test]
+fn an_oldest_unacked_seq_above_the_chunks_own_seq_is_refused() {
+    let mut c = chunk();
+    c.seq = 10;
+    c.oldest_unacked_seq = 10;
+    assert!(decode::<TorqueChunk>(&encode(&c).unwrap()).is_ok());
+    c.oldest_unacked_seq = 11;
+    let err = decode::<TorqueChunk>(&encode_unchecked(&c)).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            DecodeError::Invalid {
+                source: InvalidMessage::OutOfRange {
+                    field: "oldest_unacked_seq",
+                    ..
+                },
+                ..
+            }
+        ),
+        "{err:?}"
+    );
+    assert!(encode(&c).is_err());
+}
+
+#[test]
+fn finite_but_implausible_values_and_rates_are_refused() {
+    let mut c = chunk();
+    c.frames[0] = MAX_ABS_VALUE;
+    assert!(decode::<TorqueChunk>(&encode(&c).unwrap()).is_ok());
+    for bad in [f32::MAX, -f32::MAX, MAX_ABS_VALUE * 1.5] {
+        c.frames[0] = bad;
+        let err = decode::<TorqueChunk>(&encode_unchecked(&c)).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                DecodeError::Invalid {
+                    source: InvalidMessage::Implausible {
+                        field: "frames",
+                        index: 0,
+                        ..
+                    },
+                    ..
+                }
+            ),
+            "{err:?}"
+        );
+        assert_eq!(err.reason(), "implausible");
+    }
+    let mut r = chunk();
+    for rate in [0.0, -100.0, 1e9] {
+        r.sample_rate_hz = rate;
+        assert!(matches!(
+            decode::<TorqueChunk>(&encode_unchecked(&r)),
+            Err(DecodeError::Invalid {
+                source: InvalidMessage::OutOfRange {
+                    field: "sample_rate_hz",
+                    ..
+                },
+                ..
+            })
+        ));
+    }
 }
 
 #[test]

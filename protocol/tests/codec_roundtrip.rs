@@ -5,6 +5,7 @@
 use proptest::prelude::*;
 use rand::rngs::StdRng;
 use rand::SeedableRng;
+use sentinel_protocol::agent_to_trainer::MAX_COUNTER;
 use sentinel_protocol::test_util;
 use sentinel_protocol::{
     decode, encode, AgentStatus, AlarmEvent, ChannelLayout, ControlReply, InputSet, Message,
@@ -34,7 +35,8 @@ proptest! {
     #[test]
     fn torque_chunk_round_trips(
         robot in "[A-Za-z0-9_-]{1,64}",
-        stream: u64, seq: u64, first_frame: u64, timestamp_ns: u64,
+        stream: u64,
+        seq in 0..=MAX_COUNTER, first_frame in 0..=MAX_COUNTER, timestamp_ns in 0..=MAX_COUNTER,
         rate in 0.001f32..10_000.0,
         named in proptest::option::of(proptest::sample::subsequence(known_names(), 1..16)),
         set in 0usize..3,
@@ -49,7 +51,7 @@ proptest! {
         let frames: Vec<f32> = frames_seed.iter().copied().cycle().take(frame_count * n).collect();
         round_trip(&TorqueChunk {
             robot: RobotId::new(robot).unwrap(),
-            stream, seq, first_frame, timestamp_ns,
+            stream, seq, oldest_unacked_seq: seq / 2, first_frame, timestamp_ns,
             sample_rate_hz: rate,
             channels,
             frame_count: frame_count as u32,

@@ -11,7 +11,8 @@ use sentinel_protocol::codec::{FORMAT_VERSION, HEADER_LEN, MAGIC};
 use sentinel_protocol::test_util;
 use sentinel_protocol::{
     decode, encode, AgentStatus, AlarmEvent, ControlReply, DecodeError, Message, ModelAck,
-    ModelBundle, RetrainRequest, RollbackRequest, TorqueChunk, TrainerKey, UnsignedBundle,
+    ModelBundle, RetrainRequest, RollbackRequest, StoredAck, TorqueChunk, TrainerKey,
+    UnsignedBundle,
 };
 
 const RANDOM_INPUTS: usize = 50_000;
@@ -166,6 +167,12 @@ fn agent_status_decoder_survives_fuzzing() {
 fn model_ack_decoder_survives_fuzzing() {
     hammer::<ModelAck>("ModelAck", |r| encode(&test_util::model_ack(r)).unwrap())
         .assert_reached_the_body("ModelAck");
+}
+
+#[test]
+fn stored_ack_decoder_survives_fuzzing() {
+    hammer::<StoredAck>("StoredAck", |r| encode(&test_util::stored_ack(r)).unwrap())
+        .assert_reached_the_body("StoredAck");
 }
 
 #[test]
