@@ -304,22 +304,51 @@ pub fn topic(robot: &RobotId) -> String {
     format!("/sentinel/{robot}/torques")
 }
 
-/// Reads every frame of a recording (any robot, in file order).
+/// What [`read_recording`] found.
+#[derive(Debug)]
+pub struct Recording {
+    /// Every frame (any robot, in file order).
+    pub frames: Vec<(RobotId, StreamFrame)>,
+    /// Why the file ended early, if it did (a recorder killed before it finished): the frames
+    /// are those of its whole records, as the trainer's store reads its own files.
+    pub truncated: Option<String>,
+}
+
+/// Reads every frame of a recording (any robot, in file order); a file cut short gives the
+/// frames of its whole records ([`read_recording`] says whether it was).
 pub fn read(path: &Path) -> Result<Vec<(RobotId, StreamFrame)>, RecordingError> {
+    Ok(read_recording(path)?.frames)
+}
+
+/// Reads a recording, accepting a file that ends early (no summary, a partial last record).
+pub fn read_recording(path: &Path) -> Result<Recording, RecordingError> {
     let bytes = std::fs::read(path).map_err(|source| RecordingError::Io {
         path: path.to_owned(),
         source,
     })?;
-    let stream = mcap::MessageStream::new(&bytes).map_err(|e| RecordingError::Mcap {
-        path: path.to_owned(),
-        detail: e.to_string(),
-    })?;
-    let mut frames = Vec::new();
-    for message in stream {
-        let message = message.map_err(|e| RecordingError::Mcap {
+    if !bytes.starts_with(mcap::MAGIC) {
+        return Err(RecordingError::Mcap {
+            path: path.to_owned(),
+            detail: "not an MCAP file (no magic at its start)".into(),
+        });
+    }
+    let options = mcap::read::Options::IgnoreEndMagic.into();
+    let stream = mcap::MessageStream::new_with_options(&bytes, options).map_err(|e| {
+        RecordingError::Mcap {
             path: path.to_owned(),
             detail: e.to_string(),
-        })?;
+        }
+    })?;
+    let mut frames = Vec::new();
+    let mut truncated = None;
+    for message in stream {
+        let message = match message {
+            Ok(m) => m,
+            Err(e) => {
+                truncated = Some(e.to_string());
+                break;
+            }
+        };
         let schema = message.channel.schema.as_ref().map(|s| s.name.as_str());
         if schema != Some(SCHEMA_NAME) {
             continue; // other topics may share the file
@@ -377,5 +406,5 @@ pub fn read(path: &Path) -> Result<Vec<(RobotId, StreamFrame)>, RecordingError> 
             },
         ));
     }
-    Ok(frames)
+    Ok(Recording { frames, truncated })
 }

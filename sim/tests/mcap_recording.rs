@@ -6,7 +6,7 @@
 use std::path::Path;
 use std::process::Command;
 
-use sentinel_dataset::recording::{read, topic, Recorder, RecordingError};
+use sentinel_dataset::recording::{read, read_recording, topic, Recorder, RecordingError};
 use sentinel_protocol::RobotId;
 use sentinel_sim::{FrameStream, Pacing, RobotProfile, RobotSim, SimOptions, StreamFrame};
 
@@ -121,6 +121,12 @@ fn damaged_recordings_are_typed_errors() {
     let mut bytes = std::fs::read(&path).unwrap();
     bytes.truncate(bytes.len() / 2);
     std::fs::write(&path, &bytes).unwrap();
+    // Cut short (a recorder killed before it finished): the whole records, and a reason.
+    let cut = read_recording(&path).unwrap();
+    assert!(cut.truncated.is_some());
+    assert!(cut.frames.len() < 200);
+    // Not MCAP at all: a typed error.
+    std::fs::write(&path, b"not a recording").unwrap();
     assert!(matches!(read(&path), Err(RecordingError::Mcap { .. })));
 }
 
