@@ -19,6 +19,27 @@ pub enum Backend {
     Wgpu,
 }
 
+/// How long a robot's stored data is kept. Whatever the limits, the files holding the
+/// newest frames that retraining reads (`training.max_cycles` cycles, or the first model's)
+/// are never deleted, so the defaults can only cost data that no training would read.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Retention {
+    /// Store files older than this (by their last write) are deleted, days.
+    pub max_age_days: f64,
+    /// A robot's store files beyond this size are deleted, oldest first, GiB.
+    pub max_gib_per_robot: f64,
+}
+
+impl Default for Retention {
+    fn default() -> Self {
+        Retention {
+            max_age_days: 30.0,
+            max_gib_per_robot: 20.0,
+        }
+    }
+}
+
 /// When a robot's model is (re)trained.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -152,6 +173,8 @@ pub struct TrainerConfig {
     pub triggers: Triggers,
     /// Hyper-parameters.
     pub training: TrainingSettings,
+    /// How long stored data is kept.
+    pub retention: Retention,
 }
 
 impl Default for TrainerConfig {
@@ -172,6 +195,7 @@ impl Default for TrainerConfig {
             rotate_chunks: 1200,
             triggers: Triggers::default(),
             training: TrainingSettings::default(),
+            retention: Retention::default(),
         }
     }
 }
@@ -199,6 +223,17 @@ impl TrainerConfig {
             "triggers.first_model_after_cycles must be >= 2 (train and calibrate)"
         );
         anyhow::ensure!(self.training.epochs >= 1, "training.epochs must be >= 1");
+        let r = &self.retention;
+        anyhow::ensure!(
+            r.max_age_days.is_finite() && r.max_age_days > 0.0,
+            "retention.max_age_days must be above 0, got {}",
+            r.max_age_days
+        );
+        anyhow::ensure!(
+            r.max_gib_per_robot.is_finite() && r.max_gib_per_robot > 0.0,
+            "retention.max_gib_per_robot must be above 0, got {}",
+            r.max_gib_per_robot
+        );
         anyhow::ensure!(
             (0.0..=1.0).contains(&self.training.torque_masking),
             "training.torque_masking must be a share in 0..=1, got {}",

@@ -51,7 +51,8 @@ pub struct Published {
     pub model: TrainedModel,
 }
 
-fn now_ns() -> u64 {
+/// Wall clock, ns since the Unix epoch.
+pub(crate) fn now_ns() -> u64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map(|d| d.as_nanos() as u64)

@@ -2,11 +2,12 @@
 //! training with `sentinel-model`, signing, publishing, the version registry, acks and rollback.
 //!
 //! The behaviour lives in parts tests drive without a network: [`scheduler`] (the trigger
-//! policy and the queue), [`control`] (operators' requests and their replies), [`store`], [`registry`], [`jobs`] (train, re-sign, measure drift);
+//! policy and the queue), [`control`] (operators' requests and their replies), [`delivery`] (models sent again until answered), [`store`], [`registry`], [`jobs`] (train, re-sign, measure drift);
 //! [`service`] is the thin shell of Zenoh subscribers, queryables and tasks around them.
 
 pub mod config;
 pub mod control;
+pub mod delivery;
 pub mod jobs;
 pub mod keyfile;
 pub mod metrics;

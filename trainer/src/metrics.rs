@@ -40,6 +40,32 @@ pub struct TriggerLabel {
     pub trigger: &'static str,
 }
 
+/// What was moved aside because it could not be read.
+#[derive(Debug, Clone, Copy, Hash, PartialEq, Eq)]
+pub enum Quarantined {
+    /// A store file (unreadable, or holding records that no longer decode).
+    StoreFile,
+    /// `registry.json` (rebuilt from the bundle files).
+    Registry,
+}
+
+impl Quarantined {
+    /// Its `what` label.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Quarantined::StoreFile => "store_file",
+            Quarantined::Registry => "registry",
+        }
+    }
+}
+
+/// A `what` label ([`Quarantined::as_str`]).
+#[derive(Debug, Clone, Copy, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct QuarantinedLabel {
+    /// What was moved aside.
+    pub what: &'static str,
+}
+
 /// Every metric the trainer exports.
 #[derive(Debug, Clone)]
 pub struct TrainerMetrics {
@@ -71,6 +97,26 @@ pub struct TrainerMetrics {
     pub model_version: Family<Robot, Gauge>,
     /// Unix time the current model of a robot was published.
     pub model_published: Family<Robot, Gauge<f64, AtomicU64>>,
+    /// Files moved aside at start-up, by what they were.
+    pub quarantined_files: Family<QuarantinedLabel, Counter>,
+    /// Stored records that no longer decoded (read once, then quarantined with their file).
+    pub store_bad_records: Counter,
+    /// Store writes that failed (e.g. a full disk); each abandoned its file.
+    pub store_write_failures: Counter,
+    /// Long-running tasks that ended (a panic among them); the trainer then stops with an error.
+    pub task_failures: Counter,
+    /// Bytes of each robot's store files on disk.
+    pub store_bytes: Family<Robot, Gauge>,
+    /// Store files deleted by the retention policy.
+    pub store_files_deleted: Counter,
+    /// Free bytes on the file system of the data directory (for unprivileged use).
+    pub disk_free: Gauge,
+    /// Size of that file system, bytes.
+    pub disk_total: Gauge,
+    /// Models sent again because their agent had not answered.
+    pub models_redelivered: Counter,
+    /// Robots whose agent has not answered the model last sent.
+    pub models_unanswered: Gauge,
 }
 
 impl TrainerMetrics {
@@ -93,6 +139,16 @@ impl TrainerMetrics {
             drift_score: Family::default(),
             model_version: Family::default(),
             model_published: Family::default(),
+            quarantined_files: Family::default(),
+            store_bad_records: Counter::default(),
+            store_write_failures: Counter::default(),
+            task_failures: Counter::default(),
+            models_redelivered: Counter::default(),
+            models_unanswered: Gauge::default(),
+            store_bytes: Family::default(),
+            store_files_deleted: Counter::default(),
+            disk_free: Gauge::default(),
+            disk_total: Gauge::default(),
         };
         let r = registry.sub_registry_with_prefix("sentinel_trainer");
         r.register_with_unit(
@@ -163,6 +219,59 @@ impl TrainerMetrics {
             Unit::Seconds,
             m.model_published.clone(),
         );
+        r.register(
+            "quarantined_files",
+            "Files moved aside at start-up because they could not be read, by what they were",
+            m.quarantined_files.clone(),
+        );
+        r.register(
+            "store_bad_records",
+            "Stored records that no longer decoded (their file was quarantined)",
+            m.store_bad_records.clone(),
+        );
+        r.register(
+            "store_write_failures",
+            "Store writes that failed (e.g. a full disk); each abandoned its file",
+            m.store_write_failures.clone(),
+        );
+        r.register(
+            "task_failures",
+            "Long-running trainer tasks that ended; the trainer then exits with an error",
+            m.task_failures.clone(),
+        );
+        r.register_with_unit(
+            "store",
+            "Size of each robot's store files on disk",
+            Unit::Bytes,
+            m.store_bytes.clone(),
+        );
+        r.register(
+            "store_files_deleted",
+            "Store files deleted by the retention policy",
+            m.store_files_deleted.clone(),
+        );
+        r.register_with_unit(
+            "disk_free",
+            "Free space on the file system of the data directory (for unprivileged use)",
+            Unit::Bytes,
+            m.disk_free.clone(),
+        );
+        r.register_with_unit(
+            "disk_total",
+            "Size of the file system of the data directory",
+            Unit::Bytes,
+            m.disk_total.clone(),
+        );
+        r.register(
+            "models_redelivered",
+            "Models sent again because their agent had not answered (ack timeout, agent back)",
+            m.models_redelivered.clone(),
+        );
+        r.register(
+            "models_unanswered",
+            "Robots whose agent has not answered the model last sent",
+            m.models_unanswered.clone(),
+        );
         // Series exist from the start (at 0), so rules and dashboards see them before the
         // first event, and `increase()` counts the first one.
         for trigger in ["first", "periodic", "drift", "request"] {
@@ -174,7 +283,19 @@ impl TrainerMetrics {
         for result in ["duplicate", "malformed", "store"] {
             drop(m.chunks_refused.get_or_create(&Outcome { result }));
         }
+        for what in [Quarantined::StoreFile, Quarantined::Registry] {
+            drop(m.quarantined(what));
+        }
         m
+    }
+
+    /// The counter of quarantined files of one kind.
+    pub fn quarantined(&self, what: Quarantined) -> Counter {
+        self.quarantined_files
+            .get_or_create(&QuarantinedLabel {
+                what: what.as_str(),
+            })
+            .clone()
     }
 
     /// Counts a refused chunk.

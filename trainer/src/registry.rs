@@ -1,9 +1,16 @@
 //! The model registry: every version published per robot, its figures, its acks, which one
 //! is current, on disk as `registry.json` (replaced atomically) plus one bundle file per version.
+//!
+//! Every change is written before memory takes it, so what a caller was told is on disk. A
+//! version number is reserved (and that written) before the work that fills it starts, so a
+//! rollback racing a training can never hand out the same number twice. A `registry.json` that
+//! does not parse is moved aside and the registry rebuilt from the bundle files: every version
+//! stays known and the numbers unique; only figures and acks are lost.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use sentinel_protocol::ModelBundle;
 use serde::{Deserialize, Serialize};
 
 /// One published version.
@@ -36,6 +43,18 @@ pub struct RobotRecord {
     pub versions: Vec<VersionRecord>,
     /// The version agents should run.
     pub current: Option<u64>,
+    /// The highest version number handed out, published or not (0: none).
+    #[serde(default)]
+    pub reserved: u64,
+}
+
+/// What opening the registry found.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct RegistryRecovery {
+    /// Where an unparsable `registry.json` was moved, if it was.
+    pub quarantined: Option<PathBuf>,
+    /// Versions found again from their bundle files.
+    pub versions_recovered: usize,
 }
 
 /// The registry of a trainer.
@@ -43,6 +62,7 @@ pub struct RobotRecord {
 pub struct Registry {
     dir: PathBuf,
     robots: BTreeMap<String, RobotRecord>,
+    recovery: RegistryRecovery,
 }
 
 fn io(path: &Path, e: std::io::Error) -> anyhow::Error {
@@ -50,25 +70,60 @@ fn io(path: &Path, e: std::io::Error) -> anyhow::Error {
 }
 
 impl Registry {
-    /// Opens the registry in `dir` (empty when new).
+    /// Opens the registry in `dir` (empty when new). A `registry.json` that does not parse is
+    /// quarantined and the registry rebuilt from the bundle files ([`Registry::recovery`]).
     pub fn open(dir: &Path) -> anyhow::Result<Registry> {
         std::fs::create_dir_all(dir.join("bundles")).map_err(|e| io(dir, e))?;
         let file = dir.join("registry.json");
+        let mut recovery = RegistryRecovery::default();
         let robots = match std::fs::read(&file) {
-            Ok(bytes) => serde_json::from_slice(&bytes)
-                .map_err(|e| anyhow::anyhow!("registry {}: {e}", file.display()))?,
+            Ok(bytes) => match serde_json::from_slice(&bytes) {
+                Ok(robots) => robots,
+                Err(e) => {
+                    let aside = dir.join(format!("registry.json.corrupt-{}", now_ns()));
+                    std::fs::rename(&file, &aside).map_err(|e| io(&file, e))?;
+                    tracing::error!(error = %e, moved_to = %aside.display(), "registry.json does not parse; rebuilding it from the bundle files");
+                    recovery.quarantined = Some(aside);
+                    let robots = rebuild(&dir.join("bundles"))?;
+                    recovery.versions_recovered = robots.values().map(|r| r.versions.len()).sum();
+                    robots
+                }
+            },
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => BTreeMap::new(),
             Err(e) => return Err(io(&file, e)),
         };
-        Ok(Registry {
+        let registry = Registry {
             dir: dir.to_owned(),
             robots,
-        })
+            recovery,
+        };
+        if registry.recovery.quarantined.is_some() {
+            registry.save(&registry.robots)?;
+        }
+        Ok(registry)
     }
 
-    fn save(&self) -> anyhow::Result<()> {
+    /// What opening found.
+    pub fn recovery(&self) -> &RegistryRecovery {
+        &self.recovery
+    }
+
+    fn save(&self, robots: &BTreeMap<String, RobotRecord>) -> anyhow::Result<()> {
         let file = self.dir.join("registry.json");
-        write_atomic(&file, &serde_json::to_vec_pretty(&self.robots)?)
+        write_atomic(&file, &serde_json::to_vec_pretty(robots)?)
+    }
+
+    /// Applies `change` to `robot`'s record on disk first, then in memory.
+    fn commit<R>(
+        &mut self,
+        robot: &str,
+        change: impl FnOnce(&mut RobotRecord) -> R,
+    ) -> anyhow::Result<R> {
+        let mut robots = self.robots.clone();
+        let result = change(robots.entry(robot.to_owned()).or_default());
+        self.save(&robots)?;
+        self.robots = robots;
+        Ok(result)
     }
 
     fn bundle_path(&self, robot: &str, version: u64) -> PathBuf {
@@ -78,25 +133,45 @@ impl Registry {
             .join(format!("v{version:06}.bundle"))
     }
 
-    /// The next version number for `robot`.
-    pub fn next_version(&self, robot: &str) -> u64 {
-        self.robots
-            .get(robot)
-            .and_then(|r| r.versions.last())
-            .map_or(1, |v| v.version + 1)
+    /// Reserves the next version number for `robot`, on disk before it is returned: no later
+    /// reservation, here or after a restart, gets it again.
+    pub fn reserve(&mut self, robot: &str) -> anyhow::Result<u64> {
+        self.commit(robot, |r| {
+            let last = r.versions.last().map_or(0, |v| v.version);
+            r.reserved = r.reserved.max(last) + 1;
+            r.reserved
+        })
     }
 
-    /// Adds a version with its signed bundle and makes it current.
-    pub fn add(&mut self, robot: &str, record: VersionRecord, bundle: &[u8]) -> anyhow::Result<()> {
+    /// Adds a version (its number from [`Registry::reserve`]) with its signed bundle; it becomes
+    /// current unless a higher version already is (a rollback published while this version
+    /// trained: agents only ever move up). Returns whether it became current.
+    pub fn add(
+        &mut self,
+        robot: &str,
+        record: VersionRecord,
+        bundle: &[u8],
+    ) -> anyhow::Result<bool> {
+        if let Some(r) = self.robots.get(robot) {
+            if r.versions.iter().any(|v| v.version == record.version) {
+                anyhow::bail!("{robot} already has a version {}", record.version);
+            }
+        }
         let path = self.bundle_path(robot, record.version);
         if let Some(parent) = path.parent() {
             std::fs::create_dir_all(parent).map_err(|e| io(parent, e))?;
         }
         write_atomic(&path, bundle)?;
-        let entry = self.robots.entry(robot.to_owned()).or_default();
-        entry.current = Some(record.version);
-        entry.versions.push(record);
-        self.save()
+        self.commit(robot, |r| {
+            let current = r.current.is_none_or(|c| c < record.version);
+            if current {
+                r.current = Some(record.version);
+            }
+            r.reserved = r.reserved.max(record.version);
+            r.versions.push(record);
+            r.versions.sort_by_key(|v| v.version);
+            current
+        })
     }
 
     /// Records an agent's verdict on a version.
@@ -106,15 +181,18 @@ impl Registry {
         version: u64,
         verdict: String,
     ) -> anyhow::Result<bool> {
-        let Some(v) = self
+        let known = self
             .robots
-            .get_mut(robot)
-            .and_then(|r| r.versions.iter_mut().find(|v| v.version == version))
-        else {
+            .get(robot)
+            .is_some_and(|r| r.versions.iter().any(|v| v.version == version));
+        if !known {
             return Ok(false);
-        };
-        v.ack = Some(verdict);
-        self.save()?;
+        }
+        self.commit(robot, |r| {
+            if let Some(v) = r.versions.iter_mut().find(|v| v.version == version) {
+                v.ack = Some(verdict);
+            }
+        })?;
         Ok(true)
     }
 
@@ -138,6 +216,75 @@ impl Registry {
     pub fn current_bundle(&self, robot: &str) -> Option<(u64, Vec<u8>)> {
         let version = self.robots.get(robot)?.current?;
         self.bundle(robot, version).ok().map(|b| (version, b))
+    }
+}
+
+fn now_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// Every robot's versions as the bundle files under `bundles/` name them (`<robot>/vNNNNNN.bundle`);
+/// the highest is current (every publish, a rollback too, adds the highest number).
+fn rebuild(bundles: &Path) -> anyhow::Result<BTreeMap<String, RobotRecord>> {
+    let mut robots = BTreeMap::new();
+    let Ok(entries) = std::fs::read_dir(bundles) else {
+        return Ok(robots);
+    };
+    for entry in entries.flatten() {
+        let robot = entry.file_name().to_string_lossy().into_owned();
+        let Ok(files) = std::fs::read_dir(entry.path()) else {
+            continue;
+        };
+        let mut versions: Vec<u64> = files
+            .flatten()
+            .filter_map(|f| {
+                let name = f.file_name().to_string_lossy().into_owned();
+                name.strip_prefix('v')?
+                    .strip_suffix(".bundle")?
+                    .parse()
+                    .ok()
+            })
+            .collect();
+        versions.sort_unstable();
+        let Some(&last) = versions.last() else {
+            continue;
+        };
+        let dir = entry.path();
+        let record = RobotRecord {
+            versions: versions
+                .into_iter()
+                .map(|version| recovered(&dir.join(format!("v{version:06}.bundle")), version))
+                .collect(),
+            current: Some(last),
+            reserved: last,
+        };
+        robots.insert(robot, record);
+    }
+    Ok(robots)
+}
+
+/// A version's record, its figures read back from its bundle's manifest (our own file; an
+/// unreadable one keeps the version number with zero figures).
+fn recovered(path: &Path, version: u64) -> VersionRecord {
+    let manifest = std::fs::read(path)
+        .ok()
+        .and_then(|bytes| ModelBundle::from_bytes(&bytes).ok())
+        .and_then(|b| b.unverified_manifest().ok());
+    VersionRecord {
+        version,
+        created_at_ns: manifest.as_ref().map_or(0, |m| m.created_at_ns),
+        trigger: "recovered".into(),
+        rollback_of: manifest
+            .as_ref()
+            .and_then(|m| m.metrics.get("rollback_of_version"))
+            .map(|v| *v as u64),
+        threshold: manifest.as_ref().map_or(0.0, |m| m.calibration.threshold),
+        calibration_windows: manifest.as_ref().map_or(0, |m| m.calibration.windows),
+        train_windows: manifest.as_ref().map_or(0, |m| m.training.windows),
+        duration_s: manifest.as_ref().map_or(0.0, |m| m.training.duration_s),
+        ack: None,
     }
 }
 
@@ -165,18 +312,84 @@ mod tests {
     }
 
     #[test]
+    fn a_corrupt_registry_is_set_aside_and_rebuilt_from_the_bundles() {
+        let dir = tempfile::tempdir().unwrap();
+        {
+            let mut r = Registry::open(dir.path()).unwrap();
+            for robot in ["arm-01", "arm-02"] {
+                for _ in 0..2 {
+                    let v = r.reserve(robot).unwrap();
+                    r.add(robot, record(v), b"not a bundle").unwrap();
+                }
+            }
+        }
+        std::fs::write(dir.path().join("registry.json"), b"{\"arm-01\": [trunc").unwrap();
+        let mut r = Registry::open(dir.path()).unwrap();
+        let recovery = r.recovery().clone();
+        assert_eq!(recovery.versions_recovered, 4);
+        assert!(
+            recovery.quarantined.unwrap().exists(),
+            "the bad file is kept aside"
+        );
+        assert_eq!(
+            r.current_bundle("arm-02"),
+            Some((2, b"not a bundle".to_vec()))
+        );
+        assert_eq!(r.reserve("arm-01").unwrap(), 3, "numbers stay unique");
+        drop(r);
+        let r = Registry::open(dir.path()).unwrap();
+        assert_eq!(
+            r.recovery(),
+            &RegistryRecovery::default(),
+            "rewritten whole"
+        );
+        assert_eq!(r.robot("arm-01").unwrap().reserved, 3);
+    }
+
+    #[test]
+    fn a_reserved_number_is_never_handed_out_twice_even_if_unused() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut r = Registry::open(dir.path()).unwrap();
+        let training = r.reserve("arm-01").unwrap();
+        let rollback = r.reserve("arm-01").unwrap();
+        assert_eq!((training, rollback), (1, 2));
+        assert!(r.add("arm-01", record(rollback), b"b2").unwrap());
+        // The training that started first ends last: kept, but not current.
+        assert!(!r.add("arm-01", record(training), b"b1").unwrap());
+        assert_eq!(r.current_bundle("arm-01"), Some((2, b"b2".to_vec())));
+        assert!(r.add("arm-01", record(training), b"again").is_err());
+        drop(r);
+        let mut r = Registry::open(dir.path()).unwrap();
+        assert_eq!(r.reserve("arm-01").unwrap(), 3);
+    }
+
+    #[test]
+    fn a_failed_write_changes_nothing_in_memory() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut r = Registry::open(dir.path()).unwrap();
+        r.add("arm-01", record(1), b"b1").unwrap();
+        // registry.json can no longer be replaced: its temporary file's place is a directory.
+        let blocker = dir.path().join("registry.json.tmp");
+        std::fs::create_dir_all(blocker.join("x")).unwrap();
+        assert!(r.add("arm-01", record(2), b"b2").is_err());
+        assert_eq!(r.robot("arm-01").unwrap().current, Some(1));
+        assert!(r.reserve("arm-01").is_err());
+        assert_eq!(r.robot("arm-01").unwrap().reserved, 1);
+    }
+
+    #[test]
     fn versions_acks_and_bundles_survive_a_reopen() {
         let dir = tempfile::tempdir().unwrap();
         {
             let mut r = Registry::open(dir.path()).unwrap();
-            assert_eq!(r.next_version("arm-01"), 1);
+            assert_eq!(r.reserve("arm-01").unwrap(), 1);
             r.add("arm-01", record(1), b"b1").unwrap();
             r.add("arm-01", record(2), b"b2").unwrap();
             assert!(r.record_ack("arm-01", 2, "accepted".into()).unwrap());
             assert!(!r.record_ack("arm-09", 1, "accepted".into()).unwrap());
         }
-        let r = Registry::open(dir.path()).unwrap();
-        assert_eq!(r.next_version("arm-01"), 3);
+        let mut r = Registry::open(dir.path()).unwrap();
+        assert_eq!(r.reserve("arm-01").unwrap(), 3);
         assert_eq!(r.current_bundle("arm-01"), Some((2, b"b2".to_vec())));
         assert_eq!(r.bundle("arm-01", 1).unwrap(), b"b1");
         assert_eq!(

@@ -6,7 +6,8 @@
 //! Policy, in order:
 //! 1. a robot whose training is queued or running waits;
 //! 2. a robot without a model gets its first once `first_model_after_cycles` cycles are stored;
-//! 3. with `periodic_s` set, a robot trained that long ago is retrained;
+//! 3. with `periodic_s` set, a robot trained that long ago is retrained (a restarted trainer
+//!    knows when from the registry, [`restored_instant`]);
 //! 4. every `drift_check_s` its recent normal windows are scored by its model (the scheduler
 //!    measures; [`next_trigger`] only says when) and a score above `drift_bound` retrains it,
 //!    unless it was trained less than `cooldown_s` ago.
@@ -72,8 +73,10 @@ pub fn next_trigger(
         };
     }
     let since = |t: Option<Instant>| t.map(|t| now.saturating_duration_since(t).as_secs_f64());
-    if let (Some(period), Some(elapsed)) = (triggers.periodic_s, since(schedule.last_trained)) {
-        if elapsed >= period {
+    if let Some(period) = triggers.periodic_s {
+        // A model whose training time is unknown (restored, older than the monotonic clock)
+        // is as old as any period.
+        if since(schedule.last_trained).is_none_or(|elapsed| elapsed >= period) {
             return Next::Train(Trigger::Periodic);
         }
     }
@@ -97,6 +100,17 @@ pub fn next_trigger(
             }
         }
     }
+}
+
+/// When a training that ended at wall-clock `ended_at_ns` ended, on the monotonic clock whose
+/// present is `now` (wall clock `wall_now_ns`): how a restarted trainer restores each robot's
+/// `last_trained` from the registry, so periodic retraining survives restarts. A time in the
+/// future (a clock step) counts as now; `None` when the monotonic clock cannot go back that far
+/// (it starts at boot), which [`next_trigger`] treats as "longer ago than any period".
+pub fn restored_instant(ended_at_ns: u64, wall_now_ns: u64, now: Instant) -> Option<Instant> {
+    now.checked_sub(std::time::Duration::from_nanos(
+        wall_now_ns.saturating_sub(ended_at_ns),
+    ))
 }
 
 /// Robots waiting for a training, first come first served, at most one entry per robot.

@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use sentinel_protocol::{ControlRefusal, RobotId};
 use sentinel_trainer::jobs::Trigger;
-use sentinel_trainer::scheduler::{next_trigger, Next, Schedule, TrainingQueue};
+use sentinel_trainer::scheduler::{next_trigger, restored_instant, Next, Schedule, TrainingQueue};
 use sentinel_trainer::Triggers;
 use tokio::time::{advance, Instant};
 
@@ -72,6 +72,49 @@ async fn periodic_retraining_fires_once_the_period_has_passed() {
     advance(Duration::from_secs(1)).await;
     assert_eq!(
         next_trigger(&s, 0, None, Instant::now(), &t),
+        Next::Train(Trigger::Periodic)
+    );
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_weekly_retrain_still_fires_when_the_trainer_restarts_every_day() {
+    const DAY_NS: u64 = 86_400 * 1_000_000_000;
+    const DAY: Duration = Duration::from_secs(86_400);
+    let t = Triggers {
+        periodic_s: Some(7.0 * 86_400.0),
+        ..triggers()
+    };
+    // Wall clock of the last training, then one restart a day: each restart restores
+    // `last_trained` from the registry's record, as the service does.
+    let trained_at_ns = 1_800_000_000 * 1_000_000_000;
+    advance(10 * DAY).await; // a monotonic clock that has run for a while
+    let mut fired_on = None;
+    for day in 1..=8u64 {
+        let wall_now_ns = trained_at_ns + day * DAY_NS;
+        let restored = Schedule {
+            has_model: true,
+            last_trained: restored_instant(trained_at_ns, wall_now_ns, Instant::now()),
+            last_drift_check: Some(Instant::now()),
+            ..Schedule::default()
+        };
+        if next_trigger(&restored, 0, None, Instant::now(), &t) == Next::Train(Trigger::Periodic) {
+            fired_on = Some(day);
+            break;
+        }
+        advance(DAY).await;
+    }
+    assert_eq!(fired_on, Some(7));
+    // Long before the monotonic clock started (here: 57 years) still restores as that old.
+    let long_ago = restored_instant(0, trained_at_ns, Instant::now());
+    assert!(long_ago.is_none_or(|t| Instant::now() - t > Duration::from_secs(365 * 86_400)));
+    // A model whose training time is unknown is older than any period.
+    let unknown = Schedule {
+        has_model: true,
+        last_drift_check: Some(Instant::now()),
+        ..Schedule::default()
+    };
+    assert_eq!(
+        next_trigger(&unknown, 0, None, Instant::now(), &t),
         Next::Train(Trigger::Periodic)
     );
 }

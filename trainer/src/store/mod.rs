@@ -4,8 +4,17 @@
 //! written unchunked and flushed at once, so a killed trainer loses nothing it accepted: at
 //! start-up every file is read back (an unfinished last file up to its last whole record) and
 //! the in-memory index, including the de-duplication set, is rebuilt from it.
+//!
+//! Nothing on disk can stop a robot from being served: a file that cannot be read is moved to
+//! `quarantine/`, and a file holding records that no longer decode has its good records copied
+//! into a new file before it is moved there, so a bad record is read once, never at every
+//! start. After a failed write (a full disk) the file is abandoned and the next record starts a
+//! new one: a torn record can only ever be the last of its file.
 
-use std::collections::{BTreeMap, BTreeSet, HashMap, VecDeque};
+mod dedup;
+mod retention;
+
+use std::collections::{BTreeMap, VecDeque};
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
@@ -75,6 +84,8 @@ impl Refused {
 /// A stored chunk, decoded: the trainer's inputs picked out of its frames.
 #[derive(Debug, Clone)]
 struct StoredChunk {
+    /// The number of the file it is in.
+    file: u32,
     stream: u64,
     first_frame: u64,
     timestamp_ns: u64,
@@ -93,6 +104,35 @@ struct OpenFile {
     sequence: u32,
 }
 
+pub use dedup::{DEDUP_WINDOW, MAX_STREAMS};
+pub use retention::Retained;
+
+/// Where unreadable files are moved, inside a robot's store directory.
+pub const QUARANTINE_DIR: &str = "quarantine";
+
+/// What reading the files back at start-up found.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct Recovery {
+    /// Files that ended in a partial record (a killed process or a failed write): every whole
+    /// record before it was kept.
+    pub partial_files: usize,
+    /// Files moved to `quarantine/` (unreadable, or holding undecodable records).
+    pub quarantined_files: usize,
+    /// Records that did not decode (left behind in a quarantined file).
+    pub bad_records: usize,
+    /// Good records copied out of quarantined files into a new file.
+    pub salvaged_records: usize,
+}
+
+/// `data-NNNNNN.mcap` -> NNNNNN.
+fn file_number(path: &Path) -> Option<u32> {
+    path.file_name()
+        .and_then(|n| n.to_str())
+        .and_then(|n| n.strip_prefix("data-"))
+        .and_then(|n| n.strip_suffix(".mcap"))
+        .and_then(|n| n.parse::<u32>().ok())
+}
+
 /// One robot's store.
 pub struct RobotStore {
     dir: PathBuf,
@@ -106,8 +146,9 @@ pub struct RobotStore {
     rotate_after: usize,
     file: Option<OpenFile>,
     next_file: u32,
-    /// Per stream, the sequence numbers of its last [`DEDUP_WINDOW`] chunks.
-    seen: HashMap<u64, BTreeSet<u64>>,
+    /// The file being read back, or written: where an indexed chunk lives.
+    current_file: u32,
+    seen: dedup::Seen,
     /// The most recent chunks, at most `memory_frames` frames (older ones stay on disk only).
     chunks: VecDeque<StoredChunk>,
     memory_frames: usize,
@@ -116,13 +157,10 @@ pub struct RobotStore {
     frames_total: usize,
     /// Alarm intervals (start, end) in robot-clock ns; an open alarm ends at `u64::MAX`.
     alarms: Vec<(u64, u64)>,
-    recovered_partial: usize,
+    recovery: Recovery,
+    /// Writes that failed (each abandoned its file).
+    write_failures: usize,
 }
-
-/// Chunks per stream remembered for de-duplication: resends only repeat the last seconds or the
-/// agent's offline buffer (minutes), so 100,000 chunks (about 14 h at 100 Hz) is ample, and
-/// memory stays bounded however long a trainer runs.
-pub const DEDUP_WINDOW: usize = 100_000;
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> StoreError + '_ {
     move |source| StoreError::Io {
@@ -153,13 +191,7 @@ impl RobotStore {
         let mut files: BTreeMap<u32, PathBuf> = BTreeMap::new();
         for entry in std::fs::read_dir(dir).map_err(io(dir))? {
             let path = entry.map_err(io(dir))?.path();
-            let number = path
-                .file_name()
-                .and_then(|n| n.to_str())
-                .and_then(|n| n.strip_prefix("data-"))
-                .and_then(|n| n.strip_suffix(".mcap"))
-                .and_then(|n| n.parse::<u32>().ok());
-            if let Some(n) = number {
+            if let Some(n) = file_number(&path) {
                 files.insert(n, path);
             }
         }
@@ -171,68 +203,131 @@ impl RobotStore {
             rotate_after: rotate_after.max(1),
             file: None,
             next_file: files.keys().next_back().map_or(0, |n| n + 1),
-            seen: HashMap::new(),
+            current_file: 0,
+            seen: dedup::Seen::default(),
             chunks: VecDeque::new(),
             memory_frames,
             frames_in_memory: 0,
             chunks_total: 0,
             frames_total: 0,
             alarms: Vec::new(),
-            recovered_partial: 0,
+            recovery: Recovery::default(),
+            write_failures: 0,
         };
-        for path in files.values() {
+        for (number, path) in &files {
+            store.current_file = *number;
             store.read_back(path)?;
         }
         Ok(store)
     }
 
+    /// Reads one file back into the index; quarantines it if it cannot be read or holds
+    /// records that do not decode (after copying its good records into a new file).
     fn read_back(&mut self, path: &Path) -> Result<(), StoreError> {
-        let bytes = std::fs::read(path).map_err(io(path))?;
+        // Only regular files: a device or a directory under a store file's name is moved aside
+        // unread (reading /dev/zero would never end).
+        if !std::fs::metadata(path).is_ok_and(|m| m.is_file()) {
+            tracing::error!(path = %path.display(), "store file is not a regular file");
+            return self.quarantine(path);
+        }
+        let bytes = match std::fs::read(path) {
+            Ok(b) => b,
+            Err(e) => {
+                tracing::error!(path = %path.display(), error = %e, "store file unreadable");
+                return self.quarantine(path);
+            }
+        };
+        if !bytes.starts_with(mcap::MAGIC) {
+            tracing::error!(path = %path.display(), "store file does not start with the MCAP magic");
+            return self.quarantine(path);
+        }
         let options = mcap::read::Options::IgnoreEndMagic.into();
         let stream = match mcap::MessageStream::new_with_options(&bytes, options) {
             Ok(s) => s,
             Err(e) => {
-                tracing::warn!(path = %path.display(), error = %e, "unreadable store file skipped");
-                return Ok(());
+                tracing::error!(path = %path.display(), error = %e, "store file is not MCAP");
+                return self.quarantine(path);
             }
         };
+        let mut good: Vec<(bool, u64, Vec<u8>)> = Vec::new();
+        let mut bad = 0;
         for message in stream {
             let message = match message {
                 Ok(m) => m,
                 Err(e) => {
-                    // The tail a killed process left: every whole record before it is kept.
-                    self.recovered_partial += 1;
+                    // The tail a killed process or a failed write left: every whole record
+                    // before it is kept.
+                    self.recovery.partial_files += 1;
                     tracing::info!(path = %path.display(), error = %e, "store file ends in a partial record");
                     break;
                 }
             };
-            match message.channel.topic.as_str() {
+            let ok = match message.channel.topic.as_str() {
                 TORQUE => match decode::<TorqueChunk>(&message.data) {
-                    Ok(chunk) => match self.columns(&chunk) {
-                        Ok(columns) => {
-                            self.index_chunk(&chunk, &columns);
+                    Ok(chunk) => {
+                        match self.columns(&chunk) {
+                            Ok(columns) => {
+                                self.index_chunk(&chunk, &columns);
+                            }
+                            Err(_) => self.unusable += 1,
                         }
-                        Err(_) => self.unusable += 1,
-                    },
-                    Err(e) => tracing::warn!(error = %e, "stored chunk unreadable; skipped"),
+                        true
+                    }
+                    Err(e) => {
+                        tracing::warn!(path = %path.display(), error = %e, "stored chunk does not decode");
+                        false
+                    }
                 },
                 ALARM => match decode::<AlarmEvent>(&message.data) {
-                    Ok(event) => self.index_alarm(&event),
-                    Err(e) => tracing::warn!(error = %e, "stored alarm unreadable; skipped"),
+                    Ok(event) => {
+                        self.index_alarm(&event);
+                        true
+                    }
+                    Err(e) => {
+                        tracing::warn!(path = %path.display(), error = %e, "stored alarm does not decode");
+                        false
+                    }
                 },
-                _ => {}
+                _ => true,
+            };
+            if ok {
+                good.push((
+                    message.channel.topic == ALARM,
+                    message.log_time,
+                    message.data.into_owned(),
+                ));
+            } else {
+                bad += 1;
             }
         }
+        if bad == 0 {
+            return Ok(());
+        }
+        self.recovery.bad_records += bad;
+        // Copy the good records out, then move the file aside: the bad ones are read only once.
+        for (alarm, log_time, raw) in &good {
+            self.append(*alarm, *log_time, raw)?;
+        }
+        self.finish()?;
+        self.recovery.salvaged_records += good.len();
+        tracing::warn!(path = %path.display(), bad, salvaged = good.len(), "store file held undecodable records");
+        self.quarantine(path)
+    }
+
+    /// Moves `path` into the store's `quarantine/` directory, where nothing reads it again.
+    fn quarantine(&mut self, path: &Path) -> Result<(), StoreError> {
+        let dir = self.dir.join(QUARANTINE_DIR);
+        std::fs::create_dir_all(&dir).map_err(io(&dir))?;
+        let name = path.file_name().unwrap_or_default();
+        let target = dir.join(name);
+        std::fs::rename(path, &target).map_err(io(path))?;
+        self.recovery.quarantined_files += 1;
+        tracing::warn!(from = %path.display(), to = %target.display(), "store file quarantined");
         Ok(())
     }
 
-    /// Whether `(stream, seq)` was stored. A seq older than everything remembered of a full
-    /// window counts as seen: it can only be a very late resend.
     fn is_seen(&self, stream: u64, seq: u64) -> bool {
-        self.seen.get(&stream).is_some_and(|set| {
-            set.contains(&seq)
-                || (set.len() >= DEDUP_WINDOW && set.first().is_some_and(|first| seq < *first))
-        })
+        self.seen.contains(stream, seq)
     }
 
     /// Where the trainer's inputs sit in `chunk`'s frames.
@@ -244,11 +339,8 @@ impl RobotStore {
         if self.is_seen(chunk.stream, chunk.seq) {
             return false;
         }
-        let set = self.seen.entry(chunk.stream).or_default();
-        set.insert(chunk.seq);
-        if set.len() > DEDUP_WINDOW {
-            set.pop_first();
-        }
+        self.seen
+            .insert(chunk.stream, chunk.seq, chunk.oldest_unacked_seq);
         let mut frames = Frames::new(self.inputs.n_reconstructed(), self.inputs.n_context());
         let mut row = vec![0f32; columns.len()];
         for f in chunk.iter_frames() {
@@ -261,6 +353,7 @@ impl RobotStore {
         self.frames_total += frames.len();
         self.frames_in_memory += frames.len();
         self.chunks.push_back(StoredChunk {
+            file: self.current_file,
             stream: chunk.stream,
             first_frame: chunk.first_frame,
             timestamp_ns: chunk.timestamp_ns,
@@ -300,6 +393,7 @@ impl RobotStore {
         }
         if self.file.is_none() {
             let path = self.dir.join(format!("data-{:06}.mcap", self.next_file));
+            self.current_file = self.next_file;
             self.next_file += 1;
             let file = File::create(&path).map_err(io(&path))?;
             let mut writer = mcap::WriteOptions::new()
@@ -328,6 +422,21 @@ impl RobotStore {
     }
 
     fn append(&mut self, alarm: bool, log_time: u64, raw: &[u8]) -> Result<(), StoreError> {
+        let written = self.try_append(alarm, log_time, raw);
+        if written.is_err() {
+            // The file may now end in a torn record: abandon it (never finish it, which would
+            // write after the tear) so the next record starts a new file and stays readable.
+            if let Some(f) = self.file.take() {
+                tracing::warn!(path = %f.path.display(), "store file abandoned after a failed write");
+                // Without its summary, and without flushing what is still buffered.
+                drop(f.writer.into_inner().into_parts());
+            }
+            self.write_failures += 1;
+        }
+        written
+    }
+
+    fn try_append(&mut self, alarm: bool, log_time: u64, raw: &[u8]) -> Result<(), StoreError> {
         let f = self.writer()?;
         let header = MessageHeader {
             channel_id: if alarm { f.alarm } else { f.torque },
@@ -408,9 +517,25 @@ impl RobotStore {
         self.unusable
     }
 
-    /// Files that ended in a partial record when read back.
-    pub fn recovered_partial(&self) -> usize {
-        self.recovered_partial
+    /// What reading the files back at start-up found.
+    pub fn recovery(&self) -> Recovery {
+        self.recovery
+    }
+
+    /// Writes that failed since the store was opened (each abandoned its file).
+    pub fn write_failures(&self) -> usize {
+        self.write_failures
+    }
+
+    /// Every chunk of `stream` below this seq is stored or was given up by its agent: what
+    /// the trainer acknowledges ([`sentinel_protocol::StoredAck`]).
+    pub fn stored_through(&self, stream: u64) -> Option<u64> {
+        self.seen.next_seq(stream)
+    }
+
+    /// Streams remembered for de-duplication (at most [`MAX_STREAMS`]).
+    pub fn streams(&self) -> usize {
+        self.seen.streams()
     }
 
     /// Whether `(stream, seq)` is stored (within the de-duplication window).
@@ -455,7 +580,8 @@ impl RobotStore {
                 close(&mut run, &mut out);
             }
             for (i, frame) in c.frames.iter().enumerate() {
-                let t = c.timestamp_ns + (i as f64 * period_ns) as u64;
+                // Wire counters are bounded (MAX_COUNTER), but a store must not trust its disk.
+                let t = c.timestamp_ns.saturating_add((i as f64 * period_ns) as u64);
                 if skip_alarmed && self.alarmed(t) {
                     close(&mut run, &mut out);
                     continue;
@@ -465,7 +591,10 @@ impl RobotStore {
                     close(&mut run, &mut out);
                 }
             }
-            expect = Some((c.stream, c.first_frame + c.frames.len() as u64));
+            expect = c
+                .first_frame
+                .checked_add(c.frames.len() as u64)
+                .map(|next| (c.stream, next));
         }
         close(&mut run, &mut out);
         out
@@ -481,213 +610,4 @@ impl Drop for RobotStore {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use sentinel_protocol::{encode, ChannelLayout, InputSet, RobotId, N_CHANNELS};
-
-    fn torques() -> InputChannels {
-        InputSet::Torques.channels()
-    }
-
-    fn chunk(stream: u64, seq: u64, first: u64, n: u32) -> TorqueChunk {
-        TorqueChunk {
-            robot: RobotId::new("arm-01").unwrap(),
-            stream,
-            seq,
-            first_frame: first,
-            timestamp_ns: first * 10_000_000,
-            sample_rate_hz: 100.0,
-            channels: ChannelLayout::STANDARD,
-            frame_count: n,
-            frames: (0..n as usize * N_CHANNELS)
-                .map(|i| (first as usize * N_CHANNELS + i) as f32)
-                .collect(),
-        }
-    }
-
-    fn put(store: &mut RobotStore, c: &TorqueChunk) -> Result<(), Refused> {
-        store.insert(c, &encode(c).unwrap()).unwrap()
-    }
-
-    #[test]
-    fn survives_a_kill_and_deduplicates_across_restarts() {
-        let dir = tempfile::tempdir().unwrap();
-        {
-            let mut store =
-                RobotStore::open(dir.path(), Rate::Hz100, &torques(), 3, usize::MAX).unwrap();
-            for seq in 0..5 {
-                assert_eq!(put(&mut store, &chunk(1, seq, seq * 50, 50)), Ok(()));
-            }
-            assert!(matches!(
-                put(&mut store, &chunk(1, 2, 100, 50)),
-                Err(Refused::Duplicate { .. })
-            ));
-            // A kill: no finish(), no Drop.
-            std::mem::forget(store);
-        }
-        let mut store =
-            RobotStore::open(dir.path(), Rate::Hz100, &torques(), 3, usize::MAX).unwrap();
-        assert_eq!(store.chunks(), 5, "every accepted chunk is back");
-        assert!(matches!(
-            put(&mut store, &chunk(1, 4, 200, 50)),
-            Err(Refused::Duplicate { .. })
-        ));
-        assert_eq!(put(&mut store, &chunk(1, 5, 250, 50)), Ok(()));
-        drop(store);
-        let store = RobotStore::open(dir.path(), Rate::Hz100, &torques(), 3, usize::MAX).unwrap();
-        assert_eq!(store.frames(), 300);
-    }
-
-    #[test]
-    fn a_truncated_file_keeps_its_whole_records() {
-        let dir = tempfile::tempdir().unwrap();
-        {
-            let mut store =
-                RobotStore::open(dir.path(), Rate::Hz100, &torques(), 100, usize::MAX).unwrap();
-            for seq in 0..4 {
-                put(&mut store, &chunk(1, seq, seq * 50, 50)).unwrap();
-            }
-            std::mem::forget(store);
-        }
-        let file = dir.path().join("data-000000.mcap");
-        let len = std::fs::metadata(&file).unwrap().len();
-        let f = std::fs::OpenOptions::new().write(true).open(&file).unwrap();
-        f.set_len(len - 100).unwrap(); // cut into the last record
-        let store = RobotStore::open(dir.path(), Rate::Hz100, &torques(), 100, usize::MAX).unwrap();
-        assert_eq!(store.chunks(), 3);
-        assert_eq!(store.recovered_partial(), 1);
-    }
-
-    #[test]
-    fn foreign_channels_and_rates_are_refused_and_not_stored() {
-        let dir = tempfile::tempdir().unwrap();
-        let mut store =
-            RobotStore::open(dir.path(), Rate::Hz100, &torques(), 100, usize::MAX).unwrap();
-        let named = TorqueChunk {
-            channels: ChannelLayout::Named(vec!["joint_position_1".into()]),
-            frames: vec![0.0; 50],
-            ..chunk(1, 0, 0, 50)
-        };
-        assert!(matches!(
-            put(&mut store, &named),
-            Err(Refused::Channels(ChannelError::Missing { .. }))
-        ));
-        let slow = TorqueChunk {
-            sample_rate_hz: 50.0,
-            ..chunk(1, 1, 50, 50)
-        };
-        assert!(matches!(
-            put(&mut store, &slow),
-            Err(Refused::Rate {
-                expected: Rate::Hz100,
-                ..
-            })
-        ));
-        assert_eq!(store.chunks(), 0);
-        assert!(
-            !dir.path().join("data-000000.mcap").exists(),
-            "nothing was written"
-        );
-    }
-
-    #[test]
-    fn the_trainer_keeps_the_inputs_it_trains_on_out_of_wider_chunks() {
-        let with_kinematics = |seq: u64| TorqueChunk {
-            channels: ChannelLayout::Set(InputSet::TorquesKinematics),
-            frames: (0..50 * 24).map(|i| (i % 24) as f32).collect(),
-            ..chunk(1, seq, seq * 50, 50)
-        };
-        let dir = tempfile::tempdir().unwrap();
-        let conditioned = InputSet::TorquesKinematics.channels();
-        {
-            let mut store =
-                RobotStore::open(dir.path(), Rate::Hz100, &conditioned, 100, usize::MAX).unwrap();
-            assert!(
-                matches!(
-                    put(&mut store, &chunk(1, 0, 0, 50)),
-                    Err(Refused::Channels(ChannelError::Missing { .. }))
-                ),
-                "torque-only frames cannot train a conditioned model"
-            );
-            assert_eq!(put(&mut store, &with_kinematics(1)), Ok(()));
-            let cycles = store.cycles(50, 50);
-            assert_eq!(
-                (cycles[0].n_reconstructed(), cycles[0].n_context()),
-                (12, 12)
-            );
-            assert_eq!(cycles[0].context(3)[0], 12.0);
-        }
-        // A torque-only trainer reads the same file: the torques of each frame, in order.
-        let store = RobotStore::open(dir.path(), Rate::Hz100, &torques(), 100, usize::MAX).unwrap();
-        let cycles = store.cycles(50, 50);
-        assert_eq!(cycles[0].width(), 12);
-        assert_eq!(cycles[0].frame(0)[11], 11.0);
-    }
-
-    #[test]
-    fn memory_keeps_the_newest_frames_while_the_disk_keeps_all() {
-        let dir = tempfile::tempdir().unwrap();
-        {
-            let mut store =
-                RobotStore::open(dir.path(), Rate::Hz100, &torques(), 100, 200).unwrap();
-            for seq in 0..10 {
-                put(&mut store, &chunk(1, seq, seq * 50, 50)).unwrap();
-            }
-            assert_eq!((store.frames(), store.frames_in_memory()), (500, 200));
-            // The newest 200 frames: 300..500.
-            assert_eq!(
-                store.cycles(200, 200)[0].frame(0)[0],
-                (300 * N_CHANNELS) as f32
-            );
-        }
-        let store = RobotStore::open(dir.path(), Rate::Hz100, &torques(), 100, 200).unwrap();
-        assert_eq!((store.frames(), store.frames_in_memory()), (500, 200));
-    }
-
-    #[test]
-    fn cycles_split_at_gaps_and_skip_alarmed_frames() {
-        let dir = tempfile::tempdir().unwrap();
-        let mut store =
-            RobotStore::open(dir.path(), Rate::Hz100, &torques(), 100, usize::MAX).unwrap();
-        for seq in 0..8 {
-            put(&mut store, &chunk(1, seq, seq * 50, 50)).unwrap();
-        }
-        // A gap (frames 400..450 rejected at the agent), then 4 more chunks.
-        for seq in 8..12 {
-            put(&mut store, &chunk(1, seq, seq * 50 + 50, 50)).unwrap();
-        }
-        assert_eq!(
-            store
-                .cycles(150, 150)
-                .iter()
-                .map(Frames::len)
-                .collect::<Vec<_>>(),
-            vec![150, 150, 150]
-        );
-        let alarm = AlarmEvent {
-            robot: RobotId::new("arm-01").unwrap(),
-            state: AlarmState::Raised,
-            window_start_ns: 0,
-            window_end_ns: 1_490_000_000,
-            score: 9.0,
-            threshold: 3.0,
-            channel_contributions: vec![1.0 / 12.0; 12],
-            model_version: 1,
-        };
-        store
-            .record_alarm(&alarm, &encode(&alarm).unwrap())
-            .unwrap();
-        let cleared = AlarmEvent {
-            state: AlarmState::Cleared,
-            ..alarm
-        };
-        store
-            .record_alarm(&cleared, &encode(&cleared).unwrap())
-            .unwrap();
-        // Frames 0..=149 were under the alarm: the first run restarts at frame 150.
-        let lens: Vec<usize> = store.cycles(150, 150).iter().map(Frames::len).collect();
-        assert_eq!(lens, vec![150, 150]);
-        // Drift checks see them all.
-        assert_eq!(store.recent_cycles(150, 150).len(), 3);
-    }
-}
+mod tests;

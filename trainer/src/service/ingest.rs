@@ -1,0 +1,115 @@
+//! What arrives from agents: torque chunks (stored, then acknowledged), alarm events and model
+//! acks. Each handler decodes strictly, checks the key against the payload where it can,
+//! counts every refusal, and never panics on what it reads.
+
+use super::*;
+
+/// Stores a chunk; returns the acknowledgement to send when it is stored, or was already.
+pub(super) fn on_chunk(shared: &Shared, key: &str, payload: &[u8]) -> Option<StoredAck> {
+    let chunk: TorqueChunk = match decode(payload) {
+        Ok(c) => c,
+        Err(e) => {
+            tracing::warn!(key, error = %e, "malformed torque chunk");
+            shared.metrics.refused(e.reason());
+            return None;
+        }
+    };
+    match parse_key(key) {
+        Ok(p) if p.robot == chunk.robot => {}
+        _ => {
+            tracing::warn!(key, robot = %chunk.robot, "chunk published under another robot's key");
+            shared.metrics.refused("wrong_key");
+            return None;
+        }
+    }
+    let robot = chunk.robot.clone();
+    let outcome = shared.with_store(&robot, |s| {
+        (
+            s.insert(&chunk, payload),
+            s.frames(),
+            s.stored_through(chunk.stream),
+        )
+    });
+    let ack = |next_seq: Option<u64>| {
+        next_seq.map(|next_seq| StoredAck {
+            robot: robot.clone(),
+            stream: chunk.stream,
+            next_seq,
+        })
+    };
+    match outcome {
+        Ok((Ok(Ok(())), frames, through)) => {
+            shared.metrics.chunks_stored.inc();
+            shared
+                .metrics
+                .frames_stored
+                .get_or_create(&Robot::of(&robot))
+                .set(frames as i64);
+            return ack(through);
+        }
+        Ok((Ok(Err(refused)), _, through)) => {
+            tracing::debug!(%robot, reason = %refused, "chunk not stored");
+            shared.metrics.refused(refused.label());
+            if matches!(refused, Refused::Duplicate { .. }) {
+                // Its first acknowledgement was lost: say again what is stored.
+                return ack(through);
+            }
+        }
+        Ok((Err(e), _, _)) => {
+            tracing::error!(%robot, error = %e, "storing a chunk failed");
+            shared.metrics.refused("store");
+            shared.metrics.store_write_failures.inc();
+        }
+        Err(e) => {
+            tracing::error!(%robot, error = %e, "opening the store failed");
+            shared.metrics.refused("store");
+        }
+    }
+    None
+}
+
+pub(super) fn on_alarm(shared: &Shared, key: &str, payload: &[u8]) {
+    let event: AlarmEvent = match decode(payload) {
+        Ok(e) => e,
+        Err(e) => {
+            tracing::warn!(key, error = %e, "malformed alarm event");
+            return;
+        }
+    };
+    let robot = event.robot.clone();
+    match shared.with_store(&robot, |s| s.record_alarm(&event, payload)) {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => {
+            tracing::error!(%robot, error = %e, "storing an alarm failed");
+            shared.metrics.store_write_failures.inc();
+        }
+        Err(e) => tracing::error!(%robot, error = %e, "opening the store failed"),
+    }
+}
+
+pub(super) fn on_ack(shared: &Shared, payload: &[u8]) {
+    let ack: ModelAck = match decode(payload) {
+        Ok(a) => a,
+        Err(e) => {
+            tracing::warn!(error = %e, "malformed ack");
+            return;
+        }
+    };
+    let (label, verdict) = match &ack.verdict {
+        AckVerdict::Accepted => ("accepted", "accepted".to_owned()),
+        AckVerdict::Rejected { reason, detail } => (
+            reason.as_str(),
+            format!("rejected: {}: {detail}", reason.as_str()),
+        ),
+    };
+    tracing::info!(robot = %ack.robot, version = ack.version, verdict, "ack");
+    shared
+        .metrics
+        .acks
+        .get_or_create(&Outcome { result: label })
+        .inc();
+    lock(&shared.deliveries).answered(&ack.robot, ack.version);
+    if let Err(e) = lock(&shared.registry).record_ack(ack.robot.as_str(), ack.version, verdict) {
+        tracing::error!(error = %e, "recording an ack");
+    }
+}

@@ -1,0 +1,449 @@
+//! The running trainer: Zenoh subscribers feeding the stores, the retrain scheduler, the
+//! training workers, publishing, acks and the queryables. When to train is
+//! [`crate::scheduler`]'s decision; this module is the shell that asks it on every tick, runs
+//! the jobs and answers the typed control requests.
+//!
+//! | submodule | what |
+//! |---|---|
+//! | (this one) | start-up (registry, restore, subscriptions), the shared state, supervision |
+//! | `ingest` | torque chunks (stored, acknowledged), alarm events, model acks |
+//! | `tasks` | retention, model redelivery, the scheduler, the dispatcher and one training |
+//! | `requests` | retrain and rollback requests and their typed replies |
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use anyhow::{anyhow, Context};
+use prometheus_client::registry::Registry as MetricsRegistry;
+use sentinel_model::data::Windowing;
+use sentinel_model::pipeline::TrainedModel;
+use sentinel_model::Device;
+use sentinel_protocol::keys::{fleet_wildcard, parse_key, robot_key, Topic};
+use sentinel_protocol::{
+    decode, encode, AckVerdict, AlarmEvent, ControlOutcome, ControlRefusal, ControlReply, ModelAck,
+    ModelBundle, RetrainRequest, RobotId, RollbackRequest, StoredAck, TorqueChunk, TrainerKey,
+    TrustedKeys,
+};
+use sentinel_telemetry::{MetricsServer, SharedRegistry};
+use tokio::sync::{watch, Notify, Semaphore};
+use tokio::time::Instant;
+use zenoh::qos::CongestionControl;
+use zenoh::query::Query;
+use zenoh::Session;
+
+use crate::config::TrainerConfig;
+use crate::control::{self, ControlRequest};
+use crate::delivery::Deliveries;
+use crate::jobs::{self, Trigger};
+use crate::metrics::{Outcome, Quarantined, Robot, TrainerMetrics, TriggerLabel};
+use crate::registry::Registry;
+use crate::scheduler::{next_trigger, restored_instant, Next, TrainingQueue};
+use crate::store::{Refused, RobotStore};
+
+mod ingest;
+mod requests;
+mod tasks;
+
+use ingest::{on_ack, on_alarm, on_chunk};
+use requests::{answer, control_request, rollback_reply};
+use tasks::{dispatcher, housekeeping, redeliver, scheduler};
+
+const STEP: Duration = Duration::from_secs(10);
+const SCHEDULER_TICK: Duration = Duration::from_millis(500);
+const REDELIVERY_TICK: Duration = Duration::from_secs(1);
+const HOUSEKEEPING_TICK: Duration = Duration::from_secs(60);
+
+struct Shared {
+    config: TrainerConfig,
+    session: Session,
+    key: TrainerKey,
+    device: Device,
+    metrics: TrainerMetrics,
+    stores: Mutex<HashMap<RobotId, RobotStore>>,
+    registry: Mutex<Registry>,
+    /// Who waits for a training and every robot's schedule ([`crate::scheduler`]).
+    queue: Mutex<TrainingQueue>,
+    /// Each robot's current model, loaded for drift checks.
+    models: Mutex<HashMap<RobotId, Arc<TrainedModel>>>,
+    /// Models sent and not acknowledged yet ([`crate::delivery`]).
+    deliveries: Mutex<Deliveries>,
+    work: Notify,
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    // A panic inside a short critical section leaves plain data; keep serving.
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+impl Shared {
+    fn store_dir(&self, robot: &RobotId) -> std::path::PathBuf {
+        self.config.data_dir.join("robots").join(robot.as_str())
+    }
+
+    fn with_store<R>(
+        &self,
+        robot: &RobotId,
+        f: impl FnOnce(&mut RobotStore) -> R,
+    ) -> anyhow::Result<R> {
+        let mut stores = lock(&self.stores);
+        if !stores.contains_key(robot) {
+            // Memory holds what training and drift checks read: the newest cycles.
+            let cycles = self
+                .config
+                .training
+                .max_cycles
+                .max(self.config.triggers.first_model_after_cycles);
+            let memory_frames = (cycles + 2) * self.config.cycle_frames();
+            let store = RobotStore::open(
+                &self.store_dir(robot),
+                self.config.rate_hz,
+                &self.config.training.inputs.channels(),
+                self.config.rotate_chunks,
+                memory_frames,
+            )?;
+            let recovery = store.recovery();
+            self.metrics
+                .quarantined(Quarantined::StoreFile)
+                .inc_by(recovery.quarantined_files as u64);
+            self.metrics
+                .store_bad_records
+                .inc_by(recovery.bad_records as u64);
+            stores.insert(robot.clone(), store);
+        }
+        Ok(f(stores.get_mut(robot).expect("inserted above")))
+    }
+
+    /// Queues a training of `robot`, or says why not.
+    fn enqueue(&self, robot: &RobotId, trigger: Trigger) -> Result<(), ControlRefusal> {
+        match lock(&self.queue).enqueue(robot, trigger) {
+            Ok(queued) => {
+                self.metrics.queue_length.set(queued as i64);
+                tracing::info!(%robot, trigger = trigger.as_str(), queued, "training queued");
+                self.work.notify_one();
+                Ok(())
+            }
+            Err(refusal) => {
+                if refusal == ControlRefusal::QueueFull {
+                    self.metrics.queue_rejected.inc();
+                }
+                Err(refusal)
+            }
+        }
+    }
+
+    /// Makes `model` the robot's current model for drift checks.
+    fn set_model(&self, robot: &RobotId, model: Arc<TrainedModel>) {
+        lock(&self.models).insert(robot.clone(), model);
+        lock(&self.queue).schedule_mut(robot).has_model = true;
+    }
+
+    /// Sends version `version` of `robot`'s model; it is sent again until the agent answers
+    /// ([`Deliveries`]), even when this send fails.
+    async fn publish(&self, robot: &RobotId, version: u64, bundle: Vec<u8>) -> anyhow::Result<()> {
+        lock(&self.deliveries).published(robot, version, Instant::now());
+        let key = robot_key(&self.config.fleet, robot, Topic::ModelBundle);
+        self.session
+            .put(&key, bundle)
+            .congestion_control(CongestionControl::Block)
+            .await
+            .map_err(|e| anyhow!("publishing on {key}: {e}"))?;
+        self.metrics.models_published.inc();
+        Ok(())
+    }
+
+    /// Tells the agent what is stored of its stream (best effort: a lost acknowledgement is
+    /// repeated on the next chunk, or on the resend it causes).
+    async fn acknowledge(&self, ack: StoredAck) {
+        let key = robot_key(&self.config.fleet, &ack.robot, Topic::TorqueAck);
+        match encode(&ack) {
+            Ok(bytes) => {
+                if let Err(e) = self.session.put(&key, bytes).await {
+                    tracing::debug!(error = %e, "sending a stored acknowledgement");
+                }
+            }
+            Err(e) => tracing::error!(error = %e, "a stored acknowledgement failed validation"),
+        }
+    }
+
+    fn note_current(&self, robot: &RobotId, version: u64, created_at_ns: u64) {
+        let label = Robot::of(robot);
+        self.metrics
+            .model_version
+            .get_or_create(&label)
+            .set(version as i64);
+        self.metrics
+            .model_published
+            .get_or_create(&label)
+            .set(created_at_ns as f64 / 1e9);
+    }
+}
+
+/// Runs a trainer until `shutdown` turns true.
+pub async fn run(config: TrainerConfig, mut shutdown: watch::Receiver<bool>) -> anyhow::Result<()> {
+    config.validate()?;
+    let key = crate::keyfile::read(&config.key_file)?;
+    tracing::info!(public_key = %key.public_key(), "signing with this trainer key (agents must trust it)");
+    let device = jobs::device(config.backend)?;
+    let registry = Registry::open(&config.data_dir)?;
+
+    let mut metrics_registry = MetricsRegistry::default();
+    let metrics = TrainerMetrics::register(&mut metrics_registry);
+    if registry.recovery().quarantined.is_some() {
+        metrics.quarantined(Quarantined::Registry).inc();
+    }
+    let shared_registry: SharedRegistry = Arc::new(Mutex::new(metrics_registry));
+    let _server = match config.metrics_addr {
+        Some(addr) => Some(
+            MetricsServer::start(addr, shared_registry)
+                .await
+                .with_context(|| format!("binding the metrics endpoint {addr}"))?,
+        ),
+        None => None,
+    };
+
+    let session = tokio::time::timeout(STEP, zenoh::open(config.zenoh.to_config()?))
+        .await
+        .map_err(|_| anyhow!("opening the zenoh session took over {STEP:?}"))?
+        .map_err(|e| anyhow!("opening the zenoh session: {e}"))?;
+
+    let shared = Arc::new(Shared {
+        config: config.clone(),
+        session: session.clone(),
+        key,
+        device,
+        metrics,
+        stores: Mutex::new(HashMap::new()),
+        registry: Mutex::new(registry),
+        queue: Mutex::new(TrainingQueue::new(config.queue_capacity)),
+        models: Mutex::new(HashMap::new()),
+        deliveries: Mutex::new(Deliveries::default()),
+        work: Notify::new(),
+    });
+    restore(&shared)?;
+
+    let fleet = &config.fleet;
+    let torque = subscribe(&session, fleet, Topic::Torque).await?;
+    let alarms = subscribe(&session, fleet, Topic::Alarm).await?;
+    let acks = subscribe(&session, fleet, Topic::ModelAck).await?;
+    let alive = session
+        .liveliness()
+        .declare_subscriber(fleet_wildcard(fleet, Topic::Alive))
+        .await
+        .map_err(|e| anyhow!("subscribing to liveliness tokens: {e}"))?;
+    let current = serve(&session, fleet, Topic::ModelCurrent).await?;
+    let retrain = serve(&session, fleet, Topic::ModelRetrain).await?;
+    let rollback = serve(&session, fleet, Topic::ModelRollback).await?;
+
+    let mut tasks = tokio::task::JoinSet::new();
+    {
+        let s = shared.clone();
+        tasks.spawn(async move {
+            while let Ok(sample) = torque.recv_async().await {
+                let ack = on_chunk(&s, sample.key_expr().as_str(), &sample.payload().to_bytes());
+                if let Some(ack) = ack {
+                    s.acknowledge(ack).await;
+                }
+            }
+        });
+    }
+    {
+        let s = shared.clone();
+        tasks.spawn(async move {
+            while let Ok(sample) = alarms.recv_async().await {
+                on_alarm(&s, sample.key_expr().as_str(), &sample.payload().to_bytes());
+            }
+        });
+    }
+    {
+        let s = shared.clone();
+        tasks.spawn(async move {
+            while let Ok(sample) = acks.recv_async().await {
+                on_ack(&s, &sample.payload().to_bytes());
+            }
+        });
+    }
+    {
+        let s = shared.clone();
+        tasks.spawn(async move {
+            while let Ok(query) = current.recv_async().await {
+                let Ok(parsed) = parse_key(query.key_expr().as_str()) else {
+                    continue;
+                };
+                let bundle = lock(&s.registry).current_bundle(parsed.robot.as_str());
+                if let Some((_, bytes)) = bundle {
+                    if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
+                        tracing::warn!(error = %e, "answering a current-model query");
+                    }
+                }
+            }
+        });
+    }
+    {
+        let s = shared.clone();
+        tasks.spawn(async move {
+            while let Ok(query) = retrain.recv_async().await {
+                let reply = match control_request::<RetrainRequest>(&s, &query) {
+                    Ok(request) => {
+                        let queued = s.enqueue(&request.robot, Trigger::Request);
+                        control::retrain_reply(request.robot, queued)
+                    }
+                    Err(reply) => reply,
+                };
+                answer(&query, reply).await;
+            }
+        });
+    }
+    {
+        let s = shared.clone();
+        tasks.spawn(async move {
+            while let Ok(query) = rollback.recv_async().await {
+                let reply = match control_request::<RollbackRequest>(&s, &query) {
+                    Ok(request) => rollback_reply(&s, request).await,
+                    Err(reply) => reply,
+                };
+                answer(&query, reply).await;
+            }
+        });
+    }
+    {
+        let s = shared.clone();
+        tasks.spawn(async move {
+            while let Ok(sample) = alive.recv_async().await {
+                if sample.kind() != zenoh::sample::SampleKind::Put {
+                    continue;
+                }
+                if let Ok(parsed) = parse_key(sample.key_expr().as_str()) {
+                    lock(&s.deliveries).appeared(&parsed.robot, Instant::now());
+                }
+            }
+        });
+    }
+    tasks.spawn(redeliver(shared.clone()));
+    tasks.spawn(housekeeping(shared.clone()));
+    tasks.spawn(scheduler(shared.clone()));
+    let workers = Arc::new(Semaphore::new(config.max_concurrent));
+    tasks.spawn(dispatcher(shared.clone(), workers));
+
+    // Every task runs for the trainer's whole life: one that ends (a panic, a closed
+    // subscriber) leaves a trainer that looks alive and does part of its job, so the trainer
+    // stops with an error instead and its supervisor (systemd, the demo) restarts it.
+    let failed = tokio::select! {
+        _ = shutdown.wait_for(|s| *s) => None,
+        Some(ended) = tasks.join_next() => Some(match ended {
+            Ok(()) => anyhow!("a trainer task ended unexpectedly"),
+            Err(e) if e.is_panic() => anyhow!("a trainer task panicked: {}", panic_message(e)),
+            Err(e) => anyhow!("a trainer task failed: {e}"),
+        }),
+    };
+    match &failed {
+        None => tracing::info!("stopping"),
+        Some(e) => {
+            shared.metrics.task_failures.inc();
+            tracing::error!(error = %e, "stopping: the trainer cannot go on half-working");
+        }
+    }
+    tasks.abort_all();
+    for (_, store) in lock(&shared.stores).iter_mut() {
+        if let Err(e) = store.finish() {
+            tracing::warn!(error = %e, "finishing a store file");
+        }
+    }
+    if tokio::time::timeout(STEP, session.close()).await.is_err() {
+        tracing::warn!("closing the zenoh session timed out");
+    }
+    failed.map_or(Ok(()), Err)
+}
+
+/// The text a task panicked with.
+fn panic_message(e: tokio::task::JoinError) -> String {
+    let payload = e.into_panic();
+    payload
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "(no message)".into())
+}
+
+type Samples =
+    zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>;
+type Queries = zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<Query>>;
+
+/// Subscribes to `topic` of every robot of the fleet.
+async fn subscribe(
+    session: &Session,
+    fleet: &sentinel_protocol::FleetId,
+    topic: Topic,
+) -> anyhow::Result<Samples> {
+    let key = fleet_wildcard(fleet, topic);
+    session
+        .declare_subscriber(&key)
+        .await
+        .map_err(|e| anyhow!("subscribing to {key}: {e}"))
+}
+
+/// Declares the queryable of `topic` for every robot of the fleet.
+async fn serve(
+    session: &Session,
+    fleet: &sentinel_protocol::FleetId,
+    topic: Topic,
+) -> anyhow::Result<Queries> {
+    let key = fleet_wildcard(fleet, topic);
+    session
+        .declare_queryable(&key)
+        .await
+        .map_err(|e| anyhow!("declaring the queryable {key}: {e}"))
+}
+
+/// Reopens every robot's store and loads current models (a restarted trainer resumes).
+fn restore(shared: &Shared) -> anyhow::Result<()> {
+    let robots_dir = shared.config.data_dir.join("robots");
+    if let Ok(entries) = std::fs::read_dir(&robots_dir) {
+        for entry in entries.flatten() {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            let Ok(robot) = RobotId::new(name) else {
+                continue;
+            };
+            let frames = shared.with_store(&robot, |s| s.frames())?;
+            tracing::info!(%robot, frames, "store reopened");
+            shared
+                .metrics
+                .frames_stored
+                .get_or_create(&Robot::of(&robot))
+                .set(frames as i64);
+        }
+    }
+    let trusted = TrustedKeys::new([shared.key.public_key()]);
+    let registry = lock(&shared.registry);
+    for (robot, record) in registry.robots() {
+        let Ok(id) = RobotId::new(robot.clone()) else {
+            continue;
+        };
+        let Some((version, bytes)) = registry.current_bundle(robot) else {
+            continue;
+        };
+        let loaded = ModelBundle::from_bytes(&bytes)
+            .map_err(anyhow::Error::from)
+            .and_then(|b| Ok(b.verify(&trusted, &Default::default())?))
+            .and_then(|v| Ok(TrainedModel::from_bundle(&v, &shared.device)?));
+        match loaded {
+            Ok(model) => {
+                let created = record.versions.last().map_or(0, |v| v.created_at_ns);
+                shared.note_current(&id, version, created);
+                shared.set_model(&id, Arc::new(model));
+                // The schedule survives restarts: the last training is in the registry.
+                let trained = record
+                    .versions
+                    .iter()
+                    .rev()
+                    .find(|v| v.trigger != "rollback" && v.created_at_ns > 0)
+                    .and_then(|v| {
+                        restored_instant(v.created_at_ns, jobs::now_ns(), Instant::now())
+                    });
+                lock(&shared.queue).schedule_mut(&id).last_trained = trained;
+            }
+            Err(e) => tracing::warn!(robot, error = %e, "current model not loadable"),
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,90 @@
+//! Operators' requests on the trainer's queryables (retrain, rollback): decoded strictly,
+//! answered with a typed [`ControlReply`].
+
+use super::*;
+
+/// Decodes a control request ([`control::decode_request`]); a refusal is logged, counted and
+/// returned as the reply to send.
+pub(super) fn control_request<M: ControlRequest>(
+    shared: &Shared,
+    query: &Query,
+) -> Result<M, ControlReply> {
+    let payload = query
+        .payload()
+        .map(|p| p.to_bytes().into_owned())
+        .unwrap_or_default();
+    control::decode_request(query.key_expr().as_str(), &payload).map_err(|refused| {
+        tracing::warn!(reply = %refused.reply, reason = refused.reason, "control request refused");
+        shared.metrics.refused(refused.reason);
+        refused.reply
+    })
+}
+
+pub(super) async fn answer(query: &Query, reply: ControlReply) {
+    match encode(&reply) {
+        Ok(bytes) => {
+            if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
+                tracing::warn!(error = %e, "answering a control query");
+            }
+        }
+        Err(e) => tracing::error!(error = %e, "a control reply failed validation"),
+    }
+}
+
+pub(super) async fn rollback_reply(shared: &Arc<Shared>, request: RollbackRequest) -> ControlReply {
+    let robot = request.robot.clone();
+    match do_rollback(shared, &robot, request.to_version).await {
+        Ok(version) => ControlReply {
+            robot,
+            outcome: ControlOutcome::RolledBack {
+                version,
+                weights_of: request.to_version,
+            },
+        },
+        Err(RollbackError::Unknown(e)) => {
+            ControlReply::refused(robot, ControlRefusal::UnknownVersion, format!("{e:#}"))
+        }
+        Err(RollbackError::Failed(e)) => {
+            ControlReply::refused(robot, ControlRefusal::Failed, format!("{e:#}"))
+        }
+    }
+}
+
+enum RollbackError {
+    /// The version is not in the registry.
+    Unknown(anyhow::Error),
+    /// Re-signing, storing or publishing failed.
+    Failed(anyhow::Error),
+}
+
+async fn do_rollback(shared: &Arc<Shared>, robot: &RobotId, to: u64) -> Result<u64, RollbackError> {
+    let (version, record, bundle) = {
+        let mut registry = lock(&shared.registry);
+        let old = registry
+            .bundle(robot.as_str(), to)
+            .map_err(RollbackError::Unknown)?;
+        let version = registry
+            .reserve(robot.as_str())
+            .map_err(RollbackError::Failed)?;
+        let (record, bundle) =
+            jobs::rollback_version(&old, version, &shared.key).map_err(RollbackError::Failed)?;
+        registry
+            .add(robot.as_str(), record.clone(), &bundle)
+            .map_err(RollbackError::Failed)?;
+        (version, record, bundle)
+    };
+    let loaded = (|| -> anyhow::Result<TrainedModel> {
+        let trusted = TrustedKeys::new([shared.key.public_key()]);
+        let verified = ModelBundle::from_bytes(&bundle)?.verify(&trusted, &Default::default())?;
+        Ok(TrainedModel::from_bundle(&verified, &shared.device)?)
+    })()
+    .map_err(RollbackError::Failed)?;
+    shared.set_model(robot, Arc::new(loaded));
+    shared.note_current(robot, version, record.created_at_ns);
+    shared
+        .publish(robot, version, bundle)
+        .await
+        .map_err(RollbackError::Failed)?;
+    tracing::info!(%robot, version, rollback_of = to, "rollback published");
+    Ok(version)
+}

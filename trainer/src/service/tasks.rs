@@ -1,0 +1,236 @@
+//! The trainer's background tasks: retention and disk figures, model redelivery, the retrain
+//! scheduler asking [`next_trigger`] for every robot, and the dispatcher running trainings.
+
+use super::*;
+
+/// Every minute: the retention policy on every store, and the disk figures.
+pub(super) async fn housekeeping(shared: Arc<Shared>) {
+    let mut tick = tokio::time::interval(HOUSEKEEPING_TICK);
+    let r = &shared.config.retention;
+    let max_age = Duration::from_secs_f64(r.max_age_days * 86_400.0);
+    let max_bytes = (r.max_gib_per_robot * (1u64 << 30) as f64) as u64;
+    loop {
+        tick.tick().await;
+        let robots: Vec<RobotId> = lock(&shared.stores).keys().cloned().collect();
+        for robot in robots {
+            let now = std::time::SystemTime::now();
+            let outcome = shared
+                .with_store(&robot, |s| s.apply_retention(max_age, max_bytes, now))
+                .and_then(|r| Ok(r?));
+            match outcome {
+                Ok(retained) => {
+                    shared
+                        .metrics
+                        .store_files_deleted
+                        .inc_by(retained.files_deleted as u64);
+                    shared
+                        .metrics
+                        .store_bytes
+                        .get_or_create(&Robot::of(&robot))
+                        .set(retained.bytes_kept as i64);
+                }
+                Err(e) => {
+                    tracing::warn!(%robot, error = %format!("{e:#}"), "applying the retention policy")
+                }
+            }
+        }
+        match rustix::fs::statvfs(&shared.config.data_dir) {
+            Ok(fs) => {
+                let block = fs.f_frsize.max(1);
+                shared
+                    .metrics
+                    .disk_free
+                    .set(fs.f_bavail.saturating_mul(block) as i64);
+                shared
+                    .metrics
+                    .disk_total
+                    .set(fs.f_blocks.saturating_mul(block) as i64);
+            }
+            Err(e) => tracing::warn!(error = %e, "reading the data directory's free space"),
+        }
+    }
+}
+
+/// Sends again every model its agent has not answered ([`Deliveries`]), while it is still the
+/// robot's current version.
+pub(super) async fn redeliver(shared: Arc<Shared>) {
+    let mut tick = tokio::time::interval(REDELIVERY_TICK);
+    loop {
+        tick.tick().await;
+        let due = lock(&shared.deliveries).due(Instant::now());
+        for (robot, version) in due {
+            let current = lock(&shared.registry).current_bundle(robot.as_str());
+            match current {
+                Some((v, bundle)) if v == version => {
+                    tracing::info!(%robot, version, "no answer from the agent: sending the model again");
+                    shared.metrics.models_redelivered.inc();
+                    if let Err(e) = shared.publish(&robot, version, bundle).await {
+                        tracing::warn!(%robot, error = %e, "sending a model again");
+                    }
+                }
+                // Superseded (a newer version waits instead) or gone: stop waiting for it.
+                _ => lock(&shared.deliveries).answered(&robot, version),
+            }
+        }
+        let unanswered = lock(&shared.deliveries).unanswered();
+        shared.metrics.models_unanswered.set(unanswered as i64);
+    }
+}
+
+/// Checks every robot's triggers ([`next_trigger`]) on every tick.
+pub(super) async fn scheduler(shared: Arc<Shared>) {
+    let mut tick = tokio::time::interval(SCHEDULER_TICK);
+    let t = shared.config.triggers.clone();
+    let cycle_frames = shared.config.cycle_frames();
+    let window = Windowing::for_rate(shared.config.rate_hz).length;
+    loop {
+        tick.tick().await;
+        let robots: Vec<RobotId> = lock(&shared.stores).keys().cloned().collect();
+        for robot in robots {
+            let schedule = lock(&shared.queue).schedule(&robot);
+            // Counting cycles reads the store: only for a robot that waits for a first model.
+            let cycles = if schedule.has_model || schedule.is_busy() {
+                0
+            } else {
+                shared
+                    .with_store(&robot, |s| s.cycles(cycle_frames, cycle_frames).len())
+                    .unwrap_or(0)
+            };
+            match next_trigger(&schedule, cycles, None, Instant::now(), &t) {
+                Next::Wait => continue,
+                Next::Train(trigger) => {
+                    shared.enqueue(&robot, trigger).ok();
+                    continue;
+                }
+                Next::MeasureDrift => {}
+            }
+            let Some(model) = lock(&shared.models).get(&robot).cloned() else {
+                continue;
+            };
+            lock(&shared.queue).schedule_mut(&robot).last_drift_check = Some(Instant::now());
+            let recent = shared
+                .with_store(&robot, |s| {
+                    let mut c = s.recent_cycles(cycle_frames, window);
+                    let keep = c.len().saturating_sub(t.drift_windows.div_ceil(8).max(1));
+                    c.split_off(keep)
+                })
+                .unwrap_or_default();
+            let s2 = shared.clone();
+            let windows = t.drift_windows;
+            let score = tokio::task::spawn_blocking(move || {
+                jobs::drift_score(&model, &recent, windows, &s2.device)
+            })
+            .await
+            .ok()
+            .flatten();
+            let Some(score) = score else { continue };
+            shared
+                .metrics
+                .drift_score
+                .get_or_create(&Robot::of(&robot))
+                .set(score as f64);
+            let schedule = lock(&shared.queue).schedule(&robot);
+            if let Next::Train(trigger) =
+                next_trigger(&schedule, 0, Some(score), Instant::now(), &t)
+            {
+                tracing::info!(%robot, score, bound = t.drift_bound, "drift: recent normal windows score high");
+                shared.enqueue(&robot, trigger).ok();
+            }
+        }
+    }
+}
+
+/// Takes jobs off the queue, at most `max_concurrent` at a time.
+pub(super) async fn dispatcher(shared: Arc<Shared>, workers: Arc<Semaphore>) {
+    loop {
+        // A permit first, then the job: a job waiting for a worker stays queued (and counted).
+        let Ok(permit) = workers.clone().acquire_owned().await else {
+            return;
+        };
+        let job = {
+            let mut queue = lock(&shared.queue);
+            let job = queue.start_next();
+            shared.metrics.queue_length.set(queue.len() as i64);
+            job
+        };
+        let Some((robot, trigger)) = job else {
+            drop(permit);
+            shared.work.notified().await;
+            continue;
+        };
+        let s = shared.clone();
+        tokio::spawn(async move {
+            // In a task of its own, so that even a panic ends as a failed training and the
+            // robot's schedule is released (never "training" forever).
+            let job = {
+                let (s, robot) = (s.clone(), robot.clone());
+                tokio::spawn(async move { train_and_publish(&s, &robot, trigger).await })
+            };
+            let result = job
+                .await
+                .unwrap_or_else(|e| Err(anyhow!("the training task failed: {e}")));
+            let trained = result.is_ok();
+            match result {
+                Ok(model) => s.set_model(&robot, model),
+                Err(e) => {
+                    s.metrics.training_failures.inc();
+                    tracing::error!(%robot, error = %format!("{e:#}"), "training failed");
+                }
+            }
+            lock(&s.queue).finished(&robot, Instant::now(), trained);
+            drop(permit);
+        });
+    }
+}
+
+async fn train_and_publish(
+    shared: &Arc<Shared>,
+    robot: &RobotId,
+    trigger: Trigger,
+) -> anyhow::Result<Arc<TrainedModel>> {
+    let config = &shared.config;
+    let cycle_frames = config.cycle_frames();
+    let mut cycles = shared.with_store(robot, |s| s.cycles(cycle_frames, cycle_frames))?;
+    let keep = cycles.len().saturating_sub(config.training.max_cycles);
+    let cycles = cycles.split_off(keep);
+    // Reserved before training: a rollback meanwhile takes the next number, never this one.
+    let version = lock(&shared.registry).reserve(robot.as_str())?;
+    shared
+        .metrics
+        .trainings_started
+        .get_or_create(&TriggerLabel {
+            trigger: trigger.as_str(),
+        })
+        .inc();
+    shared.metrics.trainings_running.inc();
+    tracing::info!(%robot, version, cycles = cycles.len(), trigger = trigger.as_str(), "training");
+    let started = Instant::now();
+    let s = shared.clone();
+    let r = robot.clone();
+    let published = tokio::task::spawn_blocking(move || {
+        jobs::train_version(&r, version, trigger, &cycles, &s.config, &s.key, &s.device)
+    })
+    .await;
+    shared.metrics.trainings_running.dec();
+    let published = published.map_err(|e| anyhow!("training task: {e}"))??;
+    shared
+        .metrics
+        .training_duration
+        .observe(started.elapsed().as_secs_f64());
+    let current =
+        lock(&shared.registry).add(robot.as_str(), published.record.clone(), &published.bundle)?;
+    if !current {
+        // A rollback published a higher version while this one trained; agents only move up.
+        anyhow::bail!("version {version} was superseded during its training; kept, not published");
+    }
+    shared.note_current(robot, version, published.record.created_at_ns);
+    shared.publish(robot, version, published.bundle).await?;
+    tracing::info!(
+        %robot,
+        version,
+        seconds = started.elapsed().as_secs_f32(),
+        threshold = published.record.threshold,
+        "model published"
+    );
+    Ok(Arc::new(published.model))
+}
