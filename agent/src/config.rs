@@ -79,8 +79,11 @@ pub struct AgentConfig {
     pub model_dir: PathBuf,
     /// Hex ed25519 public keys of the trainers whose bundles this agent accepts.
     pub trusted_keys: Vec<String>,
-    /// How many minutes of frames are kept while no trainer is reachable.
+    /// How many minutes of frames are held (in memory and in `model_dir/outbox`) until a
+    /// trainer acknowledges them; beyond that the oldest are dropped and counted.
     pub buffer_minutes: f64,
+    /// The longest a frame is held waiting for an acknowledgement, seconds.
+    pub buffer_max_age_s: f64,
     /// Seconds between status messages.
     pub status_interval_s: f64,
     /// Stop after this many frames (`None`: run until the source ends or the process is
@@ -106,6 +109,7 @@ impl Default for AgentConfig {
             model_dir: PathBuf::from("sentinel-agent-models"),
             trusted_keys: Vec::new(),
             buffer_minutes: 10.0,
+            buffer_max_age_s: 86_400.0,
             status_interval_s: 2.0,
             max_frames: None,
         }
@@ -182,6 +186,9 @@ impl AgentConfig {
         }
         if !(self.buffer_minutes.is_finite() && self.buffer_minutes >= 0.0) {
             return invalid("buffer_minutes", format!("{}", self.buffer_minutes));
+        }
+        if !(self.buffer_max_age_s.is_finite() && self.buffer_max_age_s > 0.0) {
+            return invalid("buffer_max_age_s", format!("{}", self.buffer_max_age_s));
         }
         if !(self.status_interval_s.is_finite() && self.status_interval_s > 0.0) {
             return invalid("status_interval_s", format!("{}", self.status_interval_s));

@@ -211,6 +211,8 @@ impl Chunker {
             robot: self.robot.clone(),
             stream: self.stream,
             seq: self.next_seq,
+            // Until the uplink knows better (it holds older chunks), nothing older is held.
+            oldest_unacked_seq: self.next_seq,
             first_frame: self.first_frame,
             timestamp_ns: self.first_timestamp,
             sample_rate_hz: self.rate_hz,

@@ -8,7 +8,8 @@
 //! The behaviour lives in small cores that tests drive without a network:
 //! [`scoring::ScoringCore`] (one frame in: chunk, window, swap point, score, alarm) and
 //! [`offline_buffer::OfflineBuffer`] (what the uplink holds, sends, resends and drops);
-//! [`runtime`] is the thin thread-and-tasks shell around them.
+//! [`runtime`] is the thin thread-and-tasks shell around them, and its network tasks (the
+//! session opened in the background, uplink, alarms, status, model updates) live in `link`.
 //!
 //! # Feature flags
 //! - `sim` (default): the embedded simulator as a source (`[source] kind = "sim"`). Without
@@ -16,6 +17,7 @@
 
 pub mod config;
 pub mod frames;
+mod link;
 pub mod metrics;
 pub mod model_store;
 pub mod offline_buffer;
@@ -23,7 +25,9 @@ pub mod runtime;
 pub mod scoring;
 pub mod sim_source;
 pub mod source;
+pub mod spill;
 pub mod update;
+mod uplink;
 
 pub use config::{AgentConfig, AlarmPolicy, SourceConfig};
 pub use runtime::{run, AgentHooks, LiveView};

@@ -106,12 +106,24 @@ pub struct AgentMetrics {
     pub frames_resent: Counter,
     /// Frames dropped because the offline buffer was full.
     pub frames_dropped: Counter,
-    /// Frames waiting in the offline buffer.
+    /// Frames held until a trainer acknowledges them (in memory and on disk).
     pub frames_buffered: Gauge,
     /// 1 while a trainer subscribes to this robot's torque key (through the router).
     pub zenoh_connected: Gauge,
     /// 1 while scoring, 0 while learning (no model yet).
     pub scoring: Gauge,
+    /// 1 once the fleet's Zenoh session is open (the agent scores without it).
+    pub session_open: Gauge,
+    /// Attempts to open the Zenoh session that failed (the agent retries for as long as it takes).
+    pub session_open_failures: Counter,
+    /// Alarm events dropped because too many waited for the network.
+    pub alarms_dropped: Counter,
+    /// Frames a trainer acknowledged it stored (the buffer then forgets them).
+    pub frames_acknowledged: Counter,
+    /// Chunks that could not be written to the spill directory (held in memory only).
+    pub spill_failures: Counter,
+    /// Spilled files of an earlier run that could not be read back (removed).
+    pub spill_unreadable: Counter,
 }
 
 impl AgentMetrics {
@@ -145,6 +157,12 @@ impl AgentMetrics {
             frames_buffered: Gauge::default(),
             zenoh_connected: Gauge::default(),
             scoring: Gauge::default(),
+            session_open: Gauge::default(),
+            session_open_failures: Counter::default(),
+            alarms_dropped: Counter::default(),
+            frames_acknowledged: Counter::default(),
+            spill_failures: Counter::default(),
+            spill_unreadable: Counter::default(),
         };
         let labels = [("robot".into(), robot.as_str().to_owned().into())];
         let r = registry
@@ -226,12 +244,12 @@ impl AgentMetrics {
         );
         r.register(
             "frames_dropped",
-            "Frames dropped because the offline buffer was full",
+            "Frames dropped unacknowledged because the buffer was full or they were too old",
             m.frames_dropped.clone(),
         );
         r.register(
             "frames_buffered",
-            "Frames waiting in the offline buffer",
+            "Frames held until a trainer acknowledges them (in memory and on disk)",
             m.frames_buffered.clone(),
         );
         r.register(
@@ -243,6 +261,36 @@ impl AgentMetrics {
             "scoring",
             "1 while scoring, 0 while learning",
             m.scoring.clone(),
+        );
+        r.register(
+            "session_open",
+            "1 once the fleet's Zenoh session is open (scoring does not wait for it)",
+            m.session_open.clone(),
+        );
+        r.register(
+            "session_open_failures",
+            "Attempts to open the fleet's Zenoh session that failed; the agent keeps retrying",
+            m.session_open_failures.clone(),
+        );
+        r.register(
+            "frames_acknowledged",
+            "Frames a trainer acknowledged it stored",
+            m.frames_acknowledged.clone(),
+        );
+        r.register(
+            "spill_failures",
+            "Chunks that could not be written to the spill directory (held in memory only)",
+            m.spill_failures.clone(),
+        );
+        r.register(
+            "spill_unreadable",
+            "Spilled files of an earlier run that could not be read back (removed)",
+            m.spill_unreadable.clone(),
+        );
+        r.register(
+            "alarms_dropped",
+            "Alarm events dropped because too many waited for the network",
+            m.alarms_dropped.clone(),
         );
         // Series exist from the start (at 0), so rules and dashboards see them before the
         // first event, and `increase()` counts the first one.

@@ -1,30 +1,69 @@
-//! The uplink's memory: encoded torque chunks waiting for a trainer, and the chunks sent
-//! shortly before a link was lost, kept to be sent again when it returns.
+//! The uplink's memory: every torque chunk from the moment the scoring thread hands it over
+//! until a trainer says it stored it ([`StoredAck`]).
 //!
-//! Pure state, no clock and no network: the uplink task tells it when the link changes
-//! ([`OfflineBuffer::set_link`]), hands it new chunks ([`OfflineBuffer::push`]) and sends what it
-//! offers ([`OfflineBuffer::next_to_send`], then [`OfflineBuffer::sent`]). Time comes in as
-//! arguments, so tests drive it without sleeping.
+//! Pure state, no clock, no disk and no network: the uplink task hands it chunks
+//! ([`OfflineBuffer::push`]), tells it when the link changes ([`OfflineBuffer::set_link`]) and
+//! what the trainer acknowledged ([`OfflineBuffer::ack`]), and sends what it offers
+//! ([`OfflineBuffer::next_to_send`], then [`OfflineBuffer::sent`]). Wall-clock time comes in as
+//! arguments (ns), so tests drive it without sleeping. Every chunk that leaves the buffer is
+//! returned to the caller as a [`Held`] key, so the task can delete its copy on disk
+//! ([`crate::spill`]).
 //!
 //! Rules:
-//! - at most `max_frames` frames wait; when a push or a resend would exceed that, the oldest
-//!   chunks go first and their frames are reported as dropped;
-//! - chunks sent less than `resend_grace` before the link was seen lost may have died with it:
-//!   they are queued again, ahead of everything newer, when the link returns (the trainer
-//!   stores each frame once, so a duplicate costs bandwidth, never data);
-//! - nothing is offered while the link is down.
+//! - a chunk leaves only when a trainer acknowledges it, or when it is dropped (counted): the
+//!   oldest first when more than `max_frames` frames are held, and any held longer than
+//!   `max_age_ns`;
+//! - nothing is offered while the link is down; when it comes back, every chunk sent but not
+//!   acknowledged is offered again, oldest first (the trainer stores each frame once, so a
+//!   duplicate costs bandwidth, never data);
+//! - a chunk sent and not acknowledged within `ack_timeout_ns` is offered again even if the
+//!   link never looked down (a silent partition, a lost acknowledgement);
+//! - each chunk goes out saying the oldest seq of its stream still held
+//!   (`oldest_unacked_seq`), so the trainer's watermark passes over chunks dropped here.
 
 use std::collections::VecDeque;
-use std::time::{Duration, Instant};
 
-/// One encoded chunk.
-#[derive(Debug, Clone, PartialEq, Eq)]
-struct Chunk {
-    bytes: Vec<u8>,
-    frames: u64,
-    sent_at: Option<Instant>,
-    /// Sent before the link was lost; this is its second sending.
-    resend: bool,
+use sentinel_protocol::{StoredAck, TorqueChunk};
+
+/// Which chunk: enough to name its copy on disk.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct Held {
+    /// When the buffer took it, wall clock ns (orders the chunks, across restarts too).
+    pub arrived_ns: u64,
+    /// Its stream.
+    pub stream: u64,
+    /// Its seq.
+    pub seq: u64,
+}
+
+#[derive(Debug, Clone)]
+struct Entry {
+    key: Held,
+    chunk: TorqueChunk,
+    sent_at_ns: Option<u64>,
+    sends: u32,
+}
+
+impl Entry {
+    fn frames(&self) -> u64 {
+        self.chunk.frame_count as u64
+    }
+}
+
+/// Chunks that left the buffer without being acknowledged.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Dropped {
+    /// Their frames.
+    pub frames: u64,
+    /// The chunks.
+    pub chunks: Vec<Held>,
+}
+
+impl Dropped {
+    fn add(&mut self, entry: &Entry) {
+        self.frames += entry.frames();
+        self.chunks.push(entry.key);
+    }
 }
 
 /// What a link change did.
@@ -32,60 +71,77 @@ struct Chunk {
 pub struct LinkChange {
     /// Whether the link state changed at all.
     pub changed: bool,
-    /// Chunks queued again because they were sent just before the link was lost.
+    /// Chunks sent but not acknowledged, offered again.
     pub requeued_chunks: usize,
-    /// Frames dropped to stay within the bound after requeueing.
-    pub dropped_frames: u64,
 }
 
-/// What sending the front chunk did.
+/// What sending a chunk did.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Sent {
     /// Frames in the chunk.
     pub frames: u64,
-    /// Whether it had been sent before (a resend after a lost link).
+    /// Whether it had been sent before.
     pub resend: bool,
 }
 
-/// Chunks waiting for a trainer, bounded in frames.
+/// What an acknowledgement freed.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Freed {
+    /// Frames now known to be stored.
+    pub frames: u64,
+    /// The chunks.
+    pub chunks: Vec<Held>,
+}
+
+/// Chunks held until acknowledged, bounded in frames and age.
 #[derive(Debug)]
 pub struct OfflineBuffer {
-    pending: VecDeque<Chunk>,
-    pending_frames: u64,
-    recent: VecDeque<Chunk>,
+    held: VecDeque<Entry>,
+    held_frames: u64,
     max_frames: u64,
-    resend_grace: Duration,
+    max_age_ns: u64,
+    ack_timeout_ns: u64,
     connected: bool,
 }
 
 impl OfflineBuffer {
-    /// An empty buffer holding at most `max_frames` frames, resending what was sent within
-    /// `resend_grace` of a lost link. It starts disconnected.
-    pub fn new(max_frames: u64, resend_grace: Duration) -> OfflineBuffer {
+    /// An empty buffer holding at most `max_frames` frames for at most `max_age_ns`, offering a
+    /// chunk again `ack_timeout_ns` after a send that was not acknowledged. It starts
+    /// disconnected.
+    pub fn new(max_frames: u64, max_age_ns: u64, ack_timeout_ns: u64) -> OfflineBuffer {
         OfflineBuffer {
-            pending: VecDeque::new(),
-            pending_frames: 0,
-            recent: VecDeque::new(),
+            held: VecDeque::new(),
+            held_frames: 0,
             max_frames,
-            resend_grace,
+            max_age_ns,
+            ack_timeout_ns,
             connected: false,
         }
     }
 
-    /// Queues an encoded chunk of `frames` frames; returns the frames dropped to make room.
-    pub fn push(&mut self, bytes: Vec<u8>, frames: u64) -> u64 {
-        self.pending_frames += frames;
-        self.pending.push_back(Chunk {
-            bytes,
-            frames,
-            sent_at: None,
-            resend: false,
-        });
-        self.enforce_bound()
+    /// Holds `chunk`, which arrived at `now_ns` (a chunk read back from disk keeps the time it
+    /// first arrived); returns what was dropped to stay within the bounds.
+    pub fn push(&mut self, chunk: TorqueChunk, now_ns: u64) -> Dropped {
+        let key = Held {
+            arrived_ns: now_ns,
+            stream: chunk.stream,
+            seq: chunk.seq,
+        };
+        let entry = Entry {
+            key,
+            chunk,
+            sent_at_ns: None,
+            sends: 0,
+        };
+        self.held_frames += entry.frames();
+        // Keep arrival order (a restart reads older chunks back before new ones arrive).
+        let at = self.held.partition_point(|e| e.key <= key);
+        self.held.insert(at, entry);
+        self.enforce_bounds(now_ns)
     }
 
-    /// Records whether a trainer is reachable now. When the link comes back, recently sent
-    /// chunks are queued again first.
+    /// Records whether a trainer is reachable now. When the link comes back, every chunk sent
+    /// and not acknowledged is offered again.
     pub fn set_link(&mut self, connected: bool) -> LinkChange {
         if connected == self.connected {
             return LinkChange::default();
@@ -96,14 +152,10 @@ impl OfflineBuffer {
             ..LinkChange::default()
         };
         if connected {
-            change.requeued_chunks = self.recent.len();
-            for mut chunk in self.recent.drain(..).rev() {
-                chunk.sent_at = None;
-                chunk.resend = true;
-                self.pending_frames += chunk.frames;
-                self.pending.push_front(chunk);
+            for entry in self.held.iter_mut().filter(|e| e.sent_at_ns.is_some()) {
+                entry.sent_at_ns = None;
+                change.requeued_chunks += 1;
             }
-            change.dropped_frames = self.enforce_bound();
         }
         change
     }
@@ -113,58 +165,92 @@ impl OfflineBuffer {
         self.connected
     }
 
-    /// The bytes of the chunk to send next, while connected.
-    pub fn next_to_send(&self) -> Option<&[u8]> {
-        self.connected
-            .then(|| self.pending.front())
-            .flatten()
-            .map(|c| c.bytes.as_slice())
-    }
-
-    /// Marks the chunk [`OfflineBuffer::next_to_send`] offered as sent at `now`; it is kept for
-    /// `resend_grace` in case the link dies with it. `None` when nothing was offered.
-    pub fn sent(&mut self, now: Instant) -> Option<Sent> {
+    /// The chunk to send next at `now_ns`, while connected: the oldest never sent, or sent
+    /// longer than the ack timeout ago. It says the oldest seq of its stream still held.
+    pub fn next_to_send(&self, now_ns: u64) -> Option<TorqueChunk> {
         if !self.connected {
             return None;
         }
-        let mut chunk = self.pending.pop_front()?;
-        self.pending_frames -= chunk.frames;
-        let sent = Sent {
-            frames: chunk.frames,
-            resend: chunk.resend,
-        };
-        chunk.sent_at = Some(now);
-        self.recent.push_back(chunk);
-        while self
-            .recent
-            .front()
-            .and_then(|c| c.sent_at)
-            .is_some_and(|t| now.duration_since(t) > self.resend_grace)
-        {
-            self.recent.pop_front();
-        }
-        Some(sent)
+        let entry = self.held.iter().find(|e| {
+            e.sent_at_ns
+                .is_none_or(|t| now_ns.saturating_sub(t) >= self.ack_timeout_ns)
+        })?;
+        let oldest = self
+            .held
+            .iter()
+            .find(|e| e.key.stream == entry.key.stream)
+            .map_or(entry.key.seq, |e| e.key.seq.min(entry.key.seq));
+        let mut chunk = entry.chunk.clone();
+        chunk.oldest_unacked_seq = oldest;
+        Some(chunk)
     }
 
-    /// Frames waiting to be sent.
-    pub fn pending_frames(&self) -> u64 {
-        self.pending_frames
+    /// Marks chunk `(stream, seq)` as sent at `now_ns`; `None` when it is not held.
+    pub fn sent(&mut self, stream: u64, seq: u64, now_ns: u64) -> Option<Sent> {
+        let entry = self
+            .held
+            .iter_mut()
+            .find(|e| e.key.stream == stream && e.key.seq == seq)?;
+        entry.sent_at_ns = Some(now_ns);
+        entry.sends += 1;
+        Some(Sent {
+            frames: entry.chunk.frame_count as u64,
+            resend: entry.sends > 1,
+        })
     }
 
-    /// Whether nothing waits to be sent.
+    /// Forgets every chunk the acknowledgement covers (its stream, seq below `next_seq`).
+    pub fn ack(&mut self, ack: &StoredAck) -> Freed {
+        let mut freed = Freed::default();
+        self.held.retain(|e| {
+            let covered = e.key.stream == ack.stream && e.key.seq < ack.next_seq;
+            if covered {
+                freed.frames += e.frames();
+                freed.chunks.push(e.key);
+            }
+            !covered
+        });
+        self.held_frames -= freed.frames;
+        freed
+    }
+
+    /// Drops what has been held longer than the age bound at `now_ns`.
+    pub fn expire(&mut self, now_ns: u64) -> Dropped {
+        self.enforce_bounds(now_ns)
+    }
+
+    /// Frames held (not yet acknowledged).
+    pub fn held_frames(&self) -> u64 {
+        self.held_frames
+    }
+
+    /// Frames held and never sent, or due again.
+    pub fn unsent_frames(&self) -> u64 {
+        self.held
+            .iter()
+            .filter(|e| e.sent_at_ns.is_none())
+            .map(Entry::frames)
+            .sum()
+    }
+
+    /// Whether nothing is held.
     pub fn is_empty(&self) -> bool {
-        self.pending.is_empty()
+        self.held.is_empty()
     }
 
-    /// Drops the oldest chunks while more than `max_frames` frames wait.
-    fn enforce_bound(&mut self) -> u64 {
-        let mut dropped = 0;
-        while self.pending_frames > self.max_frames {
-            let Some(chunk) = self.pending.pop_front() else {
+    /// Drops the oldest chunks while more than `max_frames` frames are held, and every chunk
+    /// older than the age bound.
+    fn enforce_bounds(&mut self, now_ns: u64) -> Dropped {
+        let mut dropped = Dropped::default();
+        while let Some(front) = self.held.front() {
+            let too_many = self.held_frames > self.max_frames;
+            let too_old = now_ns.saturating_sub(front.key.arrived_ns) > self.max_age_ns;
+            if !(too_many || too_old) {
                 break;
-            };
-            self.pending_frames -= chunk.frames;
-            dropped += chunk.frames;
+            }
+            let entry = self.held.pop_front().expect("front exists");
+            self.held_frames -= entry.frames();
+            dropped.add(&entry);
         }
         dropped
     }

@@ -7,11 +7,12 @@
 //!                                   │
 //! zenoh bundle key ─► update task (verify, lay out, persist) ─┘ swap between two windows
 //! ```
-//! The hot thread never waits on the network: it hands chunks and alarms to tasks over
-//! channels and picks up a new scorer with a non-blocking receive before each window, so a
-//! model swap happens between two windows and no window is missed or scored twice. What the
-//! thread does per frame is [`ScoringCore`]'s, what the uplink holds is [`OfflineBuffer`]'s:
-//! this module only wires them to the source, the channels and Zenoh.
+//! The hot thread never waits on the network: it starts before any network exists (with the
+//! stored model, if there is one), hands chunks and alarms to tasks over channels and picks up
+//! a new scorer with a non-blocking receive before each window, so a model swap happens
+//! between two windows and no window is missed or scored twice. What the thread does per frame
+//! is [`ScoringCore`]'s, what the network tasks do is `link`'s (the session is opened
+//! there, in the background, for as long as it takes): this module only wires them together.
 
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
@@ -21,36 +22,30 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use anyhow::{anyhow, Context};
 use prometheus_client::registry::Registry;
 use sentinel_protocol::keys::{robot_key, Topic};
-use sentinel_protocol::{
-    encode, AckVerdict, AgentState, AgentStatus, AlarmEvent, ModelAck, RejectReason, TorqueChunk,
-    TrustedKeys,
-};
+use sentinel_protocol::{AlarmEvent, TorqueChunk, TrustedKeys};
 use sentinel_telemetry::{MetricsServer, SharedRegistry};
 use tokio::sync::{mpsc, watch};
-use zenoh::qos::{CongestionControl, Priority};
 use zenoh::Session;
 
 use crate::config::AgentConfig;
+use crate::link::{self, Updates};
 use crate::metrics::AgentMetrics;
 use crate::model_store::ModelStore;
-use crate::offline_buffer::OfflineBuffer;
 use crate::scoring::ScoringCore;
 use crate::source::{self, FrameSource, SimControl};
-use crate::update::{self, Compatibility, LoadedModel, Rejection};
+use crate::spill::Spill;
+use crate::update::{self, Compatibility, LoadedModel};
+use crate::uplink::{self, Holding, UplinkKeys};
 
-/// Bound on each Zenoh setup step.
-const STEP: Duration = Duration::from_secs(10);
-/// How often the uplink re-checks whether a trainer is listening.
-const LINK_CHECK: Duration = Duration::from_millis(100);
-/// Chunks sent this long before the link was seen lost are sent again after it returns (the
-/// trainer drops duplicates), so frames in flight when the router died are not lost.
-const RESEND_GRACE: Duration = Duration::from_secs(3);
-/// After the source ends, how long buffered frames wait for a trainer before the agent exits.
-const FINAL_DRAIN: Duration = Duration::from_secs(30);
+/// Bound on closing the Zenoh session at shutdown.
+const CLOSE_TIMEOUT: Duration = Duration::from_secs(10);
+/// Where, inside the model directory, chunks wait on disk for the trainer's acknowledgement.
+pub const SPILL_DIR: &str = "outbox";
 /// Latencies kept for the live p99.
 const LATENCY_RING: usize = 1024;
 
-fn now_ns() -> u64 {
+/// Wall clock, ns since the Unix epoch.
+pub(crate) fn now_ns() -> u64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map(|d| d.as_nanos() as u64)
@@ -172,44 +167,13 @@ pub async fn run(
         }
     }
 
-    let session = tokio::time::timeout(STEP, zenoh::open(config.zenoh.to_config()?))
-        .await
-        .map_err(|_| anyhow!("opening the zenoh session took over {STEP:?}"))?
-        .map_err(|e| anyhow!("opening the zenoh session: {e}"))?;
+    let zenoh_config = config.zenoh.to_config()?;
     let key = |topic| robot_key(&config.fleet, &config.robot, topic);
-    let zerr = |what: &'static str| move |e: zenoh::Error| anyhow!("{what}: {e}");
-    let _token = session
-        .liveliness()
-        .declare_token(key(Topic::Alive))
-        .await
-        .map_err(zerr("declaring the liveliness token"))?;
-
     let stop = Arc::new(AtomicBool::new(false));
     let (chunk_tx, chunk_rx) = mpsc::unbounded_channel::<TorqueChunk>();
     let (alarm_tx, alarm_rx) = mpsc::unbounded_channel::<AlarmEvent>();
 
-    let uplink = tokio::spawn(uplink(
-        session.clone(),
-        key(Topic::Torque),
-        chunk_rx,
-        config.buffer_frames(),
-        metrics.clone(),
-        hooks.view.clone(),
-    ));
-    let alarms = tokio::spawn(publish_alarms(session.clone(), key(Topic::Alarm), alarm_rx));
-    let updates = tokio::spawn(model_updates(UpdateContext {
-        session: session.clone(),
-        bundle_key: key(Topic::ModelBundle),
-        ack_key: key(Topic::ModelAck),
-        current_key: key(Topic::ModelCurrent),
-        trusted,
-        compat,
-        store,
-        current_version: current_version.clone(),
-        swap_tx,
-        metrics: metrics.clone(),
-    }));
-
+    // Scoring first: the hot thread runs from here on, whatever the network does.
     let hot = {
         let source = source::open(
             &config.source,
@@ -233,17 +197,68 @@ pub async fn run(
             .spawn(move || ctx.run(source))?
     };
 
-    let status = tokio::spawn(publish_status(
-        session.clone(),
-        key(Topic::Status),
-        config.clone(),
+    let (session_tx, session_rx) = watch::channel::<Option<Session>>(None);
+    let (reachable_tx, reachable_rx) = watch::channel(0u64);
+    let network = [
+        tokio::spawn(link::keep_session(
+            zenoh_config,
+            key(Topic::Alive),
+            session_tx,
+            metrics.clone(),
+        )),
+        tokio::spawn(link::publish_alarms(
+            session_rx.clone(),
+            key(Topic::Alarm),
+            alarm_rx,
+            metrics.clone(),
+        )),
+        tokio::spawn(link::model_updates(
+            session_rx.clone(),
+            Updates {
+                bundle_key: key(Topic::ModelBundle),
+                ack_key: key(Topic::ModelAck),
+                current_key: key(Topic::ModelCurrent),
+                trusted,
+                compat,
+                store,
+                current_version: current_version.clone(),
+                swap_tx,
+                metrics: metrics.clone(),
+            },
+            reachable_rx,
+        )),
+        tokio::spawn(link::publish_status(
+            session_rx.clone(),
+            key(Topic::Status),
+            config.clone(),
+            metrics.clone(),
+            hooks.view.clone(),
+        )),
+    ];
+    let spill_dir = config.model_dir.join(SPILL_DIR);
+    let spill = Spill::open(&spill_dir)
+        .map_err(|e| tracing::error!(dir = %spill_dir.display(), error = %e, "no spill directory: unacknowledged chunks are held in memory only"))
+        .ok();
+    let mut uplink = tokio::spawn(uplink::uplink(
+        session_rx.clone(),
+        UplinkKeys {
+            torque: key(Topic::Torque),
+            ack: key(Topic::TorqueAck),
+        },
+        config.robot.clone(),
+        chunk_rx,
+        Holding {
+            max_frames: config.buffer_frames() as u64,
+            max_age_ns: (config.buffer_max_age_s * 1e9) as u64,
+            spill,
+        },
         metrics.clone(),
         hooks.view.clone(),
+        reachable_tx,
     ));
 
     // Until asked to stop, or the source ends (the hot thread closes the chunk channel, the
     // uplink drains it and returns).
-    let mut uplink = uplink;
     let drained = tokio::select! {
         _ = shutdown.wait_for(|s| *s) => None,
         r = &mut uplink => Some(r),
@@ -259,11 +274,14 @@ pub async fn run(
             uplink.abort();
         }
     }
-    status.abort();
-    updates.abort();
-    alarms.abort();
-    if let Err(e) = tokio::time::timeout(STEP, session.close()).await {
-        tracing::warn!(error = %e, "closing the zenoh session timed out");
+    for task in network {
+        task.abort();
+    }
+    let session = session_rx.borrow().clone();
+    if let Some(session) = session {
+        if let Err(e) = tokio::time::timeout(CLOSE_TIMEOUT, session.close()).await {
+            tracing::warn!(error = %e, "closing the zenoh session timed out");
+        }
     }
     match hot_result {
         Ok(Ok(())) => Ok(()),
@@ -326,279 +344,6 @@ impl HotLoop {
         }
         if let Some(chunk) = core.flush() {
             self.chunks.send(chunk).ok();
-        }
-    }
-}
-
-/// Sends chunks while a trainer listens; holds up to `max_frames` frames otherwise (the rules
-/// are [`OfflineBuffer`]'s).
-async fn uplink(
-    session: Session,
-    key: String,
-    mut rx: mpsc::UnboundedReceiver<TorqueChunk>,
-    max_frames: usize,
-    metrics: AgentMetrics,
-    view: Arc<LiveView>,
-) {
-    let publisher = match session
-        .declare_publisher(key.clone())
-        .congestion_control(CongestionControl::Block)
-        .reliability(zenoh::qos::Reliability::Reliable)
-        .await
-    {
-        Ok(p) => p,
-        Err(e) => {
-            tracing::error!(error = %e, "declaring the torque publisher");
-            return;
-        }
-    };
-    let mut buffer = OfflineBuffer::new(max_frames as u64, RESEND_GRACE);
-    let mut check = tokio::time::interval(LINK_CHECK);
-    let mut source_done = false;
-    let mut done_at: Option<Instant> = None;
-    loop {
-        tokio::select! {
-            chunk = rx.recv(), if !source_done => match chunk {
-                Some(chunk) => match encode(&chunk) {
-                    Ok(bytes) => {
-                        let dropped = buffer.push(bytes, chunk.frame_count as u64);
-                        metrics.frames_dropped.inc_by(dropped);
-                    }
-                    Err(e) => tracing::error!(error = %e, "a chunk failed validation; not sent"),
-                },
-                None => source_done = true,
-            },
-            _ = check.tick() => {
-                let now = publisher.matching_status().await.map(|s| s.matching()).unwrap_or(false);
-                let change = buffer.set_link(now);
-                if change.changed {
-                    metrics.zenoh_connected.set(now as i64);
-                    metrics.frames_dropped.inc_by(change.dropped_frames);
-                    view.connected.store(now, Ordering::Relaxed);
-                    if now {
-                        tracing::info!(buffered = buffer.pending_frames(), resent = change.requeued_chunks, "trainer reachable");
-                    } else {
-                        tracing::warn!("no trainer subscribed (router down?): buffering frames");
-                    }
-                }
-            }
-        }
-        while let Some(bytes) = buffer.next_to_send() {
-            if let Err(e) = publisher.put(bytes.to_vec()).await {
-                tracing::warn!(error = %e, "put failed; keeping the chunk");
-                break;
-            }
-            if let Some(sent) = buffer.sent(Instant::now()) {
-                if sent.resend {
-                    metrics.frames_resent.inc_by(sent.frames);
-                } else {
-                    metrics.frames_published.inc_by(sent.frames);
-                }
-            }
-        }
-        metrics.frames_buffered.set(buffer.pending_frames() as i64);
-        view.frames_buffered
-            .store(buffer.pending_frames(), Ordering::Relaxed);
-        if source_done {
-            let waited = *done_at.get_or_insert_with(Instant::now);
-            if buffer.is_empty() {
-                return;
-            }
-            if waited.elapsed() > FINAL_DRAIN {
-                tracing::warn!(
-                    frames = buffer.pending_frames(),
-                    "source ended; no trainer reachable, frames still buffered"
-                );
-                return;
-            }
-        }
-    }
-}
-
-async fn publish_alarms(
-    session: Session,
-    key: String,
-    mut rx: mpsc::UnboundedReceiver<AlarmEvent>,
-) {
-    let publisher = match session
-        .declare_publisher(key)
-        .congestion_control(CongestionControl::Block)
-        .reliability(zenoh::qos::Reliability::Reliable)
-        .express(true)
-        .priority(Priority::InteractiveHigh)
-        .await
-    {
-        Ok(p) => p,
-        Err(e) => {
-            tracing::error!(error = %e, "declaring the alarm publisher");
-            return;
-        }
-    };
-    while let Some(event) = rx.recv().await {
-        match encode(&event) {
-            Ok(bytes) => {
-                if let Err(e) = publisher.put(bytes).await {
-                    tracing::warn!(error = %e, "publishing an alarm");
-                }
-            }
-            Err(e) => tracing::error!(error = %e, "an alarm failed validation"),
-        }
-    }
-}
-
-async fn publish_status(
-    session: Session,
-    key: String,
-    config: AgentConfig,
-    metrics: AgentMetrics,
-    view: Arc<LiveView>,
-) {
-    let mut tick = tokio::time::interval(Duration::from_secs_f64(config.status_interval_s));
-    loop {
-        tick.tick().await;
-        let version = view.model_version.load(Ordering::Relaxed);
-        let invalid = metrics.frames_invalid_total();
-        let status = AgentStatus {
-            robot: config.robot.clone(),
-            timestamp_ns: now_ns(),
-            state: if version == 0 {
-                AgentState::Learning
-            } else {
-                AgentState::Scoring
-            },
-            model_version: (version > 0).then_some(version),
-            windows_scored: metrics.windows_scored.get(),
-            alarm_active: view.alarm_active.load(Ordering::Relaxed),
-            last_score: view.score().filter(|s| s.is_finite()),
-            frames_published: metrics.frames_published.get(),
-            frames_invalid: invalid,
-            frames_buffered: view.frames_buffered.load(Ordering::Relaxed),
-            frames_dropped: metrics.frames_dropped.get(),
-            agent_version: env!("CARGO_PKG_VERSION").into(),
-        };
-        if let Ok(bytes) = encode(&status) {
-            if let Err(e) = session.put(&key, bytes).await {
-                tracing::debug!(error = %e, "publishing status");
-            }
-        }
-    }
-}
-
-struct UpdateContext {
-    session: Session,
-    bundle_key: String,
-    ack_key: String,
-    current_key: String,
-    trusted: TrustedKeys,
-    compat: Compatibility,
-    store: ModelStore,
-    current_version: Arc<AtomicU64>,
-    swap_tx: std_mpsc::Sender<LoadedModel>,
-    metrics: AgentMetrics,
-}
-
-impl UpdateContext {
-    /// Verifies, stores and hands over one bundle; returns the ack to send (none for a copy of
-    /// the model already in use, e.g. the current-model reply at start-up).
-    async fn handle(&self, bytes: Vec<u8>) -> Option<ModelAck> {
-        let current = self.current_version.load(Ordering::SeqCst);
-        let trusted = self.trusted.clone();
-        let compat = self.compat.clone();
-        let store = self.store.clone();
-        let min = Some(current + 1);
-        let outcome = tokio::task::spawn_blocking(move || {
-            let model = update::load(&bytes, &trusted, &compat, min)?;
-            store.save(&bytes).map_err(|e| Rejection {
-                version: model.version,
-                reason: RejectReason::Persist,
-                detail: e.to_string(),
-            })?;
-            Ok::<_, Rejection>(model)
-        })
-        .await;
-        let (version, verdict, label) = match outcome {
-            Ok(Ok(model)) => {
-                let version = model.version;
-                self.current_version.store(version, Ordering::SeqCst);
-                self.swap_tx.send(model).ok();
-                tracing::info!(version, "model accepted");
-                (version, AckVerdict::Accepted, "accepted")
-            }
-            Ok(Err(r)) if r.reason == RejectReason::StaleVersion && r.version == current => {
-                return None; // the model in use, seen again
-            }
-            Ok(Err(r)) => {
-                tracing::warn!(error = %r, "model rejected; the previous model keeps scoring");
-                let mut detail = r.detail.clone();
-                detail.truncate(sentinel_protocol::agent_to_trainer::MAX_TEXT_LEN);
-                (
-                    r.version,
-                    AckVerdict::Rejected {
-                        reason: r.reason,
-                        detail,
-                    },
-                    r.reason.as_str(),
-                )
-            }
-            Err(e) => {
-                tracing::error!(error = %e, "model check task failed");
-                return None;
-            }
-        };
-        self.metrics.model_update(label).inc();
-        Some(ModelAck {
-            robot: self.compat.robot.clone(),
-            version,
-            verdict,
-        })
-    }
-
-    async fn ack(&self, ack: ModelAck) {
-        match encode(&ack) {
-            Ok(bytes) => {
-                if let Err(e) = self
-                    .session
-                    .put(&self.ack_key, bytes)
-                    .congestion_control(CongestionControl::Block)
-                    .await
-                {
-                    tracing::warn!(error = %e, "sending an ack");
-                }
-            }
-            Err(e) => tracing::error!(error = %e, "an ack failed validation"),
-        }
-    }
-}
-
-async fn model_updates(ctx: UpdateContext) {
-    let subscriber = match ctx.session.declare_subscriber(&ctx.bundle_key).await {
-        Ok(s) => s,
-        Err(e) => {
-            tracing::error!(error = %e, "subscribing to model bundles");
-            return;
-        }
-    };
-    // A trainer that published while this agent was away answers with its current model.
-    match ctx
-        .session
-        .get(&ctx.current_key)
-        .timeout(Duration::from_secs(3))
-        .await
-    {
-        Ok(replies) => {
-            while let Ok(reply) = replies.recv_async().await {
-                if let Ok(sample) = reply.result() {
-                    if let Some(ack) = ctx.handle(sample.payload().to_bytes().into_owned()).await {
-                        ctx.ack(ack).await;
-                    }
-                }
-            }
-        }
-        Err(e) => tracing::debug!(error = %e, "asking for the current model"),
-    }
-    while let Ok(sample) = subscriber.recv_async().await {
-        if let Some(ack) = ctx.handle(sample.payload().to_bytes().into_owned()).await {
-            ctx.ack(ack).await;
         }
     }
 }

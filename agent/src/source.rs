@@ -112,10 +112,11 @@ impl ReplaySource {
         let mut frames = Frames::new(inputs.n_reconstructed(), inputs.n_context());
         let mut timestamps = Vec::new();
         let mut values = Vec::with_capacity(inputs.width());
-        for (_, f) in sentinel_dataset::recording::read(path)?
-            .into_iter()
-            .filter(|(r, _)| r == robot)
-        {
+        let recording = sentinel_dataset::recording::read_recording(path)?;
+        if let Some(why) = &recording.truncated {
+            tracing::warn!(path = %path.display(), why, "the recording ends early; replaying its whole records");
+        }
+        for (_, f) in recording.frames.into_iter().filter(|(r, _)| r == robot) {
             selector.fill(&f, 1.0, &mut values).map_err(channels)?;
             frames.push(&values);
             timestamps.push(f.timestamp_ns);
@@ -239,6 +240,13 @@ mod tests {
             target_torque: [3.0; 6],
         };
         record(&new, &robot, Some(kinematics));
+        // Cut short (no footer, as a recorder killed before it finished leaves it): the
+        // agent replays what is whole, like the trainer reading its own store.
+        let cut = dir.path().join("cut.mcap");
+        let bytes = std::fs::read(&new).unwrap();
+        std::fs::write(&cut, &bytes[..bytes.len() - 40]).unwrap();
+        let mut source = ReplaySource::mcap(&cut, &robot, &inputs).unwrap();
+        assert_eq!(source.next_frame(&mut frame), Some(0));
         let mut source = ReplaySource::mcap(&new, &robot, &inputs).unwrap();
         source.next_frame(&mut frame);
         source.next_frame(&mut frame);
