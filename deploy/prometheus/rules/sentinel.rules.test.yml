@@ -161,3 +161,89 @@ tests:
         exp_samples:
           - labels: 'sentinel:alarms_raised:rate5m_by_robot{robot="arm-01"}'
             value: 0.1
+
+  - name: frames published but not stored
+    interval: 1m
+    input_series:
+      # arm-01: 3000 frames a minute published, none acknowledged; the buffer grows.
+      - series: 'sentinel_agent_frames_published_total{robot="arm-01",instance="a:9101",job="sentinel-agent"}'
+        values: '0+3000x40'
+      - series: 'sentinel_agent_frames_acknowledged_total{robot="arm-01",instance="a:9101",job="sentinel-agent"}'
+        values: '0+0x40'
+      - series: 'sentinel_agent_frames_buffered{robot="arm-01",instance="a:9101",job="sentinel-agent"}'
+        values: '0+3000x40'
+      # arm-02: everything acknowledged, a steady few seconds in flight.
+      - series: 'sentinel_agent_frames_published_total{robot="arm-02",instance="a:9102",job="sentinel-agent"}'
+        values: '0+3000x40'
+      - series: 'sentinel_agent_frames_acknowledged_total{robot="arm-02",instance="a:9102",job="sentinel-agent"}'
+        values: '0+3000x40'
+      - series: 'sentinel_agent_frames_buffered{robot="arm-02",instance="a:9102",job="sentinel-agent"}'
+        values: '100+0x40'
+    alert_rule_test:
+      - eval_time: 5m
+        alertname: SentinelFramesNotStored
+        exp_alerts: []
+      - eval_time: 25m
+        alertname: SentinelFramesNotStored
+        exp_alerts:
+          - exp_labels: { severity: warning, robot: arm-01 }
+            exp_annotations:
+              summary: "Robot arm-01: the trainer is not storing what the agent publishes"
+              description: "Over a minute of frames waits for an acknowledgement and fewer than half of the frames published in 10 minutes were acknowledged as stored (router, trainer or disk trouble); the agent holds them on disk until its buffer bound drops the oldest."
+
+  - name: frames dropped
+    interval: 1m
+    input_series:
+      - series: 'sentinel_agent_frames_dropped_total{robot="arm-01",instance="a:9101",job="sentinel-agent"}'
+        values: '0 0 0 50 50 50'
+      - series: 'sentinel_agent_frames_dropped_total{robot="arm-02",instance="a:9102",job="sentinel-agent"}'
+        values: '0 0 0 0 0 0'
+    alert_rule_test:
+      - eval_time: 2m
+        alertname: SentinelAgentDroppingFrames
+        exp_alerts: []
+      - eval_time: 4m
+        alertname: SentinelAgentDroppingFrames
+        exp_alerts:
+          - exp_labels: { severity: critical, robot: arm-01 }
+            exp_annotations:
+              summary: "Robot arm-01 dropped frames that were never stored"
+              description: "Its buffer was full or held them too long: that data is lost for retraining. Restore the link to the trainer or raise buffer_minutes."
+
+  - name: trainer quarantined a file
+    interval: 1m
+    input_series:
+      - series: 'sentinel_trainer_quarantined_files_total{what="registry",instance="t:9200",job="sentinel-trainer"}'
+        values: '0 1 1 1'
+      - series: 'sentinel_trainer_quarantined_files_total{what="store_file",instance="t:9200",job="sentinel-trainer"}'
+        values: '0 0 0 0'
+    alert_rule_test:
+      - eval_time: 0m
+        alertname: SentinelTrainerQuarantined
+        exp_alerts: []
+      - eval_time: 2m
+        alertname: SentinelTrainerQuarantined
+        exp_alerts:
+          - exp_labels: { severity: warning, instance: "t:9200", what: registry }
+            exp_annotations:
+              summary: "Trainer t:9200 moved an unreadable registry aside"
+              description: "Something on its disk could not be read at start-up and was quarantined; the rest is served. Inspect the quarantine directory."
+
+  - name: trainer disk low
+    interval: 1m
+    input_series:
+      - series: 'sentinel_trainer_disk_total_bytes{instance="t:9200",job="sentinel-trainer"}'
+        values: '1000+0x20'
+      - series: 'sentinel_trainer_disk_free_bytes{instance="t:9200",job="sentinel-trainer"}'
+        values: '200 150 90+0x18'
+    alert_rule_test:
+      - eval_time: 3m
+        alertname: SentinelTrainerDiskLow
+        exp_alerts: []
+      - eval_time: 10m
+        alertname: SentinelTrainerDiskLow
+        exp_alerts:
+          - exp_labels: { severity: critical, instance: "t:9200", job: sentinel-trainer }
+            exp_annotations:
+              summary: "Trainer t:9200 has under 10 % of its disk free"
+              description: "Stores grow with every robot's frames; lower retention.max_age_days or max_gib_per_robot, or add space, before writes fail (a failed write abandons its file and the agents keep the chunks until it is stored)."

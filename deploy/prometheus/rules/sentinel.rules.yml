@@ -63,3 +63,29 @@ groups:
         annotations:
           summary: "Trainer {{ $labels.instance }} queue keeps growing"
           description: "More robots wait for a training than the trainer finishes; add capacity or raise max_concurrent."
+      - alert: SentinelFramesNotStored
+        expr: max by (robot) (sentinel_agent_frames_buffered) > 6000 and max by (robot) (delta(sentinel_agent_frames_buffered[10m])) >= 0 and sum by (robot) (increase(sentinel_agent_frames_acknowledged_total[10m])) < sum by (robot) (increase(sentinel_agent_frames_published_total[10m])) / 2
+        for: 10m
+        labels: { severity: warning }
+        annotations:
+          summary: "Robot {{ $labels.robot }}: the trainer is not storing what the agent publishes"
+          description: "Over a minute of frames waits for an acknowledgement and fewer than half of the frames published in 10 minutes were acknowledged as stored (router, trainer or disk trouble); the agent holds them on disk until its buffer bound drops the oldest."
+      - alert: SentinelAgentDroppingFrames
+        expr: sum by (robot) (increase(sentinel_agent_frames_dropped_total[15m])) > 0
+        labels: { severity: critical }
+        annotations:
+          summary: "Robot {{ $labels.robot }} dropped frames that were never stored"
+          description: "Its buffer was full or held them too long: that data is lost for retraining. Restore the link to the trainer or raise buffer_minutes."
+      - alert: SentinelTrainerQuarantined
+        expr: sum by (instance, what) (increase(sentinel_trainer_quarantined_files_total[1h])) > 0
+        labels: { severity: warning }
+        annotations:
+          summary: "Trainer {{ $labels.instance }} moved an unreadable {{ $labels.what }} aside"
+          description: "Something on its disk could not be read at start-up and was quarantined; the rest is served. Inspect the quarantine directory."
+      - alert: SentinelTrainerDiskLow
+        expr: sentinel_trainer_disk_free_bytes / sentinel_trainer_disk_total_bytes < 0.1
+        for: 5m
+        labels: { severity: critical }
+        annotations:
+          summary: "Trainer {{ $labels.instance }} has under 10 % of its disk free"
+          description: "Stores grow with every robot's frames; lower retention.max_age_days or max_gib_per_robot, or add space, before writes fail (a failed write abandons its file and the agents keep the chunks until it is stored)."
