@@ -9,6 +9,8 @@
 //! | [`wait_for_line`] | the first line of a log that a parser accepts, within a deadline |
 //! | [`metrics_addr`] | the `/metrics` address a process logged after binding port 0 |
 //! | [`scrape`], [`metric`], [`series`], [`until`] | read `/metrics`, poll it until a predicate holds |
+//! | [`BlackHoleProxy`] | a TCP proxy that can silently drop everything (a partition without FIN) |
+//! | [`Fleet`] | a trainer key, a router on a port the OS picked, and the trainer, agents, control commands and test client on it |
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -188,6 +190,250 @@ pub fn log_tails(dir: &Path) -> String {
         }
     }
     dump
+}
+
+/// A fleet on loopback: its directory, the router's endpoint (as the router printed it after
+/// binding port 0) and the trainer's public key.
+pub struct Fleet {
+    /// Where logs, keys, stores and model directories go.
+    pub dir: PathBuf,
+    /// The router's endpoint; restarted routers listen on it again.
+    pub endpoint: String,
+    /// The trainer's public key, hex (what agents trust).
+    pub public_key: String,
+}
+
+impl Fleet {
+    /// Makes a trainer key in `dir` and starts a router on a port the OS picks.
+    pub fn start(dir: &Path, procs: &mut Procs) -> Fleet {
+        let keygen = Command::new(bin("sentinel-trainer"))
+            .args([
+                "keygen",
+                "--out",
+                dir.join("trainer.key").to_str().unwrap_or_default(),
+            ])
+            .output()
+            .expect("sentinel-trainer keygen runs");
+        assert!(keygen.status.success(), "keygen failed");
+        Fleet {
+            dir: dir.to_owned(),
+            endpoint: Fleet::router(dir, procs, "tcp/127.0.0.1:0"),
+            public_key: String::from_utf8_lossy(&keygen.stdout).trim().to_owned(),
+        }
+    }
+
+    /// Starts a router on `listen` and returns the endpoint it printed once bound.
+    pub fn router(dir: &Path, procs: &mut Procs, listen: &str) -> String {
+        let log = dir.join("router.log");
+        procs.spawn(
+            "router",
+            Command::new(bin("sentinel")).args(["router", "--listen", listen]),
+            &log,
+        );
+        wait_for_line(&log, DEADLINE, |l| {
+            l.starts_with("tcp/").then(|| l.trim().to_owned())
+        })
+    }
+
+    /// Starts the router again on the fleet's endpoint (the others are configured with it).
+    pub fn restart_router(&self, procs: &mut Procs) {
+        assert_eq!(
+            Fleet::router(&self.dir, procs, &self.endpoint),
+            self.endpoint
+        );
+    }
+
+    /// Starts the trainer (fast preset, first model after 3 cycles, metrics on a port the OS
+    /// picks) and returns its metrics address.
+    pub fn trainer(&self, procs: &mut Procs) -> SocketAddr {
+        self.trainer_with(procs, &[])
+    }
+
+    /// [`Fleet::trainer`] with `extra` flags (e.g. `--config FILE`).
+    pub fn trainer_with(&self, procs: &mut Procs, extra: &[&str]) -> SocketAddr {
+        let data = self.dir.join("trainer");
+        let log = self.dir.join("trainer.log");
+        procs.spawn(
+            "trainer",
+            Command::new(bin("sentinel-trainer"))
+                .args([
+                    "run",
+                    "--connect",
+                    &self.endpoint,
+                    "--data-dir",
+                    data.to_str().unwrap_or_default(),
+                    "--key",
+                    self.dir.join("trainer.key").to_str().unwrap_or_default(),
+                    "--metrics-addr",
+                    "127.0.0.1:0",
+                    "--fast",
+                    "--first-model-after-cycles",
+                    "3",
+                    "--epochs",
+                    "2",
+                ])
+                .args(extra),
+            &log,
+        );
+        metrics_addr(&log)
+    }
+
+    /// Starts an agent for `robot` (speed 5, metrics on a port the OS picks) with `extra`
+    /// flags and returns its metrics address.
+    pub fn agent(&self, procs: &mut Procs, robot: &str, extra: &[&str]) -> SocketAddr {
+        self.agent_via(&self.endpoint, procs, robot, extra)
+    }
+
+    /// [`Fleet::agent`], connecting to `endpoint` (e.g. a [`BlackHoleProxy`]) instead of the
+    /// router.
+    pub fn agent_via(
+        &self,
+        endpoint: &str,
+        procs: &mut Procs,
+        robot: &str,
+        extra: &[&str],
+    ) -> SocketAddr {
+        let mut cmd = Command::new(bin("sentinel-agent"));
+        cmd.args([
+            "--robot",
+            robot,
+            "--connect",
+            endpoint,
+            "--metrics-addr",
+            "127.0.0.1:0",
+            "--model-dir",
+            self.dir
+                .join(format!("models-{robot}"))
+                .to_str()
+                .unwrap_or_default(),
+            "--trust",
+            &self.public_key,
+            "--speed",
+            "5",
+        ])
+        .args(extra);
+        let log = self.dir.join(format!("{robot}.log"));
+        procs.spawn(robot, &mut cmd, &log);
+        metrics_addr(&log)
+    }
+
+    /// Runs a `sentinel-trainer` control command through the router; its success and stdout.
+    pub fn control(&self, args: &[&str]) -> (bool, String) {
+        let out = Command::new(bin("sentinel-trainer"))
+            .args(args)
+            .args(["--connect", &self.endpoint])
+            .output()
+            .expect("sentinel-trainer runs");
+        (
+            out.status.success(),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+        )
+    }
+
+    /// This test's own Zenoh client on the router (scouting off), retried until the router
+    /// answers.
+    pub async fn client(&self) -> zenoh::Session {
+        let config =
+            sentinel_protocol::zenoh_config::client_config(std::slice::from_ref(&self.endpoint))
+                .expect("a loopback client config");
+        let started = Instant::now();
+        loop {
+            match zenoh::open(config.clone()).await {
+                Ok(s) => return s,
+                Err(e) if started.elapsed() < DEADLINE => {
+                    eprintln!("router not up yet: {e}");
+                    tokio::time::sleep(POLL).await;
+                }
+                Err(e) => panic!("no router: {e}"),
+            }
+        }
+    }
+}
+
+/// A TCP proxy of the test's own between an agent and its router, which can black-hole the
+/// traffic: while it does, bytes are read and thrown away in both directions and connections
+/// stay open (no FIN, no RST), as on a link that dies silently. Runs on the test's runtime.
+pub struct BlackHoleProxy {
+    /// The endpoint to give the agent (`tcp/127.0.0.1:PORT`).
+    pub endpoint: String,
+    dropping: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    task: tokio::task::JoinHandle<()>,
+}
+
+impl BlackHoleProxy {
+    /// Listens on a loopback port the OS picks and forwards to `upstream` (`tcp/HOST:PORT`).
+    pub async fn start(upstream: &str) -> BlackHoleProxy {
+        use std::sync::atomic::{AtomicBool, Ordering};
+        let target: SocketAddr = upstream
+            .strip_prefix("tcp/")
+            .and_then(|a| a.parse().ok())
+            .expect("a tcp/HOST:PORT endpoint");
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+            .await
+            .expect("a loopback port");
+        let endpoint = format!("tcp/{}", listener.local_addr().expect("bound"));
+        let dropping = std::sync::Arc::new(AtomicBool::new(false));
+        let flag = dropping.clone();
+        let task = tokio::spawn(async move {
+            while let Ok((client, _)) = listener.accept().await {
+                let Ok(server) = tokio::net::TcpStream::connect(target).await else {
+                    continue;
+                };
+                let (cr, cw) = client.into_split();
+                let (sr, sw) = server.into_split();
+                for (mut from, mut to) in [
+                    (
+                        Box::new(cr) as Box<dyn tokio::io::AsyncRead + Unpin + Send>,
+                        Box::new(sw) as Box<dyn tokio::io::AsyncWrite + Unpin + Send>,
+                    ),
+                    (Box::new(sr), Box::new(cw)),
+                ] {
+                    let flag = flag.clone();
+                    tokio::spawn(async move {
+                        use tokio::io::{AsyncReadExt, AsyncWriteExt};
+                        let mut buf = vec![0u8; 64 * 1024];
+                        loop {
+                            let n = match from.read(&mut buf).await {
+                                Ok(0) | Err(_) => return,
+                                Ok(n) => n,
+                            };
+                            if flag.load(Ordering::SeqCst) {
+                                continue;
+                            }
+                            if to.write_all(&buf[..n]).await.is_err() {
+                                return;
+                            }
+                        }
+                    });
+                }
+            }
+        });
+        BlackHoleProxy {
+            endpoint,
+            dropping,
+            task,
+        }
+    }
+
+    /// Starts or stops throwing the traffic away.
+    pub fn black_hole(&self, on: bool) {
+        self.dropping.store(on, std::sync::atomic::Ordering::SeqCst);
+    }
+}
+
+impl Drop for BlackHoleProxy {
+    fn drop(&mut self) {
+        self.task.abort();
+    }
+}
+
+/// Frames the trainer's `/metrics` text says it stored for `robot` (0 when absent).
+pub fn frames_stored(text: &str, robot: &str) -> f64 {
+    metric(
+        text,
+        &format!("sentinel_trainer_frames_stored{{robot=\"{robot}\"}}"),
+    )
+    .unwrap_or(0.0)
 }
 
 #[cfg(test)]

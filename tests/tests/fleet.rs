@@ -12,131 +12,28 @@
 //! (scripts/test.sh builds them first). Every wait polls a real signal with a deadline.
 #![allow(clippy::unwrap_used)] // tests fail loudly by design
 
-use std::net::SocketAddr;
-use std::path::{Path, PathBuf};
-use std::process::Command;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use sentinel_protocol::keys::{robot_key, Topic};
-use sentinel_protocol::zenoh_config::client_config;
 use sentinel_protocol::{
     decode, AckVerdict, AlarmEvent, AlarmState, ControlOutcome, ControlRefusal, ControlReply,
     FleetId, ModelAck, RejectReason, RobotId,
 };
-use sentinel_tests::{
-    bin, metric, metrics_addr, scrape, series, until, wait_for_line, Procs, DEADLINE, POLL,
-};
-
-struct Fleet {
-    dir: PathBuf,
-    /// The router's endpoint, as it printed it after binding port 0.
-    endpoint: String,
-    public_key: String,
-}
-
-impl Fleet {
-    fn endpoint(&self) -> String {
-        self.endpoint.clone()
-    }
-
-    /// Starts a router on `listen` and returns the endpoint it printed once bound.
-    fn router(dir: &Path, procs: &mut Procs, listen: &str) -> String {
-        let log = dir.join("router.log");
-        procs.spawn(
-            "router",
-            Command::new(bin("sentinel")).args(["router", "--listen", listen]),
-            &log,
-        );
-        wait_for_line(&log, DEADLINE, |l| {
-            l.starts_with("tcp/").then(|| l.trim().to_owned())
-        })
-    }
-
-    /// Starts the trainer (metrics on a port the OS picks) and returns its metrics address.
-    fn trainer(&self, procs: &mut Procs) -> SocketAddr {
-        let data = self.dir.join("trainer");
-        let log = self.dir.join("trainer.log");
-        procs.spawn(
-            "trainer",
-            Command::new(bin("sentinel-trainer")).args([
-                "run",
-                "--connect",
-                &self.endpoint(),
-                "--data-dir",
-                data.to_str().unwrap(),
-                "--key",
-                self.dir.join("trainer.key").to_str().unwrap(),
-                "--metrics-addr",
-                "127.0.0.1:0",
-                "--fast",
-                "--first-model-after-cycles",
-                "3",
-                "--epochs",
-                "2",
-            ]),
-            &log,
-        );
-        metrics_addr(&log)
-    }
-
-    /// Starts an agent (metrics on a port the OS picks) and returns its metrics address.
-    fn agent(&self, procs: &mut Procs, robot: &str, extra: &[&str]) -> SocketAddr {
-        let mut cmd = Command::new(bin("sentinel-agent"));
-        cmd.args([
-            "--robot",
-            robot,
-            "--connect",
-            &self.endpoint(),
-            "--metrics-addr",
-            "127.0.0.1:0",
-            "--model-dir",
-            self.dir.join(format!("models-{robot}")).to_str().unwrap(),
-            "--trust",
-            &self.public_key,
-            "--speed",
-            "5",
-        ])
-        .args(extra);
-        let log = self.dir.join(format!("{robot}.log"));
-        procs.spawn(robot, &mut cmd, &log);
-        metrics_addr(&log)
-    }
-}
+use sentinel_tests::{frames_stored, metric, scrape, series, until, Fleet, Procs, DEADLINE};
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_fleet_loop_survives_tampering_restarts_and_outages() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().to_owned();
-    let keygen = Command::new(bin("sentinel-trainer"))
-        .args(["keygen", "--out", dir.join("trainer.key").to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert!(keygen.status.success());
     let mut procs = Procs::default();
-    let fleet = Fleet {
-        dir: dir.clone(),
-        endpoint: Fleet::router(&dir, &mut procs, "tcp/127.0.0.1:0"),
-        public_key: String::from_utf8(keygen.stdout).unwrap().trim().to_owned(),
-    };
+    let fleet = Fleet::start(&dir, &mut procs);
     let mut trainer_metrics = fleet.trainer(&mut procs);
     // arm-01 runs an anomaly every 6th cycle; arm-02 only normal cycles.
     let a_metrics = fleet.agent(&mut procs, "arm-01", &["--anomaly-every", "6"]);
     let mut b_metrics = fleet.agent(&mut procs, "arm-02", &[]);
 
     // This test's own client: it watches alarms and acks, and plays the attacker.
-    let session = {
-        let started = Instant::now();
-        loop {
-            match zenoh::open(client_config(&[fleet.endpoint()]).unwrap()).await {
-                Ok(s) => break s,
-                Err(e) if started.elapsed() < DEADLINE => {
-                    eprintln!("router not up yet: {e}");
-                    tokio::time::sleep(POLL).await;
-                }
-                Err(e) => panic!("no router: {e}"),
-            }
-        }
-    };
+    let session = fleet.client().await;
     let demo = FleetId::new("demo").unwrap();
     let (arm1, arm2) = (
         RobotId::new("arm-01").unwrap(),
@@ -236,15 +133,7 @@ async fn the_fleet_loop_survives_tampering_restarts_and_outages() {
 
     // 4. Operators' requests are typed both ways: a rollback republishes v1's weights as v2,
     // an unknown version and a malformed request are refused with their reason.
-    let control = |args: &[&str]| {
-        let out = Command::new(bin("sentinel-trainer"))
-            .args(args)
-            .args(["--robot", "arm-02", "--connect", &fleet.endpoint()])
-            .output()
-            .unwrap();
-        let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-        (out.status.success(), stdout)
-    };
+    let control = |args: &[&str]| fleet.control(&[args, &["--robot", "arm-02"]].concat());
     let (ok, said) = control(&["rollback", "--to", "1"]);
     assert!(ok, "{said}");
     assert_eq!(
@@ -289,13 +178,7 @@ async fn the_fleet_loop_survives_tampering_restarts_and_outages() {
     .await;
 
     // 6. Killing the trainer loses no stored frame.
-    let stored = |t: &str, robot: &str| {
-        metric(
-            t,
-            &format!("sentinel_trainer_frames_stored{{robot=\"{robot}\"}}"),
-        )
-        .unwrap_or(0.0)
-    };
+    let stored = frames_stored;
     let before = scrape(trainer_metrics).await;
     let (s1, s2) = (stored(&before, "arm-01"), stored(&before, "arm-02"));
     assert!(s1 > 0.0 && s2 > 0.0, "{before}");
@@ -325,8 +208,7 @@ async fn the_fleet_loop_survives_tampering_restarts_and_outages() {
     )
     .await;
     // Back on the same endpoint: the agents are configured with it.
-    let listen = fleet.endpoint();
-    assert_eq!(Fleet::router(&dir, &mut procs, &listen), listen);
+    fleet.restart_router(&mut procs);
     let status = procs.wait_exit("arm-03", DEADLINE);
     assert!(status.success(), "arm-03 exited with {status}");
     until(
