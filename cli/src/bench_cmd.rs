@@ -11,6 +11,7 @@ use std::time::Instant;
 use anyhow::Context;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
+use sentinel_model::calibration::ScoringOptions;
 use sentinel_protocol::{
     test_util, InputSet, ModelBundle, RobotId, TrainerKey, TrustedKeys, UnsignedBundle,
     VerifiedBundle,
@@ -295,12 +296,26 @@ struct LatencyReport {
     side_by_side: Vec<EngineLatency>,
 }
 
+/// A bundle with random weights reading `inputs`, scored as that configuration ships: the
+/// torques alone with the paper's total error, a conditioned model with the recommended rule
+/// (whose per-channel statistics cost time per window too).
 fn random_bundle(steps: u32, seed: u64, inputs: InputSet) -> VerifiedBundle {
     let mut rng = StdRng::seed_from_u64(seed);
-    let manifest = test_util::with_inputs(
+    let channels = inputs.channels();
+    let mut manifest = test_util::with_inputs(
         test_util::manifest(RobotId::new("bench").expect("valid id"), 1, steps),
-        &inputs.channels(),
+        &channels,
     );
+    if inputs != InputSet::Torques {
+        let n = channels.n_reconstructed();
+        manifest.calibration.error_score = sentinel_protocol::ErrorScore::uniform(
+            ScoringOptions::RECOMMENDED.error,
+            sentinel_protocol::ChannelStats {
+                mu: vec![1.0; n],
+                sigma: vec![0.5; n],
+            },
+        );
+    }
     let weights = test_util::random_weights(&manifest, &mut rng);
     let key = TrainerKey::from_seed([1; 32]);
     UnsignedBundle::new(manifest, weights)
@@ -416,9 +431,10 @@ fn conditioned_cost(args: &ScorerBenchArgs) -> anyhow::Result<()> {
     anyhow::ensure!(sink.is_finite(), "scores must be finite");
     let [(_, torques, _), (_, conditioned, p99)] = ms.map(|mut m| summarize(&mut m));
     println!(
-        "\nT = {t}, alternating blocks: {} ({} context channels) {conditioned:.3} ms median ({p99:.3} ms p99) vs torque-only {torques:.3} ms: {:.2}x",
+        "\nT = {t}, alternating blocks: {} ({} context channels, scored by {}) {conditioned:.3} ms median ({p99:.3} ms p99) vs torque-only (total error) {torques:.3} ms: {:.2}x",
         InputSet::default(),
         scorers[1].context_channels(),
+        ScoringOptions::RECOMMENDED.error,
         conditioned / torques
     );
     Ok(())

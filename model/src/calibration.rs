@@ -13,8 +13,8 @@ use rand::SeedableRng;
 use sentinel_protocol::bundle::Calibration;
 pub use sentinel_protocol::scoring::ErrorRule;
 use sentinel_protocol::scoring::{
-    channel_band, channel_bias, channel_l1, channel_ripple, ChannelStats, ErrorScore,
-    ScoreSmoother, UnknownName, MAX_SMOOTHING_WINDOWS,
+    channel_band, channel_bias, channel_l1, channel_ripple, channel_shape, ChannelStats,
+    ErrorScore, ScoreSmoother, UnknownName, MAX_SMOOTHING_WINDOWS,
 };
 use serde::{Deserialize, Serialize};
 
@@ -40,7 +40,7 @@ impl ScoringOptions {
     /// validation set simulated with another seed than the reported test set (figures in
     /// `model/EXPERIMENTS.md`).
     pub const RECOMMENDED: ScoringOptions = ScoringOptions {
-        error: ErrorRule::WorstChannelRippleOrBand,
+        error: ErrorRule::WorstChannelRippleBandOrShape,
         smoothing_windows: 1,
     };
 
@@ -308,6 +308,12 @@ pub fn calibrate(
             l1: channel_stats(&residuals, n, channel_l1),
             ripple: channel_stats(&residuals, n, channel_ripple),
             band: channel_stats(&residuals, n, channel_band),
+        },
+        ErrorRule::WorstChannelRippleBandOrShape => ErrorScore::WorstChannelRippleBandOrShape {
+            l1: channel_stats(&residuals, n, channel_l1),
+            ripple: channel_stats(&residuals, n, channel_ripple),
+            band: channel_stats(&residuals, n, channel_band),
+            shape: channel_stats(&residuals, n, channel_shape),
         },
     };
     let mut calibration = Calibration {

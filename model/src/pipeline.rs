@@ -106,6 +106,13 @@ impl FitOptions {
         self
     }
 
+    /// Cuts windows of another length and stride than the rate's (the model's window follows).
+    pub fn with_windowing(mut self, windowing: Windowing) -> Self {
+        self.training.model = self.training.model.clone().with_window(windowing.length);
+        self.windowing = windowing;
+        self
+    }
+
     /// Replaces the training hyper-parameters (keep `training.model.window` at the
     /// windowing's length).
     pub fn with_training(mut self, training: TrainingConfig) -> Self {

@@ -12,6 +12,11 @@
 //!   moves the mean; riding on reconstruction noise, it barely moves the L1 error.
 //! - [`ErrorScore::WorstChannelRippleOrBand`] adds each channel's band energy (oscillations of
 //!   a few Hz: a wobbling platform), which neither the L1 error nor the ripple isolates.
+//! - [`ErrorScore::WorstChannelRippleBandOrShape`] adds each channel's shape error: the L1
+//!   error of the residual less its window mean. A sensor offset that wanders from cycle to
+//!   cycle (thermal drift) raises every channel's L1 error in normal operation and so hides
+//!   the small faults whose torque follows the motion (friction, an off-centre grip); the
+//!   shape error does not see the offset.
 //! - [`ScoreSmoother`] averages the scores of the last `k` windows of one stream (`k` =
 //!   [`Calibration::smoothing_windows`](crate::Calibration), 1 = off). A lasting fault keeps the
 //!   average up; one window's noise does not.
@@ -92,6 +97,22 @@ pub fn channel_bias(residual: &[f32], n: usize, c: usize) -> f32 {
     (residual.iter().skip(c).step_by(n).sum::<f32>() / steps as f32).abs()
 }
 
+/// Channel `c`'s shape error: the L1 norm of its residual less the residual's own window mean.
+/// A sensor offset that wanders from cycle to cycle (thermal drift) shifts the whole residual
+/// and leaves this unchanged; a fault whose torque follows the motion (friction against the
+/// velocity, a load that moves with the pose, a taut cable) changes it. No allocation.
+#[inline]
+pub fn channel_shape(residual: &[f32], n: usize, c: usize) -> f32 {
+    let steps = (residual.len() / n).max(1);
+    let mean = residual.iter().skip(c).step_by(n).sum::<f32>() / steps as f32;
+    residual
+        .iter()
+        .skip(c)
+        .step_by(n)
+        .map(|r| (r - mean).abs())
+        .sum()
+}
+
 /// Channel `c`'s ripple energy: the mean square of the residual minus its centered
 /// [`RIPPLE_SPAN`]-step moving average, over the steps where the average is complete. It
 /// measures what the reconstruction misses at high frequency (contact impacts, commutation
@@ -134,22 +155,26 @@ pub enum ErrorRule {
     /// The worst channel of L1 error, ripple energy or bias (the residual's window mean).
     #[serde(rename = "worst-channel+ripple+bias")]
     WorstChannelRippleOrBias,
-    /// The worst channel of L1 error, ripple energy or band energy (oscillations of a few Hz):
-    /// the default of training since models reconstruct from the context (chosen on a
-    /// validation set, `model/EXPERIMENTS.md`).
-    #[default]
+    /// The worst channel of L1 error, ripple energy or band energy (oscillations of a few Hz).
     #[serde(rename = "worst-channel+ripple+band")]
     WorstChannelRippleOrBand,
+    /// [`ErrorRule::WorstChannelRippleOrBand`] and each channel's shape error (the L1 error
+    /// less the residual's window mean, blind to drifting sensor offsets): the default of
+    /// training, chosen on two validation sets (`model/EXPERIMENTS.md`).
+    #[default]
+    #[serde(rename = "worst-channel+ripple+band+shape")]
+    WorstChannelRippleBandOrShape,
 }
 
 impl ErrorRule {
     /// Every rule, the paper's first.
-    pub const ALL: [ErrorRule; 5] = [
+    pub const ALL: [ErrorRule; 6] = [
         ErrorRule::Total,
         ErrorRule::WorstChannel,
         ErrorRule::WorstChannelOrRipple,
         ErrorRule::WorstChannelRippleOrBias,
         ErrorRule::WorstChannelRippleOrBand,
+        ErrorRule::WorstChannelRippleBandOrShape,
     ];
 
     /// Its name on the command line, in config files and in reports.
@@ -160,6 +185,7 @@ impl ErrorRule {
             ErrorRule::WorstChannelOrRipple => "worst-channel+ripple",
             ErrorRule::WorstChannelRippleOrBias => "worst-channel+ripple+bias",
             ErrorRule::WorstChannelRippleOrBand => "worst-channel+ripple+band",
+            ErrorRule::WorstChannelRippleBandOrShape => "worst-channel+ripple+band+shape",
         }
     }
 }
@@ -255,6 +281,18 @@ pub enum ErrorScore {
         /// Per-channel band-energy statistics.
         band: ChannelStats,
     },
+    /// [`ErrorScore::WorstChannelRippleOrBand`], and each channel's [`channel_shape`] against
+    /// its own calibration: the worst of all 4n standardized values.
+    WorstChannelRippleBandOrShape {
+        /// Per-channel L1 statistics.
+        l1: ChannelStats,
+        /// Per-channel ripple statistics.
+        ripple: ChannelStats,
+        /// Per-channel band-energy statistics.
+        band: ChannelStats,
+        /// Per-channel shape-error statistics.
+        shape: ChannelStats,
+    },
 }
 
 impl ErrorScore {
@@ -277,6 +315,46 @@ impl ErrorScore {
                 .worst(|c| channel_l1(residual, n, c))
                 .max(ripple.worst(|c| channel_ripple(residual, n, c)))
                 .max(band.worst(|c| channel_band(residual, n, c))),
+            ErrorScore::WorstChannelRippleBandOrShape {
+                l1,
+                ripple,
+                band,
+                shape,
+            } => l1
+                .worst(|c| channel_l1(residual, n, c))
+                .max(ripple.worst(|c| channel_ripple(residual, n, c)))
+                .max(band.worst(|c| channel_band(residual, n, c)))
+                .max(shape.worst(|c| channel_shape(residual, n, c))),
+        }
+    }
+
+    /// `rule` with the same per-channel `stats` for each of its statistics (benchmarks and
+    /// tests: the cost of a rule does not depend on its calibration).
+    pub fn uniform(rule: ErrorRule, stats: ChannelStats) -> ErrorScore {
+        let s = || stats.clone();
+        match rule {
+            ErrorRule::Total => ErrorScore::Total,
+            ErrorRule::WorstChannel => ErrorScore::WorstChannel(s()),
+            ErrorRule::WorstChannelOrRipple => ErrorScore::WorstChannelOrRipple {
+                l1: s(),
+                ripple: s(),
+            },
+            ErrorRule::WorstChannelRippleOrBias => ErrorScore::WorstChannelRippleOrBias {
+                l1: s(),
+                ripple: s(),
+                bias: s(),
+            },
+            ErrorRule::WorstChannelRippleOrBand => ErrorScore::WorstChannelRippleOrBand {
+                l1: s(),
+                ripple: s(),
+                band: s(),
+            },
+            ErrorRule::WorstChannelRippleBandOrShape => ErrorScore::WorstChannelRippleBandOrShape {
+                l1: s(),
+                ripple: s(),
+                band: s(),
+                shape: s(),
+            },
         }
     }
 
@@ -288,6 +366,9 @@ impl ErrorScore {
             ErrorScore::WorstChannelOrRipple { .. } => ErrorRule::WorstChannelOrRipple,
             ErrorScore::WorstChannelRippleOrBias { .. } => ErrorRule::WorstChannelRippleOrBias,
             ErrorScore::WorstChannelRippleOrBand { .. } => ErrorRule::WorstChannelRippleOrBand,
+            ErrorScore::WorstChannelRippleBandOrShape { .. } => {
+                ErrorRule::WorstChannelRippleBandOrShape
+            }
         }
     }
 
@@ -310,6 +391,17 @@ impl ErrorScore {
             ErrorScore::WorstChannelRippleOrBand { l1, ripple, band } => {
                 vec![("l1", l1), ("ripple", ripple), ("band", band)]
             }
+            ErrorScore::WorstChannelRippleBandOrShape {
+                l1,
+                ripple,
+                band,
+                shape,
+            } => vec![
+                ("l1", l1),
+                ("ripple", ripple),
+                ("band", band),
+                ("shape", shape),
+            ],
         }
     }
 }
@@ -369,7 +461,7 @@ mod tests {
         let err = "median".parse::<ErrorRule>().unwrap_err().to_string();
         assert_eq!(
             err,
-            "`median` is not a scoring rule; expected one of total, worst-channel, worst-channel+ripple, worst-channel+ripple+bias, worst-channel+ripple+band"
+            "`median` is not a scoring rule; expected one of total, worst-channel, worst-channel+ripple, worst-channel+ripple+bias, worst-channel+ripple+band, worst-channel+ripple+band+shape"
         );
     }
 
@@ -419,6 +511,41 @@ mod tests {
         // L1 is far below normal; channel 1's ripple is (64/81 - 0.1) / 0.1 ~ 6.9 sigma.
         let s = rule.score(&residual, n, 0.0, 0.0, 1.0);
         assert!((s - (64.0 / 81.0 - 0.1) / 0.1).abs() < 1e-3, "{s}");
+    }
+
+    #[test]
+    fn shape_ignores_an_offset_that_l1_counts_and_sees_what_follows_the_motion() {
+        let n = 2;
+        // Channel 0: a residual that follows the motion (a sine); channel 1: the same sine
+        // shifted by a drifting sensor offset of 3.
+        let motion: Vec<f32> = (0..100).map(|t| (t as f32 * 0.2).sin()).collect();
+        let residual: Vec<f32> = motion.iter().flat_map(|m| [*m, m + 3.0]).collect();
+        let (shape0, shape1) = (
+            channel_shape(&residual, n, 0),
+            channel_shape(&residual, n, 1),
+        );
+        assert!((shape0 - shape1).abs() < 1e-3, "{shape0} vs {shape1}");
+        assert!(channel_l1(&residual, n, 1) > 2.0 * channel_l1(&residual, n, 0));
+        // A pure offset has no shape error at all; a one-step window never panics.
+        assert!(channel_shape(&[3.0, 3.0, 3.0], 1, 0).abs() < 1e-6);
+        assert_eq!(channel_shape(&[1.0], 1, 0), 0.0);
+        // The rule takes the worst of its four statistics: here the shape error, far above
+        // its calibration while L1, ripple and band sit at theirs.
+        let quiet = |mu: f32| ChannelStats {
+            mu: vec![mu, mu],
+            sigma: vec![1.0, 1.0],
+        };
+        let rule = ErrorScore::WorstChannelRippleBandOrShape {
+            l1: quiet(1000.0),
+            ripple: quiet(1000.0),
+            band: quiet(1000.0),
+            shape: ChannelStats {
+                mu: vec![0.0, 0.0],
+                sigma: vec![0.5, 0.5],
+            },
+        };
+        let s = rule.score(&residual, n, 0.0, 0.0, 1.0);
+        assert!((s - shape0.max(shape1) / 0.5).abs() < 1e-3, "{s}");
     }
 
     #[test]

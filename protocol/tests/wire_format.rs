@@ -277,6 +277,12 @@ fn every_scoring_rule_has_pinned_bundle_bytes() {
             ripple: stats(0.5),
             band: stats(0.125),
         },
+        ErrorScore::WorstChannelRippleBandOrShape {
+            l1: stats(1.0),
+            ripple: stats(0.5),
+            band: stats(0.125),
+            shape: stats(0.0625),
+        },
     ];
     let pinned: Vec<(usize, u64)> = rules
         .into_iter()
@@ -316,11 +322,12 @@ const GOLDEN_REPLIES: [&str; 3] = [
     "534e04080661726d2d30310203056e6f207633",
 ];
 /// Total (the manifest default), WorstChannel, WorstChannelOrRipple, WorstChannelRippleOrBias,
-/// WorstChannelRippleOrBand.
-const GOLDEN_BUNDLE_PER_RULE: [(usize, u64); 5] = [
+/// WorstChannelRippleOrBand, WorstChannelRippleBandOrShape.
+const GOLDEN_BUNDLE_PER_RULE: [(usize, u64); 6] = [
     (1766, 0xed10_8629_9df9_c84c),
     (1776, 0x7b02_5ed7_8bf9_5f8c),
     (1786, 0x6b50_eed1_58f9_0910),
     (1796, 0x4e4f_c245_875f_da89),
     (1796, 0x4a04_1220_6e75_f80c),
+    (1806, 0x8f61_b05c_2f1a_feea),
 ];

@@ -48,14 +48,17 @@ fn scoring_allocates_nothing_after_load() {
         test_util::manifest(RobotId::new("arm-01").unwrap(), 1, 150),
         &sentinel_protocol::InputSet::TorquesKinematics.channels(),
     );
-    // The costliest scoring options: every channel scored on its own, smoothed over 4 windows.
+    // The costliest scoring options: every channel scored on four statistics of its own,
+    // smoothed over 4 windows.
     let stats = |mu: f32, sigma: f32| sentinel_protocol::ChannelStats {
         mu: vec![mu; 12],
         sigma: vec![sigma; 12],
     };
-    m.calibration.error_score = sentinel_protocol::ErrorScore::WorstChannelOrRipple {
+    m.calibration.error_score = sentinel_protocol::ErrorScore::WorstChannelRippleBandOrShape {
         l1: stats(10.0, 2.0),
         ripple: stats(0.1, 0.05),
+        band: stats(0.01, 0.005),
+        shape: stats(8.0, 2.0),
     };
     m.calibration.smoothing_windows = 4;
     let w = test_util::random_weights(&m, &mut rng);

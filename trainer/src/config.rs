@@ -100,7 +100,8 @@ pub struct TrainingSettings {
     /// Threshold rule: `far:RATE` or `fixed:AS`.
     pub threshold: ThresholdRule,
     /// Scoring option: `total` (the paper), `worst-channel`, `worst-channel+ripple`,
-    /// `worst-channel+ripple+bias` or `worst-channel+ripple+band` (the default).
+    /// `worst-channel+ripple+bias`, `worst-channel+ripple+band` or
+    /// `worst-channel+ripple+band+shape` (the default).
     pub error_score: ErrorRule,
     /// Scoring option: windows averaged per score (1 = off, the paper).
     pub smoothing_windows: u32,
@@ -300,7 +301,7 @@ mod tests {
         assert!(err.contains("torques+kinematics+target"), "{err}");
         assert_eq!(
             TrainerConfig::default().training.error_score,
-            ErrorRule::WorstChannelRippleOrBand
+            ErrorRule::WorstChannelRippleBandOrShape
         );
         assert_eq!(TrainingSettings::fast().error_score, ErrorRule::Total);
     }

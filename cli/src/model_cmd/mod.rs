@@ -47,7 +47,7 @@ pub struct DataArgs {
 
 /// Hyper-parameters; unset ones take the paper's preset for the rate, except the defaults chosen
 /// on a validation set (the torques with kinematics and target torques as context, every
-/// window's torques hidden from the encoder, 2 samples per batch, worst-channel+ripple+band
+/// window's torques hidden from the encoder, 2 samples per batch, worst-channel+ripple+band+shape
 /// scoring); `--paper` restores the paper exactly.
 #[derive(clap::Args, Debug, Clone)]
 pub struct TrainArgs {
@@ -102,6 +102,11 @@ pub struct TrainArgs {
     /// `fixed:AS`.
     #[arg(long, default_value_t = ThresholdRule::default())]
     threshold: ThresholdRule,
+    /// Measurement: window length and stride in frames, `LENGTH:STRIDE` (agents cut the
+    /// rate's windows and refuse a bundle with others) [default: the rate's, 150:50 at 100
+    /// and 50 Hz, 75:25 at 25 Hz, 30:10 at 10 Hz]
+    #[arg(long, value_name = "LENGTH:STRIDE", value_parser = parse_windowing)]
+    window: Option<Windowing>,
     /// Ablation: no MAF (the latent goes straight to the decoder).
     #[arg(long)]
     no_maf: bool,
@@ -122,8 +127,10 @@ pub struct ScoringArgs {
     /// Scoring option: `total` (the paper: the window's L1 error), `worst-channel` (each
     /// channel's L1 error against its own calibration), `worst-channel+ripple` (also each
     /// channel's high-frequency residual energy), `worst-channel+ripple+bias` (also each
-    /// channel's window-mean residual) or `worst-channel+ripple+band` (also each channel's
-    /// energy of a few Hz; the default, chosen on a validation set)
+    /// channel's window-mean residual), `worst-channel+ripple+band` (also each channel's
+    /// energy of a few Hz) or `worst-channel+ripple+band+shape` (also each channel's L1 error
+    /// less its window mean, blind to drifting sensor offsets; the default, chosen on two
+    /// validation sets)
     #[arg(long, value_name = "RULE", value_enum, default_value_t = ScoringOptions::RECOMMENDED.error)]
     error: ErrorRule,
     /// Scoring option: average the scores of N consecutive windows before the threshold and
@@ -179,6 +186,11 @@ impl TrainArgs {
         if self.no_adversarial {
             t.adversarial = false;
         }
+        let base = match self.window {
+            Some(windowing) => base.with_windowing(windowing),
+            None => base,
+        };
+        t.model = t.model.with_window(base.windowing.length);
         base.with_training(t)
             .with_inputs(self.inputs())
             .with_calibration_fraction(self.calibration_fraction)
@@ -226,6 +238,25 @@ impl TrainArgs {
             _ => "custom ablation",
         }
     }
+}
+
+/// `LENGTH:STRIDE`, both at least 1 and the stride at most the length.
+fn parse_windowing(text: &str) -> Result<Windowing, String> {
+    let (length, stride) = text
+        .split_once(':')
+        .ok_or_else(|| format!("{text:?}: expected LENGTH:STRIDE, e.g. 300:100"))?;
+    let number = |part: &str| {
+        part.trim()
+            .parse::<usize>()
+            .map_err(|e| format!("{part:?} in {text:?}: {e}"))
+    };
+    let (length, stride) = (number(length)?, number(stride)?);
+    if length == 0 || stride == 0 || stride > length {
+        return Err(format!(
+            "{text:?}: length and stride must be at least 1, the stride at most the length"
+        ));
+    }
+    Ok(Windowing { length, stride })
 }
 
 /// Where and how a new model is written: signed, for one robot, at a version.
@@ -372,4 +403,24 @@ fn load_model(path: &PathBuf, trust: Option<PublicKey>) -> anyhow::Result<Traine
         &verified,
         &sentinel_model::cpu_device(),
     )?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn windowing_flags_parse_or_say_what_is_expected() {
+        assert_eq!(
+            parse_windowing("300:100"),
+            Ok(Windowing {
+                length: 300,
+                stride: 100
+            })
+        );
+        for bad in ["300", "0:1", "10:0", "10:20", "a:1", "10:-1"] {
+            let error = parse_windowing(bad).unwrap_err();
+            assert!(error.contains(bad), "{bad}: {error}");
+        }
+    }
 }
