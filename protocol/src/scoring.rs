@@ -60,34 +60,31 @@ pub fn channel_l1(residual: &[f32], n: usize, c: usize) -> f32 {
 /// platform or a loose mount oscillates.
 pub const BAND_SPAN: usize = 51;
 
-/// Channel `c`'s mean of `residual` over the centered `span` steps around `t`.
-#[inline]
-fn centered_mean(residual: &[f32], n: usize, c: usize, t: usize, span: usize) -> f32 {
-    let half = span / 2;
-    (t - half..=t + half)
-        .map(|k| residual[k * n + c])
-        .sum::<f32>()
-        / span as f32
-}
-
 /// Channel `c`'s band energy: the mean square of the residual's [`RIPPLE_SPAN`]-step centered
 /// moving average minus its [`BAND_SPAN`]-step one, over the steps where both are complete
 /// (0 for windows shorter than [`BAND_SPAN`]): the oscillations too slow for
-/// [`channel_ripple`] and too fast to be an offset. No allocation.
+/// [`channel_ripple`] and too fast to be an offset. No allocation: two running sums.
 #[inline]
 pub fn channel_band(residual: &[f32], n: usize, c: usize) -> f32 {
     let steps = residual.len() / n;
     if steps < BAND_SPAN {
         return 0.0;
     }
-    let half = BAND_SPAN / 2;
+    let at = |t: usize| residual[t * n + c];
+    let (half_fast, half_slow) = (RIPPLE_SPAN / 2, BAND_SPAN / 2);
+    let first = half_slow;
+    let mut fast: f32 = (first - half_fast..=first + half_fast).map(at).sum();
+    let mut slow: f32 = (0..BAND_SPAN).map(at).sum();
     let mut energy = 0.0;
-    for t in half..steps - half {
-        let band = centered_mean(residual, n, c, t, RIPPLE_SPAN)
-            - centered_mean(residual, n, c, t, BAND_SPAN);
+    for t in first..steps - half_slow {
+        if t > first {
+            fast += at(t + half_fast) - at(t - half_fast - 1);
+            slow += at(t + half_slow) - at(t - half_slow - 1);
+        }
+        let band = fast / RIPPLE_SPAN as f32 - slow / BAND_SPAN as f32;
         energy += band * band;
     }
-    energy / (steps - 2 * half) as f32
+    energy / (steps - 2 * half_slow) as f32
 }
 
 /// Channel `c`'s bias: the absolute mean of its residual over the window.
@@ -511,6 +508,37 @@ mod tests {
         // L1 is far below normal; channel 1's ripple is (64/81 - 0.1) / 0.1 ~ 6.9 sigma.
         let s = rule.score(&residual, n, 0.0, 0.0, 1.0);
         assert!((s - (64.0 / 81.0 - 0.1) / 0.1).abs() < 1e-3, "{s}");
+    }
+
+    #[test]
+    fn band_is_the_difference_of_two_centered_averages_and_ignores_offsets_and_ramps() {
+        let n = 2;
+        let steps = 150;
+        // Channel 0: an offset plus a ramp; channel 1: a 3 Hz oscillation at 100 Hz with noise.
+        let mut noise = 0.37f32;
+        let residual: Vec<f32> = (0..steps)
+            .flat_map(|t| {
+                noise = (noise * 97.13 + 0.29).fract();
+                let wobble = (t as f32 * 2.0 * std::f32::consts::PI * 3.0 / 100.0).sin();
+                [4.0 + 0.05 * t as f32, wobble + 0.1 * (noise - 0.5)]
+            })
+            .collect();
+        assert!(channel_band(&residual, n, 0).abs() < 1e-5);
+        // The running sums agree with the definition, computed directly.
+        let mean = |t: usize, span: usize| {
+            let h = span / 2;
+            (t - h..=t + h).map(|k| residual[k * n + 1]).sum::<f32>() / span as f32
+        };
+        let h = BAND_SPAN / 2;
+        let direct = (h..steps - h)
+            .map(|t| (mean(t, RIPPLE_SPAN) - mean(t, BAND_SPAN)).powi(2))
+            .sum::<f32>()
+            / (steps - 2 * h) as f32;
+        let band = channel_band(&residual, n, 1);
+        assert!(direct > 0.1, "{direct}");
+        assert!((band - direct).abs() < 1e-4 * direct, "{band} vs {direct}");
+        // Too short a window: no band energy, never a panic.
+        assert_eq!(channel_band(&residual[..2 * (BAND_SPAN - 1)], n, 1), 0.0);
     }
 
     #[test]
