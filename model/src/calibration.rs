@@ -60,7 +60,7 @@ impl Default for ScoringOptions {
     }
 }
 
-/// How the alarm threshold on `AS` is chosen. Written `far:0.001` or `fixed:3.5` in config
+/// How the alarm threshold on `AS` is chosen. Written `far:0.001`, `tail:0.0001` or `fixed:3.5` in config
 /// files, on the command line and in the bundle's `threshold_rule`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(try_from = "String", into = "String")]
@@ -69,21 +69,34 @@ pub enum ThresholdRule {
     /// per-window false-alarm rate on normal data held out from training. With fewer than
     /// `1 / rate` calibration windows, at least the standard normal's `1 - rate` quantile.
     FalseAlarmRate(f64),
+    /// The score that a share `rate` of normal windows would exceed, extrapolated from the
+    /// tail of the calibration windows (peaks over threshold): the excesses of the highest
+    /// [`TAIL_SHARE`] of them over the smallest of those fitted by an exponential. Unlike
+    /// `far`, it resolves rates far below one window in the calibration set, so the threshold
+    /// does not rest on the one or two highest calibration windows.
+    TailFit(f64),
     /// A fixed value of `AS`.
     Fixed(f32),
 }
 
+/// Share of the calibration windows whose scores [`ThresholdRule::TailFit`] fits.
+pub const TAIL_SHARE: f64 = 0.1;
+
 impl Default for ThresholdRule {
-    /// 0.1 % of normal windows: at 100 Hz (a window every 0.5 s) about 7 windows per hour above
-    /// threshold before alarm hysteresis, which the agent's k-of-n policy removes.
+    /// 0.01 % of normal windows, from the fitted tail: at 100 Hz (7200 windows an hour) at most
+    /// 0.72 windows an hour above the threshold, so under one false alarm an hour even before
+    /// the agent's hysteresis; a calibration set holds about 1000 windows, too few to read
+    /// that rate off directly (`model/EXPERIMENTS.md`).
     fn default() -> Self {
-        ThresholdRule::FalseAlarmRate(0.001)
+        ThresholdRule::TailFit(1e-4)
     }
 }
 
 /// A threshold rule that does not parse.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("`{given}` is not a threshold rule; expected far:RATE (0 <= RATE < 1) or fixed:SCORE")]
+#[error(
+    "`{given}` is not a threshold rule; expected far:RATE or tail:RATE (0 <= RATE < 1) or fixed:SCORE"
+)]
 pub struct ThresholdRuleError {
     /// What arrived.
     pub given: String,
@@ -92,18 +105,16 @@ pub struct ThresholdRuleError {
 impl std::str::FromStr for ThresholdRule {
     type Err = ThresholdRuleError;
 
-    /// Parses `far:0.001` or `fixed:3.5` (the form stored in the bundle).
+    /// Parses `far:0.001`, `tail:0.0001` or `fixed:3.5` (the form stored in the bundle).
     fn from_str(text: &str) -> Result<ThresholdRule, ThresholdRuleError> {
         let bad = || ThresholdRuleError {
             given: text.to_owned(),
         };
         let (kind, value) = text.split_once(':').ok_or_else(bad)?;
+        let rate = || value.parse().ok().filter(|r: &f64| (0.0..1.0).contains(r));
         match kind {
-            "far" => value
-                .parse()
-                .ok()
-                .filter(|r: &f64| (0.0..1.0).contains(r))
-                .map(ThresholdRule::FalseAlarmRate),
+            "far" => rate().map(ThresholdRule::FalseAlarmRate),
+            "tail" => rate().map(ThresholdRule::TailFit),
             "fixed" => value
                 .parse()
                 .ok()
@@ -120,6 +131,7 @@ impl std::fmt::Display for ThresholdRule {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             ThresholdRule::FalseAlarmRate(r) => write!(f, "far:{r}"),
+            ThresholdRule::TailFit(r) => write!(f, "tail:{r}"),
             ThresholdRule::Fixed(v) => write!(f, "fixed:{v}"),
         }
     }
@@ -325,16 +337,21 @@ pub fn calibrate(
         error_score,
         smoothing_windows: scoring.smoothing_windows.clamp(1, MAX_SMOOTHING_WINDOWS),
     };
+    let sorted_scores = || {
+        let raw: Vec<f32> = residuals
+            .iter()
+            .zip(&totals)
+            .map(|(r, total)| calibration.window_score(r, n, *total))
+            .collect();
+        let mut scores = stream_scores(&calibration, &raw, samples);
+        scores.sort_by(f32::total_cmp);
+        scores
+    };
     calibration.threshold = match rule {
         ThresholdRule::Fixed(v) => v,
+        ThresholdRule::TailFit(rate) => tail_quantile(&sorted_scores(), rate),
         ThresholdRule::FalseAlarmRate(rate) => {
-            let raw: Vec<f32> = residuals
-                .iter()
-                .zip(&totals)
-                .map(|(r, total)| calibration.window_score(r, n, *total))
-                .collect();
-            let mut scores = stream_scores(&calibration, &raw, samples);
-            scores.sort_by(f32::total_cmp);
+            let scores = sorted_scores();
             // At most floor(rate · n) calibration windows lie strictly above the threshold.
             let above = (rate * scores.len() as f64).floor() as usize;
             let empirical = scores
@@ -355,6 +372,33 @@ pub fn calibrate(
         }
     };
     calibration
+}
+
+/// The score a share `rate` of windows exceeds, from `sorted` (ascending) calibration scores:
+/// the excesses of the highest [`TAIL_SHARE`] (at least 10) over the next lower score are
+/// fitted by an exponential (its maximum-likelihood scale is their mean excess), which is then
+/// extrapolated, `u + scale · ln(share / rate)`. A rate inside the fitted share is read off the
+/// scores directly. Never below the highest calibration score's neighbour `u`; 0 for no scores.
+pub fn tail_quantile(sorted: &[f32], rate: f64) -> f32 {
+    let len = sorted.len();
+    let tail = ((len as f64 * TAIL_SHARE).ceil() as usize)
+        .max(10)
+        .min(len.saturating_sub(1));
+    if tail == 0 {
+        return sorted.last().copied().unwrap_or(0.0);
+    }
+    let u = sorted[len - tail - 1];
+    let share = tail as f64 / len as f64;
+    if rate >= share {
+        let above = (rate * len as f64).floor() as usize;
+        return sorted[len - above.min(len - 1) - 1];
+    }
+    let scale = sorted[len - tail..]
+        .iter()
+        .map(|s| f64::from(s - u))
+        .sum::<f64>()
+        / tail as f64;
+    (f64::from(u) + scale * (share / rate.max(f64::MIN_POSITIVE)).ln()) as f32
 }
 
 /// How many standardized values a rule takes the worst of.
@@ -606,6 +650,31 @@ mod tests {
             let err = bad.parse::<ThresholdRule>().unwrap_err().to_string();
             assert!(err.contains("expected far:RATE"), "{bad}: {err}");
         }
+    }
+
+    #[test]
+    fn the_tail_fit_extrapolates_an_exponential_tail_beyond_the_calibration_windows() {
+        // 900 scores spaced by the exact quantiles of a unit exponential: the score that a
+        // share p exceeds is ln(1 / p).
+        let n = 900;
+        let sorted: Vec<f32> = (0..n)
+            .map(|i| -(1.0 - (i as f64 + 0.5) / n as f64).ln() as f32)
+            .collect();
+        let expected = (1e4f64).ln() as f32;
+        let fitted = tail_quantile(&sorted, 1e-4);
+        assert!((fitted - expected).abs() < 0.15, "{fitted} vs {expected}");
+        // Beyond the highest calibration score, where `far` would stop at the maximum.
+        assert!(fitted > sorted[n - 1] + 1.0);
+        // Lower rates give higher thresholds; a rate inside the fitted share is read off.
+        assert!(tail_quantile(&sorted, 1e-5) > fitted);
+        assert_eq!(tail_quantile(&sorted, 0.5), sorted[n / 2 - 1]);
+        // Too few scores to fit a tail: no panic, and the rule is stored by name.
+        assert_eq!(tail_quantile(&[], 1e-4), 0.0);
+        assert_eq!(tail_quantile(&[2.0], 1e-4), 2.0);
+        assert!(tail_quantile(&[1.0, 2.0, 3.0], 1e-4) >= 2.0);
+        let rule: ThresholdRule = "tail:0.0001".parse().unwrap();
+        assert_eq!(rule, ThresholdRule::TailFit(1e-4));
+        assert_eq!(rule.to_string(), "tail:0.0001");
     }
 
     #[test]

@@ -97,7 +97,7 @@ pub struct TrainingSettings {
     pub calibration_fraction: f64,
     /// Which cycles: `random` (seeded) or `newest` (the latest state of the robot).
     pub calibration_holdout: HoldOut,
-    /// Threshold rule: `far:RATE` or `fixed:AS`.
+    /// Threshold rule: `tail:RATE` (the default, `tail:0.0001`), `far:RATE` or `fixed:AS`.
     pub threshold: ThresholdRule,
     /// Scoring option: `total` (the paper), `worst-channel`, `worst-channel+ripple`,
     /// `worst-channel+ripple+bias`, `worst-channel+ripple+band` or

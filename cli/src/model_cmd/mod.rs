@@ -98,8 +98,9 @@ pub struct TrainArgs {
     /// `newest` (the last ones in the file: the robot's latest state, as the data to come)
     #[arg(long, value_enum, default_value_t = HoldOut::Random)]
     holdout: HoldOut,
-    /// Threshold rule: `far:RATE` (per-window false-alarm rate on calibration windows) or
-    /// `fixed:AS`.
+    /// Threshold rule: `tail:RATE` (per-window false-alarm rate extrapolated from the tail of
+    /// the calibration windows' scores; the default), `far:RATE` (read off the calibration
+    /// windows directly) or `fixed:AS`.
     #[arg(long, default_value_t = ThresholdRule::default())]
     threshold: ThresholdRule,
     /// Measurement: window length and stride in frames, `LENGTH:STRIDE` (agents cut the
