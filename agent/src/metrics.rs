@@ -124,6 +124,9 @@ pub struct AgentMetrics {
     pub spill_failures: Counter,
     /// Spilled files of an earlier run that could not be read back (removed).
     pub spill_unreadable: Counter,
+    /// Stored acknowledgements ignored, by reason (`malformed`, `other_robot`): nothing is
+    /// freed on them.
+    pub acks_refused: Family<Reason, Counter>,
 }
 
 impl AgentMetrics {
@@ -163,6 +166,7 @@ impl AgentMetrics {
             frames_acknowledged: Counter::default(),
             spill_failures: Counter::default(),
             spill_unreadable: Counter::default(),
+            acks_refused: Family::default(),
         };
         let labels = [("robot".into(), robot.as_str().to_owned().into())];
         let r = registry
@@ -288,6 +292,11 @@ impl AgentMetrics {
             m.spill_unreadable.clone(),
         );
         r.register(
+            "acks_refused",
+            "Stored acknowledgements ignored, by reason (malformed, other_robot); nothing is freed on them",
+            m.acks_refused.clone(),
+        );
+        r.register(
             "alarms_dropped",
             "Alarm events dropped because too many waited for the network",
             m.alarms_dropped.clone(),
@@ -301,7 +310,15 @@ impl AgentMetrics {
         for result in ["accepted", "bad_signature", "untrusted_key", "incompatible"] {
             drop(m.model_update(result));
         }
+        for reason in ["malformed", "other_robot"] {
+            drop(m.ack_refused(reason));
+        }
         m
+    }
+
+    /// The counter of stored acknowledgements ignored for `reason`.
+    pub fn ack_refused(&self, reason: &'static str) -> Counter {
+        (*self.acks_refused.get_or_create(&Reason { reason })).clone()
     }
 
     /// The counter of frames rejected for `reason` (a [`crate::frames::FrameError::label`]).

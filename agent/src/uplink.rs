@@ -80,7 +80,8 @@ pub(crate) async fn uplink(
                 None => source_done = true,
             },
             sample = next_sample(&acks) => {
-                if let Some(ack) = sample.and_then(|s| stored_ack(&s, &robot)) {
+                let payload = sample.map(|s| s.payload().to_bytes().into_owned());
+                if let Some(ack) = payload.and_then(|p| stored_ack(&p, &robot, &metrics)) {
                     let freed = buffer.ack(&ack);
                     metrics.frames_acknowledged.inc_by(freed.frames);
                     outbox.forget(&freed.chunks);
@@ -178,15 +179,18 @@ async fn next_sample(subscriber: &Option<AckSubscriber>) -> Option<zenoh::sample
     }
 }
 
-/// A stored acknowledgement for this robot, or `None` (logged) for anything else.
-fn stored_ack(sample: &zenoh::sample::Sample, robot: &RobotId) -> Option<StoredAck> {
-    match decode::<StoredAck>(&sample.payload().to_bytes()) {
+/// A stored acknowledgement for `robot` in `payload`, or `None` for anything else (logged and
+/// counted in `acks_refused`): nothing is freed on a malformed or foreign one.
+fn stored_ack(payload: &[u8], robot: &RobotId, metrics: &AgentMetrics) -> Option<StoredAck> {
+    match decode::<StoredAck>(payload) {
         Ok(ack) if &ack.robot == robot => Some(ack),
         Ok(ack) => {
+            metrics.ack_refused("other_robot").inc();
             tracing::warn!(robot = %ack.robot, "a stored acknowledgement for another robot; ignored");
             None
         }
         Err(e) => {
+            metrics.ack_refused("malformed").inc();
             tracing::warn!(error = %e, "malformed stored acknowledgement; ignored");
             None
         }
@@ -309,6 +313,39 @@ mod tests {
             frame_count: 50,
             frames: vec![0.0; 50 * 12],
         }
+    }
+
+    #[test]
+    fn only_a_well_formed_acknowledgement_for_this_robot_frees_anything() {
+        let robot = RobotId::new("arm-01").unwrap();
+        let mut registry = prometheus_client::registry::Registry::default();
+        let metrics = AgentMetrics::register(&mut registry, &robot);
+        let ack = |robot: &str| StoredAck {
+            robot: RobotId::new(robot).unwrap(),
+            stream: 5,
+            next_seq: 3,
+        };
+        let own = encode(&ack("arm-01")).unwrap();
+        assert_eq!(stored_ack(&own, &robot, &metrics), Some(ack("arm-01")));
+        let foreign = encode(&ack("arm-02")).unwrap();
+        assert_eq!(stored_ack(&foreign, &robot, &metrics), None);
+        assert_eq!(stored_ack(&own[..own.len() - 1], &robot, &metrics), None);
+        assert_eq!(stored_ack(b"not a message", &robot, &metrics), None);
+        assert_eq!(metrics.ack_refused("other_robot").get(), 1);
+        assert_eq!(metrics.ack_refused("malformed").get(), 2);
+        // A foreign acknowledgement frees nothing, even for a stream and seq the buffer holds.
+        let mut buffer = OfflineBuffer::new(1000, u64::MAX, ACK_TIMEOUT_NS);
+        let mut outbox = Outbox {
+            spill: None,
+            metrics: metrics.clone(),
+        };
+        for seq in 0..3 {
+            outbox.take(chunk(seq), &mut buffer);
+        }
+        if let Some(a) = stored_ack(&foreign, &robot, &metrics) {
+            buffer.ack(&a);
+        }
+        assert_eq!(buffer.held_frames(), 150);
     }
 
     #[test]
