@@ -80,8 +80,8 @@ pub(crate) async fn uplink(
                 None => source_done = true,
             },
             sample = next_sample(&acks) => {
-                let payload = sample.map(|s| s.payload().to_bytes().into_owned());
-                if let Some(ack) = payload.and_then(|p| stored_ack(&p, &robot, &metrics)) {
+                let ack = sample.and_then(|s| stored_ack(&s.payload().to_bytes(), &robot, &metrics));
+                if let Some(ack) = ack {
                     let freed = buffer.ack(&ack);
                     metrics.frames_acknowledged.inc_by(freed.frames);
                     outbox.forget(&freed.chunks);
