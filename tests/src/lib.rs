@@ -249,10 +249,17 @@ impl Fleet {
         self.trainer_with(procs, &[])
     }
 
-    /// [`Fleet::trainer`] with `extra` flags (e.g. `--config FILE`).
+    /// [`Fleet::trainer`] with `extra` flags (e.g. `--config FILE`, or `--epochs N` instead of
+    /// the default 2).
     pub fn trainer_with(&self, procs: &mut Procs, extra: &[&str]) -> SocketAddr {
         let data = self.dir.join("trainer");
         let log = self.dir.join("trainer.log");
+        // Two epochs keep trainings short; a test that must catch one running asks for more.
+        let default_epochs: &[&str] = if extra.contains(&"--epochs") {
+            &[]
+        } else {
+            &["--epochs", "2"]
+        };
         procs.spawn(
             "trainer",
             Command::new(bin("sentinel-trainer"))
@@ -269,9 +276,8 @@ impl Fleet {
                     "--fast",
                     "--first-model-after-cycles",
                     "3",
-                    "--epochs",
-                    "2",
                 ])
+                .args(default_epochs)
                 .args(extra),
             &log,
         );

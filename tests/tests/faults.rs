@@ -351,7 +351,9 @@ async fn a_rollback_racing_a_training_and_a_trainer_killed_mid_training_keep_ver
     let dir = tmp.path().to_owned();
     let mut procs = Procs::default();
     let fleet = Fleet::start(&dir, &mut procs);
-    let mut trainer = fleet.trainer(&mut procs);
+    // Trainings long enough (seconds) that a rollback and a kill surely land while one runs.
+    let slow_training = ["--epochs", "60"];
+    let mut trainer = fleet.trainer_with(&mut procs, &slow_training);
     let agent = fleet.agent(&mut procs, "arm-07", &[]);
     let on_version = |v: f64| move |t: &str| gauge(t, "sentinel_agent_model_version") == Some(v);
     until("arm-07 on v1", agent, &dir, on_version(1.0)).await;
@@ -381,7 +383,7 @@ async fn a_rollback_racing_a_training_and_a_trainer_killed_mid_training_keep_ver
     assert!(ok, "{said}");
     until("the next retraining running", trainer, &dir, training).await;
     procs.kill("trainer");
-    trainer = fleet.trainer(&mut procs);
+    trainer = fleet.trainer_with(&mut procs, &slow_training);
     until(
         "the restarted trainer serving arm-07's v3",
         trainer,
