@@ -11,7 +11,9 @@ use serde::Serialize;
 
 use sentinel_protocol::Calibration;
 
-use crate::calibration::{calibrate, stream_scores, window_scores, ScoringOptions, ThresholdRule};
+use crate::calibration::{
+    calibrate, stream_scores, window_scores, FamilyScale, ScoringOptions, ThresholdRule,
+};
 use crate::data::{SampleWindows, Windows};
 use crate::inference::{reconstruct, Sampling};
 use crate::pipeline::{FitError, TrainedModel};
@@ -202,6 +204,7 @@ pub fn evaluate_phase_calibrated(
     let scoring = ScoringOptions {
         error: model.calibration.error_score.rule(),
         smoothing_windows: 1,
+        family_scale: FamilyScale::default(),
     };
     let mut per_phase: Vec<Option<Calibration>> = vec![None; 256];
     for phase in 0..=u8::MAX {

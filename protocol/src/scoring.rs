@@ -38,7 +38,7 @@ pub struct ChannelStats {
 impl ChannelStats {
     /// The worst channel's standardized value, `value(c)` giving channel `c`'s raw value.
     #[inline]
-    fn worst(&self, value: impl Fn(usize) -> f32) -> f32 {
+    pub fn worst(&self, value: impl Fn(usize) -> f32) -> f32 {
         (0..self.mu.len())
             .map(|c| (value(c) - self.mu[c]) / self.sigma[c])
             .fold(f32::NEG_INFINITY, f32::max)
@@ -183,6 +183,18 @@ impl ErrorRule {
             ErrorRule::WorstChannelRippleOrBias => "worst-channel+ripple+bias",
             ErrorRule::WorstChannelRippleOrBand => "worst-channel+ripple+band",
             ErrorRule::WorstChannelRippleBandOrShape => "worst-channel+ripple+band+shape",
+        }
+    }
+
+    /// How many per-channel statistics (L1, ripple, ...) it takes the worst of; 0 for the
+    /// total.
+    pub const fn families(self) -> usize {
+        match self {
+            ErrorRule::Total => 0,
+            ErrorRule::WorstChannel => 1,
+            ErrorRule::WorstChannelOrRipple => 2,
+            ErrorRule::WorstChannelRippleOrBias | ErrorRule::WorstChannelRippleOrBand => 3,
+            ErrorRule::WorstChannelRippleBandOrShape => 4,
         }
     }
 }

@@ -3,7 +3,7 @@
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
-use sentinel_model::calibration::{ErrorRule, HoldOut, ScoringOptions, ThresholdRule};
+use sentinel_model::calibration::{ErrorRule, FamilyScale, HoldOut, ScoringOptions, ThresholdRule};
 use sentinel_protocol::scoring::MAX_SMOOTHING_WINDOWS;
 use sentinel_protocol::{FleetId, InputSet, Rate, ZenohArgs};
 use serde::{Deserialize, Serialize};
@@ -105,6 +105,9 @@ pub struct TrainingSettings {
     pub error_score: ErrorRule,
     /// Scoring option: windows averaged per score (1 = off, the paper).
     pub smoothing_windows: u32,
+    /// Scoring option: `tail` (the rule's statistics matched at the tail of the calibration
+    /// windows; the default) or `spread` (by standard deviation alone).
+    pub family_scale: FamilyScale,
     /// Seed of the training.
     pub seed: u64,
     /// Shards each batch is split into, trained on parallel threads (the same step up to the
@@ -125,6 +128,7 @@ impl Default for TrainingSettings {
             threshold: ThresholdRule::default(),
             error_score: ScoringOptions::RECOMMENDED.error,
             smoothing_windows: ScoringOptions::RECOMMENDED.smoothing_windows,
+            family_scale: ScoringOptions::RECOMMENDED.family_scale,
             seed: 42,
             shards: sentinel_model::training::TrainingConfig::DEFAULT_SHARDS,
         }

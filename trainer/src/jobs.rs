@@ -92,6 +92,7 @@ pub fn fit_options(config: &TrainerConfig) -> FitOptions {
         .with_scoring(ScoringOptions {
             error: t.error_score,
             smoothing_windows: t.smoothing_windows,
+            family_scale: t.family_scale,
         })
         .with_backend(match config.backend {
             Backend::Cpu => "flex",

@@ -18,7 +18,7 @@ use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 use sentinel_dataset::Frames;
 use sentinel_dataset::{baseline, voraus, VorausSample};
-use sentinel_model::calibration::{ErrorRule, HoldOut, ScoringOptions, ThresholdRule};
+use sentinel_model::calibration::{ErrorRule, FamilyScale, HoldOut, ScoringOptions, ThresholdRule};
 use sentinel_model::data::Windowing;
 use sentinel_model::evaluation::{evaluate, EvalReport};
 use sentinel_model::inference::Sampling;
@@ -139,6 +139,13 @@ pub struct ScoringArgs {
     #[arg(long, default_value_t = 1, value_name = "N",
           value_parser = clap::value_parser!(u32).range(1..=16))]
     smooth: u32,
+    /// Scoring option: how a rule's statistics are put on one scale before the worst is taken:
+    /// `tail` (each one's worst channel matched to the L1 error's at the alarm rate's tail; the
+    /// default, chosen on two validation sets) or `spread` (by calibration standard deviation
+    /// alone, as before)
+    #[arg(long, value_name = "SCALE", value_enum,
+          default_value_t = ScoringOptions::RECOMMENDED.family_scale)]
+    family_scale: FamilyScale,
 }
 
 impl ScoringArgs {
@@ -146,6 +153,7 @@ impl ScoringArgs {
         ScoringOptions {
             error: self.error,
             smoothing_windows: self.smooth,
+            family_scale: self.family_scale,
         }
     }
 }

@@ -20,7 +20,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::data::Windows;
 
+mod family_scale;
 mod threshold;
+use family_scale::FittedFamily;
+pub use family_scale::{FamilyScale, FAMILY_TAIL_RATE};
 pub use threshold::{
     normal_quantile, tail_quantile, ThresholdRule, ThresholdRuleError, TAIL_SHARE,
 };
@@ -32,6 +35,8 @@ pub struct ScoringOptions {
     pub error: ErrorRule,
     /// Average the scores of this many consecutive windows of a stream (1 = off).
     pub smoothing_windows: u32,
+    /// How the rule's statistic families are put on a common scale.
+    pub family_scale: FamilyScale,
 }
 
 impl ScoringOptions {
@@ -39,6 +44,7 @@ impl ScoringOptions {
     pub const PAPER: ScoringOptions = ScoringOptions {
         error: ErrorRule::Total,
         smoothing_windows: 1,
+        family_scale: FamilyScale::Spread,
     };
 
     /// The default of `sentinel train`, `sentinel eval` and the trainer service, chosen on a
@@ -47,15 +53,20 @@ impl ScoringOptions {
     pub const RECOMMENDED: ScoringOptions = ScoringOptions {
         error: ErrorRule::WorstChannelRippleBandOrShape,
         smoothing_windows: 1,
+        family_scale: FamilyScale::Tail,
     };
 
-    /// A short name, e.g. `worst-channel+smooth3`.
+    /// A short name, e.g. `worst-channel+smooth3`, or `worst-channel+ripple (spread)` for a
+    /// rule of several families on their spread only.
     pub fn describe(&self) -> String {
+        let mut name = self.error.name().to_string();
         if self.smoothing_windows > 1 {
-            format!("{}+smooth{}", self.error.name(), self.smoothing_windows)
-        } else {
-            self.error.name().to_string()
+            name = format!("{name}+smooth{}", self.smoothing_windows);
         }
+        if self.family_scale != FamilyScale::Tail && self.error.families() > 1 {
+            name = format!("{name} ({})", self.family_scale);
+        }
+        name
     }
 }
 
@@ -216,30 +227,33 @@ pub fn calibrate(
         .map(|r| r.iter().map(|v| v.abs()).sum())
         .collect();
     let (mu, sigma) = mean_std(totals.iter().map(|e| f64::from(*e)));
+    let family =
+        |value| FittedFamily::new(channel_stats(&residuals, n, value), &residuals, n, value);
+    // The L1 family is the scale every other family of the rule is matched to.
+    let l1 = family(channel_l1);
+    let matched = |value| family(value).scaled_to(&l1, scoring.family_scale);
     let error_score = match scoring.error {
         ErrorRule::Total => ErrorScore::Total,
-        ErrorRule::WorstChannel => {
-            ErrorScore::WorstChannel(channel_stats(&residuals, n, channel_l1))
-        }
+        ErrorRule::WorstChannel => ErrorScore::WorstChannel(l1.stats),
         ErrorRule::WorstChannelOrRipple => ErrorScore::WorstChannelOrRipple {
-            l1: channel_stats(&residuals, n, channel_l1),
-            ripple: channel_stats(&residuals, n, channel_ripple),
+            ripple: matched(channel_ripple),
+            l1: l1.stats,
         },
         ErrorRule::WorstChannelRippleOrBias => ErrorScore::WorstChannelRippleOrBias {
-            l1: channel_stats(&residuals, n, channel_l1),
-            ripple: channel_stats(&residuals, n, channel_ripple),
-            bias: channel_stats(&residuals, n, channel_bias),
+            ripple: matched(channel_ripple),
+            bias: matched(channel_bias),
+            l1: l1.stats,
         },
         ErrorRule::WorstChannelRippleOrBand => ErrorScore::WorstChannelRippleOrBand {
-            l1: channel_stats(&residuals, n, channel_l1),
-            ripple: channel_stats(&residuals, n, channel_ripple),
-            band: channel_stats(&residuals, n, channel_band),
+            ripple: matched(channel_ripple),
+            band: matched(channel_band),
+            l1: l1.stats,
         },
         ErrorRule::WorstChannelRippleBandOrShape => ErrorScore::WorstChannelRippleBandOrShape {
-            l1: channel_stats(&residuals, n, channel_l1),
-            ripple: channel_stats(&residuals, n, channel_ripple),
-            band: channel_stats(&residuals, n, channel_band),
-            shape: channel_stats(&residuals, n, channel_shape),
+            ripple: matched(channel_ripple),
+            band: matched(channel_band),
+            shape: matched(channel_shape),
+            l1: l1.stats,
         },
     };
     let mut calibration = Calibration {
@@ -347,6 +361,7 @@ mod tests {
         let worst = ScoringOptions {
             error: ErrorRule::WorstChannel,
             smoothing_windows: 1,
+            family_scale: FamilyScale::Spread,
         };
         let c = calibrate(
             &x,
@@ -378,6 +393,7 @@ mod tests {
         let options = ScoringOptions {
             error: ErrorRule::WorstChannel,
             smoothing_windows: 1,
+            family_scale: FamilyScale::Spread,
         };
         let c = calibrate(
             &x,
@@ -415,6 +431,7 @@ mod tests {
         let options = ScoringOptions {
             error: ErrorRule::WorstChannelOrRipple,
             smoothing_windows: 1,
+            family_scale: FamilyScale::Spread,
         };
         let c = calibrate(&x, &rec, &[0..50], ThresholdRule::Fixed(4.0), options);
         let ErrorScore::WorstChannelOrRipple { l1, ripple } = &c.error_score else {
@@ -434,6 +451,7 @@ mod tests {
         let smooth = ScoringOptions {
             error: ErrorRule::Total,
             smoothing_windows: 2,
+            family_scale: FamilyScale::Spread,
         };
         let c = calibrate(&x, &rec, &samples, ThresholdRule::Fixed(1.0), smooth);
         assert_eq!(c.smoothing_windows, 2);
@@ -445,10 +463,72 @@ mod tests {
         assert_eq!(
             ScoringOptions {
                 error: ErrorRule::WorstChannel,
-                smoothing_windows: 3
+                smoothing_windows: 3,
+                family_scale: FamilyScale::Tail,
             }
             .describe(),
             "worst-channel+smooth3"
+        );
+    }
+
+    #[test]
+    fn the_tail_scale_matches_every_family_to_the_l1_family_where_alarms_are_decided() {
+        // Pseudo-random residuals with rare sharp spikes: the ripple family's normal tail is
+        // heavier than the L1 family's.
+        let mut state = 12345u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
+        };
+        let (len, count) = (20, 400);
+        let mut x = Windows::empty(len, N_CHANNELS, 0);
+        for w in 0..count {
+            for t in 0..len {
+                for c in 0..N_CHANNELS {
+                    let spike = if (w + c) % 37 == 0 && t == 7 {
+                        6.0
+                    } else {
+                        0.0
+                    };
+                    x.data.push(next() + spike);
+                }
+            }
+        }
+        let rec = zeros_like(&x);
+        let fit = |family_scale| {
+            let options = ScoringOptions {
+                error: ErrorRule::WorstChannelOrRipple,
+                smoothing_windows: 1,
+                family_scale,
+            };
+            let c = calibrate(&x, &rec, &[0..count], ThresholdRule::Fixed(4.0), options);
+            let ErrorScore::WorstChannelOrRipple { l1, ripple } = c.error_score else {
+                panic!("ripple rule expected, got {:?}", c.error_score);
+            };
+            (l1, ripple)
+        };
+        let r = residuals(&x, &rec);
+        let level = |stats: &ChannelStats, value| {
+            FittedFamily::new(stats.clone(), &r, N_CHANNELS, value).tail_level()
+        };
+        let (l1, ripple) = fit(FamilyScale::Spread);
+        let (spread_l1, spread_ripple) = (level(&l1, channel_l1), level(&ripple, channel_ripple));
+        assert!(
+            spread_ripple > 1.2 * spread_l1,
+            "the data must give the families different tails: {spread_ripple} vs {spread_l1}"
+        );
+        let (tail_l1, tail_ripple) = fit(FamilyScale::Tail);
+        assert_eq!(
+            tail_l1, l1,
+            "the L1 family is the reference and stays as it is"
+        );
+        assert_eq!(tail_ripple.mu, ripple.mu);
+        let matched = level(&tail_ripple, channel_ripple);
+        assert!(
+            (matched - spread_l1).abs() < 1e-3 * spread_l1,
+            "ripple's tail {matched} against L1's {spread_l1}"
         );
     }
 
