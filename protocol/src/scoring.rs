@@ -31,7 +31,9 @@ pub const MAX_SMOOTHING_WINDOWS: u32 = 16;
 pub struct ChannelStats {
     /// Mean over the calibration windows.
     pub mu: Vec<f32>,
-    /// Standard deviation (> 0).
+    /// Scale (> 0): the standard deviation over the calibration windows, times the factor
+    /// that matches this statistic's tail to the other statistics of its rule where the
+    /// calibration asks for it (the trainer's family scale).
     pub sigma: Vec<f32>,
 }
 
