@@ -17,7 +17,7 @@ use sentinel_protocol::session::bound_loopback_endpoint;
 use sentinel_protocol::zenoh_config::{router_config, LOOPBACK_ANY_PORT};
 use sentinel_protocol::{FleetId, RobotId, ZenohArgs};
 use sentinel_sim::{fleet_robot, Category, FleetRobot};
-use sentinel_trainer::{TrainerConfig, TrainingSettings, Triggers};
+use sentinel_trainer::{Enrollment, TrainerConfig, TrainingSettings, Triggers};
 use tokio::sync::watch;
 
 /// Options of `sentinel demo`.
@@ -158,6 +158,15 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
         training: TrainingSettings {
             epochs: args.epochs,
             ..TrainingSettings::fast()
+        },
+        // The demo's robots and no other, as a deployed trainer lists its fleet.
+        enrollment: Enrollment {
+            robots: Some(
+                (1..=args.robots)
+                    .map(|i| fleet_robot(args.seed, i - 1).id)
+                    .collect(),
+            ),
+            ..Enrollment::default()
         },
         ..TrainerConfig::default()
     };

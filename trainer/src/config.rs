@@ -8,6 +8,8 @@ use sentinel_protocol::scoring::MAX_SMOOTHING_WINDOWS;
 use sentinel_protocol::{FleetId, InputSet, Rate, ZenohArgs};
 use serde::{Deserialize, Serialize};
 
+pub use crate::admission::Enrollment;
+
 /// Which burn backend trains.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
@@ -180,6 +182,8 @@ pub struct TrainerConfig {
     pub training: TrainingSettings,
     /// How long stored data is kept.
     pub retention: Retention,
+    /// Which robots' data is accepted, and how fast.
+    pub enrollment: Enrollment,
 }
 
 impl Default for TrainerConfig {
@@ -201,6 +205,7 @@ impl Default for TrainerConfig {
             triggers: Triggers::default(),
             training: TrainingSettings::default(),
             retention: Retention::default(),
+            enrollment: Enrollment::default(),
         }
     }
 }
@@ -221,6 +226,7 @@ impl TrainerConfig {
         anyhow::ensure!(self.max_concurrent >= 1, "max_concurrent must be >= 1");
         anyhow::ensure!(self.queue_capacity >= 1, "queue_capacity must be >= 1");
         anyhow::ensure!(self.rotate_chunks >= 1, "rotate_chunks must be >= 1");
+        self.enrollment.validate()?;
         let t = &self.triggers;
         anyhow::ensure!(t.cycle_s > 1.0, "triggers.cycle_s must be above 1 s");
         anyhow::ensure!(
@@ -319,6 +325,14 @@ mod deploy_files {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/trainer.toml");
         let config = super::TrainerConfig::from_file(&path).unwrap();
         assert_eq!(config.triggers.first_model_after_cycles, 60);
+        let robots = config
+            .enrollment
+            .robots
+            .expect("the deployed trainer lists its robots");
+        assert!(
+            robots.iter().any(|r| r.as_str() == "arm-07"),
+            "deploy/agent.toml's robot"
+        );
     }
 }
 

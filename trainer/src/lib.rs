@@ -1,10 +1,12 @@
 //! The central retraining service: per-robot data store (MCAP), retrain triggers and queue,
 //! training with `sentinel-model`, signing, publishing, the version registry, acks and rollback.
 //!
-//! The behaviour lives in parts tests drive without a network: [`scheduler`] (the trigger
+//! The behaviour lives in parts tests drive without a network: [`admission`] (whom it
+//! believes), [`scheduler`] (the trigger
 //! policy and the queue), [`control`] (operators' requests and their replies), [`delivery`] (models sent again until answered), [`store`], [`registry`], [`jobs`] (train, re-sign, measure drift);
 //! [`service`] is the thin shell of Zenoh subscribers, queryables and tasks around them.
 
+pub mod admission;
 pub mod config;
 pub mod control;
 pub mod delivery;
@@ -16,5 +18,5 @@ pub mod scheduler;
 pub mod service;
 pub mod store;
 
-pub use config::{Backend, TrainerConfig, TrainingSettings, Triggers};
+pub use config::{Backend, Enrollment, TrainerConfig, TrainingSettings, Triggers};
 pub use service::run;

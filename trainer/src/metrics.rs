@@ -9,12 +9,24 @@ use prometheus_client::metrics::gauge::Gauge;
 use prometheus_client::metrics::histogram::Histogram;
 use prometheus_client::registry::{Registry, Unit};
 
+use crate::admission::Refusal;
+
 /// A `result`/`reason` label: a fixed word from the error types' own labels
 /// ([`sentinel_protocol::DecodeError::reason`], [`crate::store::Refused::label`], …).
 #[derive(Debug, Clone, Copy, Hash, PartialEq, Eq, EncodeLabelSet)]
 pub struct Outcome {
     /// The outcome.
     pub result: &'static str,
+}
+
+/// A refused agent message other than a chunk: its `kind` (alarm, ack) and `reason`
+/// ([`crate::admission::Refusal::label`], or `malformed`).
+#[derive(Debug, Clone, Copy, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct MessageRefusal {
+    /// alarm | ack
+    pub kind: &'static str,
+    /// Why it was refused.
+    pub reason: &'static str,
 }
 
 /// A `robot` label: a validated robot id, bounded by the fleet.
@@ -87,8 +99,11 @@ pub struct TrainerMetrics {
     pub acks: Family<Outcome, Counter>,
     /// Chunks stored.
     pub chunks_stored: Counter,
-    /// Chunks not stored, by reason (duplicate, malformed, channels, rate, store).
+    /// Chunks not stored, by reason (duplicate, malformed, wrong_key, not_enrolled,
+    /// rate_limited, store, ...).
     pub chunks_refused: Family<Outcome, Counter>,
+    /// Alarm events and model acks not believed, by kind and reason.
+    pub messages_refused: Family<MessageRefusal, Counter>,
     /// Frames stored per robot.
     pub frames_stored: Family<Robot, Gauge>,
     /// Mean anomaly score of a robot's recent normal windows at the last drift check.
@@ -135,6 +150,7 @@ impl TrainerMetrics {
             acks: Family::default(),
             chunks_stored: Counter::default(),
             chunks_refused: Family::default(),
+            messages_refused: Family::default(),
             frames_stored: Family::default(),
             drift_score: Family::default(),
             model_version: Family::default(),
@@ -197,6 +213,11 @@ impl TrainerMetrics {
             "chunks_refused",
             "Torque chunks not stored, by reason",
             m.chunks_refused.clone(),
+        );
+        r.register(
+            "messages_refused",
+            "Alarm events and model acks not believed (malformed, under another robot's key, from a robot not enrolled), by kind and reason",
+            m.messages_refused.clone(),
         );
         r.register(
             "frames_stored",
@@ -280,8 +301,19 @@ impl TrainerMetrics {
         for result in ["accepted", "bad_signature", "incompatible", "persist"] {
             drop(m.acks.get_or_create(&Outcome { result }));
         }
-        for result in ["duplicate", "malformed", "store"] {
+        for result in ["duplicate", "malformed", "store"]
+            .into_iter()
+            .chain(Refusal::LABELS)
+        {
             drop(m.chunks_refused.get_or_create(&Outcome { result }));
+        }
+        for kind in ["alarm", "ack"] {
+            for reason in ["malformed", "wrong_key", "not_enrolled"] {
+                drop(
+                    m.messages_refused
+                        .get_or_create(&MessageRefusal { kind, reason }),
+                );
+            }
         }
         for what in [Quarantined::StoreFile, Quarantined::Registry] {
             drop(m.quarantined(what));
@@ -296,6 +328,13 @@ impl TrainerMetrics {
                 what: what.as_str(),
             })
             .clone()
+    }
+
+    /// Counts a refused alarm event or ack.
+    pub fn message_refused(&self, kind: &'static str, reason: &'static str) {
+        self.messages_refused
+            .get_or_create(&MessageRefusal { kind, reason })
+            .inc();
     }
 
     /// Counts a refused chunk.

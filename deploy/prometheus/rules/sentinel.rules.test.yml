@@ -229,6 +229,27 @@ tests:
               summary: "Trainer t:9200 moved an unreadable registry aside"
               description: "Something on its disk could not be read at start-up and was quarantined; the rest is served. Inspect the quarantine directory."
 
+  - name: trainer refused senders
+    interval: 1m
+    input_series:
+      - series: 'sentinel_trainer_chunks_refused_total{instance="t:9200",result="wrong_key"}'
+        values: '0+0x30'
+      - series: 'sentinel_trainer_chunks_refused_total{instance="t:9200",result="duplicate"}'
+        values: '0 5 10 15+0x27'
+      - series: 'sentinel_trainer_messages_refused_total{instance="t:9200",kind="ack",reason="wrong_key"}'
+        values: '0+0x10 1+0x20'
+    alert_rule_test:
+      - eval_time: 5m
+        alertname: SentinelTrainerRefusedSenders
+        exp_alerts: []
+      - eval_time: 12m
+        alertname: SentinelTrainerRefusedSenders
+        exp_alerts:
+          - exp_labels: { severity: warning, instance: "t:9200" }
+            exp_annotations:
+              summary: "Trainer t:9200 refused messages under another robot's key or from robots not enrolled"
+              description: "A device on the robot network writes data it may not, or a new robot is missing from [enrollment] robots; the trainer's log names the key and the robot."
+
   - name: trainer disk low
     interval: 1m
     input_series:

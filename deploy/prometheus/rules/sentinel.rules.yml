@@ -82,6 +82,12 @@ groups:
         annotations:
           summary: "Trainer {{ $labels.instance }} moved an unreadable {{ $labels.what }} aside"
           description: "Something on its disk could not be read at start-up and was quarantined; the rest is served. Inspect the quarantine directory."
+      - alert: SentinelTrainerRefusedSenders
+        expr: sum by (instance) (increase(sentinel_trainer_chunks_refused_total{result=~"wrong_key|not_enrolled"}[10m])) + sum by (instance) (increase(sentinel_trainer_messages_refused_total{reason=~"wrong_key|not_enrolled"}[10m])) > 0
+        labels: { severity: warning }
+        annotations:
+          summary: "Trainer {{ $labels.instance }} refused messages under another robot's key or from robots not enrolled"
+          description: "A device on the robot network writes data it may not, or a new robot is missing from [enrollment] robots; the trainer's log names the key and the robot."
       - alert: SentinelTrainerDiskLow
         expr: sentinel_trainer_disk_free_bytes / sentinel_trainer_disk_total_bytes < 0.1
         for: 5m

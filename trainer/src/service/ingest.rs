@@ -1,6 +1,7 @@
 //! What arrives from agents: torque chunks (stored, then acknowledged), alarm events and model
-//! acks. Each handler decodes strictly, checks the key against the payload where it can,
-//! counts every refusal, and never panics on what it reads.
+//! acks. Each handler decodes strictly, believes the message only when [`Admission`] does (the
+//! key's robot is the payload's, of this fleet, enrolled; torque within its rate), counts every
+//! refusal, and never panics on what it reads.
 
 use super::*;
 
@@ -14,13 +15,16 @@ pub(super) fn on_chunk(shared: &Shared, key: &str, payload: &[u8]) -> Option<Sto
             return None;
         }
     };
-    match parse_key(key) {
-        Ok(p) if p.robot == chunk.robot => {}
-        _ => {
-            tracing::warn!(key, robot = %chunk.robot, "chunk published under another robot's key");
-            shared.metrics.refused("wrong_key");
-            return None;
-        }
+    let admitted = {
+        let mut admission = lock(&shared.admission);
+        admission
+            .sender(key, &chunk.robot)
+            .and_then(|()| admission.take(&chunk.robot, payload.len(), std::time::Instant::now()))
+    };
+    if let Err(refusal) = admitted {
+        tracing::warn!(key, robot = %chunk.robot, %refusal, "torque chunk refused");
+        shared.metrics.refused(refusal.label());
+        return None;
     }
     let robot = chunk.robot.clone();
     let outcome = shared.with_store(&robot, |s| {
@@ -73,9 +77,15 @@ pub(super) fn on_alarm(shared: &Shared, key: &str, payload: &[u8]) {
         Ok(e) => e,
         Err(e) => {
             tracing::warn!(key, error = %e, "malformed alarm event");
+            shared.metrics.message_refused("alarm", "malformed");
             return;
         }
     };
+    if let Err(refusal) = lock(&shared.admission).sender(key, &event.robot) {
+        tracing::warn!(key, robot = %event.robot, %refusal, "alarm event refused");
+        shared.metrics.message_refused("alarm", refusal.label());
+        return;
+    }
     let robot = event.robot.clone();
     match shared.with_store(&robot, |s| s.record_alarm(&event, payload)) {
         Ok(Ok(())) => {}
@@ -87,14 +97,21 @@ pub(super) fn on_alarm(shared: &Shared, key: &str, payload: &[u8]) {
     }
 }
 
-pub(super) fn on_ack(shared: &Shared, payload: &[u8]) {
+pub(super) fn on_ack(shared: &Shared, key: &str, payload: &[u8]) {
     let ack: ModelAck = match decode(payload) {
         Ok(a) => a,
         Err(e) => {
-            tracing::warn!(error = %e, "malformed ack");
+            tracing::warn!(key, error = %e, "malformed ack");
+            shared.metrics.message_refused("ack", "malformed");
             return;
         }
     };
+    if let Err(refusal) = lock(&shared.admission).sender(key, &ack.robot) {
+        // A forged ack would mark a model delivered that its robot never took.
+        tracing::warn!(key, robot = %ack.robot, %refusal, "model ack refused");
+        shared.metrics.message_refused("ack", refusal.label());
+        return;
+    }
     let (label, verdict) = match &ack.verdict {
         AckVerdict::Accepted => ("accepted", "accepted".to_owned()),
         AckVerdict::Rejected { reason, detail } => (

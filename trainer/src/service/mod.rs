@@ -32,6 +32,7 @@ use zenoh::qos::CongestionControl;
 use zenoh::query::Query;
 use zenoh::Session;
 
+use crate::admission::Admission;
 use crate::config::TrainerConfig;
 use crate::control::{self, ControlRequest};
 use crate::delivery::Deliveries;
@@ -68,6 +69,8 @@ struct Shared {
     models: Mutex<HashMap<RobotId, Arc<TrainedModel>>>,
     /// Models sent and not acknowledged yet ([`crate::delivery`]).
     deliveries: Mutex<Deliveries>,
+    /// Whom it believes ([`crate::admission`]).
+    admission: Mutex<Admission>,
     work: Notify,
 }
 
@@ -207,6 +210,12 @@ pub async fn run(config: TrainerConfig, mut shutdown: watch::Receiver<bool>) -> 
         .map_err(|_| anyhow!("opening the zenoh session took over {STEP:?}"))?
         .map_err(|e| anyhow!("opening the zenoh session: {e}"))?;
 
+    let admission = Admission::new(config.fleet.clone(), &config.enrollment);
+    if admission.is_open() {
+        tracing::warn!(
+            "no [enrollment] robots list: data from any robot id of the fleet is accepted"
+        );
+    }
     let shared = Arc::new(Shared {
         config: config.clone(),
         session: session.clone(),
@@ -218,6 +227,7 @@ pub async fn run(config: TrainerConfig, mut shutdown: watch::Receiver<bool>) -> 
         queue: Mutex::new(TrainingQueue::new(config.queue_capacity)),
         models: Mutex::new(HashMap::new()),
         deliveries: Mutex::new(Deliveries::default()),
+        admission: Mutex::new(admission),
         work: Notify::new(),
     });
     restore(&shared)?;
@@ -259,7 +269,7 @@ pub async fn run(config: TrainerConfig, mut shutdown: watch::Receiver<bool>) -> 
         let s = shared.clone();
         tasks.spawn(async move {
             while let Ok(sample) = acks.recv_async().await {
-                on_ack(&s, &sample.payload().to_bytes());
+                on_ack(&s, sample.key_expr().as_str(), &sample.payload().to_bytes());
             }
         });
     }

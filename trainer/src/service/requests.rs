@@ -13,11 +13,22 @@ pub(super) fn control_request<M: ControlRequest>(
         .payload()
         .map(|p| p.to_bytes().into_owned())
         .unwrap_or_default();
-    control::decode_request(query.key_expr().as_str(), &payload).map_err(|refused| {
-        tracing::warn!(reply = %refused.reply, reason = refused.reason, "control request refused");
-        shared.metrics.refused(refused.reason);
-        refused.reply
-    })
+    let request: M =
+        control::decode_request(query.key_expr().as_str(), &payload).map_err(|refused| {
+            tracing::warn!(reply = %refused.reply, reason = refused.reason, "control request refused");
+            shared.metrics.refused(refused.reason);
+            refused.reply
+        })?;
+    if let Err(refusal) = lock(&shared.admission).enrolled(request.robot()) {
+        tracing::warn!(%refusal, "control request refused");
+        shared.metrics.refused(refusal.label());
+        return Err(ControlReply::refused(
+            request.robot().clone(),
+            ControlRefusal::BadRequest,
+            refusal.to_string(),
+        ));
+    }
+    Ok(request)
 }
 
 pub(super) async fn answer(query: &Query, reply: ControlReply) {

@@ -1,0 +1,134 @@
+//! What the trainer believes (real router, real trainer process, a stock Zenoh client playing
+//! the attacker): a message names its robot in its key and in its payload, and the trainer
+//! takes it only when both agree and the robot is enrolled; torque is also held to a per-robot
+//! byte rate. Every refusal is counted and leaves nothing on disk.
+
+#![allow(clippy::unwrap_used)] // tests fail loudly by design
+
+use rand::rngs::StdRng;
+use rand::SeedableRng;
+use sentinel_protocol::keys::{robot_key, Topic};
+use sentinel_protocol::{
+    encode, test_util, AckVerdict, ChannelLayout, FleetId, InputSet, ModelAck, RobotId, TorqueChunk,
+};
+use sentinel_tests::{frames_stored, metric, until, Fleet, Procs};
+
+fn id(text: &str) -> RobotId {
+    RobotId::new(text).unwrap()
+}
+
+/// A valid 50-frame chunk of `robot` with the default inputs, number `seq` of stream 1
+/// (about 6 kB).
+fn chunk(robot: &str, seq: u64) -> Vec<u8> {
+    let width = InputSet::default().channels().width();
+    let chunk = TorqueChunk {
+        robot: id(robot),
+        channels: ChannelLayout::Set(InputSet::default()),
+        sample_rate_hz: 100.0,
+        stream: 1,
+        seq,
+        oldest_unacked_seq: 0,
+        first_frame: seq * 50,
+        timestamp_ns: 1 + seq * 500_000_000,
+        frame_count: 50,
+        frames: vec![1.0; 50 * width],
+    };
+    encode(&chunk).unwrap().to_vec()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_trainer_believes_only_enrolled_robots_under_their_own_keys_and_within_their_rate() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().to_owned();
+    let mut procs = Procs::default();
+    let fleet = Fleet::start(&dir, &mut procs);
+    // Two enrolled robots; a bucket of 10 kB refilled at 100 B/s holds one chunk (about
+    // 6 kB), and the next one fits only 20 s later.
+    let config = dir.join("trainer.toml");
+    std::fs::write(
+        &config,
+        "[enrollment]\nrobots = [\"arm-01\", \"arm-02\"]\nmax_bytes_per_s = 100\nburst_s = 100.0\n",
+    )
+    .unwrap();
+    let trainer = fleet.trainer_with(&mut procs, &["--config", config.to_str().unwrap()]);
+    let session = fleet.client().await;
+    let demo = FleetId::new("demo").unwrap();
+    let key = |robot: &str, topic| robot_key(&demo, &id(robot), topic);
+    let robots = dir.join("trainer/robots");
+
+    // arm-01 writes arm-02's torque, alarm and ack under its own keys.
+    session
+        .put(key("arm-01", Topic::Torque), chunk("arm-02", 0))
+        .await
+        .unwrap();
+    let alarm = sentinel_protocol::AlarmEvent {
+        robot: id("arm-02"),
+        ..test_util::alarm_event(&mut StdRng::seed_from_u64(1))
+    };
+    session
+        .put(
+            key("arm-01", Topic::Alarm),
+            encode(&alarm).unwrap().to_vec(),
+        )
+        .await
+        .unwrap();
+    let ack = ModelAck {
+        robot: id("arm-02"),
+        version: 1,
+        verdict: AckVerdict::Accepted,
+    };
+    session
+        .put(
+            key("arm-01", Topic::ModelAck),
+            encode(&ack).unwrap().to_vec(),
+        )
+        .await
+        .unwrap();
+    // A robot that is not enrolled, under its own key.
+    session
+        .put(key("evil-99", Topic::Torque), chunk("evil-99", 0))
+        .await
+        .unwrap();
+    let refused = until("every forged message refused", trainer, &dir, |t| {
+        let count = |series: &str| metric(t, series).unwrap_or(0.0);
+        count("sentinel_trainer_chunks_refused_total{result=\"wrong_key\"}") == 1.0
+            && count("sentinel_trainer_chunks_refused_total{result=\"not_enrolled\"}") == 1.0
+            && count("sentinel_trainer_messages_refused_total{kind=\"alarm\",reason=\"wrong_key\"}")
+                == 1.0
+            && count("sentinel_trainer_messages_refused_total{kind=\"ack\",reason=\"wrong_key\"}")
+                == 1.0
+    })
+    .await;
+    assert_eq!(
+        metric(&refused, "sentinel_trainer_acks_total{result=\"accepted\"}"),
+        Some(0.0),
+        "the forged ack was not taken for arm-02's"
+    );
+    for robot in ["arm-01", "arm-02", "evil-99"] {
+        assert!(!robots.join(robot).exists(), "nothing stored for {robot}");
+    }
+    // An operator's retrain of a robot that is not enrolled is refused, by name.
+    let (ok, said) = fleet.control(&["retrain", "--robot", "evil-99"]);
+    assert!(!ok, "{said}");
+    assert!(said.contains("not enrolled"), "{said}");
+
+    // arm-01's own chunk is stored; its next one, at once, is over its rate.
+    session
+        .put(key("arm-01", Topic::Torque), chunk("arm-01", 0))
+        .await
+        .unwrap();
+    session
+        .put(key("arm-01", Topic::Torque), chunk("arm-01", 1))
+        .await
+        .unwrap();
+    let limited = until("arm-01's second chunk over its rate", trainer, &dir, |t| {
+        metric(
+            t,
+            "sentinel_trainer_chunks_refused_total{result=\"rate_limited\"}",
+        ) == Some(1.0)
+            && frames_stored(t, "arm-01") == 50.0
+    })
+    .await;
+    assert_eq!(frames_stored(&limited, "arm-02"), 0.0);
+    assert!(!robots.join("arm-02").exists() && !robots.join("evil-99").exists());
+}
