@@ -119,7 +119,9 @@ pub fn load(
         reason: e.reason(),
         detail: e.to_string(),
     })?;
-    let claimed = bundle.unverified_manifest().map(|m| m.version).unwrap_or(0);
+    // Only the claimed version, for the rejection ack: nothing else of an unverified
+    // manifest is decoded.
+    let claimed = bundle.claimed_identity().map_or(0, |(_, version)| version);
     let verified = bundle
         .verify(
             trusted,

@@ -804,6 +804,16 @@ impl ModelBundle {
         decode_manifest(&self.manifest)
     }
 
+    /// The robot and version the manifest claims, NOT checked: read from its first two fields
+    /// only, so none of its lists is decoded and a hostile manifest costs nothing before
+    /// [`ModelBundle::verify`] has checked the signature. For naming the version in a
+    /// rejection ack; never act on it.
+    pub fn claimed_identity(&self) -> Option<(RobotId, u64)> {
+        postcard::take_from_bytes::<(RobotId, u64)>(&self.manifest)
+            .ok()
+            .map(|(identity, _)| identity)
+    }
+
     /// Checks signer, signature, manifest, robot, version and every tensor, in that order; only
     /// then are the weights handed out.
     pub fn verify(

@@ -454,3 +454,34 @@ fn weights_are_plain_safetensors() {
     assert_eq!(t["shape"], serde_json::json!([30, 30]));
     assert_eq!(Weights::from_safetensors(&bytes).unwrap(), w);
 }
+
+#[test]
+fn the_claimed_identity_reads_two_fields_and_nothing_of_the_lists_after_them() {
+    let (m, w) = tiny_parts();
+    let (robot, version) = (m.robot.clone(), m.version);
+    let good = ModelBundle::from_bytes(&signed(m, w)).unwrap();
+    assert_eq!(good.claimed_identity(), Some((robot.clone(), version)));
+
+    // A forged manifest: a robot and a version, then bytes that are no manifest (where a full
+    // decode reads on, a hostile list length would make it allocate). The claimed identity
+    // stops after the version.
+    let mut manifest = postcard::to_stdvec(&(robot.clone(), 9u64)).unwrap();
+    manifest.extend([0xFF, 0xFF, 0xFF, 0xFF, 0x01]);
+    let parts = (
+        serde_bytes::Bytes::new(&manifest),
+        serde_bytes::Bytes::new(&[]),
+        serde_bytes::Bytes::new(&[0u8; 32]),
+        serde_bytes::Bytes::new(&[0u8; 64]),
+    );
+    let mut bytes = vec![
+        b'S',
+        b'N',
+        sentinel_protocol::codec::FORMAT_VERSION,
+        <ModelBundle as sentinel_protocol::Message>::KIND as u8,
+    ];
+    bytes.extend(postcard::to_stdvec(&parts).unwrap());
+    let forged = ModelBundle::from_bytes(&bytes).unwrap();
+    assert_eq!(forged.claimed_identity(), Some((robot, 9)));
+    assert!(forged.unverified_manifest().is_err());
+    assert!(forged.verify(&trusted(), &VerifyPolicy::default()).is_err());
+}
