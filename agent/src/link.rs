@@ -293,7 +293,13 @@ pub(crate) async fn model_updates(
     let Some(session) = session_of(&mut slot).await else {
         return;
     };
-    let subscriber = match session.declare_subscriber(&updates.bundle_key).await {
+    // A ring of two: a burst of bundles (a hostile one among them) holds at most two in memory,
+    // and the newest wins; a model the trainer means is also asked for at every reconnect.
+    let subscriber = match session
+        .declare_subscriber(&updates.bundle_key)
+        .with(zenoh::handlers::RingChannel::new(2))
+        .await
+    {
         Ok(s) => s,
         Err(e) => {
             tracing::error!(error = %e, "subscribing to model bundles");

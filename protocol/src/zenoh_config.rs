@@ -10,6 +10,8 @@ use std::path::PathBuf;
 use serde::Deserialize;
 use zenoh::Config;
 
+use crate::codec::DecodeLimits;
+
 /// Listen endpoint for an in-process router in tests and the demo: loopback, port chosen by
 /// the OS. Read the bound port back with `session.info().locators()`; pre-picking a "free"
 /// port races with other processes.
@@ -92,11 +94,23 @@ fn set_endpoints(
     set(config, key, &json)
 }
 
-/// Switches multicast and gossip scouting off. Every constructor here calls it last, so no file
-/// or flag can turn discovery back on.
+/// The largest Zenoh message a Sentinel process takes, in bytes: the largest payload the
+/// protocol decodes (a bundle, [`DecodeLimits::BUNDLE`]) and 1 MiB for Zenoh's own framing.
+/// Zenoh's default is 1 GiB, which a peer could make the receiver reassemble before any of our
+/// checks runs.
+pub const MAX_MESSAGE_BYTES: usize = DecodeLimits::BUNDLE.max_payload_bytes + (1 << 20);
+
+/// Switches multicast and gossip scouting off and bounds the message size
+/// ([`MAX_MESSAGE_BYTES`]). Every constructor here calls it last, so no file or flag can turn
+/// discovery back on or let a larger message in.
 pub fn harden(config: &mut Config) -> Result<(), ConfigError> {
     set(config, "scouting/multicast/enabled", "false")?;
-    set(config, "scouting/gossip/enabled", "false")
+    set(config, "scouting/gossip/enabled", "false")?;
+    set(
+        config,
+        "transport/link/rx/max_message_size",
+        &MAX_MESSAGE_BYTES.to_string(),
+    )
 }
 
 /// Whether a config has both multicast and gossip scouting off.
@@ -270,6 +284,12 @@ mod tests {
             assert_eq!(
                 config.get_json("scouting/multicast/enabled").unwrap(),
                 "false"
+            );
+            assert_eq!(
+                config
+                    .get_json("transport/link/rx/max_message_size")
+                    .unwrap(),
+                MAX_MESSAGE_BYTES.to_string()
             );
         }
     }

@@ -358,5 +358,10 @@ mod router_config {
             .collect();
         assert!(text.contains("multicast:{enabled:false}"), "{text}");
         assert!(text.contains("gossip:{enabled:false}"), "{text}");
+        let bound = sentinel_protocol::zenoh_config::MAX_MESSAGE_BYTES.to_string();
+        assert!(
+            text.contains(&format!("max_message_size:{bound}")),
+            "the file states the protocol's bound itself (zenohd reads it): {bound}"
+        );
     }
 }
