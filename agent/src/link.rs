@@ -23,7 +23,7 @@ use zenoh::Session;
 
 use crate::config::AgentConfig;
 use crate::metrics::AgentMetrics;
-use crate::model_store::ModelStore;
+use crate::model_store::{minimum_update_version, ModelStore};
 use crate::runtime::{now_ns, LiveView};
 use crate::update::{self, Compatibility, LoadedModel, Rejection};
 
@@ -183,6 +183,8 @@ pub(crate) struct Updates {
     pub trusted: TrustedKeys,
     pub compat: Compatibility,
     pub store: ModelStore,
+    /// The highest version accepted before this run ([`ModelStore::floor`]).
+    pub version_floor: u64,
     pub current_version: Arc<AtomicU64>,
     pub swap_tx: std_mpsc::Sender<LoadedModel>,
     pub metrics: AgentMetrics,
@@ -196,10 +198,10 @@ impl Updates {
         let trusted = self.trusted.clone();
         let compat = self.compat.clone();
         let store = self.store.clone();
-        let min = Some(current + 1);
+        let min = Some(minimum_update_version(current, self.version_floor));
         let outcome = tokio::task::spawn_blocking(move || {
             let model = update::load(&bytes, &trusted, &compat, min)?;
-            store.save(&bytes).map_err(|e| Rejection {
+            store.save(&bytes, model.version).map_err(|e| Rejection {
                 version: model.version,
                 reason: RejectReason::Persist,
                 detail: e.to_string(),

@@ -154,8 +154,13 @@ pub async fn run(
     // The last good model, if any: the agent resumes scoring before it reaches anyone.
     let current_version = Arc::new(AtomicU64::new(0));
     let (swap_tx, swap_rx) = std_mpsc::channel::<LoadedModel>();
+    // No bundle older than one this agent already ran, stored or sent, is taken again.
+    let version_floor = store.floor().unwrap_or_else(|e| {
+        tracing::error!(error = %e, "version floor unreadable: only the stored model's version holds");
+        0
+    });
     if let Some(bytes) = store.load()? {
-        match update::load(&bytes, &trusted, &compat, None) {
+        match update::load(&bytes, &trusted, &compat, Some(version_floor)) {
             Ok(model) => {
                 tracing::info!(version = model.version, "resuming with the stored model");
                 current_version.store(model.version, Ordering::SeqCst);
@@ -221,6 +226,7 @@ pub async fn run(
                 trusted,
                 compat,
                 store,
+                version_floor,
                 current_version: current_version.clone(),
                 swap_tx,
                 metrics: metrics.clone(),

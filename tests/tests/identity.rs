@@ -17,6 +17,18 @@ fn id(text: &str) -> RobotId {
     RobotId::new(text).unwrap()
 }
 
+/// The value of the first series of `name` whose labels contain `label` (0 when none).
+fn labelled(text: &str, name: &str, label: &str) -> f64 {
+    text.lines()
+        .filter(|l| !l.starts_with('#'))
+        .filter_map(|l| l.split_once(' '))
+        .find(|(series, _)| {
+            (*series == name || series.starts_with(&format!("{name}{{"))) && series.contains(label)
+        })
+        .and_then(|(_, value)| value.trim().parse().ok())
+        .unwrap_or(0.0)
+}
+
 /// A valid 50-frame chunk of `robot` with the default inputs, number `seq` of stream 1
 /// (about 6 kB).
 fn chunk(robot: &str, seq: u64) -> Vec<u8> {
@@ -131,4 +143,56 @@ async fn the_trainer_believes_only_enrolled_robots_under_their_own_keys_and_with
     .await;
     assert_eq!(frames_stored(&limited, "arm-02"), 0.0);
     assert!(!robots.join("arm-02").exists() && !robots.join("evil-99").exists());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_older_signed_bundle_is_refused_after_the_agents_current_bundle_is_deleted() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().to_owned();
+    let mut procs = Procs::default();
+    let fleet = Fleet::start(&dir, &mut procs);
+    let _trainer = fleet.trainer(&mut procs);
+    let mut agent = fleet.agent(&mut procs, "arm-05", &[]);
+    let on_version = |v: f64| move |t: &str| labelled(t, "sentinel_agent_model_version", "") == v;
+    until("arm-05 on v1", agent, &dir, on_version(1.0)).await;
+    let (ok, said) = fleet.control(&["retrain", "--robot", "arm-05"]);
+    assert!(ok, "{said}");
+    until("arm-05 on v2", agent, &dir, on_version(2.0)).await;
+
+    // The trainer goes away; the agent restarts without its current bundle, and someone
+    // replays the trainer's own, validly signed v1 on its bundle key.
+    procs.kill("trainer");
+    procs.kill("arm-05");
+    std::fs::remove_file(dir.join("models-arm-05/current.bundle")).unwrap();
+    agent = fleet.agent(&mut procs, "arm-05", &[]);
+    let old = std::fs::read(dir.join("trainer/bundles/arm-05/v000001.bundle")).unwrap();
+    let session = fleet.client().await;
+    let bundle_key = robot_key(
+        &FleetId::new("demo").unwrap(),
+        &id("arm-05"),
+        Topic::ModelBundle,
+    );
+    let refused = until("the replayed v1 refused as stale", agent, &dir, |t| {
+        labelled(
+            t,
+            "sentinel_agent_model_updates_total",
+            "result=\"stale_version\"",
+        ) >= 1.0
+    });
+    // Put it until the agent's subscriber has seen it (it subscribes once its session opens).
+    let replay = async {
+        loop {
+            session.put(&bundle_key, old.clone()).await.unwrap();
+            tokio::time::sleep(sentinel_tests::POLL).await;
+        }
+    };
+    let refused = tokio::select! {
+        text = refused => text,
+        () = replay => unreachable!(),
+    };
+    assert_eq!(
+        labelled(&refused, "sentinel_agent_model_version", ""),
+        0.0,
+        "still learning: no model older than the floor was taken"
+    );
 }
