@@ -256,5 +256,7 @@ mod deploy_files {
         let config = super::AgentConfig::from_file(&path).unwrap();
         assert_eq!(config.robot.as_str(), "arm-07");
         assert_eq!(config.trusted_keys.len(), 1);
+        let metrics = config.metrics_addr.expect("the example serves /metrics");
+        assert!(metrics.ip().is_loopback(), "shipped on loopback: {metrics}");
     }
 }

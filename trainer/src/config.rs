@@ -325,6 +325,8 @@ mod deploy_files {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/trainer.toml");
         let config = super::TrainerConfig::from_file(&path).unwrap();
         assert_eq!(config.triggers.first_model_after_cycles, 60);
+        let metrics = config.metrics_addr.expect("the example serves /metrics");
+        assert!(metrics.ip().is_loopback(), "shipped on loopback: {metrics}");
         let robots = config
             .enrollment
             .robots
