@@ -144,6 +144,11 @@ impl TrustedKeys {
             .map(Self::new)
     }
 
+    /// These keys and `key`.
+    pub fn with(self, key: PublicKey) -> Self {
+        Self::new(self.0.into_iter().chain([key]))
+    }
+
     /// Whether `key` is trusted.
     pub fn contains(&self, key: &PublicKey) -> bool {
         self.0.contains(key)

@@ -249,17 +249,22 @@ impl Fleet {
         self.trainer_with(procs, &[])
     }
 
-    /// [`Fleet::trainer`] with `extra` flags (e.g. `--config FILE`, or `--epochs N` instead of
-    /// the default 2).
+    /// [`Fleet::trainer`] with `extra` flags (e.g. `--config FILE`); a flag of the defaults
+    /// given in `extra` replaces the default (e.g. `--epochs 60`, `--key OTHER`).
     pub fn trainer_with(&self, procs: &mut Procs, extra: &[&str]) -> SocketAddr {
         let data = self.dir.join("trainer");
         let log = self.dir.join("trainer.log");
+        let key = self.dir.join("trainer.key");
         // Two epochs keep trainings short; a test that must catch one running asks for more.
-        let default_epochs: &[&str] = if extra.contains(&"--epochs") {
-            &[]
-        } else {
-            &["--epochs", "2"]
-        };
+        let defaults = [
+            ("--key", key.to_str().unwrap_or_default()),
+            ("--first-model-after-cycles", "3"),
+            ("--epochs", "2"),
+        ];
+        let defaults = defaults
+            .iter()
+            .filter(|(flag, _)| !extra.contains(flag))
+            .flat_map(|(flag, value)| [*flag, *value]);
         procs.spawn(
             "trainer",
             Command::new(bin("sentinel-trainer"))
@@ -269,15 +274,11 @@ impl Fleet {
                     &self.endpoint,
                     "--data-dir",
                     data.to_str().unwrap_or_default(),
-                    "--key",
-                    self.dir.join("trainer.key").to_str().unwrap_or_default(),
                     "--metrics-addr",
                     "127.0.0.1:0",
                     "--fast",
-                    "--first-model-after-cycles",
-                    "3",
                 ])
-                .args(default_epochs)
+                .args(defaults)
                 .args(extra),
             &log,
         );

@@ -196,3 +196,83 @@ async fn an_older_signed_bundle_is_refused_after_the_agents_current_bundle_is_de
         "still learning: no model older than the floor was taken"
     );
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_trainer_key_rotation_keeps_every_robot_on_its_model_and_rollbacks_working() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().to_owned();
+    let mut procs = Procs::default();
+    let fleet = Fleet::start(&dir, &mut procs);
+    // The rotation's first step: a new key, which agents trust beside the old one.
+    let new_key = dir.join("new.key");
+    let keygen = std::process::Command::new(sentinel_tests::bin("sentinel-trainer"))
+        .args(["keygen", "--out", new_key.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(keygen.status.success());
+    let new_public = String::from_utf8_lossy(&keygen.stdout).trim().to_owned();
+    let _trainer = fleet.trainer(&mut procs);
+    let agent = fleet.agent(&mut procs, "arm-06", &["--trust", &new_public]);
+    let on_version = |v: f64| move |t: &str| labelled(t, "sentinel_agent_model_version", "") == v;
+    until(
+        "arm-06 on v1, signed by the old key",
+        agent,
+        &dir,
+        on_version(1.0),
+    )
+    .await;
+
+    // The trainer restarts with the new key and names the old one as a previous key.
+    procs.kill("trainer");
+    let config = dir.join("rotated.toml");
+    std::fs::write(
+        &config,
+        format!("previous_keys = [\"{}\"]\n", fleet.public_key),
+    )
+    .unwrap();
+    let trainer = fleet.trainer_with(
+        &mut procs,
+        &[
+            "--key",
+            new_key.to_str().unwrap(),
+            "--config",
+            config.to_str().unwrap(),
+        ],
+    );
+    let restored = until("the old key's v1 read back", trainer, &dir, |t| {
+        metric(t, "sentinel_trainer_model_version{robot=\"arm-06\"}") == Some(1.0)
+    })
+    .await;
+    assert_eq!(
+        metric(
+            &restored,
+            "sentinel_trainer_trainings_started_total{trigger=\"first\"}"
+        ),
+        Some(0.0),
+        "no robot retrains from scratch"
+    );
+    // A rollback to the old key's version is re-signed with the new key and taken.
+    let started = std::time::Instant::now();
+    let said = loop {
+        let (ok, said) = fleet.control(&["rollback", "--to", "1", "--robot", "arm-06"]);
+        if ok {
+            break said;
+        }
+        assert!(
+            started.elapsed() < sentinel_tests::DEADLINE,
+            "rollback refused: {said}"
+        );
+        tokio::time::sleep(sentinel_tests::POLL).await;
+    };
+    assert_eq!(
+        said.trim(),
+        "published version 2 of arm-06 with the weights of version 1"
+    );
+    until(
+        "arm-06 on v2, signed by the new key",
+        agent,
+        &dir,
+        on_version(2.0),
+    )
+    .await;
+}

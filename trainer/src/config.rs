@@ -164,6 +164,10 @@ pub struct TrainerConfig {
     pub data_dir: PathBuf,
     /// The ed25519 signing key file (`sentinel-trainer keygen` writes one).
     pub key_file: PathBuf,
+    /// Public keys (hex) of this trainer's earlier signing keys: bundles they signed are still
+    /// read back, served and rolled back to (re-signed with the current key) after a key
+    /// rotation, so no robot loses its model or has to retrain (deploy/README.md).
+    pub previous_keys: Vec<String>,
     /// Address of `/metrics` (`None`: no endpoint).
     pub metrics_addr: Option<SocketAddr>,
     /// Training backend.
@@ -196,6 +200,7 @@ impl Default for TrainerConfig {
             },
             data_dir: PathBuf::from("sentinel-trainer-data"),
             key_file: PathBuf::from("trainer.key"),
+            previous_keys: Vec::new(),
             metrics_addr: Some(SocketAddr::from(([127, 0, 0, 1], 9100))),
             backend: Backend::Cpu,
             rate_hz: Rate::Hz100,
@@ -227,6 +232,8 @@ impl TrainerConfig {
         anyhow::ensure!(self.queue_capacity >= 1, "queue_capacity must be >= 1");
         anyhow::ensure!(self.rotate_chunks >= 1, "rotate_chunks must be >= 1");
         self.enrollment.validate()?;
+        sentinel_protocol::TrustedKeys::from_hex(&self.previous_keys)
+            .map_err(|e| anyhow::anyhow!("previous_keys: {e}"))?;
         let t = &self.triggers;
         anyhow::ensure!(t.cycle_s > 1.0, "triggers.cycle_s must be above 1 s");
         anyhow::ensure!(

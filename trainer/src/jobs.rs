@@ -135,15 +135,16 @@ pub fn train_version(
     })
 }
 
-/// Re-signs the weights and calibration of an earlier bundle as a new `version` (versions stay
-/// monotonic, so agents accept a rollback like any update).
+/// Re-signs the weights and calibration of an earlier bundle (signed by a key in `trusted`,
+/// e.g. one retired since) with `key` as a new `version` (versions stay monotonic, so agents
+/// accept a rollback like any update).
 pub fn rollback_version(
     old_bundle: &[u8],
     version: u64,
     key: &TrainerKey,
+    trusted: &TrustedKeys,
 ) -> anyhow::Result<(VersionRecord, Vec<u8>)> {
-    let trusted = TrustedKeys::new([key.public_key()]);
-    let old = ModelBundle::from_bytes(old_bundle)?.verify(&trusted, &VerifyPolicy::default())?;
+    let old = ModelBundle::from_bytes(old_bundle)?.verify(trusted, &VerifyPolicy::default())?;
     let mut manifest = old.manifest.clone();
     let rollback_of = manifest.version;
     manifest.version = version;

@@ -59,6 +59,9 @@ struct Shared {
     config: TrainerConfig,
     session: Session,
     key: TrainerKey,
+    /// Its own key and its earlier ones (`previous_keys`): what its stored bundles may be
+    /// signed by.
+    trusted: TrustedKeys,
     device: Device,
     metrics: TrainerMetrics,
     stores: Mutex<HashMap<RobotId, RobotStore>>,
@@ -216,10 +219,12 @@ pub async fn run(config: TrainerConfig, mut shutdown: watch::Receiver<bool>) -> 
             "no [enrollment] robots list: data from any robot id of the fleet is accepted"
         );
     }
+    let trusted = TrustedKeys::from_hex(&config.previous_keys)?.with(key.public_key());
     let shared = Arc::new(Shared {
         config: config.clone(),
         session: session.clone(),
         key,
+        trusted,
         device,
         metrics,
         stores: Mutex::new(HashMap::new()),
@@ -423,7 +428,7 @@ fn restore(shared: &Shared) -> anyhow::Result<()> {
                 .set(frames as i64);
         }
     }
-    let trusted = TrustedKeys::new([shared.key.public_key()]);
+    let trusted = &shared.trusted;
     let registry = lock(&shared.registry);
     for (robot, record) in registry.robots() {
         let Ok(id) = RobotId::new(robot.clone()) else {
@@ -434,7 +439,7 @@ fn restore(shared: &Shared) -> anyhow::Result<()> {
         };
         let loaded = ModelBundle::from_bytes(&bytes)
             .map_err(anyhow::Error::from)
-            .and_then(|b| Ok(b.verify(&trusted, &Default::default())?))
+            .and_then(|b| Ok(b.verify(trusted, &Default::default())?))
             .and_then(|v| Ok(TrainedModel::from_bundle(&v, &shared.device)?));
         match loaded {
             Ok(model) => {

@@ -77,16 +77,16 @@ async fn do_rollback(shared: &Arc<Shared>, robot: &RobotId, to: u64) -> Result<u
         let version = registry
             .reserve(robot.as_str())
             .map_err(RollbackError::Failed)?;
-        let (record, bundle) =
-            jobs::rollback_version(&old, version, &shared.key).map_err(RollbackError::Failed)?;
+        let (record, bundle) = jobs::rollback_version(&old, version, &shared.key, &shared.trusted)
+            .map_err(RollbackError::Failed)?;
         registry
             .add(robot.as_str(), record.clone(), &bundle)
             .map_err(RollbackError::Failed)?;
         (version, record, bundle)
     };
     let loaded = (|| -> anyhow::Result<TrainedModel> {
-        let trusted = TrustedKeys::new([shared.key.public_key()]);
-        let verified = ModelBundle::from_bytes(&bundle)?.verify(&trusted, &Default::default())?;
+        let verified =
+            ModelBundle::from_bytes(&bundle)?.verify(&shared.trusted, &Default::default())?;
         Ok(TrainedModel::from_bundle(&verified, &shared.device)?)
     })()
     .map_err(RollbackError::Failed)?;
