@@ -10,7 +10,7 @@ fail() { echo "FAIL: $*" >&2; exit 1; }
 
 # ---- 1. What the suite needs beyond the Rust toolchain -------------------------------------
 # Debian packages and Python packages, installed only when missing.
-DEB_PACKAGES=(prometheus fonts-dejavu-core)   # prometheus + promtool: rule tests, observability test; the eval plots' font
+DEB_PACKAGES=(prometheus fonts-dejavu-core openssl)   # prometheus + promtool: rule tests, observability test; the eval plots' font; openssl verifies the PKI's certificates
 PIP_PACKAGES=(mcap)   # the independent MCAP reader of sim/tests/mcap_recording.rs
 
 missing_debs=()

@@ -1,7 +1,7 @@
 //! `sentinel`: the command line for operators and developers.
 //!
 //! The fleet demo (`demo`), a router, the simulator (`sim`), training and evaluation, offline
-//! scoring, benchmarks, trainer keys, bundle inspection and the key space.
+//! scoring, benchmarks, trainer keys, the fleet PKI, bundle inspection and the key space.
 
 mod bench_cmd;
 mod bundle_cmd;
@@ -10,6 +10,8 @@ mod demo_report;
 mod keys_cmd;
 mod loopback;
 mod model_cmd;
+mod pki;
+mod pki_cmd;
 mod plots;
 mod router_cmd;
 mod sim_cmd;
@@ -47,6 +49,10 @@ enum Command {
     Keys(keys_cmd::KeysArgs),
     /// Generate a trainer signing key (ed25519) and print its public key.
     Keygen(keys_cmd::KeygenArgs),
+    /// The fleet's PKI for Zenoh mutual TLS: `init` a fleet CA, `issue` a key and certificate
+    /// to a robot, the trainer, the router or an operator, `list` what was issued.
+    #[command(subcommand)]
+    Pki(pki_cmd::PkiCommand),
     /// Inspect or verify a signed model bundle.
     #[command(subcommand)]
     Bundle(bundle_cmd::BundleCommand),
@@ -79,6 +85,7 @@ fn main() -> anyhow::Result<()> {
         Command::Keys(args) => keys_cmd::keys(args),
         Command::Keygen(args) => keys_cmd::keygen(args),
         Command::Bundle(cmd) => bundle_cmd::run(cmd),
+        Command::Pki(cmd) => pki_cmd::run(cmd),
         Command::Train(cmd) => model_cmd::train(cmd),
         Command::Eval(cmd) => model_cmd::eval(cmd),
         Command::ImportTorch(cmd) => model_cmd::import_torch(cmd),

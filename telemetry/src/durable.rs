@@ -25,10 +25,32 @@ fn at(path: &Path) -> impl FnOnce(std::io::Error) -> WriteError + '_ {
 /// Writes `bytes` to `path` so that a crash leaves either the old file or the new one, whole:
 /// a temporary file beside it (`<name>.tmp`), fsync, rename over `path`, fsync of the directory.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
+    write_atomic_with_mode(path, bytes, false)
+}
+
+/// [`write_atomic`] for a secret (a private key): readable and writable by its owner only
+/// (mode 0600) from the moment the temporary file exists, so no other user ever sees it.
+pub fn write_atomic_private(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
+    write_atomic_with_mode(path, bytes, true)
+}
+
+fn write_atomic_with_mode(path: &Path, bytes: &[u8], private: bool) -> Result<(), WriteError> {
+    use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
     let mut tmp = path.as_os_str().to_owned();
     tmp.push(".tmp");
     let tmp = PathBuf::from(tmp);
-    let mut file = File::create(&tmp).map_err(at(&tmp))?;
+    let mut file = std::fs::OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .mode(if private { 0o600 } else { 0o666 })
+        .open(&tmp)
+        .map_err(at(&tmp))?;
+    if private {
+        // A temporary file left by an earlier crash keeps its old mode: set it.
+        file.set_permissions(std::fs::Permissions::from_mode(0o600))
+            .map_err(at(&tmp))?;
+    }
     file.write_all(bytes).map_err(at(&tmp))?;
     file.sync_all().map_err(at(&tmp))?;
     drop(file);
@@ -44,7 +66,19 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
 
 #[cfg(test)]
 mod tests {
+    use std::os::unix::fs::PermissionsExt;
+
     use super::*;
+
+    #[test]
+    fn a_private_file_is_owner_only() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("ca.key");
+        write_atomic_private(&path, b"secret").unwrap();
+        let mode = std::fs::metadata(&path).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, 0o600);
+        assert_eq!(std::fs::read(&path).unwrap(), b"secret");
+    }
 
     #[test]
     fn replaces_the_file_whole_and_leaves_no_temporary() {
