@@ -32,6 +32,58 @@ pub fn keys(args: KeysArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Options of `sentinel acl`.
+#[derive(clap::Args, Debug)]
+pub struct AclArgs {
+    /// Fleet name.
+    #[arg(long, default_value = "demo")]
+    fleet: FleetId,
+    /// A robot of the fleet (repeat), its certificate's common name.
+    #[arg(long = "robot", value_name = "ID")]
+    robots: Vec<RobotId>,
+    /// A file listing the fleet's robots, one id per line (`#` starts a comment).
+    #[arg(long, value_name = "FILE")]
+    robots_file: Option<PathBuf>,
+    /// The trainer certificate's common name.
+    #[arg(long, default_value = "trainer")]
+    trainer_cn: String,
+    /// An operator's common name (repeat): may send retrain and rollback requests.
+    #[arg(long = "operator", value_name = "CN")]
+    operators: Vec<String>,
+}
+
+/// Prints the router's `access_control` section for the fleet (JSON5) on stdout.
+pub fn acl(args: AclArgs) -> anyhow::Result<()> {
+    let mut robots = args.robots;
+    if let Some(path) = &args.robots_file {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        for line in text.lines() {
+            let id = line.split('#').next().unwrap_or_default().trim();
+            if !id.is_empty() {
+                robots.push(
+                    RobotId::new(id).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?,
+                );
+            }
+        }
+    }
+    anyhow::ensure!(
+        !robots.is_empty(),
+        "name the fleet's robots: --robot ID or --robots-file FILE"
+    );
+    robots.sort();
+    robots.dedup();
+    let acl =
+        sentinel_protocol::acl::router_access_control(&sentinel_protocol::acl::FleetIdentities {
+            fleet: args.fleet,
+            robots,
+            trainer: args.trainer_cn,
+            operators: args.operators,
+        });
+    println!("access_control: {}", serde_json::to_string_pretty(&acl)?);
+    Ok(())
+}
+
 /// Options of `sentinel keygen`.
 #[derive(clap::Args, Debug)]
 pub struct KeygenArgs {

@@ -47,6 +47,10 @@ enum Command {
     Bench(bench_cmd::BenchCommand),
     /// Print the Zenoh key expressions of a robot (and the fleet-wide wildcards).
     Keys(keys_cmd::KeysArgs),
+    /// Print the router's access control for a fleet (default deny; each robot's certificate
+    /// may use only its own keys, the trainer's all of the fleet's, operators' the control
+    /// queries), to paste into zenohd's config.
+    Acl(keys_cmd::AclArgs),
     /// Generate a trainer signing key (ed25519) and print its public key.
     Keygen(keys_cmd::KeygenArgs),
     /// The fleet's PKI for Zenoh mutual TLS: `init` a fleet CA, `issue` a key and certificate
@@ -84,6 +88,7 @@ fn main() -> anyhow::Result<()> {
         Command::Bench(cmd) => bench_cmd::run(cmd),
         Command::Keys(args) => keys_cmd::keys(args),
         Command::Keygen(args) => keys_cmd::keygen(args),
+        Command::Acl(args) => keys_cmd::acl(args),
         Command::Bundle(cmd) => bundle_cmd::run(cmd),
         Command::Pki(cmd) => pki_cmd::run(cmd),
         Command::Train(cmd) => model_cmd::train(cmd),

@@ -40,6 +40,7 @@
 //! - `test-util`: random message constructors and the loopback Zenoh router helper
 //!   ([`test_util`]), for tests in other crates.
 
+pub mod acl;
 pub mod agent_to_trainer;
 pub mod alarm;
 pub mod bundle;
