@@ -337,6 +337,20 @@ impl Fleet {
         )
     }
 
+    /// [`Fleet::control`] again until the trainer accepts (a restarted trainer declares its
+    /// queryables just after its metrics show the restored models); its stdout.
+    pub async fn control_until_ok(&self, args: &[&str]) -> String {
+        let started = Instant::now();
+        loop {
+            let (ok, said) = self.control(args);
+            if ok {
+                return said;
+            }
+            assert!(started.elapsed() < DEADLINE, "{args:?} refused: {said}");
+            tokio::time::sleep(POLL).await;
+        }
+    }
+
     /// This test's own Zenoh client on the router (scouting off), retried until the router
     /// answers.
     pub async fn client(&self) -> zenoh::Session {

@@ -391,16 +391,9 @@ async fn a_rollback_racing_a_training_and_a_trainer_killed_mid_training_keep_ver
         |t| metric(t, "sentinel_trainer_model_version{robot=\"arm-07\"}") == Some(3.0),
     )
     .await;
-    // Its queryables are declared just after the metrics show the restored model.
-    let started = Instant::now();
-    loop {
-        let (ok, said) = fleet.control(&["retrain", "--robot", "arm-07"]);
-        if ok {
-            break;
-        }
-        assert!(started.elapsed() < DEADLINE, "retrain refused: {said}");
-        tokio::time::sleep(sentinel_tests::POLL).await;
-    }
+    fleet
+        .control_until_ok(&["retrain", "--robot", "arm-07"])
+        .await;
     until("arm-07 on v5", agent, &dir, on_version(5.0)).await;
     let (versions, current) = registry_versions(&dir, "arm-07");
     assert_eq!((versions, current), (vec![1, 2, 3, 5], Some(5)));

@@ -252,18 +252,9 @@ async fn a_trainer_key_rotation_keeps_every_robot_on_its_model_and_rollbacks_wor
         "no robot retrains from scratch"
     );
     // A rollback to the old key's version is re-signed with the new key and taken.
-    let started = std::time::Instant::now();
-    let said = loop {
-        let (ok, said) = fleet.control(&["rollback", "--to", "1", "--robot", "arm-06"]);
-        if ok {
-            break said;
-        }
-        assert!(
-            started.elapsed() < sentinel_tests::DEADLINE,
-            "rollback refused: {said}"
-        );
-        tokio::time::sleep(sentinel_tests::POLL).await;
-    };
+    let said = fleet
+        .control_until_ok(&["rollback", "--to", "1", "--robot", "arm-06"])
+        .await;
     assert_eq!(
         said.trim(),
         "published version 2 of arm-06 with the weights of version 1"
