@@ -159,13 +159,16 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
             epochs: args.epochs,
             ..TrainingSettings::fast()
         },
-        // The demo's robots and no other, as a deployed trainer lists its fleet.
+        // The demo's robots and no other, as a deployed trainer lists its fleet; robots that
+        // run faster than real time send that much more.
         enrollment: Enrollment {
             robots: Some(
                 (1..=args.robots)
                     .map(|i| fleet_robot(args.seed, i - 1).id)
                     .collect(),
             ),
+            max_bytes_per_s: (Enrollment::default().max_bytes_per_s as f64 * args.speed.max(1.0))
+                as u64,
             ..Enrollment::default()
         },
         ..TrainerConfig::default()

@@ -157,7 +157,11 @@ mod tests {
     #[test]
     fn zenoh_loads_the_generated_access_control() {
         let acl = router_access_control(&identities());
-        let mut config = zenoh::Config::default();
+        let mut config =
+            crate::zenoh_config::router_config(
+                &[crate::zenoh_config::LOOPBACK_ANY_PORT.to_owned()],
+            )
+            .unwrap();
         config
             .insert_json5("access_control", &acl.to_string())
             .unwrap();
