@@ -258,5 +258,14 @@ mod deploy_files {
         assert_eq!(config.trusted_keys.len(), 1);
         let metrics = config.metrics_addr.expect("the example serves /metrics");
         assert!(metrics.ip().is_loopback(), "shipped on loopback: {metrics}");
+        let zenoh = &config.zenoh;
+        assert!(
+            zenoh.tls.is_some() && !zenoh.allow_plain_tcp,
+            "mutual TLS: {zenoh:?}"
+        );
+        assert!(
+            zenoh.connect.iter().all(|e| e.starts_with("tls/")),
+            "{zenoh:?}"
+        );
     }
 }

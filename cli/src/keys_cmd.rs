@@ -52,7 +52,8 @@ pub struct AclArgs {
     operators: Vec<String>,
 }
 
-/// Prints the router's `access_control` section for the fleet (JSON5) on stdout.
+/// Prints the router's `access_control` section for the fleet on stdout, as JSON: the file
+/// `sentinel router --acl` reads, and the value of `access_control:` in zenohd's config.
 pub fn acl(args: AclArgs) -> anyhow::Result<()> {
     let mut robots = args.robots;
     if let Some(path) = &args.robots_file {
@@ -80,7 +81,7 @@ pub fn acl(args: AclArgs) -> anyhow::Result<()> {
             trainer: args.trainer_cn,
             operators: args.operators,
         });
-    println!("access_control: {}", serde_json::to_string_pretty(&acl)?);
+    println!("{}", serde_json::to_string_pretty(&acl)?);
     Ok(())
 }
 

@@ -1,28 +1,49 @@
-//! `sentinel router`: a Zenoh router for tests and small setups (zenohd serves deployments).
+//! `sentinel router`: a Zenoh router for tests and small setups (zenohd serves deployments),
+//! with the same endpoint, TLS and access-control options as a deployed router.
 
-use anyhow::anyhow;
+use std::path::PathBuf;
+
+use anyhow::{anyhow, Context};
 use sentinel_protocol::session::bound_loopback_endpoint;
-use sentinel_protocol::zenoh_config::router_config;
+use sentinel_protocol::zenoh_config::{Mode, ZenohArgs, ZenohFlags};
 
 /// Options of `sentinel router`.
 #[derive(clap::Args, Debug)]
 pub struct RouterArgs {
-    /// Endpoint to listen on (repeat for several); port 0 lets the OS pick.
-    #[arg(long, default_value = "tcp/127.0.0.1:7447")]
-    listen: Vec<String>,
+    /// Zenoh endpoints and TLS (default: listen on tls/127.0.0.1:7447; port 0 lets the OS
+    /// pick). tls/ needs the --tls-* files (the router's from `sentinel pki issue --router`);
+    /// tcp/ needs --allow-plain-tcp. The mode is always router.
+    #[command(flatten)]
+    zenoh: ZenohFlags,
+    /// Access control by certificate common name: the JSON `sentinel acl` prints.
+    #[arg(long, value_name = "FILE")]
+    acl: Option<PathBuf>,
 }
 
 pub fn run(args: RouterArgs) -> anyhow::Result<()> {
+    let mut zenoh = ZenohArgs {
+        listen: vec!["tls/127.0.0.1:7447".into()],
+        ..ZenohArgs::default()
+    };
+    args.zenoh.apply(&mut zenoh);
+    zenoh.mode = Mode::Router;
+    let mut config = zenoh.to_config()?;
+    if let Some(path) = &args.acl {
+        let acl = std::fs::read_to_string(path).with_context(|| path.display().to_string())?;
+        config
+            .insert_json5("access_control", &acl)
+            .map_err(|e| anyhow!("{}: not an access_control section: {e}", path.display()))?;
+    }
     tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()?
         .block_on(async {
-            let session = zenoh::open(router_config(&args.listen)?)
+            let session = zenoh::open(config)
                 .await
                 .map_err(|e| anyhow!("starting the router: {e}"))?;
             let endpoint = bound_loopback_endpoint(&session).await;
             // One line on stdout for scripts: where to connect.
-            println!("{}", endpoint.unwrap_or_else(|| args.listen.join(",")));
+            println!("{}", endpoint.unwrap_or_else(|| zenoh.listen.join(",")));
             tokio::signal::ctrl_c().await?;
             session.close().await.map_err(|e| anyhow!("closing: {e}"))
         })

@@ -78,4 +78,4 @@ pub use rate::{Rate, RateError};
 pub use scoring::{ChannelStats, ErrorRule, ErrorScore, ScoreSmoother, UnknownName};
 pub use signing::{KeyError, PublicKey, TrainerKey, TrustedKeys};
 pub use trainer_to_agent::StoredAck;
-pub use zenoh_config::{ConfigError, ZenohArgs, ZenohFlags};
+pub use zenoh_config::{ConfigError, TlsFiles, ZenohArgs, ZenohFlags};

@@ -5,8 +5,8 @@ use std::time::Duration;
 use zenoh::pubsub::Publisher;
 use zenoh::Session;
 
-/// The TCP endpoint a router or peer actually bound on 127.0.0.1 (the port the OS picked when
-/// it listened on port 0), e.g. `tcp/127.0.0.1:41234`.
+/// The TCP or TLS endpoint a router or peer actually bound on 127.0.0.1 (the port the OS picked
+/// when it listened on port 0), e.g. `tls/127.0.0.1:41234`.
 pub async fn bound_loopback_endpoint(session: &Session) -> Option<String> {
     session
         .info()
@@ -14,7 +14,10 @@ pub async fn bound_loopback_endpoint(session: &Session) -> Option<String> {
         .await
         .iter()
         .map(|l| l.to_string())
-        .find(|l| l.starts_with("tcp/127.0.0.1:") && !l.ends_with(":0"))
+        .find(|l| {
+            (l.starts_with("tcp/127.0.0.1:") || l.starts_with("tls/127.0.0.1:"))
+                && !l.ends_with(":0")
+        })
 }
 
 /// Why waiting for a subscriber ended without one.

@@ -66,6 +66,44 @@ pub enum ConfigError {
         /// zenoh's message.
         detail: String,
     },
+    /// A plain-TCP endpoint in a configuration that did not allow it: deployed Sentinel
+    /// processes talk mutual TLS, so a leftover `tcp/` would silently bypass the router's
+    /// identity checks (no certificate, no access).
+    #[error(
+        "endpoint {endpoint} is plain TCP; deployments use tls/ endpoints with [zenoh.tls] \
+             certificates (deploy/README.md). Set allow_plain_tcp = true in [zenoh] (or pass \
+             --allow-plain-tcp) only for a loopback test bench"
+    )]
+    PlainTcp {
+        /// The endpoint.
+        endpoint: String,
+    },
+    /// A `tls/` endpoint without the certificates mutual TLS needs.
+    #[error(
+        "endpoint {endpoint} is TLS but no certificates are configured: set [zenoh.tls] \
+             root_ca, certificate and private_key (or --tls-ca, --tls-cert, --tls-key)"
+    )]
+    TlsWithoutCertificates {
+        /// The endpoint.
+        endpoint: String,
+    },
+    /// A transport this build does not have.
+    #[error("endpoint {endpoint}: Sentinel speaks tcp/ (loopback test benches) and tls/ only")]
+    UnsupportedTransport {
+        /// The endpoint.
+        endpoint: String,
+    },
+    /// A certificate or key file that cannot be read (checked here: zenoh would only say so
+    /// when the first link opens, in terms of its own).
+    #[error("TLS {what} {path}: {source}")]
+    TlsFile {
+        /// "CA certificate", "certificate" or "private key".
+        what: &'static str,
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
     /// A config file could not be loaded.
     #[error("zenoh config file {path}: {detail}")]
     File {
@@ -178,6 +216,95 @@ pub fn client_config(connect: &[String]) -> Result<Config, ConfigError> {
     build(Config::default(), Mode::Client, &[], connect)
 }
 
+/// The files of one identity's mutual TLS: the fleet CA that every peer's certificate must be
+/// signed by, and this process's own certificate and key (`sentinel pki issue`). The same
+/// certificate is presented when listening and when connecting, and the peer's is always
+/// required: a session without a certificate of this CA cannot connect.
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct TlsFiles {
+    /// The fleet CA's certificate (PEM), e.g. `/etc/sentinel/pki/ca.pem`.
+    pub root_ca: PathBuf,
+    /// This identity's certificate (PEM).
+    pub certificate: PathBuf,
+    /// This identity's private key (PEM, mode 0600).
+    pub private_key: PathBuf,
+}
+
+impl TlsFiles {
+    /// The files `sentinel pki issue` writes for `role`/`name` under `pki_dir`
+    /// (`robots/arm-07.pem` and `.key`, beside `ca.pem`).
+    pub fn in_pki_dir(pki_dir: &std::path::Path, role: &str, name: &str) -> TlsFiles {
+        let base = pki_dir.join(role).join(name);
+        TlsFiles {
+            root_ca: pki_dir.join("ca.pem"),
+            certificate: base.with_extension("pem"),
+            private_key: base.with_extension("key"),
+        }
+    }
+
+    fn apply(&self, config: &mut Config) -> Result<(), ConfigError> {
+        let path = |what, path: &PathBuf| -> Result<String, ConfigError> {
+            std::fs::File::open(path).map_err(|source| ConfigError::TlsFile {
+                what,
+                path: path.clone(),
+                source,
+            })?;
+            Ok(serde_json::to_string(&path.to_string_lossy()).expect("a string serializes"))
+        };
+        let ca = path("CA certificate", &self.root_ca)?;
+        let cert = path("certificate", &self.certificate)?;
+        let key = path("private key", &self.private_key)?;
+        set(config, "transport/link/tls/root_ca_certificate", &ca)?;
+        for (cert_key, key_key) in [
+            (
+                "transport/link/tls/listen_certificate",
+                "transport/link/tls/listen_private_key",
+            ),
+            (
+                "transport/link/tls/connect_certificate",
+                "transport/link/tls/connect_private_key",
+            ),
+        ] {
+            set(config, cert_key, &cert)?;
+            set(config, key_key, &key)?;
+        }
+        set(config, "transport/link/tls/enable_mtls", "true")?;
+        // A client checks that the router's certificate names the address it dialled.
+        set(config, "transport/link/tls/verify_name_on_connect", "true")?;
+        // An expired peer certificate ends its link rather than living on until reconnect.
+        set(
+            config,
+            "transport/link/tls/close_link_on_expiration",
+            "true",
+        )
+    }
+}
+
+/// Checks every endpoint's transport against what the process is allowed: `tls/` needs
+/// certificates (from `tls` or a zenoh config file), `tcp/` needs `allow_plain_tcp`.
+fn check_transports(
+    endpoints: &[String],
+    has_certificates: bool,
+    allow_plain_tcp: bool,
+) -> Result<(), ConfigError> {
+    for endpoint in endpoints {
+        let owned = || endpoint.clone();
+        match endpoint.split_once('/').map(|(scheme, _)| scheme) {
+            Some("tls") if !has_certificates => {
+                return Err(ConfigError::TlsWithoutCertificates { endpoint: owned() })
+            }
+            Some("tls") => {}
+            Some("tcp") if !allow_plain_tcp => {
+                return Err(ConfigError::PlainTcp { endpoint: owned() })
+            }
+            Some("tcp") => {}
+            _ => return Err(ConfigError::UnsupportedTransport { endpoint: owned() }),
+        }
+    }
+    Ok(())
+}
+
 /// The Zenoh options of a Sentinel process: the `[zenoh]` table of its TOML config. On the
 /// command line the same options are [`ZenohFlags`], applied on top.
 #[derive(Debug, Clone, Default, PartialEq, Deserialize, serde::Serialize)]
@@ -192,19 +319,45 @@ pub struct ZenohArgs {
     /// A zenoh configuration file (JSON5, zenohd's format) to start from; mode and endpoints
     /// above override it, and scouting is switched off whatever it says.
     pub config_file: Option<PathBuf>,
+    /// Mutual TLS: the `[zenoh.tls]` table. Required by `tls/` endpoints.
+    pub tls: Option<TlsFiles>,
+    /// Whether `tcp/` endpoints (no TLS, no identity) are allowed: only for a loopback test
+    /// bench. A deployed config that names one without this is refused
+    /// ([`ConfigError::PlainTcp`]).
+    pub allow_plain_tcp: bool,
 }
 
 impl ZenohArgs {
-    /// Builds the hardened configuration these options describe.
+    /// Builds the hardened configuration these options describe, refusing endpoints whose
+    /// transport they do not allow ([`check_transports`]).
     pub fn to_config(&self) -> Result<Config, ConfigError> {
-        let base = match &self.config_file {
+        let mut base = match &self.config_file {
             Some(path) => Config::from_file(path).map_err(|e| ConfigError::File {
                 path: path.clone(),
                 detail: e.to_string(),
             })?,
             None => Config::default(),
         };
+        if let Some(tls) = &self.tls {
+            tls.apply(&mut base)?;
+        }
+        let has_certificates = base
+            .get_json("transport/link/tls/root_ca_certificate")
+            .is_ok_and(|v| v != "null");
+        let endpoints: Vec<String> = self.listen.iter().chain(&self.connect).cloned().collect();
+        check_transports(&endpoints, has_certificates, self.allow_plain_tcp)?;
         build(base, self.mode, &self.listen, &self.connect)
+    }
+
+    /// Options for a loopback test bench or the in-process demo: plain TCP allowed.
+    pub fn plain_loopback(mode: Mode, listen: &[String], connect: &[String]) -> ZenohArgs {
+        ZenohArgs {
+            mode,
+            listen: listen.to_vec(),
+            connect: connect.to_vec(),
+            allow_plain_tcp: true,
+            ..ZenohArgs::default()
+        }
     }
 }
 
@@ -228,6 +381,20 @@ pub struct ZenohFlags {
     /// off whatever it says.
     #[arg(long = "zenoh-config", value_name = "FILE")]
     pub config_file: Option<PathBuf>,
+    /// The fleet CA certificate for mutual TLS (with --tls-cert and --tls-key; replaces the
+    /// file's [zenoh.tls]).
+    #[arg(long = "tls-ca", value_name = "PEM", requires_all = ["tls_cert", "tls_key"])]
+    pub tls_ca: Option<PathBuf>,
+    /// This identity's certificate (`sentinel pki issue`).
+    #[arg(long = "tls-cert", value_name = "PEM", requires = "tls_ca")]
+    pub tls_cert: Option<PathBuf>,
+    /// This identity's private key.
+    #[arg(long = "tls-key", value_name = "PEM", requires = "tls_ca")]
+    pub tls_key: Option<PathBuf>,
+    /// Allow tcp/ endpoints without TLS: no identity, so a router with access control admits
+    /// nothing. Only for loopback test benches.
+    #[arg(long)]
+    pub allow_plain_tcp: bool,
 }
 
 impl ZenohFlags {
@@ -245,6 +412,16 @@ impl ZenohFlags {
         if let Some(file) = self.config_file {
             args.config_file = Some(file);
         }
+        if let (Some(root_ca), Some(certificate), Some(private_key)) =
+            (self.tls_ca, self.tls_cert, self.tls_key)
+        {
+            args.tls = Some(TlsFiles {
+                root_ca,
+                certificate,
+                private_key,
+            });
+        }
+        args.allow_plain_tcp |= self.allow_plain_tcp;
     }
 }
 
@@ -265,19 +442,12 @@ mod tests {
             peer_config(&lo, &[]).unwrap(),
             peer_config(&[], &lo).unwrap(),
             client_config(&lo).unwrap(),
-            ZenohArgs {
-                connect: lo.clone(),
-                ..Default::default()
-            }
-            .to_config()
-            .unwrap(),
-            ZenohArgs {
-                mode: Mode::Router,
-                listen: lo.clone(),
-                ..Default::default()
-            }
-            .to_config()
-            .unwrap(),
+            ZenohArgs::plain_loopback(Mode::Client, &[], &lo)
+                .to_config()
+                .unwrap(),
+            ZenohArgs::plain_loopback(Mode::Router, &lo, &[])
+                .to_config()
+                .unwrap(),
         ];
         for config in &configs {
             assert!(is_scouting_disabled(config), "{config:?}");
@@ -332,8 +502,7 @@ mod tests {
         .unwrap();
         let args = ZenohArgs {
             config_file: Some(file),
-            connect: ep("tcp/127.0.0.1:7447"),
-            ..Default::default()
+            ..ZenohArgs::plain_loopback(Mode::Client, &[], &ep("tcp/127.0.0.1:7447"))
         };
         let config = args.to_config().unwrap();
         assert!(is_scouting_disabled(&config));
@@ -358,12 +527,89 @@ mod tests {
         assert!(matches!(
             ZenohArgs {
                 config_file: Some("/nonexistent/zenoh.json5".into()),
-                connect: ep("tcp/127.0.0.1:7447"),
-                ..Default::default()
+                ..ZenohArgs::plain_loopback(Mode::Client, &[], &ep("tcp/127.0.0.1:7447"))
             }
             .to_config(),
             Err(ConfigError::File { .. })
         ));
+    }
+
+    #[test]
+    fn a_deployed_config_refuses_plain_tcp_and_tls_without_certificates() {
+        let remote = ZenohArgs {
+            connect: ep("tcp/10.0.0.2:7447"),
+            ..Default::default()
+        };
+        let refused = remote.to_config().unwrap_err();
+        assert!(matches!(refused, ConfigError::PlainTcp { .. }), "{refused}");
+        assert!(refused.to_string().contains("allow_plain_tcp"), "{refused}");
+        assert!(ZenohArgs {
+            allow_plain_tcp: true,
+            ..remote
+        }
+        .to_config()
+        .is_ok());
+        let tls = ZenohArgs {
+            connect: ep("tls/10.0.0.2:7447"),
+            ..Default::default()
+        };
+        assert!(matches!(
+            tls.to_config(),
+            Err(ConfigError::TlsWithoutCertificates { .. })
+        ));
+        assert!(matches!(
+            ZenohArgs {
+                connect: ep("udp/10.0.0.2:7447"),
+                allow_plain_tcp: true,
+                ..Default::default()
+            }
+            .to_config(),
+            Err(ConfigError::UnsupportedTransport { .. })
+        ));
+        let missing = ZenohArgs {
+            tls: Some(TlsFiles::in_pki_dir(
+                std::path::Path::new("/nonexistent/pki"),
+                "robots",
+                "arm-07",
+            )),
+            ..tls
+        };
+        assert!(matches!(
+            missing.to_config(),
+            Err(ConfigError::TlsFile {
+                what: "CA certificate",
+                ..
+            })
+        ));
+    }
+
+    #[test]
+    fn tls_files_turn_on_mutual_tls_for_both_directions() {
+        let dir = std::env::temp_dir().join(format!("sentinel-zcfg-tls-{}", std::process::id()));
+        let files = TlsFiles::in_pki_dir(&dir, "robots", "arm-07");
+        std::fs::create_dir_all(dir.join("robots")).unwrap();
+        for path in [&files.root_ca, &files.certificate, &files.private_key] {
+            std::fs::write(path, "pem").unwrap();
+        }
+        let config = ZenohArgs {
+            connect: ep("tls/127.0.0.1:7447"),
+            tls: Some(files.clone()),
+            ..Default::default()
+        }
+        .to_config()
+        .unwrap();
+        let get = |key: &str| {
+            config
+                .get_json(&format!("transport/link/tls/{key}"))
+                .unwrap()
+        };
+        assert_eq!(get("enable_mtls"), "true");
+        assert_eq!(get("verify_name_on_connect"), "true");
+        let cert = serde_json::to_string(&files.certificate).unwrap();
+        assert_eq!(get("connect_certificate"), cert);
+        assert_eq!(get("listen_certificate"), cert);
+        assert!(is_scouting_disabled(&config));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
@@ -372,6 +618,13 @@ mod tests {
             toml_like(r#"{"mode": "router", "listen": ["tcp/127.0.0.1:7447"]}"#).unwrap();
         assert_eq!(args.mode, Mode::Router);
         assert!(toml_like(r#"{"mode": "router", "multicast": true}"#).is_err());
+        let args = toml_like(
+            r#"{"connect": ["tls/10.0.0.2:7447"], "tls": {"root_ca": "ca.pem",
+                "certificate": "arm-07.pem", "private_key": "arm-07.key"}}"#,
+        )
+        .unwrap();
+        assert_eq!(args.tls.unwrap().private_key, PathBuf::from("arm-07.key"));
+        assert!(!args.allow_plain_tcp);
     }
 
     // The binaries read TOML; serde's behaviour (deny_unknown_fields, defaults) is the same

@@ -8,9 +8,9 @@
 //! | [`Procs`] | spawn with logs, kill, wait for exit; everything killed on drop |
 //! | [`wait_for_line`] | the first line of a log that a parser accepts, within a deadline |
 //! | [`metrics_addr`] | the `/metrics` address a process logged after binding port 0 |
-//! | [`scrape`], [`metric`], [`series`], [`until`] | read `/metrics`, poll it until a predicate holds |
+//! | [`scrape`], [`metric`], [`labelled`], [`series`], [`until`] | read `/metrics`, poll it until a predicate holds |
 //! | [`BlackHoleProxy`] | a TCP proxy that can silently drop everything (a partition without FIN) |
-//! | [`Fleet`] | a trainer key, a router on a port the OS picked, and the trainer, agents, control commands and test client on it |
+//! | [`Fleet`] | a trainer key, a router on a port the OS picked (plain TCP, or mutual TLS with a `sentinel pki` CA and `sentinel acl` access control), and the trainer, agents, control commands and test clients on it |
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -192,6 +192,18 @@ pub fn log_tails(dir: &Path) -> String {
     dump
 }
 
+/// The value of the first series of `name` whose labels contain `label` (0 when none).
+pub fn labelled(text: &str, name: &str, label: &str) -> f64 {
+    text.lines()
+        .filter(|l| !l.starts_with('#'))
+        .filter_map(|l| l.split_once(' '))
+        .find(|(series, _)| {
+            (*series == name || series.starts_with(&format!("{name}{{"))) && series.contains(label)
+        })
+        .and_then(|(_, value)| value.trim().parse().ok())
+        .unwrap_or(0.0)
+}
+
 /// A fleet on loopback: its directory, the router's endpoint (as the router printed it after
 /// binding port 0) and the trainer's public key.
 pub struct Fleet {
@@ -201,46 +213,117 @@ pub struct Fleet {
     pub endpoint: String,
     /// The trainer's public key, hex (what agents trust).
     pub public_key: String,
+    /// The fleet's PKI directory when its links run mutual TLS ([`Fleet::start_tls`]).
+    pub pki: Option<PathBuf>,
+}
+
+/// Runs one of the build's binaries to completion and returns its stdout; fails the test,
+/// with its stderr, if it fails.
+pub fn run_ok(name: &str, args: &[&str]) -> String {
+    let out = Command::new(bin(name))
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("{name} runs: {e}"));
+    assert!(
+        out.status.success(),
+        "{name} {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
 impl Fleet {
     /// Makes a trainer key in `dir` and starts a router on a port the OS picks.
     pub fn start(dir: &Path, procs: &mut Procs) -> Fleet {
-        let keygen = Command::new(bin("sentinel-trainer"))
-            .args([
-                "keygen",
-                "--out",
-                dir.join("trainer.key").to_str().unwrap_or_default(),
-            ])
-            .output()
-            .expect("sentinel-trainer keygen runs");
-        assert!(keygen.status.success(), "keygen failed");
+        let mut fleet = Fleet::keyed(dir, None);
+        fleet.endpoint = fleet.router(procs, "tcp/127.0.0.1:0");
+        fleet
+    }
+
+    /// [`Fleet::start`] the deployed way: a fleet CA (`sentinel pki`) in `dir/pki` with
+    /// certificates for the router, the trainer, an operator `operator` and `robots`, and a
+    /// router on `tls/127.0.0.1:0` with the access control `sentinel acl` generates for them.
+    pub fn start_tls(dir: &Path, procs: &mut Procs, robots: &[&str]) -> Fleet {
+        let pki = dir.join("pki");
+        let pki_arg = pki.to_str().unwrap_or_default();
+        run_ok(
+            "sentinel",
+            &["pki", "init", "--dir", pki_arg, "--fleet", "demo"],
+        );
+        let mut identities = vec![
+            vec!["--router"],
+            vec!["--trainer"],
+            vec!["--operator", "operator"],
+        ];
+        identities.extend(robots.iter().map(|robot| vec!["--robot", robot]));
+        for who in identities {
+            run_ok(
+                "sentinel",
+                &[&["pki", "issue", "--dir", pki_arg][..], &who].concat(),
+            );
+        }
+        let mut acl = vec!["acl", "--fleet", "demo", "--operator", "operator"];
+        for robot in robots {
+            acl.extend(["--robot", robot]);
+        }
+        std::fs::write(dir.join("acl.json"), run_ok("sentinel", &acl)).expect("acl.json written");
+        let mut fleet = Fleet::keyed(dir, Some(pki));
+        fleet.endpoint = fleet.router(procs, "tls/127.0.0.1:0");
+        fleet
+    }
+
+    /// A trainer key in `dir`; no router yet.
+    fn keyed(dir: &Path, pki: Option<PathBuf>) -> Fleet {
+        let key = dir.join("trainer.key");
+        let public_key = run_ok(
+            "sentinel-trainer",
+            &["keygen", "--out", key.to_str().unwrap_or_default()],
+        );
         Fleet {
             dir: dir.to_owned(),
-            endpoint: Fleet::router(dir, procs, "tcp/127.0.0.1:0"),
-            public_key: String::from_utf8_lossy(&keygen.stdout).trim().to_owned(),
+            endpoint: String::new(),
+            public_key: public_key.trim().to_owned(),
+            pki,
         }
     }
 
+    /// The flags that connect a process of `role` (`robots`, `trainer`, `router`,
+    /// `operators`) and common name `name`: its certificate when the fleet runs TLS, else
+    /// the permission to use plain TCP on loopback.
+    pub fn transport_flags(&self, role: &str, name: &str) -> Vec<String> {
+        let Some(pki) = &self.pki else {
+            return vec!["--allow-plain-tcp".into()];
+        };
+        let base = pki.join(role).join(name);
+        let path = |p: PathBuf| p.to_string_lossy().into_owned();
+        vec![
+            "--tls-ca".into(),
+            path(pki.join("ca.pem")),
+            "--tls-cert".into(),
+            path(base.with_extension("pem")),
+            "--tls-key".into(),
+            path(base.with_extension("key")),
+        ]
+    }
+
     /// Starts a router on `listen` and returns the endpoint it printed once bound.
-    pub fn router(dir: &Path, procs: &mut Procs, listen: &str) -> String {
-        let log = dir.join("router.log");
-        procs.spawn(
-            "router",
-            Command::new(bin("sentinel")).args(["router", "--listen", listen]),
-            &log,
-        );
+    fn router(&self, procs: &mut Procs, listen: &str) -> String {
+        let log = self.dir.join("router.log");
+        let mut cmd = Command::new(bin("sentinel"));
+        cmd.args(["router", "--listen", listen])
+            .args(self.transport_flags("router", "router"));
+        if self.pki.is_some() {
+            cmd.arg("--acl").arg(self.dir.join("acl.json"));
+        }
+        procs.spawn("router", &mut cmd, &log);
         wait_for_line(&log, DEADLINE, |l| {
-            l.starts_with("tcp/").then(|| l.trim().to_owned())
+            (l.starts_with("tcp/") || l.starts_with("tls/")).then(|| l.trim().to_owned())
         })
     }
 
     /// Starts the router again on the fleet's endpoint (the others are configured with it).
     pub fn restart_router(&self, procs: &mut Procs) {
-        assert_eq!(
-            Fleet::router(&self.dir, procs, &self.endpoint),
-            self.endpoint
-        );
+        assert_eq!(self.router(procs, &self.endpoint), self.endpoint);
     }
 
     /// Starts the trainer (fast preset, first model after 3 cycles, metrics on a port the OS
@@ -268,8 +351,9 @@ impl Fleet {
         procs.spawn(
             "trainer",
             Command::new(bin("sentinel-trainer"))
+                .args(["run"])
+                .args(self.transport_flags("trainer", "trainer"))
                 .args([
-                    "run",
                     "--connect",
                     &self.endpoint,
                     "--data-dir",
@@ -301,24 +385,24 @@ impl Fleet {
         extra: &[&str],
     ) -> SocketAddr {
         let mut cmd = Command::new(bin("sentinel-agent"));
-        cmd.args([
-            "--robot",
-            robot,
-            "--connect",
-            endpoint,
-            "--metrics-addr",
-            "127.0.0.1:0",
-            "--model-dir",
-            self.dir
-                .join(format!("models-{robot}"))
-                .to_str()
-                .unwrap_or_default(),
-            "--trust",
-            &self.public_key,
-            "--speed",
-            "5",
-        ])
-        .args(extra);
+        cmd.args(["--robot", robot])
+            .args(self.transport_flags("robots", robot))
+            .args([
+                "--connect",
+                endpoint,
+                "--metrics-addr",
+                "127.0.0.1:0",
+                "--model-dir",
+                self.dir
+                    .join(format!("models-{robot}"))
+                    .to_str()
+                    .unwrap_or_default(),
+                "--trust",
+                &self.public_key,
+                "--speed",
+                "5",
+            ])
+            .args(extra);
         let log = self.dir.join(format!("{robot}.log"));
         procs.spawn(robot, &mut cmd, &log);
         metrics_addr(&log)
@@ -328,6 +412,7 @@ impl Fleet {
     pub fn control(&self, args: &[&str]) -> (bool, String) {
         let out = Command::new(bin("sentinel-trainer"))
             .args(args)
+            .args(self.transport_flags("operators", "operator"))
             .args(["--connect", &self.endpoint])
             .output()
             .expect("sentinel-trainer runs");
@@ -354,9 +439,15 @@ impl Fleet {
     /// This test's own Zenoh client on the router (scouting off), retried until the router
     /// answers.
     pub async fn client(&self) -> zenoh::Session {
-        let config =
-            sentinel_protocol::zenoh_config::client_config(std::slice::from_ref(&self.endpoint))
-                .expect("a loopback client config");
+        let config = match &self.pki {
+            Some(_) => self
+                .client_config("operators", "operator", None)
+                .expect("the operator's TLS config"),
+            None => {
+                sentinel_protocol::zenoh_config::client_config(std::slice::from_ref(&self.endpoint))
+                    .expect("a loopback client config")
+            }
+        };
         let started = Instant::now();
         loop {
             match zenoh::open(config.clone()).await {
@@ -368,6 +459,27 @@ impl Fleet {
                 Err(e) => panic!("no router: {e}"),
             }
         }
+    }
+}
+
+impl Fleet {
+    /// A client config on the fleet's TLS router presenting `role`/`name`'s certificate from
+    /// the fleet's PKI, or `files` instead (a foreign or expired certificate).
+    pub fn client_config(
+        &self,
+        role: &str,
+        name: &str,
+        files: Option<sentinel_protocol::TlsFiles>,
+    ) -> Result<zenoh::Config, sentinel_protocol::zenoh_config::ConfigError> {
+        let pki = self.pki.as_ref().expect("a fleet started with start_tls");
+        sentinel_protocol::ZenohArgs {
+            connect: vec![self.endpoint.clone()],
+            tls: Some(
+                files.unwrap_or_else(|| sentinel_protocol::TlsFiles::in_pki_dir(pki, role, name)),
+            ),
+            ..Default::default()
+        }
+        .to_config()
     }
 }
 

@@ -334,6 +334,15 @@ mod deploy_files {
         assert_eq!(config.triggers.first_model_after_cycles, 60);
         let metrics = config.metrics_addr.expect("the example serves /metrics");
         assert!(metrics.ip().is_loopback(), "shipped on loopback: {metrics}");
+        let zenoh = &config.zenoh;
+        assert!(
+            zenoh.tls.is_some() && !zenoh.allow_plain_tcp,
+            "mutual TLS: {zenoh:?}"
+        );
+        assert!(
+            zenoh.connect.iter().all(|e| e.starts_with("tls/")),
+            "{zenoh:?}"
+        );
         let robots = config
             .enrollment
             .robots
@@ -355,12 +364,33 @@ mod router_config {
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/zenoh/router.json5");
         let args = sentinel_protocol::ZenohArgs {
             mode: sentinel_protocol::zenoh_config::Mode::Router,
-            listen: vec!["tcp/127.0.0.1:7447".into()],
-            connect: Vec::new(),
+            listen: vec!["tls/127.0.0.1:7447".into()],
             config_file: Some(path.clone()),
+            ..Default::default()
         };
         let config = args.to_config().unwrap();
         assert_eq!(config.get_json("access_control/enabled").unwrap(), "true");
+        let json = |key: &str| -> serde_json::Value {
+            serde_json::from_str(&config.get_json(key).unwrap()).unwrap()
+        };
+        assert_eq!(
+            json("listen/endpoints"),
+            serde_json::json!(["tls/127.0.0.1:7447"])
+        );
+        assert_eq!(json("transport/link/tls/enable_mtls"), true);
+        assert_eq!(json("transport/link/tls/close_link_on_expiration"), true);
+        for field in [
+            "root_ca_certificate",
+            "listen_certificate",
+            "listen_private_key",
+        ] {
+            let path = json(&format!("transport/link/tls/{field}"));
+            assert!(
+                path.as_str()
+                    .is_some_and(|p| p.starts_with("/etc/sentinel/pki/")),
+                "{field}"
+            );
+        }
         let text: String = std::fs::read_to_string(&path)
             .unwrap()
             .split_whitespace()
@@ -371,6 +401,48 @@ mod router_config {
         assert!(
             text.contains(&format!("max_message_size:{bound}")),
             "the file states the protocol's bound itself (zenohd reads it): {bound}"
+        );
+    }
+
+    /// The file's access control is what `sentinel acl` generates for the robots that
+    /// deploy/trainer.toml enrolls (and operator `operator`): the two cannot drift apart.
+    #[test]
+    fn the_deploy_router_admits_exactly_the_enrolled_robots() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy");
+        let trainer = super::TrainerConfig::from_file(&dir.join("trainer.toml")).unwrap();
+        let who = sentinel_protocol::acl::FleetIdentities {
+            fleet: trainer.fleet.clone(),
+            robots: trainer.enrollment.robots.clone().unwrap(),
+            trainer: "trainer".into(),
+            operators: vec!["operator".into()],
+        };
+        let generated = sentinel_protocol::acl::router_access_control(&who);
+        let access_control = |args: sentinel_protocol::ZenohArgs, acl: Option<&str>| {
+            let mut config = args.to_config().unwrap();
+            if let Some(acl) = acl {
+                config.insert_json5("access_control", acl).unwrap();
+            }
+            let text = config.get_json("access_control").unwrap();
+            serde_json::from_str::<serde_json::Value>(&text).unwrap()
+        };
+        let loopback = || {
+            sentinel_protocol::ZenohArgs::plain_loopback(
+                sentinel_protocol::zenoh_config::Mode::Router,
+                &["tcp/127.0.0.1:7447".into()],
+                &[],
+            )
+        };
+        let from_file = access_control(
+            sentinel_protocol::ZenohArgs {
+                config_file: Some(dir.join("zenoh/router.json5")),
+                ..loopback()
+            },
+            None,
+        );
+        let expected = access_control(loopback(), Some(&generated.to_string()));
+        assert_eq!(
+            from_file, expected,
+            "regenerate deploy/zenoh/router.json5's access_control with `sentinel acl`"
         );
     }
 }
