@@ -13,12 +13,15 @@ use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, Context};
 use sentinel_agent::{AgentConfig, AgentHooks, LiveView, SourceConfig};
+use sentinel_protocol::acl::{router_access_control, FleetIdentities};
 use sentinel_protocol::session::bound_loopback_endpoint;
-use sentinel_protocol::zenoh_config::{router_config, LOOPBACK_ANY_PORT};
+use sentinel_protocol::zenoh_config::{Mode, LOOPBACK_ANY_PORT};
 use sentinel_protocol::{FleetId, RobotId, ZenohArgs};
 use sentinel_sim::{fleet_robot, Category, FleetRobot};
 use sentinel_trainer::{Enrollment, TrainerConfig, TrainingSettings, Triggers};
 use tokio::sync::watch;
+
+use crate::pki::{self, Identity};
 
 /// Options of `sentinel demo`.
 #[derive(clap::Args, Debug)]
@@ -59,6 +62,11 @@ pub struct DemoArgs {
     /// as its i-th data set.
     #[arg(long, default_value_t = 7)]
     seed: u64,
+    /// Run the fleet over plain TCP instead of mutual TLS (by default the demo makes a fleet
+    /// CA and a certificate per process in its data directory, and the router admits each
+    /// robot to its own keys only, as a deployment does).
+    #[arg(long)]
+    plain_tcp: bool,
     /// At the end, measure a fleet-wide model push (every robot's model republished at once)
     /// and write the run's figures (frame loss, push time, CPU per robot) as JSON to this file.
     #[arg(long, value_name = "FILE")]
@@ -127,15 +135,55 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
         sentinel_trainer::keyfile::generate(&key_file, false)?
     };
 
-    let router = zenoh::open(router_config(&[LOOPBACK_ANY_PORT.to_owned()])?)
+    let fleet_robots: Vec<RobotId> = (1..=args.robots)
+        .map(|i| fleet_robot(args.seed, i - 1).id)
+        .collect();
+    let pki_dir = data_dir.join("pki");
+    let (router_args, pki_in_use) = if args.plain_tcp {
+        let listen = [LOOPBACK_ANY_PORT.to_owned()];
+        (ZenohArgs::plain_loopback(Mode::Router, &listen, &[]), None)
+    } else {
+        pki::issue_fleet(
+            &pki_dir,
+            &args.fleet,
+            &fleet_robots,
+            30,
+            time::OffsetDateTime::now_utc(),
+        )?;
+        let router = ZenohArgs {
+            mode: Mode::Router,
+            listen: vec!["tls/127.0.0.1:0".into()],
+            tls: Some(Identity::Router(Vec::new()).tls_files(&pki_dir)),
+            ..ZenohArgs::default()
+        };
+        (router, Some(&pki_dir))
+    };
+    let mut router_config = router_args.to_config()?;
+    if pki_in_use.is_some() {
+        let acl = router_access_control(&FleetIdentities {
+            fleet: args.fleet.clone(),
+            robots: fleet_robots.clone(),
+            trainer: Identity::Trainer.common_name(),
+            operators: Vec::new(),
+        });
+        router_config
+            .insert_json5("access_control", &acl.to_string())
+            .map_err(|e| anyhow!("the generated access control: {e}"))?;
+    }
+    let router = zenoh::open(router_config)
         .await
         .map_err(|e| anyhow!("starting the router: {e}"))?;
     let endpoint = bound_loopback_endpoint(&router)
         .await
         .ok_or_else(|| anyhow!("the router bound no loopback endpoint"))?;
-    let zenoh = ZenohArgs {
-        connect: vec![endpoint.clone()],
-        ..ZenohArgs::default()
+    // Each process connects with its own identity's certificate (or none, over plain TCP).
+    let zenoh_as = |identity: Identity| match pki_in_use {
+        Some(dir) => ZenohArgs {
+            connect: vec![endpoint.clone()],
+            tls: Some(identity.tls_files(dir)),
+            ..ZenohArgs::default()
+        },
+        None => ZenohArgs::plain_loopback(Mode::Client, &[], std::slice::from_ref(&endpoint)),
     };
     // Agents stop first (they flush their buffers), the trainer after the final count.
     let (stop_tx, stop_rx) = watch::channel(false);
@@ -144,7 +192,7 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
     let trainer_metrics_port = trainer_port(args.metrics_port);
     let trainer_config = TrainerConfig {
         fleet: args.fleet.clone(),
-        zenoh: zenoh.clone(),
+        zenoh: zenoh_as(Identity::Trainer),
         data_dir: data_dir.join("trainer"),
         key_file: key_file.clone(),
         metrics_addr: metrics_addr(trainer_metrics_port, 0),
@@ -162,11 +210,7 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
         // The demo's robots and no other, as a deployed trainer lists its fleet; robots that
         // run faster than real time send that much more.
         enrollment: Enrollment {
-            robots: Some(
-                (1..=args.robots)
-                    .map(|i| fleet_robot(args.seed, i - 1).id)
-                    .collect(),
-            ),
+            robots: Some(fleet_robots.clone()),
             max_bytes_per_s: (Enrollment::default().max_bytes_per_s as f64 * args.speed.max(1.0))
                 as u64,
             ..Enrollment::default()
@@ -184,7 +228,7 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
         let config = AgentConfig {
             fleet: args.fleet.clone(),
             robot: id.clone(),
-            zenoh: zenoh.clone(),
+            zenoh: zenoh_as(Identity::Robot(id.clone())),
             source: SourceConfig::Sim {
                 seed,
                 wear_hours: 0.0,

@@ -12,7 +12,7 @@ use rcgen::{
     BasicConstraints, CertificateParams, DistinguishedName, DnType, ExtendedKeyUsagePurpose, IsCa,
     Issuer, KeyPair, KeyUsagePurpose,
 };
-use sentinel_protocol::{FleetId, RobotId};
+use sentinel_protocol::{FleetId, RobotId, TlsFiles};
 use sentinel_telemetry::durable::{write_atomic, write_atomic_private};
 use time::{Duration, OffsetDateTime};
 
@@ -98,6 +98,31 @@ impl Identity {
             Identity::Operator(_) => "operators",
         }
     }
+
+    /// The files a Zenoh session of this identity presents, in the PKI directory `dir`.
+    pub fn tls_files(&self, dir: &Path) -> TlsFiles {
+        TlsFiles::in_pki_dir(dir, self.role(), &self.common_name())
+    }
+}
+
+/// A whole fleet's PKI in `dir` at once: the CA, the router (for localhost and 127.0.0.1),
+/// the trainer and every robot, valid for `days`. What the demo makes in its temporary
+/// directory, so that its default path is the deployed one: mutual TLS and access control.
+pub fn issue_fleet(
+    dir: &Path,
+    fleet: &FleetId,
+    robots: &[RobotId],
+    days: u32,
+    now: OffsetDateTime,
+) -> Result<(), PkiError> {
+    init(dir, fleet, days, now, true)?;
+    let identities = [Identity::Router(Vec::new()), Identity::Trainer]
+        .into_iter()
+        .chain(robots.iter().cloned().map(Identity::Robot));
+    for identity in identities {
+        issue(dir, &identity, days, now, true)?;
+    }
+    Ok(())
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> PkiError + '_ {

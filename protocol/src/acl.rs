@@ -18,6 +18,9 @@ const ROBOT_PUTS: [Topic; 4] = [Topic::Torque, Topic::Alarm, Topic::Status, Topi
 /// Topics a robot subscribes to.
 const ROBOT_SUBSCRIBES: [Topic; 2] = [Topic::TorqueAck, Topic::ModelBundle];
 
+/// The rule every robot's policy shares: it may be told of subscribers and queryables.
+const SEES_DECLARATIONS: &str = "robots-see-declarations";
+
 /// Who the router admits, by certificate common name.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct FleetIdentities {
@@ -84,11 +87,20 @@ pub fn router_access_control(who: &FleetIdentities) -> Value {
         subjects.push(json!({ "id": robot.as_str(), "cert_common_names": [robot.as_str()] }));
         policies.push(json!({
             "id": robot.as_str(),
-            "rules": [writes, asks, receives],
+            "rules": [writes, asks, receives, SEES_DECLARATIONS],
             "subjects": [robot.as_str()],
         }));
     }
     let fleet_keys = vec![format!("{}/{fleet}/**", crate::keys::PREFIX)];
+    // A publisher learns that someone subscribes from the router's declarations (the trainer
+    // subscribes to `*/torque`); an agent waits for that before it sends, so robots must
+    // receive declarations. They carry key expressions, never data.
+    rules.push(rule(
+        SEES_DECLARATIONS.into(),
+        &["declare_subscriber", "declare_queryable"],
+        &["egress"],
+        fleet_keys.clone(),
+    ));
     rules.push(rule(
         "trainer-everything".into(),
         &[
@@ -277,6 +289,12 @@ mod tests {
                 assert_eq!(r["flows"], json!(["egress"]), "{r}");
             }
         }
+        let shared = rules.iter().find(|r| r["id"] == SEES_DECLARATIONS).unwrap();
+        assert_eq!(shared["flows"], json!(["egress"]));
+        assert_eq!(
+            shared["messages"],
+            json!(["declare_subscriber", "declare_queryable"])
+        );
         let subjects = acl["subjects"].as_array().unwrap();
         assert!(subjects
             .iter()
