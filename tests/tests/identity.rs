@@ -11,22 +11,10 @@ use sentinel_protocol::keys::{robot_key, Topic};
 use sentinel_protocol::{
     encode, test_util, AckVerdict, ChannelLayout, FleetId, InputSet, ModelAck, RobotId, TorqueChunk,
 };
-use sentinel_tests::{frames_stored, metric, until, Fleet, Procs};
+use sentinel_tests::{frames_stored, labelled, metric, until, Fleet, Procs};
 
 fn id(text: &str) -> RobotId {
     RobotId::new(text).unwrap()
-}
-
-/// The value of the first series of `name` whose labels contain `label` (0 when none).
-fn labelled(text: &str, name: &str, label: &str) -> f64 {
-    text.lines()
-        .filter(|l| !l.starts_with('#'))
-        .filter_map(|l| l.split_once(' '))
-        .find(|(series, _)| {
-            (*series == name || series.starts_with(&format!("{name}{{"))) && series.contains(label)
-        })
-        .and_then(|(_, value)| value.trim().parse().ok())
-        .unwrap_or(0.0)
 }
 
 /// A valid 50-frame chunk of `robot` with the default inputs, number `seq` of stream 1

@@ -1,0 +1,335 @@
+//! The fleet the deployed way (real router, trainer and agents over mutual TLS on loopback,
+//! certificates from `sentinel pki`, the router's access control from `sentinel acl`): a
+//! robot's certificate reaches only its own keys, and nothing without a valid certificate of
+//! the fleet CA connects at all.
+
+#![allow(clippy::unwrap_used)] // tests fail loudly by design
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use rand::rngs::StdRng;
+use rand::SeedableRng;
+use sentinel_protocol::keys::{fleet_wildcard, robot_key, Topic};
+use sentinel_protocol::{
+    encode, test_util, AckVerdict, ChannelLayout, FleetId, InputSet, ModelAck, RobotId, TlsFiles,
+    TorqueChunk,
+};
+use sentinel_tests::{frames_stored, labelled, metric, run_ok, until, Fleet, Procs, DEADLINE};
+
+fn id(text: &str) -> RobotId {
+    RobotId::new(text).unwrap()
+}
+
+fn key(robot: &str, topic: Topic) -> String {
+    robot_key(&FleetId::new("demo").unwrap(), &id(robot), topic)
+}
+
+/// A valid 50-frame chunk naming `robot`, number `seq` of stream 7.
+fn chunk(robot: &str, seq: u64) -> Vec<u8> {
+    let width = InputSet::default().channels().width();
+    let chunk = TorqueChunk {
+        robot: id(robot),
+        channels: ChannelLayout::Set(InputSet::default()),
+        sample_rate_hz: 100.0,
+        stream: 7,
+        seq,
+        oldest_unacked_seq: 0,
+        first_frame: seq * 50,
+        timestamp_ns: 1 + seq * 500_000_000,
+        frame_count: 50,
+        frames: vec![1.0; 50 * width],
+    };
+    encode(&chunk).unwrap().to_vec()
+}
+
+/// Every file under `dirs`, by path, with its bytes.
+fn snapshot(dirs: &[PathBuf]) -> BTreeMap<PathBuf, Vec<u8>> {
+    fn walk(dir: &Path, into: &mut BTreeMap<PathBuf, Vec<u8>>) {
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                walk(&path, into);
+            } else {
+                into.insert(path.clone(), std::fs::read(&path).unwrap());
+            }
+        }
+    }
+    let mut files = BTreeMap::new();
+    for dir in dirs {
+        walk(dir, &mut files);
+    }
+    files
+}
+
+/// arm-02's entry of the trainer's registry (the file holds every robot's).
+fn registry_entry(trainer_dir: &Path, robot: &str) -> serde_json::Value {
+    let text = std::fs::read_to_string(trainer_dir.join("registry.json")).unwrap();
+    let registry: serde_json::Value = serde_json::from_str(&text).unwrap();
+    registry[robot].clone()
+}
+
+fn count(text: &str, series: &str) -> f64 {
+    metric(text, series).unwrap_or(0.0)
+}
+
+const WRONG_KEY: &str = "sentinel_trainer_chunks_refused_total{result=\"wrong_key\"}";
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn arm_01s_certificate_reaches_none_of_arm_02s_keys() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().to_owned();
+    let mut procs = Procs::default();
+    let fleet = Fleet::start_tls(&dir, &mut procs, &["arm-01", "arm-02"]);
+    let config = dir.join("trainer.toml");
+    std::fs::write(&config, "[enrollment]\nrobots = [\"arm-01\", \"arm-02\"]\n").unwrap();
+    let trainer = fleet.trainer_with(&mut procs, &["--config", config.to_str().unwrap()]);
+    let arm_01 = fleet.agent(&mut procs, "arm-01", &[]);
+    let arm_02 = fleet.agent(&mut procs, "arm-02", &[]);
+    let on_v1 = |t: &str| labelled(t, "sentinel_agent_model_version", "") == 1.0;
+    until("arm-01 on v1 over mTLS", arm_01, &dir, on_v1).await;
+    until("arm-02 on v1 over mTLS", arm_02, &dir, on_v1).await;
+
+    // arm-01's certificate, in a stock Zenoh session of the test's own.
+    let intruder = zenoh::open(fleet.client_config("robots", "arm-01", None).unwrap())
+        .await
+        .unwrap();
+    let overheard = Arc::new(AtomicUsize::new(0));
+    let heard = overheard.clone();
+    let _all_torque = intruder
+        .declare_subscriber(fleet_wildcard(
+            &FleetId::new("demo").unwrap(),
+            Topic::Torque,
+        ))
+        .callback(move |_| {
+            heard.fetch_add(1, Ordering::SeqCst);
+        })
+        .await
+        .unwrap();
+    let replies = |robot: &'static str| {
+        let intruder = &intruder;
+        async move {
+            let replies = intruder
+                .get(key(robot, Topic::ModelCurrent))
+                .timeout(Duration::from_secs(5))
+                .await
+                .unwrap();
+            let mut answered = 0;
+            while let Ok(reply) = replies.recv_async().await {
+                answered += usize::from(reply.result().is_ok());
+            }
+            answered
+        }
+    };
+    assert_eq!(
+        replies("arm-01").await,
+        1,
+        "its own current model: answered"
+    );
+    assert_eq!(
+        replies("arm-02").await,
+        0,
+        "arm-02's: the router drops the query"
+    );
+    // A bundle on arm-02's key while arm-02 listens.
+    intruder
+        .put(key("arm-02", Topic::ModelBundle), vec![0u8; 4096])
+        .await
+        .unwrap();
+    // arm-02's torque keeps flowing to the trainer, and none of it reaches the intruder.
+    let before = frames_stored(&sentinel_tests::scrape(trainer).await, "arm-02");
+    until("more of arm-02's torque stored", trainer, &dir, |t| {
+        frames_stored(t, "arm-02") >= before + 200.0
+    })
+    .await;
+    assert_eq!(overheard.load(Ordering::SeqCst), 0, "no torque overheard");
+    let agent_02 = sentinel_tests::scrape(arm_02).await;
+    assert!(
+        !agent_02
+            .lines()
+            .filter(|l| l.starts_with("sentinel_agent_model_updates_total{"))
+            .any(|l| !l.contains("accepted") && !l.ends_with(" 0")),
+        "arm-02 was handed no bundle but the trainer's: {agent_02}"
+    );
+
+    // arm-02 stops; a chunk under its key naming arm-01 (refused, stores nothing) flushes
+    // whatever it had in flight, then its state is taken.
+    procs.kill("arm-02");
+    let arm_02_session = zenoh::open(fleet.client_config("robots", "arm-02", None).unwrap())
+        .await
+        .unwrap();
+    arm_02_session
+        .put(key("arm-02", Topic::Torque), chunk("arm-01", 0))
+        .await
+        .unwrap();
+    until("the flush marker refused", trainer, &dir, |t| {
+        count(t, WRONG_KEY) == 1.0
+    })
+    .await;
+    let trainer_dir = dir.join("trainer");
+    let arm_02_dirs = [
+        trainer_dir.join("robots/arm-02"),
+        trainer_dir.join("bundles/arm-02"),
+        dir.join("models-arm-02"),
+    ];
+    let (files, registry) = (
+        snapshot(&arm_02_dirs),
+        registry_entry(&trainer_dir, "arm-02"),
+    );
+    let stored = frames_stored(&sentinel_tests::scrape(trainer).await, "arm-02");
+
+    // arm-01 writes arm-02's torque, alarm, ack and bundle keys, then (the marker, on the same
+    // session, so it arrives after them) a chunk under its own key naming arm-02.
+    intruder
+        .put(key("arm-02", Topic::Torque), chunk("arm-02", 1_000))
+        .await
+        .unwrap();
+    let alarm = sentinel_protocol::AlarmEvent {
+        robot: id("arm-02"),
+        ..test_util::alarm_event(&mut StdRng::seed_from_u64(2))
+    };
+    intruder
+        .put(
+            key("arm-02", Topic::Alarm),
+            encode(&alarm).unwrap().to_vec(),
+        )
+        .await
+        .unwrap();
+    let ack = ModelAck {
+        robot: id("arm-02"),
+        version: 1,
+        verdict: AckVerdict::Accepted,
+    };
+    intruder
+        .put(
+            key("arm-02", Topic::ModelAck),
+            encode(&ack).unwrap().to_vec(),
+        )
+        .await
+        .unwrap();
+    let bundle = std::fs::read(trainer_dir.join("bundles/arm-02/v000001.bundle")).unwrap();
+    intruder
+        .put(key("arm-02", Topic::ModelBundle), bundle)
+        .await
+        .unwrap();
+    intruder
+        .put(key("arm-01", Topic::Torque), chunk("arm-02", 0))
+        .await
+        .unwrap();
+    let after = until("the marker refused", trainer, &dir, |t| {
+        count(t, WRONG_KEY) == 2.0
+    })
+    .await;
+    for (kind, _) in [("alarm", 0), ("ack", 0)] {
+        let refused = after
+            .lines()
+            .filter(|l| l.starts_with("sentinel_trainer_messages_refused_total{"))
+            .filter(|l| l.contains(&format!("kind=\"{kind}\"")))
+            .filter_map(|l| l.rsplit(' ').next()?.parse::<f64>().ok())
+            .sum::<f64>();
+        assert_eq!(refused, 0.0, "the router never passed arm-01's {kind} on");
+    }
+    assert_eq!(frames_stored(&after, "arm-02"), stored);
+    assert_eq!(registry_entry(&trainer_dir, "arm-02"), registry);
+    assert!(
+        snapshot(&arm_02_dirs) == files,
+        "arm-02's store, alarms, bundles and model directory are byte-identical"
+    );
+}
+
+/// Tries to open a session with `config`; whether it connected.
+async fn connects(config: zenoh::Config) -> bool {
+    zenoh::open(config).await.is_ok()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn only_valid_certificates_of_the_fleet_ca_connect() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().to_owned();
+    let mut procs = Procs::default();
+    let fleet = Fleet::start_tls(&dir, &mut procs, &["arm-01"]);
+    let started = std::time::Instant::now();
+    while !connects(fleet.client_config("robots", "arm-01", None).unwrap()).await {
+        assert!(
+            started.elapsed() < DEADLINE,
+            "arm-01's own certificate connects"
+        );
+    }
+
+    // The same CA, a certificate that expired when it was issued (--days 0).
+    let expired = dir.join("pki-expired");
+    std::fs::create_dir_all(&expired).unwrap();
+    for file in ["ca.pem", "ca.key"] {
+        std::fs::copy(dir.join("pki").join(file), expired.join(file)).unwrap();
+    }
+    let path = |p: &Path| p.to_str().unwrap().to_owned();
+    run_ok(
+        "sentinel",
+        &[
+            "pki",
+            "issue",
+            "--dir",
+            &path(&expired),
+            "--robot",
+            "arm-01",
+            "--days",
+            "0",
+        ],
+    );
+    // Another fleet's CA, and arm-01's name in a certificate it signed.
+    let foreign = dir.join("pki-foreign");
+    run_ok("sentinel", &["pki", "init", "--dir", &path(&foreign)]);
+    run_ok(
+        "sentinel",
+        &[
+            "pki",
+            "issue",
+            "--dir",
+            &path(&foreign),
+            "--robot",
+            "arm-01",
+        ],
+    );
+    let presenting = |pki: &Path| TlsFiles {
+        root_ca: dir.join("pki/ca.pem"),
+        ..TlsFiles::in_pki_dir(pki, "robots", "arm-01")
+    };
+    let expired_config = fleet
+        .client_config("robots", "arm-01", Some(presenting(&expired)))
+        .unwrap();
+    assert!(!connects(expired_config).await, "an expired certificate");
+    let foreign_config = fleet
+        .client_config("robots", "arm-01", Some(presenting(&foreign)))
+        .unwrap();
+    assert!(
+        !connects(foreign_config).await,
+        "a foreign CA's certificate"
+    );
+
+    // No certificate: the router's CA to check the router, nothing to present.
+    let mut bare = fleet.client_config("robots", "arm-01", None).unwrap();
+    for field in ["connect_certificate", "connect_private_key"] {
+        bare.insert_json5(&format!("transport/link/tls/{field}"), "null")
+            .unwrap();
+    }
+    assert!(!connects(bare).await, "a session without a certificate");
+
+    // Plain TCP to the TLS port.
+    let port = fleet.endpoint.rsplit(':').next().unwrap();
+    let plain =
+        sentinel_protocol::zenoh_config::client_config(&[format!("tcp/127.0.0.1:{port}")]).unwrap();
+    assert!(!connects(plain).await, "plain TCP");
+
+    // And a binary asked for plain TCP without --allow-plain-tcp says why it will not.
+    let out = std::process::Command::new(sentinel_tests::bin("sentinel-agent"))
+        .args(["--robot", "arm-01", "--connect", "tcp/127.0.0.1:7447"])
+        .args(["--trust", &fleet.public_key])
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{said}");
+    assert!(said.contains("--allow-plain-tcp"), "{said}");
+}
