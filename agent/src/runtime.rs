@@ -126,6 +126,7 @@ pub async fn run(
         tracing::warn!("no trusted trainer keys: every model bundle will be rejected");
     }
     let compat = Compatibility {
+        fleet: config.fleet.clone(),
         robot: config.robot.clone(),
         window: config.window(),
         rate: config.rate_hz,

@@ -6,7 +6,7 @@
 
 use sentinel_protocol::bundle::VerifyPolicy;
 use sentinel_protocol::channels::JointMap;
-use sentinel_protocol::{ModelBundle, Rate, RejectReason, RobotId, TrustedKeys};
+use sentinel_protocol::{FleetId, ModelBundle, Rate, RejectReason, RobotId, TrustedKeys};
 use sentinel_scorer::{Scorer, ScorerError, WindowScore};
 
 /// Which values of the agent's frames a model reads, in the model's order (its reconstructed
@@ -96,6 +96,8 @@ pub struct Rejection {
 /// What a model must match to run on this agent.
 #[derive(Debug, Clone)]
 pub struct Compatibility {
+    /// This robot's fleet.
+    pub fleet: FleetId,
     /// This robot.
     pub robot: RobotId,
     /// Window length and stride, frames.
@@ -126,6 +128,7 @@ pub fn load(
         .verify(
             trusted,
             &VerifyPolicy {
+                fleet: Some(compat.fleet.clone()),
                 robot: Some(compat.robot.clone()),
                 min_version,
             },
@@ -185,6 +188,7 @@ mod tests {
 
     fn compat() -> Compatibility {
         Compatibility {
+            fleet: FleetId::new("demo").unwrap(),
             robot: RobotId::new("arm-01").unwrap(),
             window: (30, 10),
             // test_util's manifests say 100 Hz whatever their window.
@@ -216,6 +220,13 @@ mod tests {
             reason(&bundle(30, &key), Some(4)),
             RejectReason::StaleVersion
         );
+        let other_fleet = Compatibility {
+            fleet: FleetId::new("plant-b").unwrap(),
+            ..compat()
+        };
+        let refused = load(&bundle(30, &key), &trusted, &other_fleet, None).unwrap_err();
+        assert_eq!(refused.reason, RejectReason::WrongFleet);
+        assert!(refused.detail.contains("plant-b"), "{}", refused.detail);
         let wrong_window = load(&bundle(75, &key), &trusted, &compat(), None).unwrap_err();
         assert_eq!(wrong_window.reason, RejectReason::Incompatible);
         assert_eq!(wrong_window.version, 3, "the claimed version is named");

@@ -34,6 +34,7 @@ fn model(version: u64, key: &TrainerKey) -> LoadedModel {
         .sign(key)
         .to_bytes();
     let compat = Compatibility {
+        fleet: sentinel_protocol::FleetId::new("demo").unwrap(),
         robot: robot(),
         window: (LENGTH, STRIDE),
         rate: Rate::Hz100,

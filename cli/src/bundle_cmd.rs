@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use sentinel_protocol::{ModelBundle, PublicKey, RobotId, TrustedKeys, VerifyPolicy};
+use sentinel_protocol::{FleetId, ModelBundle, PublicKey, RobotId, TrustedKeys, VerifyPolicy};
 
 /// Bundle subcommands.
 #[derive(clap::Subcommand, Debug)]
@@ -20,6 +20,9 @@ pub enum BundleCommand {
         /// A trusted trainer public key (64 hex characters); repeat for several.
         #[arg(long = "trust", required = true, value_name = "PUBLIC_KEY")]
         trusted: Vec<PublicKey>,
+        /// Refuse bundles built for another fleet.
+        #[arg(long)]
+        fleet: Option<FleetId>,
         /// Refuse bundles built for another robot.
         #[arg(long)]
         robot: Option<RobotId>,
@@ -49,6 +52,7 @@ pub fn run(cmd: BundleCommand) -> anyhow::Result<()> {
         BundleCommand::Verify {
             file,
             trusted,
+            fleet,
             robot,
             min_version,
         } => {
@@ -56,12 +60,17 @@ pub fn run(cmd: BundleCommand) -> anyhow::Result<()> {
             let verified = bundle
                 .verify(
                     &TrustedKeys::new(trusted),
-                    &VerifyPolicy { robot, min_version },
+                    &VerifyPolicy {
+                        fleet,
+                        robot,
+                        min_version,
+                    },
                 )
                 .with_context(|| format!("{} refused", file.display()))?;
             let m = &verified.manifest;
             println!(
-                "ok: robot {} version {} window {}x{} @ {} Hz, {} tensors, signed by {}",
+                "ok: fleet {} robot {} version {} window {}x{} @ {} Hz, {} tensors, signed by {}",
+                m.fleet,
                 m.robot,
                 m.version,
                 m.window.length,

@@ -9,7 +9,7 @@ use sentinel_protocol::bundle::{
     Calibration, Manifest, Normalization, TrainingSummary, UnsignedBundle, VerifiedBundle,
     WindowSpec,
 };
-use sentinel_protocol::ids::RobotId;
+use sentinel_protocol::ids::{FleetId, RobotId};
 use sentinel_protocol::{InputChannels, InputSet, Rate};
 
 use crate::calibration::{
@@ -400,11 +400,18 @@ impl TrainedModel {
         self.calibration.threshold_rule = ThresholdRule::Fixed(threshold).to_string();
     }
 
-    /// The manifest for `robot` at `version`.
-    pub fn manifest(&self, robot: RobotId, version: u64, created_at_ns: u64) -> Manifest {
+    /// The manifest for `robot` of `fleet` at `version`.
+    pub fn manifest(
+        &self,
+        fleet: FleetId,
+        robot: RobotId,
+        version: u64,
+        created_at_ns: u64,
+    ) -> Manifest {
         Manifest {
             robot,
             version,
+            fleet,
             created_at_ns,
             architecture: architecture(&self.generator),
             window: WindowSpec {
@@ -427,12 +434,13 @@ impl TrainedModel {
     /// An unsigned bundle (sign it with the trainer's key to deploy).
     pub fn to_bundle(
         &self,
+        fleet: FleetId,
         robot: RobotId,
         version: u64,
         created_at_ns: u64,
     ) -> Result<UnsignedBundle, sentinel_protocol::bundle::BundleError> {
         UnsignedBundle::new(
-            self.manifest(robot, version, created_at_ns),
+            self.manifest(fleet, robot, version, created_at_ns),
             to_weights(&self.generator),
         )
     }

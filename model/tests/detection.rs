@@ -14,7 +14,7 @@ use sentinel_model::inference::Sampling;
 use sentinel_model::pipeline::{fit, FitOptions, TrainedModel};
 use sentinel_model::training::no_progress;
 use sentinel_protocol::bundle::{ModelBundle, VerifyPolicy};
-use sentinel_protocol::ids::RobotId;
+use sentinel_protocol::ids::{FleetId, RobotId};
 use sentinel_protocol::signing::{TrainerKey, TrustedKeys};
 use sentinel_protocol::{InputChannels, InputSet};
 use sentinel_sim::dataset::{generate, DatasetSpec};
@@ -127,7 +127,10 @@ fn training_lowers_the_loss_and_lifts_detection_far_above_an_untrained_model() {
     // Bundle round trip: sign, verify, load; every window score is unchanged.
     let key = TrainerKey::from_seed([9; 32]);
     let robot = RobotId::new("arm-test").unwrap();
-    let signed = trained.to_bundle(robot.clone(), 1, 0).unwrap().sign(&key);
+    let signed = trained
+        .to_bundle(FleetId::new("demo").unwrap(), robot.clone(), 1, 0)
+        .unwrap()
+        .sign(&key);
     let bytes = signed.to_bytes();
     let verified = ModelBundle::from_bytes(&bytes)
         .unwrap()
@@ -135,7 +138,7 @@ fn training_lowers_the_loss_and_lifts_detection_far_above_an_untrained_model() {
             &TrustedKeys::new([key.public_key()]),
             &VerifyPolicy {
                 robot: Some(robot),
-                min_version: None,
+                ..Default::default()
             },
         )
         .unwrap();

@@ -338,6 +338,8 @@ pub enum RejectReason {
     Incompatible,
     /// Verified, but the agent could not store it.
     Persist,
+    /// Built for another fleet.
+    WrongFleet,
 }
 
 impl RejectReason {
@@ -357,6 +359,7 @@ impl RejectReason {
             RejectReason::NonFinite => "non_finite",
             RejectReason::Incompatible => "incompatible",
             RejectReason::Persist => "persist",
+            RejectReason::WrongFleet => "wrong_fleet",
         }
     }
 }

@@ -24,7 +24,7 @@ use crate::codec::{
     self, check_finite, check_len, check_text, DecodeError, DecodeLimits, InvalidMessage, Message,
     MessageKind,
 };
-use crate::ids::RobotId;
+use crate::ids::{FleetId, RobotId};
 use crate::inputs::InputChannels;
 use crate::scoring::{ErrorScore, MAX_SMOOTHING_WINDOWS};
 use crate::signing::{PublicKey, TrainerKey, TrustedKeys};
@@ -139,6 +139,9 @@ pub struct Manifest {
     pub robot: RobotId,
     /// Monotonic version per robot, assigned by the trainer's registry.
     pub version: u64,
+    /// The fleet whose trainer built it: one key may sign for several plants, and a robot of
+    /// one must never run another's model (robot ids repeat across plants).
+    pub fleet: FleetId,
     /// Wall clock at creation, ns since the Unix epoch.
     pub created_at_ns: u64,
     /// Generator sizes.
@@ -569,6 +572,14 @@ pub enum BundleError {
     /// The manifest is inconsistent.
     #[error("bundle manifest is invalid: {0}")]
     BadManifest(InvalidMessage),
+    /// Built for another fleet.
+    #[error("bundle is for fleet {found}, this robot is in fleet {expected}")]
+    WrongFleet {
+        /// The verifier's fleet.
+        expected: FleetId,
+        /// The fleet in the manifest.
+        found: FleetId,
+    },
     /// Built for another robot.
     #[error("bundle is for robot {found}, this is robot {expected}")]
     WrongRobot {
@@ -643,6 +654,7 @@ impl BundleError {
             BundleError::UntrustedKey { .. } => RejectReason::UntrustedKey,
             BundleError::BadSignature => RejectReason::BadSignature,
             BundleError::BadManifest(_) => RejectReason::BadManifest,
+            BundleError::WrongFleet { .. } => RejectReason::WrongFleet,
             BundleError::WrongRobot { .. } => RejectReason::WrongRobot,
             BundleError::StaleVersion { .. } => RejectReason::StaleVersion,
             BundleError::MissingTensor { .. } => RejectReason::MissingTensor,
@@ -738,6 +750,8 @@ impl UnsignedBundle {
 /// What a verifier requires beyond a valid signature.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct VerifyPolicy {
+    /// The verifier's fleet; `None` accepts any fleet (offline tools).
+    pub fleet: Option<FleetId>,
     /// The robot doing the verification; `None` accepts any robot (trainer-side tools).
     pub robot: Option<RobotId>,
     /// Versions below this are refused; an agent passes its current version + 1.
@@ -814,7 +828,7 @@ impl ModelBundle {
             .map(|(identity, _)| identity)
     }
 
-    /// Checks signer, signature, manifest, robot, version and every tensor, in that order; only
+    /// Checks signer, signature, manifest, fleet, robot, version and every tensor, in that order; only
     /// then are the weights handed out.
     pub fn verify(
         &self,
@@ -836,6 +850,14 @@ impl ModelBundle {
 
         let manifest = decode_manifest(&self.manifest)?;
         manifest.validate().map_err(BundleError::BadManifest)?;
+        if let Some(fleet) = &policy.fleet {
+            if *fleet != manifest.fleet {
+                return Err(BundleError::WrongFleet {
+                    expected: fleet.clone(),
+                    found: manifest.fleet.clone(),
+                });
+            }
+        }
         if let Some(robot) = &policy.robot {
             if *robot != manifest.robot {
                 return Err(BundleError::WrongRobot {

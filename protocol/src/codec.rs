@@ -23,7 +23,9 @@ pub const MAGIC: [u8; 2] = *b"SN";
 
 /// Version of the payload format. Bump it on any change to a message's fields or their
 /// encoding; the golden vectors in `tests/wire_format.rs` fail first to remind you.
-/// History: 4 — a torque chunk says the oldest chunk its agent still holds
+/// History: 5 — the bundle manifest names its fleet ([`crate::bundle::Manifest::fleet`]),
+/// which agents check, and a rejection can say `WrongFleet`.
+/// 4 — a torque chunk says the oldest chunk its agent still holds
 /// (`oldest_unacked_seq`), and the trainer acknowledges what it stored ([`crate::StoredAck`],
 /// kind 9), so agents free buffered chunks only once they are stored.
 /// 3 — the bundle manifest names context channels (`context_channels`, inputs that
@@ -33,7 +35,7 @@ pub const MAGIC: [u8; 2] = *b"SN";
 /// `smoothing_windows` (how window errors become scores). Message kinds 6-8 (retrain and
 /// rollback requests, their reply) were added within version 2: no existing message changed,
 /// and an older build refuses the new kinds by their kind byte.
-pub const FORMAT_VERSION: u8 = 4;
+pub const FORMAT_VERSION: u8 = 5;
 
 /// Length of the header before the postcard body.
 pub const HEADER_LEN: usize = 4;

@@ -269,12 +269,13 @@ pub fn control_reply<R: Rng>(rng: &mut R) -> ControlReply {
     }
 }
 
-/// A manifest for `robot` with the published architecture over the standard channels (no
-/// context; [`with_inputs`] gives it others).
+/// A manifest for `robot` of fleet `demo` (the default fleet) with the published
+/// architecture over the standard channels (no context; [`with_inputs`] gives it others).
 pub fn manifest(robot: RobotId, version: u64, window_len: u32) -> Manifest {
     Manifest {
         robot,
         version,
+        fleet: crate::FleetId::new("demo").expect("a valid fleet id"),
         created_at_ns: 1_765_000_000_000_000_000,
         architecture: Architecture::sparse_maf_aae(N_CHANNELS),
         window: WindowSpec {

@@ -7,8 +7,8 @@ use rand::SeedableRng;
 use sentinel_protocol::bundle::MadeMask;
 use sentinel_protocol::test_util;
 use sentinel_protocol::{
-    expected_tensors, Architecture, BundleError, Manifest, ModelBundle, RejectReason, RobotId,
-    TrainerKey, TrustedKeys, UnsignedBundle, VerifyPolicy, Weights,
+    expected_tensors, Architecture, BundleError, FleetId, Manifest, ModelBundle, RejectReason,
+    RobotId, TrainerKey, TrustedKeys, UnsignedBundle, VerifyPolicy, Weights,
 };
 use sentinel_protocol::{ChannelStats, ErrorScore, Rate};
 
@@ -67,6 +67,7 @@ fn a_good_bundle_verifies_at_every_published_window_length() {
             .verify(
                 &trusted(),
                 &VerifyPolicy {
+                    fleet: Some(m.fleet.clone()),
                     robot: Some(m.robot.clone()),
                     min_version: Some(5),
                 },
@@ -231,8 +232,8 @@ fn an_older_version_is_stale() {
     let (m, w) = parts(30);
     let bytes = signed(m, w);
     let policy = |min| VerifyPolicy {
-        robot: None,
         min_version: Some(min),
+        ..Default::default()
     };
     assert!(verify(&bytes, &policy(5)).is_ok());
     assert_eq!(
@@ -249,12 +250,36 @@ fn another_robots_bundle_is_refused() {
     let (m, w) = parts(30);
     let policy = VerifyPolicy {
         robot: Some(RobotId::new("arm-02").unwrap()),
-        min_version: None,
+        ..Default::default()
     };
     assert!(matches!(
         verify(&signed(m, w), &policy),
         Err(BundleError::WrongRobot { .. })
     ));
+}
+
+#[test]
+fn another_fleets_bundle_is_refused_by_name() {
+    let (m, w) = parts(30);
+    let mine = VerifyPolicy {
+        fleet: Some(m.fleet.clone()),
+        ..Default::default()
+    };
+    assert!(verify(&signed(m.clone(), w.clone()), &mine).is_ok());
+    let policy = VerifyPolicy {
+        fleet: Some(FleetId::new("plant-b").unwrap()),
+        ..Default::default()
+    };
+    let refused = verify(&signed(m, w), &policy).unwrap_err();
+    assert!(
+        matches!(&refused, BundleError::WrongFleet { expected, found }
+            if expected.as_str() == "plant-b" && found.as_str() == "demo"),
+        "{refused}"
+    );
+    assert_eq!(
+        refused.reason(),
+        sentinel_protocol::RejectReason::WrongFleet
+    );
 }
 
 #[test]

@@ -167,22 +167,73 @@ async fn an_older_signed_bundle_is_refused_after_the_agents_current_bundle_is_de
             "result=\"stale_version\"",
         ) >= 1.0
     });
-    // Put it until the agent's subscriber has seen it (it subscribes once its session opens).
-    let replay = async {
-        loop {
-            session.put(&bundle_key, old.clone()).await.unwrap();
-            tokio::time::sleep(sentinel_tests::POLL).await;
-        }
-    };
-    let refused = tokio::select! {
-        text = refused => text,
-        () = replay => unreachable!(),
-    };
+    let refused = put_until(&session, &bundle_key, old, refused).await;
     assert_eq!(
         labelled(&refused, "sentinel_agent_model_version", ""),
         0.0,
         "still learning: no model older than the floor was taken"
     );
+}
+
+/// Puts `bytes` on `key` until `refused` resolves (an agent subscribes once its session
+/// opens, so a single put may come before it listens); what `refused` returned.
+async fn put_until<T>(
+    session: &zenoh::Session,
+    key: &str,
+    bytes: Vec<u8>,
+    refused: impl std::future::Future<Output = T>,
+) -> T {
+    let replay = async {
+        loop {
+            session.put(key, bytes.clone()).await.unwrap();
+            tokio::time::sleep(sentinel_tests::POLL).await;
+        }
+    };
+    tokio::select! {
+        text = refused => text,
+        () = replay => unreachable!(),
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_bundle_signed_for_another_fleet_is_refused() {
+    // One trainer key signs for two plants (robot ids repeat across plants): plant-b's
+    // arm-05 gets its model, and that validly signed bundle is then put on plant demo's
+    // arm-05, which must refuse it by its fleet.
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().to_owned();
+    let mut procs = Procs::default();
+    let fleet = Fleet::start(&dir, &mut procs);
+    let _trainer = fleet.trainer_with(&mut procs, &["--fleet", "plant-b"]);
+    let plant_b = fleet.agent(&mut procs, "arm-05", &["--fleet", "plant-b"]);
+    until("plant-b's arm-05 on v1", plant_b, &dir, |t| {
+        labelled(t, "sentinel_agent_model_version", "") == 1.0
+    })
+    .await;
+    procs.kill("arm-05");
+    std::fs::remove_dir_all(dir.join("models-arm-05")).unwrap();
+    let demo_agent = fleet.agent(&mut procs, "arm-05", &[]);
+    let plant_b_bundle = std::fs::read(dir.join("trainer/bundles/arm-05/v000001.bundle")).unwrap();
+    let session = fleet.client().await;
+    let bundle_key = robot_key(
+        &FleetId::new("demo").unwrap(),
+        &id("arm-05"),
+        Topic::ModelBundle,
+    );
+    let refused = until("plant-b's bundle refused by fleet", demo_agent, &dir, |t| {
+        labelled(
+            t,
+            "sentinel_agent_model_updates_total",
+            "result=\"wrong_fleet\"",
+        ) >= 1.0
+    });
+    let refused = put_until(&session, &bundle_key, plant_b_bundle, refused).await;
+    assert_eq!(
+        labelled(&refused, "sentinel_agent_model_version", ""),
+        0.0,
+        "demo's arm-05 runs no model of plant-b"
+    );
+    assert!(!dir.join("models-arm-05/current.bundle").exists());
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

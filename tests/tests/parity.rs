@@ -12,7 +12,7 @@ use sentinel_model::inference::{reconstruct, Sampling};
 use sentinel_model::pipeline::{fit, FitOptions};
 use sentinel_model::training::no_progress;
 use sentinel_protocol::bundle::{Architecture, Manifest, Weights};
-use sentinel_protocol::ids::RobotId;
+use sentinel_protocol::ids::{FleetId, RobotId};
 use sentinel_protocol::test_util;
 use sentinel_protocol::{InputChannels, InputSet, Rate};
 use sentinel_scorer::{Generator, Scorer};
@@ -116,7 +116,7 @@ fn scorer_matches_burn_for_trained_models() {
             &no_progress,
         )
         .unwrap();
-        let manifest = model.manifest(id.clone(), 1, 0);
+        let manifest = model.manifest(FleetId::new("demo").unwrap(), id.clone(), 1, 0);
         let windows = model.windows_of(&normal[0]).unwrap();
         let gap = relative_gap(&manifest, &to_weights(&model.generator), &windows);
         assert!(

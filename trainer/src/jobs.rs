@@ -115,7 +115,7 @@ pub fn train_version(
     let normal: Vec<&Frames> = cycles.iter().collect();
     let model = fit(&normal, &options, device, &no_progress)?;
     let created_at_ns = now_ns();
-    let unsigned = model.to_bundle(robot.clone(), version, created_at_ns)?;
+    let unsigned = model.to_bundle(config.fleet.clone(), robot.clone(), version, created_at_ns)?;
     let bundle = unsigned.sign(key).to_bytes();
     let record = VersionRecord {
         version,

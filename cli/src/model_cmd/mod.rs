@@ -25,7 +25,7 @@ use sentinel_model::inference::Sampling;
 use sentinel_model::pipeline::{fit, FitOptions, TrainedModel};
 use sentinel_model::training::{StepProgress, TrainingConfig};
 use sentinel_protocol::bundle::VerifyPolicy;
-use sentinel_protocol::ids::RobotId;
+use sentinel_protocol::ids::{FleetId, RobotId};
 use sentinel_protocol::signing::{PublicKey, TrustedKeys};
 use sentinel_protocol::{InputChannels, InputSet, Rate};
 
@@ -277,6 +277,9 @@ pub struct BundleOut {
     /// Trainer secret key (from `sentinel keygen`) that signs the bundle.
     #[arg(long, value_name = "KEY_FILE")]
     key: PathBuf,
+    /// Fleet the model is for (agents refuse another fleet's bundles).
+    #[arg(long, default_value = "demo")]
+    fleet: FleetId,
     /// Robot the model is for.
     #[arg(long, default_value = "arm-00")]
     robot: RobotId,
@@ -290,7 +293,12 @@ impl BundleOut {
     fn write(&self, model: &TrainedModel) -> anyhow::Result<()> {
         let key = crate::keys_cmd::read_key(&self.key)?;
         let bundle = model
-            .to_bundle(self.robot.clone(), self.version, now_ns())?
+            .to_bundle(
+                self.fleet.clone(),
+                self.robot.clone(),
+                self.version,
+                now_ns(),
+            )?
             .sign(&key);
         Ok(sentinel_telemetry::durable::write_atomic(
             &self.out,

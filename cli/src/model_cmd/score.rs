@@ -93,7 +93,7 @@ pub fn score(cmd: ScoreCmd) -> anyhow::Result<()> {
         }
         Engine::Scorer => {
             let verified_weights = sentinel_model::export::to_weights(&model.generator);
-            let m = model.manifest(RobotId::new("offline")?, 1, 0);
+            let m = model.manifest(FleetId::new("offline")?, RobotId::new("offline")?, 1, 0);
             let generator = sentinel_scorer::Generator::from_weights(
                 &m.architecture,
                 n_rec,
