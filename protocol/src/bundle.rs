@@ -782,6 +782,22 @@ impl Message for ModelBundle {
 }
 
 impl ModelBundle {
+    /// A bundle of arbitrary parts, for tests that play an attacker ([`crate::test_util`]).
+    #[cfg(feature = "test-util")]
+    pub(crate) fn from_raw_parts(
+        manifest: Vec<u8>,
+        weights: Vec<u8>,
+        signer: [u8; 32],
+        signature: [u8; 64],
+    ) -> Self {
+        Self {
+            manifest,
+            weights,
+            signer: signer.to_vec(),
+            signature: signature.to_vec(),
+        }
+    }
+
     /// The wire encoding (also the on-disk format of an agent's model store).
     pub fn to_bytes(&self) -> Vec<u8> {
         codec::encode(self)

@@ -357,3 +357,35 @@ pub fn random_weights<R: Rng>(manifest: &Manifest, rng: &mut R) -> Weights {
     }
     weights
 }
+
+/// A bundle as an attacker forges it: `manifest` (any bytes), no weights, `signer`'s key
+/// (public, so anyone can name it) and a signature of zeros. Encoded for the wire.
+pub fn forged_bundle(manifest: Vec<u8>, signer: &crate::PublicKey) -> Vec<u8> {
+    crate::ModelBundle::from_raw_parts(manifest, Vec::new(), signer.to_bytes(), [0; 64]).to_bytes()
+}
+
+/// A hostile manifest of about `bytes` bytes: valid fields up to the channel names, then a
+/// list length claiming nearly `bytes` names and one zero byte for each, which a full decode
+/// reads as that many empty strings (about 24 bytes of memory each: 1.5 GiB for 64 MiB). A
+/// verifier that checks the signature first never decodes it.
+pub fn empty_names_manifest(robot: &RobotId, version: u64, bytes: usize) -> Vec<u8> {
+    let fleet = crate::FleetId::new("demo").expect("a valid fleet id");
+    let window = WindowSpec {
+        length: 30,
+        stride: 10,
+        rate_hz: 100.0,
+    };
+    let architecture = Architecture::sparse_maf_aae(N_CHANNELS);
+    // The fields before `channels`, in the manifest's order (postcard writes a struct as
+    // its fields in sequence).
+    let mut manifest = postcard::to_stdvec(&(robot, version, fleet, 0u64, architecture, window))
+        .expect("postcard serializes a tuple");
+    let names = bytes.saturating_sub(manifest.len() + 10);
+    let mut length = [0u8; 10];
+    let used = postcard::to_slice(&(names as u64), &mut length)
+        .expect("a u64 varint fits in 10 bytes")
+        .len();
+    manifest.extend_from_slice(&length[..used]);
+    manifest.resize(manifest.len() + names, 0);
+    manifest
+}

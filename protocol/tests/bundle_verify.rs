@@ -4,7 +4,7 @@
 
 use rand::rngs::StdRng;
 use rand::SeedableRng;
-use sentinel_protocol::bundle::MadeMask;
+use sentinel_protocol::bundle::{MadeMask, WindowSpec};
 use sentinel_protocol::test_util;
 use sentinel_protocol::{
     expected_tensors, Architecture, BundleError, FleetId, Manifest, ModelBundle, RejectReason,
@@ -492,21 +492,45 @@ fn the_claimed_identity_reads_two_fields_and_nothing_of_the_lists_after_them() {
     // stops after the version.
     let mut manifest = postcard::to_stdvec(&(robot.clone(), 9u64)).unwrap();
     manifest.extend([0xFF, 0xFF, 0xFF, 0xFF, 0x01]);
-    let parts = (
-        serde_bytes::Bytes::new(&manifest),
-        serde_bytes::Bytes::new(&[]),
-        serde_bytes::Bytes::new(&[0u8; 32]),
-        serde_bytes::Bytes::new(&[0u8; 64]),
-    );
-    let mut bytes = vec![
-        b'S',
-        b'N',
-        sentinel_protocol::codec::FORMAT_VERSION,
-        <ModelBundle as sentinel_protocol::Message>::KIND as u8,
-    ];
-    bytes.extend(postcard::to_stdvec(&parts).unwrap());
+    let signer = TrainerKey::from_seed([3; 32]).public_key();
+    let bytes = test_util::forged_bundle(manifest, &signer);
     let forged = ModelBundle::from_bytes(&bytes).unwrap();
-    assert_eq!(forged.claimed_identity(), Some((robot, 9)));
+    assert_eq!(forged.claimed_identity(), Some((robot.clone(), 9)));
     assert!(forged.unverified_manifest().is_err());
     assert!(forged.verify(&trusted(), &VerifyPolicy::default()).is_err());
+
+    // The empty-names manifest (64 M one-byte names in 64 MiB): its claimed identity reads,
+    // and a trusted signer's name with a bad signature is refused before anything else.
+    let hostile = test_util::empty_names_manifest(&robot, 11, 1 << 20);
+    assert!((1 << 20) - 64 <= hostile.len() && hostile.len() <= 1 << 20);
+    type UpToNames = (
+        RobotId,
+        u64,
+        FleetId,
+        u64,
+        Architecture,
+        WindowSpec,
+        Vec<String>,
+    );
+    let (fields, rest) = postcard::take_from_bytes::<UpToNames>(&hostile).unwrap();
+    assert!(
+        rest.is_empty() && fields.6.len() > (1 << 20) - 128,
+        "nearly 1 M empty names"
+    );
+    let key = TrainerKey::from_seed([4; 32]);
+    let forged =
+        ModelBundle::from_bytes(&test_util::forged_bundle(hostile, &key.public_key())).unwrap();
+    assert_eq!(forged.claimed_identity(), Some((robot, 11)));
+    let decoded = forged.unverified_manifest();
+    assert!(
+        matches!(&decoded, Err(BundleError::Malformed { .. })),
+        "a full decode reads the names (and then finds no more fields): {decoded:?}"
+    );
+    assert!(matches!(
+        forged.verify(
+            &TrustedKeys::new([key.public_key()]),
+            &VerifyPolicy::default()
+        ),
+        Err(BundleError::BadSignature)
+    ));
 }

@@ -55,6 +55,15 @@ impl Procs {
         self.0.push((name.to_owned(), child));
     }
 
+    /// The OS process id of `name`.
+    pub fn pid(&self, name: &str) -> u32 {
+        self.0
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, child)| child.id())
+            .unwrap_or_else(|| panic!("no process {name}"))
+    }
+
     /// Kills `name` (SIGKILL: no clean shutdown) and reaps it.
     pub fn kill(&mut self, name: &str) {
         if let Some(i) = self.0.iter().position(|(n, _)| n == name) {

@@ -306,3 +306,85 @@ async fn a_trainer_key_rotation_keeps_every_robot_on_its_model_and_rollbacks_wor
     )
     .await;
 }
+
+/// A field of `/proc/<pid>/status` in KiB (e.g. `VmHWM`, the peak resident set).
+fn proc_status_kib(pid: u32, field: &str) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix(field)?.strip_prefix(':'))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        .unwrap_or_else(|| panic!("{field} in /proc/{pid}/status"))
+}
+
+/// How much an agent's peak resident set may grow while it refuses forged bundles of the
+/// largest size the protocol lets through (64 MiB): the payload Zenoh hands over, its copy
+/// in the decoded bundle and the signed message the signature check hashes (each about 64
+/// MiB), with room for the allocator; a decode of the manifest before the check would need
+/// about 1.5 GiB.
+const FORGED_BUNDLE_RSS_BOUND_MIB: u64 = 400;
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn forged_oversized_bundles_keep_the_agent_under_its_memory_bound_and_scoring() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().to_owned();
+    let mut procs = Procs::default();
+    let fleet = Fleet::start(&dir, &mut procs);
+    let _trainer = fleet.trainer(&mut procs);
+    let agent = fleet.agent(&mut procs, "arm-06", &[]);
+    let version = |t: &str| labelled(t, "sentinel_agent_model_version", "");
+    until("arm-06 on v1", agent, &dir, |t| version(t) == 1.0).await;
+    let pid = procs.pid("arm-06");
+    let peak_before = proc_status_kib(pid, "VmHWM");
+
+    // The empty-names manifest, naming the trusted trainer key (it is public) with a
+    // signature of zeros, as large as a bundle may be.
+    let signer: sentinel_protocol::PublicKey = fleet.public_key.parse().unwrap();
+    let manifest = test_util::empty_names_manifest(&id("arm-06"), 99, (64 << 20) - 4096);
+    let forged = test_util::forged_bundle(manifest, &signer);
+    let session = fleet.client().await;
+    let bundle_key = robot_key(
+        &FleetId::new("demo").unwrap(),
+        &id("arm-06"),
+        Topic::ModelBundle,
+    );
+    let refused = |t: &str| {
+        labelled(
+            t,
+            "sentinel_agent_model_updates_total",
+            "result=\"bad_signature\"",
+        )
+    };
+    for n in 1..=3 {
+        // Blocking, as the trainer sends bundles: a 64 MiB message is a thousand fragments,
+        // and the default (drop under congestion) may lose one.
+        session
+            .put(&bundle_key, forged.clone())
+            .congestion_control(zenoh::qos::CongestionControl::Block)
+            .await
+            .unwrap();
+        until("the forged bundle refused", agent, &dir, |t| {
+            refused(t) >= f64::from(n)
+        })
+        .await;
+    }
+    let peak_after = proc_status_kib(pid, "VmHWM");
+    let grown_mib = peak_after.saturating_sub(peak_before) / 1024;
+    eprintln!(
+        "arm-06 peak RSS {} MiB before, {} MiB after three forged 64 MiB bundles (+{grown_mib} MiB)",
+        peak_before / 1024,
+        peak_after / 1024
+    );
+    assert!(
+        grown_mib < FORGED_BUNDLE_RSS_BOUND_MIB,
+        "peak RSS grew by {grown_mib} MiB (bound {FORGED_BUNDLE_RSS_BOUND_MIB} MiB)"
+    );
+    // Still on v1, and still scoring.
+    let after = sentinel_tests::scrape(agent).await;
+    assert_eq!(version(&after), 1.0);
+    let scored = labelled(&after, "sentinel_agent_windows_scored_total", "");
+    until("arm-06 scores on", agent, &dir, |t| {
+        labelled(t, "sentinel_agent_windows_scored_total", "") >= scored + 20.0
+    })
+    .await;
+}
