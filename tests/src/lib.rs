@@ -419,9 +419,14 @@ impl Fleet {
 
     /// Runs a `sentinel-trainer` control command through the router; its success and stdout.
     pub fn control(&self, args: &[&str]) -> (bool, String) {
+        self.control_as("operators", "operator", args)
+    }
+
+    /// [`Fleet::control`] presenting `role`/`name`'s certificate (on a TLS fleet).
+    pub fn control_as(&self, role: &str, name: &str, args: &[&str]) -> (bool, String) {
         let out = Command::new(bin("sentinel-trainer"))
             .args(args)
-            .args(self.transport_flags("operators", "operator"))
+            .args(self.transport_flags(role, name))
             .args(["--connect", &self.endpoint])
             .output()
             .expect("sentinel-trainer runs");

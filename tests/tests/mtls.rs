@@ -134,6 +134,9 @@ async fn arm_01s_certificate_reaches_none_of_arm_02s_keys() {
         0,
         "arm-02's: the router drops the query"
     );
+    // Retraining is an operator's request: a robot's certificate cannot send it.
+    let (ok, said) = fleet.control_as("robots", "arm-01", &["retrain", "--robot", "arm-02"]);
+    assert!(!ok, "{said}");
     // A bundle on arm-02's key while arm-02 listens.
     intruder
         .put(key("arm-02", Topic::ModelBundle), vec![0u8; 4096])
@@ -238,6 +241,9 @@ async fn arm_01s_certificate_reaches_none_of_arm_02s_keys() {
         snapshot(&arm_02_dirs) == files,
         "arm-02's store, alarms, bundles and model directory are byte-identical"
     );
+    // The operator's certificate may.
+    let (ok, said) = fleet.control(&["retrain", "--robot", "arm-01"]);
+    assert!(ok, "{said}");
 }
 
 /// Tries to open a session with `config`; whether it connected.
