@@ -323,6 +323,47 @@ async fn only_valid_certificates_of_the_fleet_ca_connect() {
     }
     assert!(!connects(bare).await, "a session without a certificate");
 
+    // A router whose certificate (of the right CA) names another address: agents check the
+    // name they connect to, so arm-01's valid certificate does not get it a session.
+    let renamed = dir.join("pki-renamed");
+    std::fs::create_dir_all(&renamed).unwrap();
+    for file in ["ca.pem", "ca.key"] {
+        std::fs::copy(dir.join("pki").join(file), renamed.join(file)).unwrap();
+    }
+    run_ok(
+        "sentinel",
+        &[
+            "pki",
+            "issue",
+            "--dir",
+            &path(&renamed),
+            "--router",
+            "--name",
+            "router.elsewhere",
+        ],
+    );
+    let impostor_log = dir.join("impostor.log");
+    let router_files = TlsFiles::in_pki_dir(&renamed, "router", "router");
+    procs.spawn(
+        "impostor",
+        std::process::Command::new(sentinel_tests::bin("sentinel"))
+            .args(["router", "--listen", "tls/127.0.0.1:0", "--tls-ca"])
+            .arg(&router_files.root_ca)
+            .arg("--tls-cert")
+            .arg(&router_files.certificate)
+            .arg("--tls-key")
+            .arg(&router_files.private_key),
+        &impostor_log,
+    );
+    let impostor = sentinel_tests::wait_for_line(&impostor_log, DEADLINE, |l| {
+        l.starts_with("tls/").then(|| l.trim().to_owned())
+    });
+    let mut to_impostor = fleet.client_config("robots", "arm-01", None).unwrap();
+    to_impostor
+        .insert_json5("connect/endpoints", &format!("[\"{impostor}\"]"))
+        .unwrap();
+    assert!(!connects(to_impostor).await, "a router named otherwise");
+
     // Plain TCP to the TLS port.
     let port = fleet.endpoint.rsplit(':').next().unwrap();
     let plain =
