@@ -349,6 +349,18 @@ impl ZenohArgs {
         build(base, self.mode, &self.listen, &self.connect)
     }
 
+    /// Whether these are a deployed configuration's options: certificates given, plain TCP
+    /// not allowed, and every endpoint `tls/` (the shipped example configs are checked with it).
+    pub fn is_mutual_tls_only(&self) -> bool {
+        self.tls.is_some()
+            && !self.allow_plain_tcp
+            && self
+                .listen
+                .iter()
+                .chain(&self.connect)
+                .all(|e| e.starts_with("tls/"))
+    }
+
     /// Options for a loopback test bench or the in-process demo: plain TCP allowed.
     pub fn plain_loopback(mode: Mode, listen: &[String], connect: &[String]) -> ZenohArgs {
         ZenohArgs {
@@ -566,6 +578,22 @@ mod tests {
             .to_config(),
             Err(ConfigError::UnsupportedTransport { .. })
         ));
+        let files = TlsFiles::in_pki_dir(std::path::Path::new("/etc/sentinel/pki"), "robots", "a");
+        let deployed = ZenohArgs {
+            tls: Some(files),
+            ..tls.clone()
+        };
+        assert!(deployed.is_mutual_tls_only());
+        assert!(!ZenohArgs {
+            allow_plain_tcp: true,
+            ..deployed.clone()
+        }
+        .is_mutual_tls_only());
+        assert!(!ZenohArgs {
+            listen: ep("tcp/127.0.0.1:0"),
+            ..deployed
+        }
+        .is_mutual_tls_only());
         let missing = ZenohArgs {
             tls: Some(TlsFiles::in_pki_dir(
                 std::path::Path::new("/nonexistent/pki"),

@@ -600,3 +600,67 @@ mod tests {
         assert_eq!(metric(text, &s), Some(12.0));
     }
 }
+
+/// Well-formed messages naming a robot of fleet `demo`, as an attacker's stock Zenoh client
+/// sends them (the tests of what the router and the trainer believe).
+pub mod forged {
+    use rand::rngs::StdRng;
+    use rand::SeedableRng;
+    use sentinel_protocol::keys::{robot_key, Topic};
+    use sentinel_protocol::{
+        encode, test_util, AckVerdict, ChannelLayout, FleetId, InputSet, ModelAck, RobotId,
+        TorqueChunk,
+    };
+
+    /// `text` as a robot id.
+    pub fn id(text: &str) -> RobotId {
+        RobotId::new(text).expect("a valid robot id")
+    }
+
+    /// `robot`'s key for `topic` in fleet `demo`.
+    pub fn key(robot: &str, topic: Topic) -> String {
+        robot_key(
+            &FleetId::new("demo").expect("a valid fleet id"),
+            &id(robot),
+            topic,
+        )
+    }
+
+    /// A valid 50-frame chunk naming `robot` with the default inputs, number `seq` of
+    /// `stream` (about 6 kB).
+    pub fn chunk(robot: &str, stream: u64, seq: u64) -> Vec<u8> {
+        let width = InputSet::default().channels().width();
+        let chunk = TorqueChunk {
+            robot: id(robot),
+            channels: ChannelLayout::Set(InputSet::default()),
+            sample_rate_hz: 100.0,
+            stream,
+            seq,
+            oldest_unacked_seq: 0,
+            first_frame: seq * 50,
+            timestamp_ns: 1 + seq * 500_000_000,
+            frame_count: 50,
+            frames: vec![1.0; 50 * width],
+        };
+        encode(&chunk).expect("a valid chunk").to_vec()
+    }
+
+    /// An alarm event naming `robot`.
+    pub fn alarm(robot: &str) -> Vec<u8> {
+        let alarm = sentinel_protocol::AlarmEvent {
+            robot: id(robot),
+            ..test_util::alarm_event(&mut StdRng::seed_from_u64(1))
+        };
+        encode(&alarm).expect("a valid alarm").to_vec()
+    }
+
+    /// An ack saying `robot` accepted `version`.
+    pub fn accepted_ack(robot: &str, version: u64) -> Vec<u8> {
+        let ack = ModelAck {
+            robot: id(robot),
+            version,
+            verdict: AckVerdict::Accepted,
+        };
+        encode(&ack).expect("a valid ack").to_vec()
+    }
+}

@@ -5,36 +5,10 @@
 
 #![allow(clippy::unwrap_used)] // tests fail loudly by design
 
-use rand::rngs::StdRng;
-use rand::SeedableRng;
 use sentinel_protocol::keys::{robot_key, Topic};
-use sentinel_protocol::{
-    encode, test_util, AckVerdict, ChannelLayout, FleetId, InputSet, ModelAck, RobotId, TorqueChunk,
-};
+use sentinel_protocol::{test_util, FleetId};
+use sentinel_tests::forged::{self, chunk, id, key};
 use sentinel_tests::{frames_stored, labelled, metric, until, Fleet, Procs};
-
-fn id(text: &str) -> RobotId {
-    RobotId::new(text).unwrap()
-}
-
-/// A valid 50-frame chunk of `robot` with the default inputs, number `seq` of stream 1
-/// (about 6 kB).
-fn chunk(robot: &str, seq: u64) -> Vec<u8> {
-    let width = InputSet::default().channels().width();
-    let chunk = TorqueChunk {
-        robot: id(robot),
-        channels: ChannelLayout::Set(InputSet::default()),
-        sample_rate_hz: 100.0,
-        stream: 1,
-        seq,
-        oldest_unacked_seq: 0,
-        first_frame: seq * 50,
-        timestamp_ns: 1 + seq * 500_000_000,
-        frame_count: 50,
-        frames: vec![1.0; 50 * width],
-    };
-    encode(&chunk).unwrap().to_vec()
-}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_trainer_believes_only_enrolled_robots_under_their_own_keys_and_within_their_rate() {
@@ -52,41 +26,27 @@ async fn the_trainer_believes_only_enrolled_robots_under_their_own_keys_and_with
     .unwrap();
     let trainer = fleet.trainer_with(&mut procs, &["--config", config.to_str().unwrap()]);
     let session = fleet.client().await;
-    let demo = FleetId::new("demo").unwrap();
-    let key = |robot: &str, topic| robot_key(&demo, &id(robot), topic);
     let robots = dir.join("trainer/robots");
 
     // arm-01 writes arm-02's torque, alarm and ack under its own keys.
     session
-        .put(key("arm-01", Topic::Torque), chunk("arm-02", 0))
+        .put(key("arm-01", Topic::Torque), chunk("arm-02", 1, 0))
         .await
         .unwrap();
-    let alarm = sentinel_protocol::AlarmEvent {
-        robot: id("arm-02"),
-        ..test_util::alarm_event(&mut StdRng::seed_from_u64(1))
-    };
     session
-        .put(
-            key("arm-01", Topic::Alarm),
-            encode(&alarm).unwrap().to_vec(),
-        )
+        .put(key("arm-01", Topic::Alarm), forged::alarm("arm-02"))
         .await
         .unwrap();
-    let ack = ModelAck {
-        robot: id("arm-02"),
-        version: 1,
-        verdict: AckVerdict::Accepted,
-    };
     session
         .put(
             key("arm-01", Topic::ModelAck),
-            encode(&ack).unwrap().to_vec(),
+            forged::accepted_ack("arm-02", 1),
         )
         .await
         .unwrap();
     // A robot that is not enrolled, under its own key.
     session
-        .put(key("evil-99", Topic::Torque), chunk("evil-99", 0))
+        .put(key("evil-99", Topic::Torque), chunk("evil-99", 1, 0))
         .await
         .unwrap();
     let refused = until("every forged message refused", trainer, &dir, |t| {
@@ -114,11 +74,11 @@ async fn the_trainer_believes_only_enrolled_robots_under_their_own_keys_and_with
 
     // arm-01's own chunk is stored; its next one, at once, is over its rate.
     session
-        .put(key("arm-01", Topic::Torque), chunk("arm-01", 0))
+        .put(key("arm-01", Topic::Torque), chunk("arm-01", 1, 0))
         .await
         .unwrap();
     session
-        .put(key("arm-01", Topic::Torque), chunk("arm-01", 1))
+        .put(key("arm-01", Topic::Torque), chunk("arm-01", 1, 1))
         .await
         .unwrap();
     let limited = until("arm-01's second chunk over its rate", trainer, &dir, |t| {

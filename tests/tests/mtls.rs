@@ -11,40 +11,10 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use rand::rngs::StdRng;
-use rand::SeedableRng;
-use sentinel_protocol::keys::{fleet_wildcard, robot_key, Topic};
-use sentinel_protocol::{
-    encode, test_util, AckVerdict, ChannelLayout, FleetId, InputSet, ModelAck, RobotId, TlsFiles,
-    TorqueChunk,
-};
+use sentinel_protocol::keys::{fleet_wildcard, Topic};
+use sentinel_protocol::{FleetId, TlsFiles};
+use sentinel_tests::forged::{self, chunk, key};
 use sentinel_tests::{frames_stored, labelled, metric, run_ok, until, Fleet, Procs, DEADLINE};
-
-fn id(text: &str) -> RobotId {
-    RobotId::new(text).unwrap()
-}
-
-fn key(robot: &str, topic: Topic) -> String {
-    robot_key(&FleetId::new("demo").unwrap(), &id(robot), topic)
-}
-
-/// A valid 50-frame chunk naming `robot`, number `seq` of stream 7.
-fn chunk(robot: &str, seq: u64) -> Vec<u8> {
-    let width = InputSet::default().channels().width();
-    let chunk = TorqueChunk {
-        robot: id(robot),
-        channels: ChannelLayout::Set(InputSet::default()),
-        sample_rate_hz: 100.0,
-        stream: 7,
-        seq,
-        oldest_unacked_seq: 0,
-        first_frame: seq * 50,
-        timestamp_ns: 1 + seq * 500_000_000,
-        frame_count: 50,
-        frames: vec![1.0; 50 * width],
-    };
-    encode(&chunk).unwrap().to_vec()
-}
 
 /// Every file under `dirs`, by path, with its bytes.
 fn snapshot(dirs: &[PathBuf]) -> BTreeMap<PathBuf, Vec<u8>> {
@@ -165,7 +135,7 @@ async fn arm_01s_certificate_reaches_none_of_arm_02s_keys() {
         .await
         .unwrap();
     arm_02_session
-        .put(key("arm-02", Topic::Torque), chunk("arm-01", 0))
+        .put(key("arm-02", Topic::Torque), chunk("arm-01", 7, 0))
         .await
         .unwrap();
     until("the flush marker refused", trainer, &dir, |t| {
@@ -187,29 +157,17 @@ async fn arm_01s_certificate_reaches_none_of_arm_02s_keys() {
     // arm-01 writes arm-02's torque, alarm, ack and bundle keys, then (the marker, on the same
     // session, so it arrives after them) a chunk under its own key naming arm-02.
     intruder
-        .put(key("arm-02", Topic::Torque), chunk("arm-02", 1_000))
+        .put(key("arm-02", Topic::Torque), chunk("arm-02", 7, 1_000))
         .await
         .unwrap();
-    let alarm = sentinel_protocol::AlarmEvent {
-        robot: id("arm-02"),
-        ..test_util::alarm_event(&mut StdRng::seed_from_u64(2))
-    };
     intruder
-        .put(
-            key("arm-02", Topic::Alarm),
-            encode(&alarm).unwrap().to_vec(),
-        )
+        .put(key("arm-02", Topic::Alarm), forged::alarm("arm-02"))
         .await
         .unwrap();
-    let ack = ModelAck {
-        robot: id("arm-02"),
-        version: 1,
-        verdict: AckVerdict::Accepted,
-    };
     intruder
         .put(
             key("arm-02", Topic::ModelAck),
-            encode(&ack).unwrap().to_vec(),
+            forged::accepted_ack("arm-02", 1),
         )
         .await
         .unwrap();
@@ -219,7 +177,7 @@ async fn arm_01s_certificate_reaches_none_of_arm_02s_keys() {
         .await
         .unwrap();
     intruder
-        .put(key("arm-01", Topic::Torque), chunk("arm-02", 0))
+        .put(key("arm-01", Topic::Torque), chunk("arm-02", 7, 0))
         .await
         .unwrap();
     let after = until("the marker refused", trainer, &dir, |t| {

@@ -335,14 +335,7 @@ mod deploy_files {
         let metrics = config.metrics_addr.expect("the example serves /metrics");
         assert!(metrics.ip().is_loopback(), "shipped on loopback: {metrics}");
         let zenoh = &config.zenoh;
-        assert!(
-            zenoh.tls.is_some() && !zenoh.allow_plain_tcp,
-            "mutual TLS: {zenoh:?}"
-        );
-        assert!(
-            zenoh.connect.iter().all(|e| e.starts_with("tls/")),
-            "{zenoh:?}"
-        );
+        assert!(zenoh.is_mutual_tls_only(), "mutual TLS: {zenoh:?}");
         let robots = config
             .enrollment
             .robots
