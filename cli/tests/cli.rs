@@ -81,7 +81,9 @@ fn keygen_then_verify_a_bundle_and_refuse_a_tampered_one() {
     let good = dir.join("good.bundle");
     std::fs::write(&good, &bytes).unwrap();
     let out = run_on(
-        &["bundle", "verify", "--trust", &public, "--robot", "arm-01"],
+        &[
+            "bundle", "verify", "--trust", &public, "--fleet", "demo", "--robot", "arm-01",
+        ],
         &good,
     );
     assert!(
@@ -89,7 +91,15 @@ fn keygen_then_verify_a_bundle_and_refuse_a_tampered_one() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    assert!(String::from_utf8_lossy(&out.stdout).starts_with("ok: robot arm-01 version 2"));
+    assert!(
+        String::from_utf8_lossy(&out.stdout).starts_with("ok: fleet demo robot arm-01 version 2")
+    );
+    let out = run_on(
+        &["bundle", "verify", "--trust", &public, "--fleet", "plant-b"],
+        &good,
+    );
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("fleet demo"));
 
     let mut tampered = bytes.clone();
     let mid = tampered.len() / 2;
