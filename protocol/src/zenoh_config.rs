@@ -329,7 +329,7 @@ pub struct ZenohArgs {
 
 impl ZenohArgs {
     /// Builds the hardened configuration these options describe, refusing endpoints whose
-    /// transport they do not allow ([`check_transports`]).
+    /// transport they do not allow (only `tls/` with certificates, `tcp/` only where allowed).
     pub fn to_config(&self) -> Result<Config, ConfigError> {
         let mut base = match &self.config_file {
             Some(path) => Config::from_file(path).map_err(|e| ConfigError::File {
