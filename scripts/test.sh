@@ -11,7 +11,7 @@ fail() { echo "FAIL: $*" >&2; exit 1; }
 # ---- 1. What the suite needs beyond the Rust toolchain -------------------------------------
 # Debian packages and Python packages, installed only when missing.
 DEB_PACKAGES=(prometheus fonts-dejavu-core openssl)   # prometheus + promtool: rule tests, observability test; the eval plots' font; openssl verifies the PKI's certificates
-PIP_PACKAGES=(mcap)   # the independent MCAP reader of sim/tests/mcap_recording.rs
+PIP_PACKAGES=(mcap rosbags)   # the independent MCAP reader of sim/tests/mcap_recording.rs; ROS 2 CDR of ros2/tests/rosbags_cdr.rs
 
 missing_debs=()
 for pkg in "${DEB_PACKAGES[@]}"; do
@@ -112,7 +112,7 @@ fi
 # No Zenoh session may ever scout: configs come only from protocol::zenoh_config, which
 # switches multicast and gossip scouting off. Any other file naming zenoh and building a
 # default Config is a bug.
-for f in $(grep -rl --include='*.rs' 'zenoh' protocol scorer dataset model sim telemetry agent trainer cli tests 2>/dev/null); do
+for f in $(grep -rl --include='*.rs' 'zenoh' protocol ros2 scorer dataset model sim telemetry agent trainer cli tests 2>/dev/null); do
   case "$f" in protocol/src/zenoh_config.rs) continue ;; esac
   if grep -nE '(^|[^A-Za-z_])Config::(default|from_file|from_env|from_json5)\(' "$f"; then
     echo "FAIL: $f builds a zenoh Config outside protocol/src/zenoh_config.rs"; layering=1
