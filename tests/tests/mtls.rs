@@ -204,6 +204,17 @@ async fn arm_01s_certificate_reaches_none_of_arm_02s_keys() {
     assert!(ok, "{said}");
 }
 
+/// A new PKI directory `dir/name` holding the fleet's CA (certificate and key), to issue
+/// odd certificates of the same CA without touching the fleet's own.
+fn same_ca(dir: &Path, name: &str) -> PathBuf {
+    let copy = dir.join(name);
+    std::fs::create_dir_all(&copy).unwrap();
+    for file in ["ca.pem", "ca.key"] {
+        std::fs::copy(dir.join("pki").join(file), copy.join(file)).unwrap();
+    }
+    copy
+}
+
 /// Tries to open a session with `config`; whether it connected.
 async fn connects(config: zenoh::Config) -> bool {
     zenoh::open(config).await.is_ok()
@@ -224,11 +235,7 @@ async fn only_valid_certificates_of_the_fleet_ca_connect() {
     }
 
     // The same CA, a certificate that expired when it was issued (--days 0).
-    let expired = dir.join("pki-expired");
-    std::fs::create_dir_all(&expired).unwrap();
-    for file in ["ca.pem", "ca.key"] {
-        std::fs::copy(dir.join("pki").join(file), expired.join(file)).unwrap();
-    }
+    let expired = same_ca(&dir, "pki-expired");
     let path = |p: &Path| p.to_str().unwrap().to_owned();
     run_ok(
         "sentinel",
@@ -283,11 +290,7 @@ async fn only_valid_certificates_of_the_fleet_ca_connect() {
 
     // A router whose certificate (of the right CA) names another address: agents check the
     // name they connect to, so arm-01's valid certificate does not get it a session.
-    let renamed = dir.join("pki-renamed");
-    std::fs::create_dir_all(&renamed).unwrap();
-    for file in ["ca.pem", "ca.key"] {
-        std::fs::copy(dir.join("pki").join(file), renamed.join(file)).unwrap();
-    }
+    let renamed = same_ca(&dir, "pki-renamed");
     run_ok(
         "sentinel",
         &[
