@@ -204,6 +204,9 @@ pub struct TrainedModel {
     pub training: TrainingSummary,
     /// Losses per epoch (empty for a loaded model).
     pub history: Vec<EpochStats>,
+    /// The robot's joint names, axis 1 first, when it was trained on a ROS 2 `JointState`
+    /// (empty otherwise); the bundle names them ([`Manifest::joints`]).
+    pub joints: Vec<String>,
 }
 
 /// Scores of some windows.
@@ -303,6 +306,7 @@ pub fn fit(
             backend: options.backend.clone(),
         },
         history: outcome.history,
+        joints: Vec::new(),
     })
 }
 
@@ -421,6 +425,7 @@ impl TrainedModel {
             },
             channels: self.inputs.reconstructed.clone(),
             context_channels: self.inputs.context.clone(),
+            joints: self.joints.clone(),
             normalization: Normalization {
                 mean: self.normalizer.mean.clone(),
                 std: self.normalizer.std.clone(),
@@ -491,6 +496,7 @@ impl TrainedModel {
                 backend: "pytorch (imported)".into(),
             },
             history: Vec::new(),
+            joints: Vec::new(),
         })
     }
 
@@ -523,6 +529,7 @@ impl TrainedModel {
             calibration: m.calibration.clone(),
             training: m.training.clone(),
             history: Vec::new(),
+            joints: m.joints.clone(),
         })
     }
 }

@@ -8,7 +8,9 @@ use crate::codec::{
     MessageKind,
 };
 use crate::ids::RobotId;
-use crate::inputs::{is_known_channel, ChannelError, InputChannels, InputSet};
+use crate::inputs::{
+    is_known_channel, joint_state_channels, ChannelError, InputChannels, InputSet, MAX_AXES,
+};
 
 /// Which channels a chunk's frames hold, in order.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -19,6 +21,11 @@ pub enum ChannelLayout {
     Set(InputSet),
     /// Any other set of channels, named in order (sources that are not a named set).
     Named(Vec<String>),
+    /// A ROS 2 robot's `JointState` ([`joint_state_channels`]: efforts, positions, velocities),
+    /// with its joints' names in axis order: axis 1 is the first name. The names travel so
+    /// that the trainer's bundle can name them and an agent can refuse a model trained on
+    /// another joint order.
+    Joints(Vec<String>),
 }
 
 impl ChannelLayout {
@@ -30,6 +37,7 @@ impl ChannelLayout {
         match self {
             ChannelLayout::Set(set) => set.channels().width(),
             ChannelLayout::Named(names) => names.len(),
+            ChannelLayout::Joints(joints) => 3 * joints.len(),
         }
     }
 
@@ -43,6 +51,18 @@ impl ChannelLayout {
         match self {
             ChannelLayout::Set(set) => set.channels().all().map(str::to_owned).collect(),
             ChannelLayout::Named(names) => names.clone(),
+            ChannelLayout::Joints(joints) => joint_state_channels(joints.len())
+                .all()
+                .map(str::to_owned)
+                .collect(),
+        }
+    }
+
+    /// The robot's joint names, axis 1 first, where the source knows them (ROS 2).
+    pub fn joints(&self) -> Option<&[String]> {
+        match self {
+            ChannelLayout::Joints(joints) => Some(joints),
+            _ => None,
         }
     }
 
@@ -53,6 +73,34 @@ impl ChannelLayout {
             None => ChannelLayout::Named(inputs.all().map(str::to_owned).collect()),
         }
     }
+}
+
+/// Longest joint name, bytes (ROS 2 names are short identifiers like `shoulder_pan_joint`).
+pub const MAX_JOINT_NAME_LEN: usize = 64;
+
+/// Checks a list of joint names (a [`ChannelLayout::Joints`], a bundle's `joints`): 1 to
+/// [`MAX_AXES`] names, each non-empty, at most [`MAX_JOINT_NAME_LEN`] bytes, none twice.
+pub(crate) fn check_joint_names(
+    field: &'static str,
+    joints: &[String],
+) -> Result<(), InvalidMessage> {
+    if joints.is_empty() || joints.len() > MAX_AXES {
+        return Err(InvalidMessage::OutOfRange {
+            field,
+            detail: format!("{} joints, expected 1..={MAX_AXES}", joints.len()),
+        });
+    }
+    let mut seen = std::collections::BTreeSet::new();
+    for name in joints {
+        check_text(field, name, MAX_JOINT_NAME_LEN)?;
+        if name.is_empty() || !seen.insert(name) {
+            return Err(InvalidMessage::OutOfRange {
+                field,
+                detail: format!("joint name {name:?} is empty or named twice"),
+            });
+        }
+    }
+    Ok(())
 }
 
 /// Most frames in one chunk: 60 s at 100 Hz. Agents send one stride (0.5 s) at a time; the
@@ -164,6 +212,9 @@ impl Message for TorqueChunk {
                 }
             }
         }
+        if let ChannelLayout::Joints(joints) = &self.channels {
+            check_joint_names("channels", joints)?;
+        }
         if self.frame_count == 0 || self.frame_count > MAX_FRAMES_PER_CHUNK {
             return Err(InvalidMessage::OutOfRange {
                 field: "frame_count",
@@ -263,6 +314,9 @@ pub enum AgentState {
     Learning,
     /// A verified model scores every window.
     Scoring,
+    /// The source delivers data no model can score (a ROS 2 robot whose JointState has no
+    /// effort): the robot is not monitored until it does.
+    Unmonitorable,
 }
 
 /// Longest free-text field (agent version, rejection detail), in bytes.

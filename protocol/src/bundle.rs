@@ -153,6 +153,10 @@ pub struct Manifest {
     /// The context channels that condition the encoder and the decoder at every step, in order,
     /// after the reconstructed ones in every frame (empty for a torque-only model).
     pub context_channels: Vec<String>,
+    /// The robot's joint names, axis 1 first, for a model trained on a ROS 2 robot's
+    /// `JointState` (empty for every other source): an agent whose robot names its joints
+    /// otherwise, or in another order, refuses the model rather than score joint 2 as joint 1.
+    pub joints: Vec<String>,
     /// Normalization of every input: the reconstructed channels, then the context channels.
     pub normalization: Normalization,
     /// Score calibration and threshold.
@@ -208,6 +212,9 @@ impl Manifest {
         }
         let inputs = self.inputs();
         inputs.validate().map_err(InvalidMessage::Channels)?;
+        if !self.joints.is_empty() {
+            crate::agent_to_trainer::check_joint_names("joints", &self.joints)?;
+        }
         let (n, width) = (inputs.n_reconstructed(), inputs.width());
         check_len("normalization.mean", width, self.normalization.mean.len())?;
         check_len("normalization.std", width, self.normalization.std.len())?;

@@ -23,7 +23,11 @@ pub const MAGIC: [u8; 2] = *b"SN";
 
 /// Version of the payload format. Bump it on any change to a message's fields or their
 /// encoding; the golden vectors in `tests/wire_format.rs` fail first to remind you.
-/// History: 5 — the bundle manifest names its fleet ([`crate::bundle::Manifest::fleet`]),
+/// History: 6 — ROS 2 robots: a torque chunk's layout can be a `JointState` with its joint
+/// names ([`crate::ChannelLayout::Joints`]), input set 3 is `joint-state`, the bundle
+/// manifest names the joints it was trained on ([`crate::bundle::Manifest::joints`]) and an
+/// agent's state can be `Unmonitorable` (a JointState without effort).
+/// 5 — the bundle manifest names its fleet ([`crate::bundle::Manifest::fleet`]),
 /// which agents check, and a rejection can say `WrongFleet`.
 /// 4 — a torque chunk says the oldest chunk its agent still holds
 /// (`oldest_unacked_seq`), and the trainer acknowledges what it stored ([`crate::StoredAck`],
@@ -35,7 +39,7 @@ pub const MAGIC: [u8; 2] = *b"SN";
 /// `smoothing_windows` (how window errors become scores). Message kinds 6-8 (retrain and
 /// rollback requests, their reply) were added within version 2: no existing message changed,
 /// and an older build refuses the new kinds by their kind byte.
-pub const FORMAT_VERSION: u8 = 5;
+pub const FORMAT_VERSION: u8 = 6;
 
 /// Length of the header before the postcard body.
 pub const HEADER_LEN: usize = 4;

@@ -36,6 +36,11 @@ pub const AXIS_SIGNALS: [&str; 21] = [
     "brake_voltage",
 ];
 
+/// Per-axis signals beyond voraus-AD's: what a ROS 2 `sensor_msgs/JointState` carries that
+/// voraus-AD names otherwise (its `effort`, the torque the joint's controller reports; a
+/// voraus-AD arm's nearest column is `torque_sensor_a`, the joint-side sensor).
+pub const JOINT_STATE_SIGNALS: [&str; 1] = ["joint_effort"];
+
 /// Most axes a channel name may count (an arm with 7 joints, a gantry, a gripper axis …).
 pub const MAX_AXES: usize = 16;
 
@@ -95,7 +100,7 @@ pub fn is_known_channel(name: &str) -> bool {
     let axis_ok = axis
         .parse::<usize>()
         .is_ok_and(|a| (1..=MAX_AXES).contains(&a) && !axis.starts_with('0'));
-    axis_ok && AXIS_SIGNALS.contains(&signal)
+    axis_ok && (AXIS_SIGNALS.contains(&signal) || JOINT_STATE_SIGNALS.contains(&signal))
 }
 
 /// The channels of signal `signal` for axes `1..=axes`.
@@ -180,8 +185,9 @@ impl InputChannels {
     }
 }
 
-/// The named input sets (`--inputs`, the trainer's `inputs`), all for a 6-axis arm with two
-/// torque sensors per joint. The discriminants are the wire encoding: append, never reorder.
+/// The named input sets (`--inputs`, the trainer's `inputs`), all for a 6-axis arm: two torque
+/// sensors per joint, or a ROS 2 JointState's one effort per joint. The discriminants are the wire
+/// encoding: append, never reorder.
 ///
 /// In config files and JSON a set is its name; on the wire (postcard) it is one byte, its index
 /// in [`InputSet::ALL`].
@@ -197,14 +203,19 @@ pub enum InputSet {
     /// the best on the validation set (`model/EXPERIMENTS.md`).
     #[default]
     TorquesKinematicsTarget = 2,
+    /// What a ROS 2 arm's `sensor_msgs/JointState` carries for 6 joints: the 6 efforts
+    /// reconstructed, conditioned on the 6 joint positions and the 6 velocities (one torque per
+    /// joint, where voraus-AD arms have two sensors).
+    JointState = 3,
 }
 
 impl InputSet {
     /// Every set, in `--help` order.
-    pub const ALL: [InputSet; 3] = [
+    pub const ALL: [InputSet; 4] = [
         InputSet::Torques,
         InputSet::TorquesKinematics,
         InputSet::TorquesKinematicsTarget,
+        InputSet::JointState,
     ];
 
     /// The set's name on the command line and in config files.
@@ -213,6 +224,7 @@ impl InputSet {
             InputSet::Torques => "torques",
             InputSet::TorquesKinematics => "torques+kinematics",
             InputSet::TorquesKinematicsTarget => "torques+kinematics+target",
+            InputSet::JointState => "joint-state",
         }
     }
 
@@ -226,11 +238,17 @@ impl InputSet {
             InputSet::TorquesKinematicsTarget => {
                 "as torques+kinematics, plus the 6 target torques as context"
             }
+            InputSet::JointState => {
+                "a ROS 2 JointState: 6 efforts reconstructed, 6 positions and 6 velocities as context"
+            }
         }
     }
 
     /// The set's channels.
     pub fn channels(self) -> InputChannels {
+        if self == InputSet::JointState {
+            return joint_state_channels(N_JOINTS);
+        }
         let mut context: Vec<String> = Vec::new();
         if self != InputSet::Torques {
             context.extend(per_axis("joint_position", N_JOINTS));
@@ -250,6 +268,18 @@ impl InputSet {
         InputSet::ALL
             .into_iter()
             .find(|s| s.channels() == *channels)
+    }
+}
+
+/// The channels of a ROS 2 `JointState` of `joints` joints, in frame order: the efforts
+/// (reconstructed), then the positions and the velocities (context), axis `i` being the `i`-th
+/// joint of the robot's joint list.
+pub fn joint_state_channels(joints: usize) -> InputChannels {
+    let mut context: Vec<String> = per_axis("joint_position", joints).collect();
+    context.extend(per_axis("joint_velocity", joints));
+    InputChannels {
+        reconstructed: per_axis("joint_effort", joints).collect(),
+        context,
     }
 }
 
@@ -329,7 +359,12 @@ mod tests {
         for set in InputSet::ALL {
             let c = set.channels();
             c.validate().unwrap();
-            assert_eq!(c.reconstructed, crate::channels::standard_channel_names());
+            if set == InputSet::JointState {
+                assert_eq!(c.reconstructed[5], "joint_effort_6");
+                assert_eq!((c.n_reconstructed(), c.width()), (6, 18));
+            } else {
+                assert_eq!(c.reconstructed, crate::channels::standard_channel_names());
+            }
             assert_eq!(InputSet::of(&c), Some(set));
             assert_eq!(set.name().parse::<InputSet>().unwrap(), set);
         }
@@ -381,7 +416,8 @@ mod tests {
         );
         let bytes = postcard::to_allocvec(&InputSet::TorquesKinematicsTarget).unwrap();
         assert_eq!(bytes, [2]);
-        assert!(postcard::from_bytes::<InputSet>(&[3]).is_err());
+        assert_eq!(postcard::to_allocvec(&InputSet::JointState).unwrap(), [3]);
+        assert!(postcard::from_bytes::<InputSet>(&[4]).is_err());
     }
 
     #[test]

@@ -285,6 +285,7 @@ pub fn manifest(robot: RobotId, version: u64, window_len: u32) -> Manifest {
         },
         channels: standard_channel_names(),
         context_channels: Vec::new(),
+        joints: Vec::new(),
         normalization: Normalization {
             mean: vec![0.5; N_CHANNELS],
             std: vec![2.0; N_CHANNELS],

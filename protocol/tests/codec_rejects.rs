@@ -377,3 +377,44 @@ fn empty_and_oversized_text_fields() {
         })
     ));
 }
+
+#[test]
+fn a_joint_state_layout_names_its_joints_once_each() {
+    let joints = |names: &[&str]| {
+        let mut c = chunk();
+        c.channels = ChannelLayout::Joints(names.iter().map(|n| (*n).to_owned()).collect());
+        c.frame_count = 1;
+        c.frames = vec![0.5; 3 * names.len()];
+        c
+    };
+    let good = joints(&["shoulder_pan_joint", "elbow_joint"]);
+    let back = decode::<TorqueChunk>(&encode_unchecked(&good)).unwrap();
+    assert_eq!(back.channels.names()[1], "joint_effort_2");
+    assert_eq!(back.channels.names()[5], "joint_velocity_2");
+    assert_eq!(back.channels.joints().unwrap()[0], "shoulder_pan_joint");
+    let long = "j".repeat(65);
+    let seventeen: Vec<String> = (0..17).map(|i| format!("j{i}")).collect();
+    let seventeen: Vec<&str> = seventeen.iter().map(String::as_str).collect();
+    for bad in [
+        joints(&["elbow", "elbow"]),
+        joints(&[""]),
+        joints(&[long.as_str()]),
+        joints(&seventeen),
+        joints(&[]),
+    ] {
+        assert!(
+            matches!(
+                decode::<TorqueChunk>(&encode_unchecked(&bad)),
+                Err(DecodeError::Invalid {
+                    source: InvalidMessage::OutOfRange {
+                        field: "channels",
+                        ..
+                    },
+                    ..
+                })
+            ),
+            "{:?}",
+            bad.channels
+        );
+    }
+}
