@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 pub use sentinel_protocol::alarm::AlarmPolicy;
 use sentinel_protocol::{ChannelLayout, FleetId, InputSet, Rate, RobotId, ZenohArgs};
+use sentinel_ros2::{KeyLayout, TopicAddress};
 use serde::{Deserialize, Serialize};
 
 /// Where frames come from.
@@ -29,11 +30,87 @@ pub enum SourceConfig {
         /// The file.
         path: PathBuf,
     },
-    /// Replays the torque frames of an MCAP recording (`sentinel sim --mcap`), then stops.
+    /// Replays an MCAP recording, then stops: Sentinel's own (`sentinel sim --record-s`), or a
+    /// rosbag2 recording's `sensor_msgs/msg/JointState` topic (`cdr`), resampled like a live
+    /// ROS 2 source.
     Mcap {
         /// The file.
         path: PathBuf,
+        /// The JointState topic of a rosbag2 recording (e.g. `/joint_states`); `None` for a
+        /// Sentinel recording, or a rosbag2 one whose only JointState topic is
+        /// `/joint_states`.
+        #[serde(default)]
+        topic: Option<String>,
+        /// Joint names in axis order (rosbag2 only; `None`: the first message's order).
+        #[serde(default)]
+        joints: Option<Vec<String>>,
     },
+    /// A live ROS 2 robot: `sensor_msgs/msg/JointState` over Zenoh from the robot's own
+    /// router (rmw_zenoh) or a zenoh-bridge-ros2dds, on a session apart from the fleet's.
+    Ros2(Box<Ros2Source>),
+}
+
+/// The `[source]` table of `kind = "ros2"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Ros2Source {
+    /// The robot graph's Zenoh session: its router, e.g. `tcp/127.0.0.1:7447` (rmw_zenoh's
+    /// default; plain TCP is allowed here by default because a robot's router listens on the
+    /// robot itself; say `allow_plain_tcp = false` and give `[source.zenoh.tls]` otherwise).
+    pub zenoh: ZenohArgs,
+    /// `rmw-zenoh` or `bridge` (zenoh-bridge-ros2dds).
+    pub layout: KeyLayout,
+    /// `ROS_DOMAIN_ID` (rmw_zenoh).
+    pub domain_id: u32,
+    /// The robot's ROS namespace, e.g. `/arm7`.
+    pub namespace: String,
+    /// The JointState topic.
+    pub topic: String,
+    /// The bridge's own namespace (bridge layout), if it runs with one.
+    pub bridge_namespace: String,
+    /// Joint names in axis order: axis 1 of the model is the first (`None`: the first
+    /// message's order, written to the log). Name them in a deployment, so that a model is
+    /// refused by a robot whose joints it was not trained on.
+    pub joints: Option<Vec<String>>,
+    /// Stamps further apart than this (ms) are a gap: no frame is made across it.
+    pub max_gap_ms: f64,
+    /// Messages waiting for the scoring thread at most (beyond, new ones are dropped and
+    /// counted).
+    pub queue: usize,
+}
+
+impl Default for Ros2Source {
+    fn default() -> Self {
+        let address = TopicAddress::default();
+        Ros2Source {
+            zenoh: ZenohArgs {
+                connect: vec!["tcp/127.0.0.1:7447".into()],
+                allow_plain_tcp: true,
+                ..ZenohArgs::default()
+            },
+            layout: address.layout,
+            domain_id: address.domain_id,
+            namespace: address.namespace,
+            topic: address.topic,
+            bridge_namespace: address.bridge_namespace,
+            joints: None,
+            max_gap_ms: 50.0,
+            queue: 4096,
+        }
+    }
+}
+
+impl Ros2Source {
+    /// Where the topic is.
+    pub fn address(&self) -> TopicAddress {
+        TopicAddress {
+            layout: self.layout,
+            domain_id: self.domain_id,
+            namespace: self.namespace.clone(),
+            topic: self.topic.clone(),
+            bridge_namespace: self.bridge_namespace.clone(),
+        }
+    }
 }
 
 fn default_seed() -> u64 {
@@ -167,9 +244,33 @@ impl AgentConfig {
         (spec.length as usize, spec.stride as usize)
     }
 
-    /// The layout of this agent's frames and chunks.
+    /// The layout of this agent's frames and chunks (a ROS 2 source's names its joints once
+    /// they are known: [`crate::scoring::ScoringCore::name_joints`]).
     pub fn layout(&self) -> ChannelLayout {
-        ChannelLayout::Set(self.inputs)
+        match self.configured_joints() {
+            Some(joints) => ChannelLayout::Joints(joints.to_vec()),
+            None => ChannelLayout::Set(self.inputs),
+        }
+    }
+
+    /// Whether the source is a ROS 2 JointState stream (live, or a rosbag2 replay).
+    pub fn reads_joint_states(&self) -> bool {
+        match &self.source {
+            SourceConfig::Ros2(_) => true,
+            SourceConfig::Mcap { path, topic, .. } => {
+                topic.is_some() || sentinel_ros2::rosbag::holds_joint_states(path)
+            }
+            _ => false,
+        }
+    }
+
+    /// The joint list the config names, if any.
+    pub fn configured_joints(&self) -> Option<&[String]> {
+        match &self.source {
+            SourceConfig::Ros2(r) => r.joints.as_deref(),
+            SourceConfig::Mcap { joints, .. } => joints.as_deref(),
+            _ => None,
+        }
     }
 
     /// Checks ranges the type system cannot.
@@ -192,6 +293,42 @@ impl AgentConfig {
         }
         if !(self.status_interval_s.is_finite() && self.status_interval_s > 0.0) {
             return invalid("status_interval_s", format!("{}", self.status_interval_s));
+        }
+        if let SourceConfig::Ros2(r) = &self.source {
+            r.address().key_expr().map_err(|e| ConfigError::Invalid {
+                field: "source",
+                detail: e.to_string(),
+            })?;
+            if !(r.max_gap_ms.is_finite() && r.max_gap_ms > 0.0) || r.queue == 0 {
+                return invalid(
+                    "source",
+                    format!(
+                        "max_gap_ms {} and queue {} must be above 0",
+                        r.max_gap_ms, r.queue
+                    ),
+                );
+            }
+        }
+        if let Some(joints) = self.configured_joints() {
+            if joints.len() != sentinel_protocol::N_JOINTS {
+                return invalid(
+                    "source.joints",
+                    format!(
+                        "{} joints named; the joint-state input set has {}",
+                        joints.len(),
+                        sentinel_protocol::N_JOINTS
+                    ),
+                );
+            }
+        }
+        if self.reads_joint_states() && self.inputs != InputSet::JointState {
+            return invalid(
+                "inputs",
+                format!(
+                    "a ROS 2 JointState source delivers `joint-state` (efforts, positions, velocities), not `{}`",
+                    self.inputs
+                ),
+            );
         }
         sentinel_protocol::TrustedKeys::from_hex(&self.trusted_keys).map_err(|e| {
             ConfigError::Invalid {

@@ -202,6 +202,17 @@ impl Chunker {
         out
     }
 
+    /// Frames from now on are laid out as `layout` (a ROS 2 source has learnt its joints'
+    /// names): returns the partial chunk of the old layout, if any.
+    pub fn relayout(&mut self, layout: ChannelLayout) -> Option<TorqueChunk> {
+        if layout == self.layout {
+            return None;
+        }
+        let out = self.flush();
+        self.layout = layout;
+        out
+    }
+
     /// The frames not yet in a chunk, as a last partial chunk.
     pub fn flush(&mut self) -> Option<TorqueChunk> {
         if self.count == 0 {

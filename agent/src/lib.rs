@@ -7,7 +7,8 @@
 //!
 //! The behaviour lives in small cores that tests drive without a network:
 //! [`scoring::ScoringCore`] (one frame in: chunk, window, swap point, score, alarm) and
-//! [`offline_buffer::OfflineBuffer`] (what the uplink holds, sends, resends and drops);
+//! [`offline_buffer::OfflineBuffer`] (what the uplink holds, sends, resends and drops),
+//! [`ros2_source::Ros2Source`] (a ROS 2 robot's JointState samples in, frames out);
 //! [`runtime`] is the thin thread-and-tasks shell around them, and its network tasks (the
 //! session opened in the background, uplink, alarms, status, model updates) live in `link`.
 //!
@@ -21,6 +22,7 @@ mod link;
 pub mod metrics;
 pub mod model_store;
 pub mod offline_buffer;
+pub mod ros2_source;
 pub mod runtime;
 pub mod scoring;
 pub mod sim_source;

@@ -45,6 +45,30 @@ pub(crate) async fn session_of(slot: &mut SessionSlot) -> Option<Session> {
     slot.wait_for(|s| s.is_some()).await.ok()?.clone()
 }
 
+/// Opens a session, retrying with backoff for as long as it takes (counting each failure in
+/// `failures`); `what` names it in the log (`fleet`, `ros2`).
+pub(crate) async fn open_with_retry(
+    config: zenoh::Config,
+    what: &'static str,
+    failures: &prometheus_client::metrics::counter::Counter,
+) -> Session {
+    let mut wait = RETRY_FIRST;
+    loop {
+        match tokio::time::timeout(OPEN_TIMEOUT, zenoh::open(config.clone())).await {
+            Ok(Ok(session)) => return session,
+            Ok(Err(e)) => {
+                tracing::warn!(session = what, error = %e, retry_in = ?wait, "opening the zenoh session failed; scoring goes on");
+            }
+            Err(_) => {
+                tracing::warn!(session = what, retry_in = ?wait, "opening the zenoh session timed out; scoring goes on");
+            }
+        }
+        failures.inc();
+        tokio::time::sleep(wait).await;
+        wait = (wait * 2).min(RETRY_MAX);
+    }
+}
+
 /// Opens the fleet session, retrying with backoff until it opens, declares the robot's
 /// liveliness token and publishes the session on `slot`; then holds the token until aborted.
 pub(crate) async fn keep_session(
@@ -53,21 +77,7 @@ pub(crate) async fn keep_session(
     slot: watch::Sender<Option<Session>>,
     metrics: AgentMetrics,
 ) {
-    let mut wait = RETRY_FIRST;
-    let session = loop {
-        match tokio::time::timeout(OPEN_TIMEOUT, zenoh::open(config.clone())).await {
-            Ok(Ok(session)) => break session,
-            Ok(Err(e)) => {
-                tracing::warn!(error = %e, retry_in = ?wait, "opening the zenoh session failed; scoring goes on");
-            }
-            Err(_) => {
-                tracing::warn!(retry_in = ?wait, "opening the zenoh session timed out; scoring goes on");
-            }
-        }
-        metrics.session_open_failures.inc();
-        tokio::time::sleep(wait).await;
-        wait = (wait * 2).min(RETRY_MAX);
-    };
+    let session = open_with_retry(config, "fleet", &metrics.session_open_failures).await;
     tracing::info!("zenoh session open");
     let _token = match session.liveliness().declare_token(alive_key).await {
         Ok(token) => Some(token),
@@ -152,7 +162,9 @@ pub(crate) async fn publish_status(
         let status = AgentStatus {
             robot: config.robot.clone(),
             timestamp_ns: now_ns(),
-            state: if version == 0 {
+            state: if view.unmonitorable.load(Ordering::Relaxed) {
+                AgentState::Unmonitorable
+            } else if version == 0 {
                 AgentState::Learning
             } else {
                 AgentState::Scoring

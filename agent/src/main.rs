@@ -5,10 +5,13 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 
 use clap::Parser;
+use sentinel_agent::config::Ros2Source;
 use sentinel_agent::{AgentConfig, AgentHooks, SourceConfig};
 use sentinel_protocol::{FleetId, InputSet, Rate, RobotId, ZenohFlags};
+use sentinel_ros2::KeyLayout;
 
-/// The Sentinel agent: reads the robot's 12 joint torques, cuts sliding windows, scores each
+/// The Sentinel agent: reads the robot's joint torques (12 sensors, or a ROS 2 robot's JointState
+/// efforts with its joint positions and velocities), cuts sliding windows, scores each
 /// with the robot's signed Sparse MAF-AAE model, raises alarms with hysteresis, publishes the
 /// data over Zenoh for retraining and serves Prometheus metrics. Settings come from a TOML
 /// file (--config) and the flags below, which override it.
@@ -32,6 +35,29 @@ struct Args {
     /// File replayed by the parquet or mcap source.
     #[arg(long, value_name = "FILE")]
     source_path: Option<PathBuf>,
+    /// ROS 2 (live, or a rosbag2 MCAP replay): the JointState topic, e.g. /joint_states.
+    #[arg(long, value_name = "TOPIC")]
+    topic: Option<String>,
+    /// ROS 2: the robot's joint names in axis order, comma-separated (default: the first
+    /// message's order, written to the log).
+    #[arg(long, value_name = "NAMES", value_delimiter = ',')]
+    joints: Option<Vec<String>>,
+    /// ROS 2 live: the robot's Zenoh router (rmw_zenoh's, or a zenoh-bridge-ros2dds),
+    /// e.g. tcp/127.0.0.1:7447 (repeat for several).
+    #[arg(long, value_name = "ENDPOINT")]
+    ros2_connect: Vec<String>,
+    /// ROS 2 live: how the robot's topics are keyed on Zenoh.
+    #[arg(long, value_enum)]
+    ros2_layout: Option<Ros2Layout>,
+    /// ROS 2 live: ROS_DOMAIN_ID (rmw_zenoh).
+    #[arg(long, value_name = "ID")]
+    ros2_domain: Option<u32>,
+    /// ROS 2 live: the robot's ROS namespace, e.g. /arm7.
+    #[arg(long, value_name = "NS")]
+    ros2_namespace: Option<String>,
+    /// ROS 2 live: the zenoh-bridge-ros2dds's own namespace, if it runs with one.
+    #[arg(long, value_name = "NS")]
+    ros2_bridge_namespace: Option<String>,
     /// Seed of the simulated robot.
     #[arg(long)]
     seed: Option<u64>,
@@ -80,8 +106,20 @@ enum SourceKind {
     Sim,
     /// Replay a voraus-AD-format parquet file.
     Parquet,
-    /// Replay an MCAP recording (`sentinel sim --record-s`).
+    /// Replay an MCAP recording: Sentinel's (`sentinel sim --record-s`) or a rosbag2 one
+    /// with a sensor_msgs/msg/JointState topic (--topic).
     Mcap,
+    /// A live ROS 2 robot's sensor_msgs/msg/JointState over Zenoh (--ros2-* flags).
+    Ros2,
+}
+
+/// The `--ros2-layout` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Ros2Layout {
+    /// rmw_zenoh: <domain>/<namespace>/<topic>/sensor_msgs::msg::dds_::JointState_/<hash>.
+    RmwZenoh,
+    /// zenoh-bridge-ros2dds: the topic without its leading slash.
+    Bridge,
 }
 
 fn config(args: Args) -> anyhow::Result<AgentConfig> {
@@ -104,6 +142,37 @@ fn config(args: Args) -> anyhow::Result<AgentConfig> {
                 anomaly_every_cycles: args.anomaly_every,
             }
         }
+        Some(SourceKind::Ros2) => {
+            let mut ros2 = match &c.source {
+                SourceConfig::Ros2(r) => (**r).clone(),
+                _ => Ros2Source::default(),
+            };
+            if !args.ros2_connect.is_empty() {
+                ros2.zenoh.connect = args.ros2_connect.clone();
+            }
+            if let Some(layout) = args.ros2_layout {
+                ros2.layout = match layout {
+                    Ros2Layout::RmwZenoh => KeyLayout::RmwZenoh,
+                    Ros2Layout::Bridge => KeyLayout::Bridge,
+                };
+            }
+            ros2.domain_id = args.ros2_domain.unwrap_or(ros2.domain_id);
+            if let Some(v) = args.ros2_namespace.clone() {
+                ros2.namespace = v;
+            }
+            if let Some(v) = args.ros2_bridge_namespace.clone() {
+                ros2.bridge_namespace = v;
+            }
+            if let Some(v) = args.topic.clone() {
+                ros2.topic = v;
+            }
+            if args.joints.is_some() {
+                ros2.joints = args.joints.clone();
+            }
+            c.source = SourceConfig::Ros2(Box::new(ros2));
+            // A JointState carries efforts, positions and velocities: nothing else to read.
+            c.inputs = args.inputs.unwrap_or(InputSet::JointState);
+        }
         Some(kind) => {
             let path = args
                 .source_path
@@ -112,8 +181,15 @@ fn config(args: Args) -> anyhow::Result<AgentConfig> {
             c.source = if kind == SourceKind::Parquet {
                 SourceConfig::Parquet { path }
             } else {
-                SourceConfig::Mcap { path }
+                SourceConfig::Mcap {
+                    path,
+                    topic: args.topic.clone(),
+                    joints: args.joints.clone(),
+                }
             };
+            if c.reads_joint_states() && args.inputs.is_none() {
+                c.inputs = InputSet::JointState;
+            }
         }
         None => {
             if let SourceConfig::Sim {

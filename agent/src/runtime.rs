@@ -16,10 +16,11 @@
 
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
-use std::sync::{mpsc as std_mpsc, Arc, Mutex};
+use std::sync::{mpsc as std_mpsc, Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{anyhow, Context};
+use prometheus_client::metrics::histogram::Histogram;
 use prometheus_client::registry::Registry;
 use sentinel_protocol::keys::{robot_key, Topic};
 use sentinel_protocol::{AlarmEvent, TorqueChunk, TrustedKeys};
@@ -27,12 +28,13 @@ use sentinel_telemetry::{MetricsServer, SharedRegistry};
 use tokio::sync::{mpsc, watch};
 use zenoh::Session;
 
-use crate::config::AgentConfig;
+use crate::config::{AgentConfig, SourceConfig};
 use crate::link::{self, Updates};
 use crate::metrics::AgentMetrics;
 use crate::model_store::ModelStore;
+use crate::ros2_source::{self, Ros2Metrics, Ros2Source};
 use crate::scoring::ScoringCore;
-use crate::source::{self, FrameSource, SimControl};
+use crate::source::{self, FrameSource, Next, SimControl};
 use crate::spill::Spill;
 use crate::update::{self, Compatibility, LoadedModel};
 use crate::uplink::{self, Holding, UplinkKeys};
@@ -73,6 +75,8 @@ pub struct LiveView {
     pub frames_valid: AtomicU64,
     /// Whether a trainer listens.
     pub connected: AtomicBool,
+    /// Whether the source's data cannot be scored (a ROS 2 JointState without effort).
+    pub unmonitorable: AtomicBool,
     /// The metrics URL, once bound.
     pub metrics_url: Mutex<Option<String>>,
     latencies: Mutex<VecDeque<f32>>,
@@ -125,17 +129,25 @@ pub async fn run(
     if trusted.is_empty() {
         tracing::warn!("no trusted trainer keys: every model bundle will be rejected");
     }
+    // A ROS 2 robot's joints: configured, or learnt from its first message by the hot thread.
+    let joints: Arc<OnceLock<Vec<String>>> = Arc::default();
+    if let Some(configured) = config.configured_joints() {
+        joints.set(configured.to_vec()).ok();
+    }
     let compat = Compatibility {
         fleet: config.fleet.clone(),
         robot: config.robot.clone(),
         window: config.window(),
         rate: config.rate_hz,
         channels: config.layout().names(),
+        joints: joints.clone(),
     };
     let store = ModelStore::open(&config.model_dir)?;
 
     let mut registry = Registry::default();
     let metrics = AgentMetrics::register(&mut registry, &config.robot);
+    let ros2_metrics = matches!(config.source, SourceConfig::Ros2(_))
+        .then(|| Ros2Metrics::register(&mut registry, &config.robot));
     let registry: SharedRegistry = Arc::new(Mutex::new(registry));
     let _server = match config.metrics_addr {
         Some(addr) => {
@@ -180,16 +192,42 @@ pub async fn run(
     let (alarm_tx, alarm_rx) = mpsc::unbounded_channel::<AlarmEvent>();
 
     // Scoring first: the hot thread runs from here on, whatever the network does.
+    let mut ros2_task = None;
     let hot = {
-        let source = source::open(
-            &config.source,
-            &config.robot,
-            config.rate_hz,
-            &config.inputs.channels(),
-            now_ns(),
-            hooks.sim.clone(),
-        )?;
+        let source: Box<dyn FrameSource> = match (&config.source, &ros2_metrics) {
+            (SourceConfig::Ros2(ros2), Some(ros2_metrics)) => {
+                let (queue, samples) = ros2_source::queue(ros2.queue);
+                let key = ros2.address().key_expr()?;
+                let session = ros2
+                    .zenoh
+                    .to_config()
+                    .context("the [source.zenoh] of the ROS 2 source")?;
+                ros2_task = Some(tokio::spawn(ros2_source::subscribe(
+                    session,
+                    key,
+                    queue,
+                    ros2_metrics.clone(),
+                )));
+                Box::new(Ros2Source::new(
+                    ros2,
+                    config.rate_hz.hz(),
+                    samples,
+                    ros2_metrics.clone(),
+                    hooks.view.clone(),
+                ))
+            }
+            _ => source::open(
+                &config.source,
+                &config.robot,
+                config.rate_hz,
+                &config.inputs.channels(),
+                now_ns(),
+                hooks.sim.clone(),
+            )?,
+        };
         let ctx = HotLoop {
+            joints,
+            stamp_to_score: ros2_metrics.map(|m| m.stamp_to_score),
             config: config.clone(),
             metrics: metrics.clone(),
             view: hooks.view.clone(),
@@ -281,7 +319,7 @@ pub async fn run(
             uplink.abort();
         }
     }
-    for task in network {
+    for task in network.into_iter().chain(ros2_task) {
         task.abort();
     }
     let session = session_rx.borrow().clone();
@@ -299,6 +337,10 @@ pub async fn run(
 
 /// Everything the scoring thread owns.
 struct HotLoop {
+    /// Where the robot's joint names go once the source knows them (the update task reads them).
+    joints: Arc<OnceLock<Vec<String>>>,
+    /// A live ROS 2 source's stamp-to-score delay.
+    stamp_to_score: Option<Histogram>,
     config: AgentConfig,
     metrics: AgentMetrics,
     view: Arc<LiveView>,
@@ -325,23 +367,47 @@ impl HotLoop {
         let period =
             Duration::from_secs_f64(1.0 / (self.config.rate_hz.hz() as f64 * self.config.speed));
         let started = Instant::now();
-        tracing::info!(robot = %self.config.robot, stream, "streaming");
+        let live = source.is_live();
+        let mut joints_named = false;
+        tracing::info!(robot = %self.config.robot, stream, live, "streaming");
         while !self.stop.load(Ordering::Relaxed) {
             let index = core.frames();
             if self.config.max_frames.is_some_and(|max| index >= max) {
                 tracing::info!(frames = index, "frame limit reached");
                 break;
             }
-            let Some(timestamp) = source.next_frame(&mut values) else {
-                tracing::info!("source ended");
-                break;
+            let (timestamp, missing_before) = match source.next_frame(&mut values) {
+                Next::Frame {
+                    timestamp_ns,
+                    missing_before,
+                } => (timestamp_ns, missing_before),
+                Next::Idle => continue,
+                Next::Ended => {
+                    tracing::info!("source ended");
+                    break;
+                }
             };
-            // Pace to the frame's due time: sources produce as fast as they can.
-            let due = started + period.mul_f64(index as f64);
-            if let Some(wait) = due.checked_duration_since(Instant::now()) {
-                std::thread::sleep(wait);
+            if !joints_named {
+                if let Some(joints) = source.joints() {
+                    joints_named = true;
+                    self.joints.set(joints.to_vec()).ok();
+                    if let Some(chunk) = core.name_joints(joints) {
+                        self.chunks.send(chunk).ok();
+                    }
+                }
+            }
+            core.skip(missing_before);
+            if !live {
+                // Pace to the frame's due time: replays produce as fast as they can.
+                let due = started + period.mul_f64(core.frames() as f64);
+                if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                    std::thread::sleep(wait);
+                }
             }
             let outcome = core.push(&values, timestamp, || self.swaps.try_recv().ok());
+            if let (Some(delay), Some(window)) = (&self.stamp_to_score, &outcome.scored) {
+                delay.observe(now_ns().saturating_sub(window.end_ns) as f64 / 1e9);
+            }
             if let Some(chunk) = outcome.chunk {
                 self.chunks.send(chunk).ok();
             }

@@ -94,6 +94,27 @@ impl ScoringCore {
         }
     }
 
+    /// `count` frames of the stream are missing before the next one (a gap in a ROS 2
+    /// robot's messages): their indices are skipped, so the chunks show the gap to the trainer
+    /// and no window spans it.
+    pub fn skip(&mut self, count: u64) {
+        if count == 0 {
+            return;
+        }
+        self.frames += count;
+        self.cutter.restart();
+        if let Some(m) = self.model.as_mut() {
+            m.scorer.reset_stream();
+        }
+    }
+
+    /// The robot's joints, in axis order, are `joints` (a ROS 2 source knows them after its
+    /// first message): chunks say so from now on. Returns the partial chunk laid out before.
+    pub fn name_joints(&mut self, joints: &[String]) -> Option<TorqueChunk> {
+        self.chunker
+            .relayout(ChannelLayout::Joints(joints.to_vec()))
+    }
+
     /// Frames pushed so far.
     pub fn frames(&self) -> u64 {
         self.frames

@@ -61,7 +61,7 @@ mod simulated {
     use sentinel_sim::{Anomaly, FrameStream, Pacing, RobotProfile, RobotSim, SimOptions};
 
     use super::SimControl;
-    use crate::source::FrameSource;
+    use crate::source::{FrameSource, Next};
 
     /// The embedded simulator: endless cycles of one arm.
     pub struct SimSource {
@@ -133,7 +133,7 @@ mod simulated {
     }
 
     impl FrameSource for SimSource {
-        fn next_frame(&mut self, out: &mut Vec<f32>) -> Option<u64> {
+        fn next_frame(&mut self, out: &mut Vec<f32>) -> Next {
             let (wear, gain) = {
                 let mut c = self.control.lock();
                 (
@@ -147,15 +147,19 @@ mod simulated {
                 sim.set_operating_hours(hours);
             }
             loop {
-                let frame = self.stream.next()?;
+                let Some(frame) = self.stream.next() else {
+                    return Next::Ended;
+                };
                 if !frame.index.is_multiple_of(self.divider) {
                     continue;
                 }
                 self.last_category = frame.category;
                 self.last_action = frame.action;
                 // The simulator's frames always carry kinematics: nothing can be missing.
-                self.selector.fill(&frame, gain, out).ok()?;
-                return Some(frame.timestamp_ns);
+                if self.selector.fill(&frame, gain, out).is_err() {
+                    return Next::Ended;
+                }
+                return Next::frame(frame.timestamp_ns);
             }
         }
     }

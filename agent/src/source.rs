@@ -1,5 +1,6 @@
-//! Frame sources: parquet replay (voraus-AD format), MCAP replay and, with the `sim` feature,
-//! the embedded simulator ([`crate::sim_source`]).
+//! Frame sources: parquet replay (voraus-AD format), MCAP replay (Sentinel's recordings and
+//! rosbag2 JointState topics), a live ROS 2 robot ([`crate::ros2_source`]) and, with the `sim`
+//! feature, the embedded simulator ([`crate::sim_source`]).
 //!
 //! A source hands out raw frames as they are, bad ones included: checking them is the
 //! validator's job ([`crate::frames`]), so that every source is held to the same rules.
@@ -10,6 +11,9 @@ use sentinel_dataset::{FrameSelector, Frames};
 use sentinel_protocol::{ChannelError, InputChannels, Rate, RobotId};
 
 use crate::config::SourceConfig;
+
+/// The JointState topic of a rosbag2 recording when the config names none.
+pub const DEFAULT_TOPIC: &str = "/joint_states";
 pub use crate::sim_source::SimControl;
 #[cfg(feature = "sim")]
 pub use crate::sim_source::{SimCommands, SimSource};
@@ -39,22 +43,69 @@ pub enum SourceError {
         /// Which channel.
         source: ChannelError,
     },
+    /// The rosbag2 recording could not be read.
+    #[error("rosbag2 source: {0}")]
+    Rosbag(#[from] sentinel_ros2::rosbag::RosbagError),
+    /// The ROS 2 source's topic or session config is unusable.
+    #[error("ros2 source: {0}")]
+    Ros2(String),
     /// The config asks for the simulator, but this agent was built without it.
     #[error("source kind `sim` needs an agent built with the `sim` feature (the default)")]
     NoSimulator,
 }
 
+/// What a source has next.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Next {
+    /// A frame (its values written to the caller's buffer).
+    Frame {
+        /// Robot clock, ns.
+        timestamp_ns: u64,
+        /// Frames of the stream's grid missing right before it (a gap in a ROS 2 robot's
+        /// messages): no window may span them.
+        missing_before: u64,
+    },
+    /// Nothing yet (a live source waiting for its robot); ask again.
+    Idle,
+    /// The source has ended.
+    Ended,
+}
+
+impl Next {
+    /// A frame right after the previous one.
+    pub fn frame(timestamp_ns: u64) -> Next {
+        Next::Frame {
+            timestamp_ns,
+            missing_before: 0,
+        }
+    }
+}
+
 /// A stream of raw frames.
 pub trait FrameSource: Send {
-    /// Writes the next frame's values into `out` (cleared first) and returns its robot-clock
-    /// timestamp in ns, or `None` when the source has ended.
-    fn next_frame(&mut self, out: &mut Vec<f32>) -> Option<u64>;
+    /// Writes the next frame's values into `out` (cleared first) and says what it is. A live
+    /// source returns [`Next::Idle`] after a short wait rather than block for ever.
+    fn next_frame(&mut self, out: &mut Vec<f32>) -> Next;
+
+    /// Whether frames arrive at the robot's own pace (a live robot): not paced by the agent.
+    fn is_live(&self) -> bool {
+        false
+    }
+
+    /// The robot's joint names in axis order, once the source knows them (ROS 2 sources).
+    fn joints(&self) -> Option<&[String]> {
+        None
+    }
 }
 
 /// A finite list of frames replayed in order (parquet and MCAP sources load their file once).
 pub struct ReplaySource {
     frames: Frames,
     timestamps: Vec<u64>,
+    /// Grid index of each frame, where the stream has gaps (rosbag2 replays); `None`:
+    /// consecutive.
+    indices: Option<Vec<u64>>,
+    joints: Option<Vec<String>>,
     next: usize,
 }
 
@@ -64,8 +115,57 @@ impl ReplaySource {
         ReplaySource {
             frames,
             timestamps,
+            indices: None,
+            joints: None,
             next: 0,
         }
+    }
+
+    /// The `topic` of a rosbag2 recording: its JointState messages mapped to `joints` (`None`:
+    /// the first message's order) and resampled to `rate` exactly as a live ROS 2 source
+    /// does, gaps included.
+    pub fn rosbag(
+        path: &Path,
+        topic: &str,
+        joints: Option<Vec<String>>,
+        rate: Rate,
+    ) -> Result<ReplaySource, SourceError> {
+        let read = sentinel_ros2::rosbag::read_joint_states(path, topic)?;
+        for (reason, count) in &read.refused {
+            tracing::warn!(path = %path.display(), reason, count, "rosbag2 messages skipped");
+        }
+        let resampled = sentinel_ros2::sampling::resample(
+            &read.messages,
+            joints,
+            rate.hz(),
+            sentinel_ros2::sampling::DEFAULT_MAX_GAP_NS,
+        );
+        for (reason, count) in &resampled.refused {
+            tracing::warn!(path = %path.display(), reason, count, "rosbag2 messages not sampled");
+        }
+        let Some(joints) = resampled.joints.filter(|_| !resampled.frames.is_empty()) else {
+            return Err(SourceError::Empty {
+                path: path.display().to_string(),
+                detail: format!(" on {topic} that can be sampled"),
+            });
+        };
+        tracing::info!(path = %path.display(), topic, ?joints, frames = resampled.frames.len(), "rosbag2 replay: joints in axis order");
+        let n = joints.len();
+        let mut frames = Frames::new(n, 2 * n);
+        let mut timestamps = Vec::with_capacity(resampled.frames.len());
+        let mut indices = Vec::with_capacity(resampled.frames.len());
+        for f in &resampled.frames {
+            frames.push(&f.values);
+            timestamps.push(f.timestamp_ns);
+            indices.push(f.index);
+        }
+        Ok(ReplaySource {
+            frames,
+            timestamps,
+            indices: Some(indices),
+            joints: Some(joints),
+            next: 0,
+        })
     }
 
     /// The `inputs` of every sample of a voraus-AD-format file back to back at `rate`, the
@@ -132,21 +232,32 @@ impl ReplaySource {
 }
 
 impl FrameSource for ReplaySource {
-    fn next_frame(&mut self, out: &mut Vec<f32>) -> Option<u64> {
-        if self.next >= self.frames.len() {
-            return None;
+    fn next_frame(&mut self, out: &mut Vec<f32>) -> Next {
+        let i = self.next;
+        if i >= self.frames.len() {
+            return Next::Ended;
         }
-        let frame = self.frames.frame(self.next);
         out.clear();
-        out.extend_from_slice(frame);
-        let t = self.timestamps[self.next];
+        out.extend_from_slice(self.frames.frame(i));
         self.next += 1;
-        Some(t)
+        let missing_before = match &self.indices {
+            Some(indices) if i > 0 => indices[i] - indices[i - 1] - 1,
+            _ => 0,
+        };
+        Next::Frame {
+            timestamp_ns: self.timestamps[i],
+            missing_before,
+        }
+    }
+
+    fn joints(&self) -> Option<&[String]> {
+        self.joints.as_deref()
     }
 }
 
 /// Opens the configured source delivering frames of `inputs`. `control` steers the simulator
-/// (ignored by replays).
+/// (ignored by replays). A live ROS 2 source is opened by the runtime
+/// ([`crate::ros2_source`]), which owns its network shell.
 pub fn open(
     config: &SourceConfig,
     robot: &RobotId,
@@ -185,7 +296,23 @@ pub fn open(
         SourceConfig::Parquet { path } => {
             Box::new(ReplaySource::parquet(path, rate, inputs, start_ns)?)
         }
-        SourceConfig::Mcap { path } => Box::new(ReplaySource::mcap(path, robot, inputs)?),
+        SourceConfig::Mcap {
+            path,
+            topic,
+            joints,
+        } => {
+            if topic.is_some() || sentinel_ros2::rosbag::holds_joint_states(path) {
+                let topic = topic.as_deref().unwrap_or(DEFAULT_TOPIC);
+                Box::new(ReplaySource::rosbag(path, topic, joints.clone(), rate)?)
+            } else {
+                Box::new(ReplaySource::mcap(path, robot, inputs)?)
+            }
+        }
+        SourceConfig::Ros2(_) => {
+            return Err(SourceError::Ros2(
+                "a live ROS 2 source is opened with its session (ros2_source::open)".into(),
+            ))
+        }
     })
 }
 
@@ -230,7 +357,7 @@ mod tests {
         // The same recording serves a torque-only agent.
         let mut source = ReplaySource::mcap(&old, &robot, &InputSet::Torques.channels()).unwrap();
         let mut frame = Vec::new();
-        assert_eq!(source.next_frame(&mut frame), Some(0));
+        assert_eq!(source.next_frame(&mut frame), Next::frame(0));
         assert_eq!(frame.len(), 12);
 
         let new = dir.path().join("with-kinematics.mcap");
@@ -246,7 +373,7 @@ mod tests {
         let bytes = std::fs::read(&new).unwrap();
         std::fs::write(&cut, &bytes[..bytes.len() - 40]).unwrap();
         let mut source = ReplaySource::mcap(&cut, &robot, &inputs).unwrap();
-        assert_eq!(source.next_frame(&mut frame), Some(0));
+        assert_eq!(source.next_frame(&mut frame), Next::frame(0));
         let mut source = ReplaySource::mcap(&new, &robot, &inputs).unwrap();
         source.next_frame(&mut frame);
         source.next_frame(&mut frame);

@@ -4,6 +4,8 @@
 //! that this agent can run it (window, rate, channels), lay out the scorer. Only a model that
 //! passed every step is stored and swapped in.
 
+use std::sync::{Arc, OnceLock};
+
 use sentinel_protocol::bundle::VerifyPolicy;
 use sentinel_protocol::channels::JointMap;
 use sentinel_protocol::{FleetId, ModelBundle, Rate, RejectReason, RobotId, TrustedKeys};
@@ -106,6 +108,9 @@ pub struct Compatibility {
     pub rate: Rate,
     /// The channels of this agent's frames, in order (its configured input set).
     pub channels: Vec<String>,
+    /// The robot's joint names in axis order, once known (a ROS 2 source: configured, or
+    /// learnt from the first message). A model trained on other joints is refused.
+    pub joints: Arc<OnceLock<Vec<String>>>,
 }
 
 /// Verifies and lays out `bytes`. `min_version` is the current version + 1 for live updates,
@@ -151,6 +156,14 @@ pub fn load(
             window.0, window.1, m.window.rate_hz, compat.window.0, compat.window.1, compat.rate
         )));
     }
+    if let Some(joints) = compat.joints.get() {
+        if !m.joints.is_empty() && m.joints != *joints {
+            return Err(incompatible(format!(
+                "the model was trained on joints {:?}, this robot's are {:?} (axis 1 first)",
+                m.joints, joints
+            )));
+        }
+    }
     let columns = m.inputs().indices_in(&compat.channels).map_err(|e| {
         incompatible(format!(
             "the model reads channels this agent's frames lack: {e} (it has {})",
@@ -188,6 +201,7 @@ mod tests {
 
     fn compat() -> Compatibility {
         Compatibility {
+            joints: Default::default(),
             fleet: FleetId::new("demo").unwrap(),
             robot: RobotId::new("arm-01").unwrap(),
             window: (30, 10),
@@ -252,6 +266,35 @@ mod tests {
             lacking.detail
         );
         assert!(load(&conditioned, &trusted, &compat(), None).is_ok());
+    }
+
+    #[test]
+    fn a_model_trained_on_other_joints_is_refused_once_the_robot_s_are_known() {
+        let key = TrainerKey::from_seed([5; 32]);
+        let trusted = TrustedKeys::new([key.public_key()]);
+        let robot = RobotId::new("arm-01").unwrap();
+        let joints = |names: &[&str]| names.iter().map(|n| (*n).to_owned()).collect::<Vec<_>>();
+        let mut manifest = test_util::manifest(robot, 3, 30);
+        manifest.joints = joints(&["shoulder", "elbow"]);
+        let weights = test_util::random_weights(&manifest, &mut StdRng::seed_from_u64(1));
+        let bytes = UnsignedBundle::new(manifest, weights)
+            .unwrap()
+            .sign(&key)
+            .to_bytes();
+        // Joints not known yet (no message so far): nothing to compare.
+        let c = compat();
+        assert!(load(&bytes, &trusted, &c, None).is_ok());
+        c.joints.set(joints(&["elbow", "shoulder"])).unwrap();
+        let refused = load(&bytes, &trusted, &c, None).unwrap_err();
+        assert_eq!(refused.reason, RejectReason::Incompatible);
+        assert!(
+            refused.detail.contains("\"elbow\", \"shoulder\""),
+            "{}",
+            refused.detail
+        );
+        let same = compat();
+        same.joints.set(joints(&["shoulder", "elbow"])).unwrap();
+        assert!(load(&bytes, &trusted, &same, None).is_ok());
     }
 
     #[test]

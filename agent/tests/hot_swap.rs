@@ -39,6 +39,7 @@ fn model(version: u64, key: &TrainerKey) -> LoadedModel {
         window: (LENGTH, STRIDE),
         rate: Rate::Hz100,
         channels: sentinel_protocol::channels::standard_channel_names(),
+        joints: Default::default(),
     };
     update::load(&bytes, &TrustedKeys::new([key.public_key()]), &compat, None).unwrap()
 }

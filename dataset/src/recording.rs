@@ -90,6 +90,9 @@ impl FrameSelector {
                     "joint_position" => Ok(Column::Position(joint)),
                     "joint_velocity" => Ok(Column::Velocity(joint)),
                     "target_torque" => Ok(Column::Target(joint)),
+                    // A ROS 2 JointState's effort is the joint's torque: of a voraus-AD arm's
+                    // two sensors, the joint-side one (A).
+                    "joint_effort" => Ok(Column::Torque(2 * joint)),
                     _ => Err(missing()),
                 }
             })

@@ -14,7 +14,13 @@
 //! paused), no frame is made between them: their grid points are a gap in the frame indices,
 //! so no window spans it, and the grid keeps its phase after it.
 
+use std::collections::BTreeMap;
+
 use crate::JointState;
+
+/// The default `max_gap`: 50 ms, five frames at 100 Hz. A 125 Hz robot's messages are 8 ms
+/// apart and an irregular one's rarely more than 20; a longer silence is a loss or a pause.
+pub const DEFAULT_MAX_GAP_NS: u64 = 50_000_000;
 
 /// A frame on the model's grid.
 #[derive(Debug, Clone, PartialEq)]
@@ -233,6 +239,35 @@ impl JointStateSampler {
             values,
         });
     }
+}
+
+/// A whole recording's messages on the grid: what [`resample`] made of them.
+#[derive(Debug, Default)]
+pub struct Resampled {
+    /// The frames, in grid order (gaps are missing indices).
+    pub frames: Vec<Sampled>,
+    /// The joint list, axis 1 first (`None`: no message could be sampled).
+    pub joints: Option<Vec<String>>,
+    /// Messages refused, by [`SampleError::label`].
+    pub refused: BTreeMap<&'static str, u64>,
+}
+
+/// Samples a whole recording's messages, as a live source would one by one.
+pub fn resample(
+    messages: &[JointState],
+    joints: Option<Vec<String>>,
+    rate_hz: u32,
+    max_gap_ns: u64,
+) -> Resampled {
+    let mut sampler = JointStateSampler::new(joints, rate_hz, max_gap_ns);
+    let mut out = Resampled::default();
+    for message in messages {
+        if let Err(e) = sampler.push(message, &mut out.frames) {
+            *out.refused.entry(e.label()).or_default() += 1;
+        }
+    }
+    out.joints = sampler.joints().map(<[String]>::to_vec);
+    out
 }
 
 #[cfg(test)]
