@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use sentinel_model::calibration::{ErrorRule, FamilyScale, HoldOut, ScoringOptions, ThresholdRule};
 use sentinel_protocol::scoring::MAX_SMOOTHING_WINDOWS;
-use sentinel_protocol::{FleetId, InputSet, Rate, ZenohArgs};
+use sentinel_protocol::{FleetId, InputSet, Rate, RobotId, ZenohArgs};
 use serde::{Deserialize, Serialize};
 
 pub use crate::admission::Enrollment;
@@ -86,6 +86,10 @@ pub struct TrainingSettings {
     /// conditioned on joint positions and velocities) or `torques+kinematics+target`. Chunks
     /// lacking these channels are refused.
     pub inputs: InputSet,
+    /// Robots whose models read another input set than `inputs`, e.g.
+    /// `robot_inputs = { arm-09 = "joint-state" }` for a ROS 2 arm (its agent streams a
+    /// JointState: efforts, positions, velocities).
+    pub robot_inputs: std::collections::BTreeMap<RobotId, InputSet>,
     /// Share of training windows whose torques the encoder does not see (1 = the model scores
     /// from the context alone, the default; 0 = the paper). Ignored for `inputs = "torques"`.
     pub torque_masking: f64,
@@ -121,6 +125,7 @@ impl Default for TrainingSettings {
     fn default() -> Self {
         TrainingSettings {
             inputs: sentinel_model::pipeline::FitOptions::RECOMMENDED_INPUTS,
+            robot_inputs: Default::default(),
             torque_masking: sentinel_model::pipeline::FitOptions::RECOMMENDED_TORQUE_MASKING,
             epochs: 15,
             batch_samples: sentinel_model::training::TrainingConfig::RECOMMENDED_BATCH_SAMPLES,
@@ -264,6 +269,15 @@ impl TrainerConfig {
         Ok(())
     }
 
+    /// The input set `robot`'s models read (`[training] robot_inputs`, else `inputs`).
+    pub fn inputs_of(&self, robot: &RobotId) -> InputSet {
+        self.training
+            .robot_inputs
+            .get(robot)
+            .copied()
+            .unwrap_or(self.training.inputs)
+    }
+
     /// Frames per training cycle.
     pub fn cycle_frames(&self) -> usize {
         (self.triggers.cycle_s * self.rate_hz.hz() as f64).round() as usize
@@ -273,6 +287,20 @@ impl TrainerConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_ros2_robot_can_read_the_joint_state_set_while_the_fleet_reads_torques() {
+        let c: TrainerConfig = toml::from_str(
+            "[training]\ninputs = \"torques\"\nrobot_inputs = { arm-09 = \"joint-state\" }\n",
+        )
+        .unwrap();
+        let robot = |id| RobotId::new(id).unwrap();
+        assert_eq!(c.inputs_of(&robot("arm-09")), InputSet::JointState);
+        assert_eq!(c.inputs_of(&robot("arm-01")), InputSet::Torques);
+        let bad =
+            toml::from_str::<TrainerConfig>("[training]\nrobot_inputs = { arm-09 = \"pose\" }\n");
+        assert!(bad.unwrap_err().to_string().contains("joint-state"));
+    }
 
     #[test]
     fn a_partial_file_takes_defaults_and_bad_values_are_refused() {

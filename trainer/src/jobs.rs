@@ -10,7 +10,7 @@ use sentinel_model::pipeline::{fit, FitOptions, TrainedModel};
 use sentinel_model::training::no_progress;
 use sentinel_model::Device;
 use sentinel_protocol::bundle::{UnsignedBundle, VerifyPolicy};
-use sentinel_protocol::{ModelBundle, RobotId, TrainerKey, TrustedKeys};
+use sentinel_protocol::{InputSet, ModelBundle, RobotId, TrainerKey, TrustedKeys};
 
 use crate::config::{Backend, TrainerConfig};
 use crate::registry::VersionRecord;
@@ -72,9 +72,10 @@ pub fn device(backend: Backend) -> anyhow::Result<Device> {
     }
 }
 
-/// The fit options the config describes: the paper's preset for the rate with the configured
-/// hyper-parameters and scoring (the same constructor the CLI starts from).
-pub fn fit_options(config: &TrainerConfig) -> FitOptions {
+/// The fit options the config describes for models reading `inputs`: the paper's preset for
+/// the rate with the configured hyper-parameters and scoring (the same constructor the CLI
+/// starts from).
+pub fn fit_options(config: &TrainerConfig, inputs: InputSet) -> FitOptions {
     let t = &config.training;
     FitOptions::paper(config.rate_hz)
         .map_training(|training| {
@@ -85,7 +86,7 @@ pub fn fit_options(config: &TrainerConfig) -> FitOptions {
                 .with_shards(t.shards.max(1))
                 .with_torque_masking(t.torque_masking.clamp(0.0, 1.0))
         })
-        .with_inputs(t.inputs.channels())
+        .with_inputs(inputs.channels())
         .with_calibration_fraction(t.calibration_fraction)
         .with_holdout(t.calibration_holdout)
         .with_threshold(t.threshold)
@@ -100,20 +101,24 @@ pub fn fit_options(config: &TrainerConfig) -> FitOptions {
         })
 }
 
-/// Trains, calibrates and signs version `version` of `robot` on `cycles`.
+/// Trains, calibrates and signs version `version` of `robot` on `cycles`; `joints` are the
+/// robot's joint names in axis order where its chunks named them (a ROS 2 robot), which the
+/// bundle then names.
 #[allow(clippy::too_many_arguments)]
 pub fn train_version(
     robot: &RobotId,
     version: u64,
     trigger: Trigger,
     cycles: &[Frames],
+    joints: Option<Vec<String>>,
     config: &TrainerConfig,
     key: &TrainerKey,
     device: &Device,
 ) -> anyhow::Result<Published> {
-    let options = fit_options(config);
+    let options = fit_options(config, config.inputs_of(robot));
     let normal: Vec<&Frames> = cycles.iter().collect();
-    let model = fit(&normal, &options, device, &no_progress)?;
+    let mut model = fit(&normal, &options, device, &no_progress)?;
+    model.joints = joints.unwrap_or_default();
     let created_at_ns = now_ns();
     let unsigned = model.to_bundle(config.fleet.clone(), robot.clone(), version, created_at_ns)?;
     let bundle = unsigned.sign(key).to_bytes();

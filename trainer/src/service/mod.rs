@@ -104,7 +104,7 @@ impl Shared {
             let store = RobotStore::open(
                 &self.store_dir(robot),
                 self.config.rate_hz,
-                &self.config.training.inputs.channels(),
+                &self.config.inputs_of(robot).channels(),
                 self.config.rotate_chunks,
                 memory_frames,
             )?;

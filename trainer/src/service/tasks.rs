@@ -190,7 +190,12 @@ async fn train_and_publish(
 ) -> anyhow::Result<Arc<TrainedModel>> {
     let config = &shared.config;
     let cycle_frames = config.cycle_frames();
-    let mut cycles = shared.with_store(robot, |s| s.cycles(cycle_frames, cycle_frames))?;
+    let (mut cycles, joints) = shared.with_store(robot, |s| {
+        (
+            s.cycles(cycle_frames, cycle_frames),
+            s.joints().map(<[String]>::to_vec),
+        )
+    })?;
     let keep = cycles.len().saturating_sub(config.training.max_cycles);
     let cycles = cycles.split_off(keep);
     // Reserved before training: a rollback meanwhile takes the next number, never this one.
@@ -208,7 +213,9 @@ async fn train_and_publish(
     let s = shared.clone();
     let r = robot.clone();
     let published = tokio::task::spawn_blocking(move || {
-        jobs::train_version(&r, version, trigger, &cycles, &s.config, &s.key, &s.device)
+        jobs::train_version(
+            &r, version, trigger, &cycles, joints, &s.config, &s.key, &s.device,
+        )
     })
     .await;
     shared.metrics.trainings_running.dec();

@@ -143,6 +143,8 @@ pub struct RobotStore {
     /// Stored chunks that lack `inputs` (recorded before a change of input set): on disk,
     /// not trainable.
     unusable: usize,
+    /// The robot's joint names in axis order, as its newest chunk named them (ROS 2 robots).
+    joints: Option<Vec<String>>,
     rotate_after: usize,
     file: Option<OpenFile>,
     next_file: u32,
@@ -200,6 +202,7 @@ impl RobotStore {
             rate,
             inputs: inputs.clone(),
             unusable: 0,
+            joints: None,
             rotate_after: rotate_after.max(1),
             file: None,
             next_file: files.keys().next_back().map_or(0, |n| n + 1),
@@ -341,6 +344,11 @@ impl RobotStore {
         }
         self.seen
             .insert(chunk.stream, chunk.seq, chunk.oldest_unacked_seq);
+        if let Some(joints) = chunk.channels.joints() {
+            if self.joints.as_deref() != Some(joints) {
+                self.joints = Some(joints.to_vec());
+            }
+        }
         let mut frames = Frames::new(self.inputs.n_reconstructed(), self.inputs.n_context());
         let mut row = vec![0f32; columns.len()];
         for f in chunk.iter_frames() {
@@ -510,6 +518,11 @@ impl RobotStore {
     /// Frames held in memory for training and drift checks (the newest).
     pub fn frames_in_memory(&self) -> usize {
         self.frames_in_memory
+    }
+
+    /// The robot's joint names in axis order, as its newest chunk named them (ROS 2 robots).
+    pub fn joints(&self) -> Option<&[String]> {
+        self.joints.as_deref()
     }
 
     /// Stored chunks read back that lack the trainer's inputs (kept on disk, not trained on).

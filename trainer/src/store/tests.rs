@@ -359,3 +359,43 @@ fn retention_deletes_old_and_oversized_files_but_never_what_training_reads() {
     let store = RobotStore::open(dir.path(), Rate::Hz100, &torques(), 2, 200).unwrap();
     assert_eq!(store.frames(), 200);
 }
+
+#[test]
+fn a_ros2_robot_s_chunks_train_a_joint_state_model_and_its_joints_survive_a_restart() {
+    let joints: Vec<String> = [
+        "shoulder_pan",
+        "shoulder_lift",
+        "elbow",
+        "wrist_1",
+        "wrist_2",
+        "wrist_3",
+    ]
+    .map(String::from)
+    .to_vec();
+    let joint_state = |seq: u64| TorqueChunk {
+        channels: ChannelLayout::Joints(joints.clone()),
+        frames: (0..50 * 18).map(|i| (i % 18) as f32).collect(),
+        ..chunk(1, seq, seq * 50, 50)
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let inputs = InputSet::JointState.channels();
+    {
+        let mut store =
+            RobotStore::open(dir.path(), Rate::Hz100, &inputs, 100, usize::MAX).unwrap();
+        assert!(store.joints().is_none());
+        assert_eq!(put(&mut store, &joint_state(0)), Ok(()));
+        let cycles = store.cycles(50, 50);
+        assert_eq!(
+            (cycles[0].n_reconstructed(), cycles[0].n_context()),
+            (6, 12)
+        );
+        assert_eq!(store.joints(), Some(joints.as_slice()));
+        std::mem::forget(store);
+    }
+    let store = RobotStore::open(dir.path(), Rate::Hz100, &inputs, 100, usize::MAX).unwrap();
+    assert_eq!(
+        store.joints(),
+        Some(joints.as_slice()),
+        "read back from the file"
+    );
+}
