@@ -61,9 +61,11 @@ enum Command {
     #[command(subcommand)]
     Bundle(bundle_cmd::BundleCommand),
     /// Train and calibrate one Sparse MAF-AAE on the normal training samples (setting 72) of a
-    /// voraus-AD-format parquet file and write it as a signed bundle.
+    /// voraus-AD-format parquet file, or on a ROS 2 robot's rosbag2 recording (--topic), and
+    /// write it as a signed bundle.
     Train(model_cmd::TrainCmd),
-    /// Run the paper's evaluation on a voraus-AD-format parquet file: train (or load --model),
+    /// Run the paper's evaluation on a voraus-AD-format parquet file or a labelled set of rosbag2
+    /// recordings (a TOML file naming each one's split and label): train (or load --model),
     /// calibrate on held-out training normals, print per-category AUROC, AUPRC and false alarms
     /// per hour, and write a JSON report; --ablations adds no-MAF, no-L1 and no-adversarial runs.
     Eval(model_cmd::EvalCmd),

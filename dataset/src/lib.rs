@@ -1,11 +1,12 @@
 //! Sentinel's data sets: the files robots' data is kept in and the measures every detector is
-//! judged by. Depends only on `sentinel-protocol`; the simulator, the model, the agent's replay
+//! judged by. Depends on `sentinel-protocol` and `sentinel-ros2`; the simulator, the model, the agent's replay
 //! sources and the CLI read and write data through it.
 //!
 //! - [`voraus`]: voraus-AD parquet, reader ([`voraus::read`] loads the real files unchanged) and
 //!   writer (any [`voraus::SignalSource`]); [`VorausSample`], the sample type every consumer uses.
 //! - [`frames`]: [`Frames`], a recording's frames of reconstructed and context channels.
 //! - [`recording`]: MCAP recordings of a robot's labelled frame stream ([`StreamFrame`]).
+//! - [`rosbag`]: a ROS 2 robot's rosbag2 recordings as samples, and labelled sets of them.
 //! - [`mod@reference`]: the per-cycle rest reference that takes sensor offset drift off torques.
 //! - [`labels`]: the anomaly [`Category`] codes and the task phase [`Action`] codes.
 //! - [`ranking`]: AUROC, average precision, ROC points.
@@ -26,6 +27,7 @@ pub mod labels;
 pub mod ranking;
 pub mod recording;
 pub mod reference;
+pub mod rosbag;
 pub mod voraus;
 
 pub use frames::Frames;

@@ -68,7 +68,8 @@ fn phase_calibrated(
     )?)
 }
 
-pub fn eval(cmd: EvalCmd) -> anyhow::Result<()> {
+pub fn eval(mut cmd: EvalCmd) -> anyhow::Result<()> {
+    cmd.train = cmd.train.for_data(&cmd.data);
     // The data is read with the inputs of the model evaluated: the bundle's, or the flags'.
     let loaded = match &cmd.model {
         Some(path) => Some(load_model(path, cmd.trust)?),
@@ -77,11 +78,11 @@ pub fn eval(cmd: EvalCmd) -> anyhow::Result<()> {
     let inputs = loaded
         .as_ref()
         .map_or_else(|| cmd.train.inputs(), |m| m.inputs.clone());
-    let samples = read_data(&cmd.data, &inputs)?;
+    let samples = read_data(&cmd.data, &inputs)?.samples;
     let test: Vec<&VorausSample> = samples.iter().filter(|s| !s.is_train()).collect();
     if test.is_empty() {
         bail!(
-            "{} has no test samples (setting != 72)",
+            "{} has no test samples (setting != 72; in a labelled set, split = \"test\")",
             cmd.data.data.display()
         );
     }

@@ -56,9 +56,13 @@ pub fn import_torch(cmd: ImportTorchCmd) -> anyhow::Result<()> {
             data: cmd.calibrate.clone(),
             rate: cmd.rate,
             rest_reference: false,
+            topic: sentinel_dataset::rosbag::DEFAULT_TOPIC.into(),
+            joints: None,
+            segment_s: sentinel_dataset::rosbag::DEFAULT_SEGMENT_S,
         },
         &InputSet::Torques.channels(),
-    )?;
+    )?
+    .samples;
     let mut normal = training_normals(&samples);
     if normal.is_empty() {
         normal = samples

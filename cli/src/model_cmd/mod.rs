@@ -32,9 +32,22 @@ use sentinel_protocol::{InputChannels, InputSet, Rate};
 /// Data to read.
 #[derive(clap::Args, Debug, Clone)]
 pub struct DataArgs {
-    /// A voraus-AD-format parquet file (the real dataset or `sentinel sim` output).
-    #[arg(long, value_name = "PARQUET")]
+    /// A voraus-AD-format parquet file (the real dataset or `sentinel sim` output), a ROS 2
+    /// robot's rosbag2 MCAP recording (`.mcap`: its JointState topic, all normal training
+    /// samples), or a labelled set of recordings (`.toml`: each recording's split and label;
+    /// see the dataset crate's `rosbag` module). Recordings train `--inputs joint-state`.
+    #[arg(long, value_name = "PARQUET|MCAP|TOML")]
     data: PathBuf,
+    /// The JointState topic of a rosbag2 recording.
+    #[arg(long, value_name = "TOPIC", default_value = sentinel_dataset::rosbag::DEFAULT_TOPIC)]
+    topic: String,
+    /// A recording's joint names in axis order, comma-separated (default: its first
+    /// message's order).
+    #[arg(long, value_name = "NAMES", value_delimiter = ',')]
+    joints: Option<Vec<String>>,
+    /// A recording is cut into samples (task cycles) of this many seconds; none spans a gap.
+    #[arg(long, value_name = "S", default_value_t = sentinel_dataset::rosbag::DEFAULT_SEGMENT_S)]
+    segment_s: f64,
     /// Rate to train and score at, Hz (every n-th frame of the 100 Hz file).
     #[arg(long, value_enum, default_value_t = Rate::Hz100)]
     rate: Rate,
@@ -208,6 +221,14 @@ impl TrainArgs {
             .with_scoring(self.scoring())
     }
 
+    /// Data of a ROS 2 robot reads the `joint-state` inputs unless `--inputs` says otherwise.
+    fn for_data(mut self, data: &DataArgs) -> TrainArgs {
+        if data.reads_joint_states() && self.inputs.is_none() && !self.paper {
+            self.inputs = Some(InputSet::JointState);
+        }
+        self
+    }
+
     /// The inputs: `--inputs`, the torques under `--paper`, else the recommended set.
     fn inputs(&self) -> InputChannels {
         match (self.paper, self.inputs) {
@@ -307,11 +328,55 @@ impl BundleOut {
     }
 }
 
+impl DataArgs {
+    /// Whether the data is a ROS 2 robot's (a rosbag2 recording or a labelled set of them).
+    fn reads_joint_states(&self) -> bool {
+        matches!(
+            self.data.extension().and_then(|e| e.to_str()),
+            Some("mcap" | "toml")
+        )
+    }
+}
+
+/// What a data file holds: its samples, and the robot's joint names in axis order where it
+/// names them (ROS 2 recordings; empty otherwise).
+struct Data {
+    samples: Vec<VorausSample>,
+    joints: Vec<String>,
+}
+
 /// Reads `inputs` (reconstructed, then context) of every sample of the data file.
-fn read_data(args: &DataArgs, inputs: &InputChannels) -> anyhow::Result<Vec<VorausSample>> {
+fn read_data(args: &DataArgs, inputs: &InputChannels) -> anyhow::Result<Data> {
     let started = Instant::now();
-    let samples = voraus::read_inputs(&args.data, args.rate, inputs)
-        .with_context(|| format!("reading {}", args.data.display()))?;
+    let reading = || format!("reading {}", args.data.display());
+    let (samples, joints) = if args.reads_joint_states() {
+        if *inputs != InputSet::JointState.channels() {
+            bail!(
+                "{} is a ROS 2 recording: its frames are the `joint-state` inputs (efforts, positions, velocities); pass --inputs joint-state",
+                args.data.display()
+            );
+        }
+        let read = if args.data.extension().is_some_and(|e| e == "toml") {
+            sentinel_dataset::rosbag::read_labelled_set(&args.data, args.rate)
+        } else {
+            sentinel_dataset::rosbag::read_recording(
+                &args.data,
+                &args.topic,
+                args.rate,
+                args.joints.clone(),
+                args.segment_s,
+                sentinel_dataset::Category::Normal,
+                voraus::TRAIN_SETTING,
+                0,
+            )
+        }
+        .with_context(reading)?;
+        tracing::info!(joints = ?read.joints, "the recording's joints, axis 1 first");
+        (read.samples, read.joints)
+    } else {
+        let samples = voraus::read_inputs(&args.data, args.rate, inputs).with_context(reading)?;
+        (samples, Vec::new())
+    };
     let samples = if args.rest_reference {
         let columns = sentinel_dataset::reference::ReferenceColumns::new(inputs)?;
         samples
@@ -332,7 +397,7 @@ fn read_data(args: &DataArgs, inputs: &InputChannels) -> anyhow::Result<Vec<Vora
         "read {}",
         args.data.display()
     );
-    Ok(samples)
+    Ok(Data { samples, joints })
 }
 
 fn training_normals(samples: &[VorausSample]) -> Vec<&Frames> {

@@ -67,9 +67,13 @@ pub fn score(cmd: ScoreCmd) -> anyhow::Result<()> {
                 data: cmd.data.clone(),
                 rate: model.rate,
                 rest_reference: false,
+                topic: sentinel_dataset::rosbag::DEFAULT_TOPIC.into(),
+                joints: (!model.joints.is_empty()).then(|| model.joints.clone()),
+                segment_s: sentinel_dataset::rosbag::DEFAULT_SEGMENT_S,
             },
             &model.inputs,
-        )?;
+        )?
+        .samples;
         let mut all = Windows::empty(t, n_rec, n_ctx);
         let mut origin = Vec::new();
         for s in &samples {

@@ -16,8 +16,10 @@ pub struct TrainCmd {
 pub fn train(cmd: TrainCmd) -> anyhow::Result<()> {
     // Fail on a bad key before training, not after.
     crate::keys_cmd::read_key(&cmd.bundle.key)?;
-    let samples = read_data(&cmd.data, &cmd.train.inputs())?;
-    let model = train_model(&samples, &cmd.train, cmd.data.rate)?;
+    let args = cmd.train.for_data(&cmd.data);
+    let data = read_data(&cmd.data, &args.inputs())?;
+    let mut model = train_model(&data.samples, &args, cmd.data.rate)?;
+    model.joints = data.joints;
     cmd.bundle.write(&model)?;
     println!(
         "wrote {} (robot {}, version {}, {} training windows, threshold AS > {:.3} [{}])",
