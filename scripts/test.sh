@@ -11,7 +11,10 @@ fail() { echo "FAIL: $*" >&2; exit 1; }
 # ---- 1. What the suite needs beyond the Rust toolchain -------------------------------------
 # Debian packages and Python packages, installed only when missing.
 DEB_PACKAGES=(prometheus fonts-dejavu-core openssl)   # prometheus + promtool: rule tests, observability test; the eval plots' font; openssl verifies the PKI's certificates
-PIP_PACKAGES=(mcap rosbags)   # the independent MCAP reader of sim/tests/mcap_recording.rs; ROS 2 CDR of ros2/tests/rosbags_cdr.rs
+# Python packages as module=package: the independent MCAP reader of sim/tests/mcap_recording.rs;
+# ROS 2 CDR and rosbag2 writing (ros2/tests/rosbags_cdr.rs, tests/tests/ros2.rs); Zenoh's own
+# Python API, the stand-in ROS 2 robot's publisher (tests/tests/ros2.rs).
+PIP_PACKAGES=(mcap=mcap rosbags=rosbags zenoh=eclipse-zenoh==1.10.2)
 
 missing_debs=()
 for pkg in "${DEB_PACKAGES[@]}"; do
@@ -24,8 +27,8 @@ if ((${#missing_debs[@]})); then
   DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing_debs[@]}"
 fi
 missing_pips=()
-for pkg in "${PIP_PACKAGES[@]}"; do
-  python3 -c "import $pkg" 2>/dev/null || missing_pips+=("$pkg")
+for entry in "${PIP_PACKAGES[@]}"; do
+  python3 -c "import ${entry%%=*}" 2>/dev/null || missing_pips+=("${entry#*=}")
 done
 if ((${#missing_pips[@]})); then
   step "installing Python packages: ${missing_pips[*]}"

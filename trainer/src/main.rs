@@ -101,7 +101,13 @@ fn run_config(args: RunArgs) -> anyhow::Result<TrainerConfig> {
         None => TrainerConfig::default(),
     };
     if args.fast {
-        c.training = sentinel_trainer::TrainingSettings::fast();
+        // The preset sets the hyper-parameters; what each robot's models read stays the
+        // config's.
+        c.training = sentinel_trainer::TrainingSettings {
+            inputs: c.training.inputs,
+            robot_inputs: std::mem::take(&mut c.training.robot_inputs),
+            ..sentinel_trainer::TrainingSettings::fast()
+        };
     }
     if let Some(v) = args.fleet {
         c.fleet = v;
