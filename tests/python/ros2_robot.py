@@ -1,6 +1,7 @@
 """A stand-in ROS 2 arm for tests/tests/ros2.rs, written with clients no one here wrote.
 
-    ros2_robot.py bag OUT_DIR --seconds S            rosbag2 MCAP of /joint_states (rosbags)
+    ros2_robot.py bag OUT_DIR --seconds S [--collision] [--seed N]
+                                                      rosbag2 MCAP of /joint_states (rosbags)
     ros2_robot.py publish --connect EP --layout rmw|bridge [--rate HZ] [--seconds S]
                   [--skip FIRST:COUNT] [--faults]     live JointState over Zenoh (eclipse-zenoh)
 
@@ -10,7 +11,8 @@ in reverse order (the agent is configured with the forward one) and, for rmw_zen
 rmw_zenoh's attachment (sequence number, source timestamp, GID) serialized with zenoh.ext.
 `--skip` leaves out sequence numbers FIRST..FIRST+COUNT (messages lost on the way); `--faults`
 sends, after 4 s, one message each that is not CDR, has no effort, renames a joint, and goes
-back in time. The summary is printed as JSON.
+back in time. `--collision` makes the elbow hit something in every cycle (3 N m for 0.3 s,
+unexplained by its motion). The summary is printed as JSON.
 """
 
 import argparse
@@ -34,7 +36,7 @@ TYPE = "sensor_msgs::msg::dds_::JointState_"
 HASH = "RIHS01_" + "ab" * 32
 
 
-def motion(t, rng):
+def motion(t, rng, collision=False):
     """Positions, velocities and efforts of the six joints at time t (s)."""
     w = 2 * math.pi / CYCLE_S
     pos, vel, eff = [], [], []
@@ -46,6 +48,8 @@ def motion(t, rng):
         pos.append(p)
         vel.append(v)
         eff.append((1.5 + 0.3 * j) * a + 0.8 * v + gravity + rng.gauss(0.0, 0.02))
+    if collision and 1.5 <= t % CYCLE_S < 1.8:
+        eff[2] += 3.0
     return pos, vel, eff
 
 
@@ -81,7 +85,7 @@ def bag(args):
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     ts = typestore()
-    rng = random.Random(7)
+    rng = random.Random(args.seed)
     start = 1_700_000_000_000_000_000
     count = int(args.seconds * args.rate)
     with Writer(args.out, version=8, storage_plugin=StoragePlugin.MCAP) as writer:
@@ -91,7 +95,7 @@ def bag(args):
         for i in range(count):
             t = i / args.rate
             stamp = start + round(t * 1e9)
-            pos, vel, eff = motion(t, rng)
+            pos, vel, eff = motion(t, rng, args.collision)
             writer.write(conn, stamp, serialize(ts, message(ts, stamp, JOINTS, pos, vel, eff)))
     print(json.dumps({"messages": count}))
 
@@ -174,6 +178,8 @@ def main():
     b.add_argument("out")
     b.add_argument("--seconds", type=float, default=60.0)
     b.add_argument("--rate", type=float, default=250.0)
+    b.add_argument("--seed", type=int, default=7)
+    b.add_argument("--collision", action="store_true")
     p = sub.add_parser("publish")
     p.add_argument("--connect", required=True)
     p.add_argument("--layout", choices=["rmw", "bridge"], required=True)

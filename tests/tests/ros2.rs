@@ -33,16 +33,19 @@ fn python(args: &[&str]) -> serde_json::Value {
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
-/// A rosbag2 recording of `seconds` at 250 Hz, written by rosbags; the path of its MCAP file.
-fn record(dir: &Path, name: &str, seconds: u32) -> PathBuf {
+/// A rosbag2 recording of `seconds` at 250 Hz, written by rosbags (`extra`: `--seed N`,
+/// `--collision`); the path of its MCAP file.
+fn record_with(dir: &Path, name: &str, seconds: u32, extra: &[&str]) -> PathBuf {
     let bag = dir.join(name);
-    python(&[
-        "bag",
-        bag.to_str().unwrap(),
-        "--seconds",
-        &seconds.to_string(),
-    ]);
+    let seconds = seconds.to_string();
+    let mut args = vec!["bag", bag.to_str().unwrap(), "--seconds", &seconds];
+    args.extend_from_slice(extra);
+    python(&args);
     bag.join(format!("{name}.mcap"))
+}
+
+fn record(dir: &Path, name: &str, seconds: u32) -> PathBuf {
+    record_with(dir, name, seconds, &[])
 }
 
 /// `sentinel train` on the recording: a signed joint-state bundle for `robot`, placed where
@@ -298,4 +301,49 @@ async fn the_trainer_learns_a_ros2_robot_from_its_chunks_and_the_bundle_names_it
         6,
         "{reconstructed}"
     );
+}
+
+#[test]
+fn a_labelled_set_of_recordings_is_evaluated_per_category() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    record_with(dir, "train", 80, &[]);
+    record_with(dir, "normal", 24, &["--seed", "8"]);
+    // The elbow hits something in every cycle, which its motion does not explain.
+    record_with(dir, "hit", 24, &["--seed", "9", "--collision"]);
+    let set = dir.join("set.toml");
+    std::fs::write(
+        &set,
+        "segment_s = 4.0\n\
+         [[recordings]]\npath = \"train/train.mcap\"\nsplit = \"train\"\nlabel = \"normal\"\n\
+         [[recordings]]\npath = \"normal/normal.mcap\"\nsplit = \"test\"\nlabel = \"normal\"\n\
+         [[recordings]]\npath = \"hit/hit.mcap\"\nsplit = \"test\"\nlabel = \"collision_foam\"\n",
+    )
+    .unwrap();
+    let report = dir.join("report.json");
+    run_ok(
+        "sentinel",
+        &[
+            "eval",
+            "--data",
+            set.to_str().unwrap(),
+            "--epochs",
+            "4",
+            "--no-plots",
+            "--report",
+            report.to_str().unwrap(),
+        ],
+    );
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    let per_category = doc["variants"][0]["report"]["per_category"]
+        .as_array()
+        .unwrap();
+    let hit = per_category
+        .iter()
+        .find(|c| c["name"] == "collision_foam")
+        .unwrap();
+    // 24 s in samples of 4 s: six of each test recording.
+    assert_eq!(hit["samples"], 6);
+    assert!(hit["auroc"].as_f64().unwrap() >= 0.9, "{hit}");
+    assert_eq!(doc["variants"][0]["report"]["normal_samples"], 6);
 }
