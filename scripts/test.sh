@@ -90,13 +90,14 @@ only() { # crate allowed...: fails when the crate depends on any other sentinel 
   if [ -n "$extra" ]; then echo "FAIL: $crate depends on $(echo $extra)"; layering=1; fi
 }
 only sentinel-protocol
+only sentinel-ros2
 only sentinel-scorer sentinel-protocol
-only sentinel-dataset sentinel-protocol
-only sentinel-sim sentinel-protocol sentinel-dataset
-only sentinel-model sentinel-protocol sentinel-scorer sentinel-dataset
+only sentinel-dataset sentinel-protocol sentinel-ros2
+only sentinel-sim sentinel-protocol sentinel-dataset sentinel-ros2
+only sentinel-model sentinel-protocol sentinel-scorer sentinel-dataset sentinel-ros2
 only sentinel-telemetry
-only sentinel-agent sentinel-protocol sentinel-scorer sentinel-dataset sentinel-telemetry sentinel-sim
-only sentinel-trainer sentinel-protocol sentinel-dataset sentinel-model sentinel-scorer sentinel-telemetry
+only sentinel-agent sentinel-protocol sentinel-scorer sentinel-dataset sentinel-ros2 sentinel-telemetry sentinel-sim
+only sentinel-trainer sentinel-protocol sentinel-dataset sentinel-ros2 sentinel-model sentinel-scorer sentinel-telemetry
 # The agent stays small: no ML framework in its tree; without its `sim` feature, no simulator.
 if cargo tree --locked -p sentinel-agent -e normal --prefix none | grep -E '^burn(-[a-z-]+)? v'; then
   echo "FAIL: sentinel-agent depends on burn"; layering=1
@@ -120,6 +121,13 @@ for f in $(grep -rl --include='*.rs' 'zenoh' protocol ros2 scorer dataset model 
   if grep -nE '(^|[^A-Za-z_])Config::(default|from_file|from_env|from_json5)\(' "$f"; then
     echo "FAIL: $f builds a zenoh Config outside protocol/src/zenoh_config.rs"; layering=1
   fi
+done
+# The Python clients the tests drive (eclipse-zenoh) start from zenoh's default config, whose
+# multicast scouting is on: each must switch scouting off before it opens a session.
+for f in $(grep -l 'zenoh.open' tests/python/*.py 2>/dev/null); do
+  for setting in scouting/multicast/enabled scouting/gossip/enabled; do
+    grep -q "\"$setting\", \"false\"" "$f" || { echo "FAIL: $f opens a zenoh session without $setting = false"; layering=1; }
+  done
 done
 [ "$layering" -eq 0 ] || fail "layering rules broken"
 echo "all checks passed"

@@ -362,6 +362,34 @@ mod tests {
     }
 
     #[test]
+    fn a_ros2_source_reads_joint_states_and_says_what_it_needs() {
+        let config: AgentConfig = toml::from_str(
+            "inputs = \"joint-state\"\n[source]\nkind = \"ros2\"\nlayout = \"bridge\"\ntopic = \"/arm/joint_states\"\n",
+        )
+        .unwrap();
+        config.validate().unwrap();
+        assert_eq!(config.layout(), ChannelLayout::Set(InputSet::JointState));
+        // The default inputs (torques with target torques) are not in a JointState.
+        let torques: AgentConfig = toml::from_str("[source]\nkind = \"ros2\"\n").unwrap();
+        let err = torques.validate().unwrap_err().to_string();
+        assert!(err.contains("joint-state"), "{err}");
+        let wildcard: AgentConfig = toml::from_str(
+            "inputs = \"joint-state\"\n[source]\nkind = \"ros2\"\ntopic = \"joint*\"\n",
+        )
+        .unwrap();
+        assert!(wildcard.validate().is_err());
+        let five: AgentConfig = toml::from_str(
+            "inputs = \"joint-state\"\n[source]\nkind = \"ros2\"\njoints = [\"a\", \"b\", \"c\", \"d\", \"e\"]\n",
+        )
+        .unwrap();
+        assert!(five
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("5 joints"));
+    }
+
+    #[test]
     fn bad_values_are_typed_errors() {
         let err = toml::from_str::<AgentConfig>("rate_hz = 33").unwrap_err();
         assert!(
@@ -397,5 +425,27 @@ mod deploy_files {
         assert!(metrics.ip().is_loopback(), "shipped on loopback: {metrics}");
         let zenoh = &config.zenoh;
         assert!(zenoh.is_mutual_tls_only(), "mutual TLS: {zenoh:?}");
+    }
+
+    /// The ROS 2 example: the robot graph's session apart from the fleet's, joints named.
+    #[test]
+    fn the_ros2_deploy_example_loads() {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/agent-ros2.toml");
+        let config = super::AgentConfig::from_file(&path).unwrap();
+        assert!(
+            config.zenoh.is_mutual_tls_only(),
+            "the fleet's link stays mutual TLS"
+        );
+        let super::SourceConfig::Ros2(ros2) = &config.source else {
+            panic!("a ros2 source: {:?}", config.source);
+        };
+        assert_eq!(
+            ros2.address().key_expr().unwrap(),
+            "0/joint_states/sensor_msgs::msg::dds_::JointState_/*"
+        );
+        assert_eq!(config.configured_joints().unwrap().len(), 6);
+        assert_eq!(ros2.zenoh.connect, ["tcp/127.0.0.1:7447"]);
+        ros2.zenoh.to_config().unwrap();
     }
 }

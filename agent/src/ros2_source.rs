@@ -37,7 +37,9 @@ use crate::source::{FrameSource, Next};
 const IDLE_WAIT: Duration = Duration::from_millis(100);
 
 /// Buckets of the stamp-to-score delay, seconds.
-const DELAY_BUCKETS: [f64; 10] = [0.001, 0.0025, 0.005, 0.01, 0.02, 0.05, 0.1, 0.25, 1.0, 5.0];
+const DELAY_BUCKETS: [f64; 10] = [
+    0.00025, 0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.1, 0.5, 2.0,
+];
 
 /// Every `result` a message can end with: `ok`, the decoder's and the sampler's error labels,
 /// `bad_attachment` (counted besides the message's own result) and `queue_full`.
@@ -215,7 +217,7 @@ impl Ros2Source {
     }
 
     fn set_monitorable(&mut self, monitorable: bool) {
-        if self.unmonitorable == !monitorable {
+        if self.unmonitorable != monitorable {
             return;
         }
         self.unmonitorable = !monitorable;

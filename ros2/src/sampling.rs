@@ -326,7 +326,7 @@ mod tests {
         let mut sampler = JointStateSampler::new(Some(configured), 100, (50 * MS) as u64);
         let mut out = Vec::new();
         let first = sampler.push(&message(0.0, &["j1", "j3", "j2"]), &mut out);
-        assert_eq!(first.unwrap().adopted_joints, false);
+        assert!(!first.unwrap().adopted_joints);
         // Axis 1 is j2: effort 2, position 20.
         assert_eq!(out[0].values, [2.0, 1.0, 20.0, 10.0, 0.0, 0.0]);
         let reordered = sampler
