@@ -159,6 +159,9 @@ fn dashboard_exprs() -> Vec<(String, String)> {
 }
 
 /// (kind, name, expr) of every rule; expressions are one line each by convention.
+/// The prefix of the series only a ROS 2 source exports.
+const ROS2_ONLY: &str = "sentinel_agent_ros2_";
+
 fn rules() -> Vec<(String, String, String)> {
     let text =
         std::fs::read_to_string(repo().join("deploy/prometheus/rules/sentinel.rules.yml")).unwrap();
@@ -322,8 +325,13 @@ fn dashboards_and_rules_work_against_a_real_prometheus_scraping_the_demo() {
             }
             Ok(_) => {}
         }
-        // An alert is quiet in a healthy demo; what it reads must exist.
-        for metric in metric_names(&expr) {
+        // An alert is quiet in a healthy demo; what it reads must exist. The ROS 2 source's
+        // series exist only on ROS 2 agents, which the demo has none of: tests/ros2.rs checks
+        // those against a live ROS 2 agent's /metrics.
+        for metric in metric_names(&expr)
+            .into_iter()
+            .filter(|m| !m.starts_with(ROS2_ONLY))
+        {
             if query(prom, &metric).map(|r| r.is_empty()).unwrap_or(true) {
                 failures.push(format!("rule {name}: {metric} has no series"));
             }

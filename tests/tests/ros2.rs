@@ -225,6 +225,28 @@ async fn a_rosbags_recording_trains_a_model_that_scores_the_replay_and_the_live_
         metric(&text, "sentinel_agent_model_version{robot=\"arm-02\"}"),
         Some(1.0)
     );
+    // Every ROS 2 series the alert rules read is in a ROS 2 agent's /metrics (the
+    // observability test's demo has no ROS 2 robot).
+    let rules = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/prometheus/rules/sentinel.rules.yml"),
+    )
+    .unwrap();
+    let named: Vec<&str> = rules
+        .match_indices("sentinel_agent_ros2_")
+        .map(|(at, _)| {
+            let rest = &rules[at..];
+            &rest[..rest
+                .find(|c: char| !(c.is_ascii_alphanumeric() || c == '_'))
+                .unwrap_or(rest.len())]
+        })
+        .collect();
+    assert!(named.len() >= 3, "{named:?}");
+    for name in named {
+        assert!(
+            text.lines().any(|l| l.starts_with(&format!("{name}{{"))),
+            "the rules read {name}, which the ROS 2 agent does not export"
+        );
+    }
 
     let text = until("the bridged robot scored", live[1], &dir, |t| {
         count(t, "ok") >= bridge["sent"].as_f64().unwrap() * 0.98 && scored(t) >= 8.0

@@ -210,6 +210,46 @@ tests:
               summary: "Robot arm-01 dropped frames that were never stored"
               description: "Its buffer was full or held them too long: that data is lost for retraining. Restore the link to the trainer or raise buffer_minutes."
 
+  - name: a ROS 2 robot without effort
+    interval: 1m
+    input_series:
+      - series: 'sentinel_agent_ros2_monitorable{robot="arm-09",instance="a:9109",job="sentinel-agent"}'
+        values: '1 1 0 0 0 0'
+      - series: 'sentinel_agent_ros2_monitorable{robot="arm-10",instance="a:9110",job="sentinel-agent"}'
+        values: '1 1 1 1 1 1'
+    alert_rule_test:
+      - eval_time: 2m
+        alertname: SentinelRobotUnmonitorable
+        exp_alerts: []
+      - eval_time: 4m
+        alertname: SentinelRobotUnmonitorable
+        exp_alerts:
+          - exp_labels: { severity: critical, robot: arm-09 }
+            exp_annotations:
+              summary: "Robot arm-09 is not monitored: its JointState carries no effort"
+              description: "The robot publishes joint positions but no torques (an empty effort[] is legal ROS 2); nothing can be scored until it does. Enable effort in its joint_state_broadcaster or driver."
+
+  - name: ROS 2 messages refused or lost
+    interval: 1m
+    input_series:
+      - series: 'sentinel_agent_ros2_messages_total{robot="arm-09",result="missing_joint",instance="a:9109",job="sentinel-agent"}'
+        values: '0 0 500 1000 1000 1000'
+      - series: 'sentinel_agent_ros2_messages_total{robot="arm-09",result="ok",instance="a:9109",job="sentinel-agent"}'
+        values: '0 6000 12000 18000 24000 30000'
+      - series: 'sentinel_agent_ros2_messages_lost_total{robot="arm-10",instance="a:9110",job="sentinel-agent"}'
+        values: '0 5 10 15 20 25'
+    alert_rule_test:
+      - eval_time: 1m
+        alertname: SentinelRos2MessagesRefused
+        exp_alerts: []
+      - eval_time: 3m
+        alertname: SentinelRos2MessagesRefused
+        exp_alerts:
+          - exp_labels: { severity: warning, robot: arm-09 }
+            exp_annotations:
+              summary: "Robot arm-09: JointState messages refused or lost"
+              description: "Over 100 in 10 minutes were malformed, missed a joint of the agent's list, went back in time, overflowed the queue or never arrived (rmw_zenoh sequence numbers); sentinel_agent_ros2_messages_total{result} says which, the agent's log shows the first ones."
+
   - name: trainer quarantined a file
     interval: 1m
     input_series:

@@ -76,6 +76,19 @@ groups:
         annotations:
           summary: "Robot {{ $labels.robot }} dropped frames that were never stored"
           description: "Its buffer was full or held them too long: that data is lost for retraining. Restore the link to the trainer or raise buffer_minutes."
+      - alert: SentinelRobotUnmonitorable
+        expr: min by (robot) (sentinel_agent_ros2_monitorable) == 0
+        for: 1m
+        labels: { severity: critical }
+        annotations:
+          summary: "Robot {{ $labels.robot }} is not monitored: its JointState carries no effort"
+          description: "The robot publishes joint positions but no torques (an empty effort[] is legal ROS 2); nothing can be scored until it does. Enable effort in its joint_state_broadcaster or driver."
+      - alert: SentinelRos2MessagesRefused
+        expr: sum by (robot) (increase(sentinel_agent_ros2_messages_total{result!~"ok|no_effort"}[10m])) > 100 or sum by (robot) (increase(sentinel_agent_ros2_messages_lost_total[10m])) > 100
+        labels: { severity: warning }
+        annotations:
+          summary: "Robot {{ $labels.robot }}: JointState messages refused or lost"
+          description: "Over 100 in 10 minutes were malformed, missed a joint of the agent's list, went back in time, overflowed the queue or never arrived (rmw_zenoh sequence numbers); sentinel_agent_ros2_messages_total{result} says which, the agent's log shows the first ones."
       - alert: SentinelTrainerQuarantined
         expr: sum by (instance, what) (increase(sentinel_trainer_quarantined_files_total[1h])) > 0
         labels: { severity: warning }
