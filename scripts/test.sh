@@ -118,7 +118,7 @@ fi
 # default Config is a bug.
 for f in $(grep -rl --include='*.rs' 'zenoh' protocol ros2 scorer dataset model sim telemetry agent trainer cli tests 2>/dev/null); do
   case "$f" in protocol/src/zenoh_config.rs) continue ;; esac
-  if grep -nE '(^|[^A-Za-z_])Config::(default|from_file|from_env|from_json5)\(' "$f"; then
+  if grep -nE '(^|[^A-Za-z0-9_])Config::(default|from_file|from_env|from_json5)\(' "$f"; then
     echo "FAIL: $f builds a zenoh Config outside protocol/src/zenoh_config.rs"; layering=1
   fi
 done

@@ -378,6 +378,13 @@ impl Fleet {
         metrics_addr(&log)
     }
 
+    /// [`Fleet::trainer`] with the config file `toml` (written to `dir/trainer.toml`).
+    pub fn trainer_configured(&self, procs: &mut Procs, toml: &str) -> SocketAddr {
+        let config = self.dir.join("trainer.toml");
+        std::fs::write(&config, toml).unwrap_or_else(|e| panic!("{}: {e}", config.display()));
+        self.trainer_with(procs, &["--config", config.to_str().unwrap_or_default()])
+    }
+
     /// Starts an agent for `robot` (speed 5, metrics on a port the OS picks) with `extra`
     /// flags and returns its metrics address.
     pub fn agent(&self, procs: &mut Procs, robot: &str, extra: &[&str]) -> SocketAddr {

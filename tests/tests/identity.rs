@@ -18,13 +18,10 @@ async fn the_trainer_believes_only_enrolled_robots_under_their_own_keys_and_with
     let fleet = Fleet::start(&dir, &mut procs);
     // Two enrolled robots; a bucket of 10 kB refilled at 100 B/s holds one chunk (about
     // 6 kB), and the next one fits only 20 s later.
-    let config = dir.join("trainer.toml");
-    std::fs::write(
-        &config,
+    let trainer = fleet.trainer_configured(
+        &mut procs,
         "[enrollment]\nrobots = [\"arm-01\", \"arm-02\"]\nmax_bytes_per_s = 100\nburst_s = 100.0\n",
-    )
-    .unwrap();
-    let trainer = fleet.trainer_with(&mut procs, &["--config", config.to_str().unwrap()]);
+    );
     let session = fleet.client().await;
     let robots = dir.join("trainer/robots");
 

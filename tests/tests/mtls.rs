@@ -54,9 +54,10 @@ async fn arm_01s_certificate_reaches_none_of_arm_02s_keys() {
     let dir = tmp.path().to_owned();
     let mut procs = Procs::default();
     let fleet = Fleet::start_tls(&dir, &mut procs, &["arm-01", "arm-02"]);
-    let config = dir.join("trainer.toml");
-    std::fs::write(&config, "[enrollment]\nrobots = [\"arm-01\", \"arm-02\"]\n").unwrap();
-    let trainer = fleet.trainer_with(&mut procs, &["--config", config.to_str().unwrap()]);
+    let trainer = fleet.trainer_configured(
+        &mut procs,
+        "[enrollment]\nrobots = [\"arm-01\", \"arm-02\"]\n",
+    );
     let arm_01 = fleet.agent(&mut procs, "arm-01", &[]);
     let arm_02 = fleet.agent(&mut procs, "arm-02", &[]);
     let on_v1 = |t: &str| labelled(t, "sentinel_agent_model_version", "") == 1.0;

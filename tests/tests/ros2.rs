@@ -269,13 +269,10 @@ async fn the_trainer_learns_a_ros2_robot_from_its_chunks_and_the_bundle_names_it
     let dir = tmp.path().to_owned();
     let mut procs = Procs::default();
     let fleet = Fleet::start(&dir, &mut procs);
-    let config = dir.join("trainer.toml");
-    std::fs::write(
-        &config,
+    let trainer = fleet.trainer_configured(
+        &mut procs,
         "[training]\nrobot_inputs = { arm-04 = \"joint-state\" }\n",
-    )
-    .unwrap();
-    let trainer = fleet.trainer_with(&mut procs, &["--config", config.to_str().unwrap()]);
+    );
     // A 120 s rosbag2 recording streamed by the agent (at 5x) is the robot's normal data.
     let recording = record(&dir, "shift", 120);
     let agent = fleet.agent(
