@@ -25,6 +25,7 @@ pub mod offline_buffer;
 pub mod ros2_source;
 pub mod runtime;
 pub mod scoring;
+pub mod shadow;
 pub mod sim_source;
 pub mod source;
 pub mod spill;

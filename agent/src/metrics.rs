@@ -64,6 +64,9 @@ impl SkipReason {
     }
 }
 
+/// Bucket bounds of a candidate's score relative to its threshold (1 = at the threshold).
+pub const SCORE_RATIO_BUCKETS: [f64; 10] = [0.25, 0.5, 0.75, 0.9, 1.0, 1.1, 1.25, 1.5, 2.0, 5.0];
+
 /// Frame rejection reasons, as [`crate::frames::FrameError::label`] spells them.
 pub const FRAME_REJECTIONS: [&str; 3] = ["channels", "non_finite", "time_backwards"];
 
@@ -127,6 +130,26 @@ pub struct AgentMetrics {
     /// Stored acknowledgements ignored, by reason (`malformed`, `other_robot`): nothing is
     /// freed on them.
     pub acks_refused: Family<Reason, Counter>,
+    /// Version of the candidate in shadow (0: none).
+    pub candidate_version: Gauge,
+    /// Windows the candidate scored in shadow.
+    pub candidate_windows: Counter,
+    /// Of those, the ones above its threshold.
+    pub candidate_flagged: Counter,
+    /// Of those, the ones production called normal.
+    pub candidate_flagged_on_normal: Counter,
+    /// Windows the candidate called as production did.
+    pub candidate_agreed: Counter,
+    /// Alarms the candidate's hysteresis would have raised (none is).
+    pub candidate_would_raise: Counter,
+    /// The candidate's score over its threshold, per window.
+    pub candidate_score_ratio: Histogram,
+    /// Time to score one window with the candidate (after production's).
+    pub candidate_latency: Histogram,
+    /// Share of production-normal windows the candidate flagged, since it was loaded.
+    pub candidate_would_alarm_rate: Gauge<f64, AtomicU64>,
+    /// Share of windows the candidate called as production did, since it was loaded.
+    pub candidate_agreement: Gauge<f64, AtomicU64>,
 }
 
 impl AgentMetrics {
@@ -167,6 +190,16 @@ impl AgentMetrics {
             spill_failures: Counter::default(),
             spill_unreadable: Counter::default(),
             acks_refused: Family::default(),
+            candidate_version: Gauge::default(),
+            candidate_windows: Counter::default(),
+            candidate_flagged: Counter::default(),
+            candidate_flagged_on_normal: Counter::default(),
+            candidate_agreed: Counter::default(),
+            candidate_would_raise: Counter::default(),
+            candidate_score_ratio: Histogram::new(SCORE_RATIO_BUCKETS),
+            candidate_latency: Histogram::new(LATENCY_BUCKETS),
+            candidate_would_alarm_rate: Gauge::default(),
+            candidate_agreement: Gauge::default(),
         };
         let labels = [("robot".into(), robot.as_str().to_owned().into())];
         let r = registry
@@ -301,6 +334,57 @@ impl AgentMetrics {
             "Alarm events dropped because too many waited for the network",
             m.alarms_dropped.clone(),
         );
+        r.register(
+            "candidate_version",
+            "Version of the candidate model in shadow (0: none)",
+            m.candidate_version.clone(),
+        );
+        r.register(
+            "candidate_windows",
+            "Windows the candidate scored in shadow, next to production",
+            m.candidate_windows.clone(),
+        );
+        r.register(
+            "candidate_flagged",
+            "Candidate windows above its threshold (it raises no alarm)",
+            m.candidate_flagged.clone(),
+        );
+        r.register(
+            "candidate_flagged_on_normal",
+            "Candidate windows above its threshold that production called normal",
+            m.candidate_flagged_on_normal.clone(),
+        );
+        r.register(
+            "candidate_agreed",
+            "Windows the candidate called as production did",
+            m.candidate_agreed.clone(),
+        );
+        r.register(
+            "candidate_would_raise",
+            "Alarms the candidate's hysteresis would have raised",
+            m.candidate_would_raise.clone(),
+        );
+        r.register(
+            "candidate_score_ratio",
+            "The candidate's score over its threshold, per window",
+            m.candidate_score_ratio.clone(),
+        );
+        r.register_with_unit(
+            "candidate_scoring_latency",
+            "Time to score one window with the candidate, after production",
+            prometheus_client::registry::Unit::Seconds,
+            m.candidate_latency.clone(),
+        );
+        r.register(
+            "candidate_would_alarm_rate",
+            "Share of production-normal windows the candidate flagged, since it was loaded",
+            m.candidate_would_alarm_rate.clone(),
+        );
+        r.register(
+            "candidate_agreement",
+            "Share of windows the candidate called as production did, since it was loaded",
+            m.candidate_agreement.clone(),
+        );
         // Series exist from the start (at 0), so rules and dashboards see them before the
         // first event, and `increase()` counts the first one.
         for reason in FRAME_REJECTIONS {
@@ -345,6 +429,37 @@ impl AgentMetrics {
             .iter()
             .map(|r| self.frame_invalid(r).get())
             .sum()
+    }
+
+    /// Counts one window the candidate scored in `seconds`, and its tally so far.
+    pub fn candidate_window(
+        &self,
+        w: &crate::shadow::ShadowWindow,
+        seconds: f64,
+        tally: &crate::shadow::ShadowTally,
+    ) {
+        self.candidate_windows.inc();
+        if w.anomalous {
+            self.candidate_flagged.inc();
+            // Above its threshold and not agreeing: production called the window normal.
+            if !w.agrees {
+                self.candidate_flagged_on_normal.inc();
+            }
+        }
+        if w.agrees {
+            self.candidate_agreed.inc();
+        }
+        if w.would_raise {
+            self.candidate_would_raise.inc();
+        }
+        if w.threshold.abs() > f32::EPSILON {
+            self.candidate_score_ratio
+                .observe(f64::from(w.score) / f64::from(w.threshold));
+        }
+        self.candidate_latency.observe(seconds);
+        self.candidate_would_alarm_rate
+            .set(tally.flagged_on_normal_rate());
+        self.candidate_agreement.set(tally.agreement());
     }
 
     /// Records that `version` (created at `created_at_ns`, threshold `threshold`) is in use.

@@ -14,6 +14,7 @@ use sentinel_protocol::{AlarmEvent, AlarmState, ChannelLayout, RobotId, TorqueCh
 use crate::frames::{Chunker, FrameError, FrameValidator, WindowCutter};
 use crate::metrics::{AgentMetrics, SkipReason};
 use crate::runtime::LiveView;
+use crate::shadow::{Shadow, ShadowWindow};
 use crate::update::LoadedModel;
 use sentinel_protocol::alarm::{AlarmPolicy, Hysteresis, Transition};
 
@@ -46,6 +47,9 @@ pub struct FrameOutcome {
     pub learning: bool,
     /// An alarm was raised or cleared by this window.
     pub alarm: Option<AlarmEvent>,
+    /// What the candidate in shadow made of the window (after production scored it and its
+    /// alarm was decided; the candidate never raises one).
+    pub shadow: Option<ShadowWindow>,
 }
 
 /// The scoring thread's state.
@@ -58,6 +62,8 @@ pub struct ScoringCore {
     chunker: Chunker,
     hysteresis: Hysteresis,
     model: Option<LoadedModel>,
+    shadow: Option<Shadow>,
+    alarm_policy: AlarmPolicy,
     frames: u64,
     windows: u64,
     invalid: u64,
@@ -88,6 +94,8 @@ impl ScoringCore {
             cutter: WindowCutter::new(length, stride, width),
             hysteresis: Hysteresis::new(alarm),
             model: None,
+            shadow: None,
+            alarm_policy: alarm,
             frames: 0,
             windows: 0,
             invalid: 0,
@@ -103,8 +111,16 @@ impl ScoringCore {
         }
         self.frames += count;
         self.cutter.restart();
+        self.reset_streams();
+    }
+
+    /// The stream broke: every model's smoothing starts over.
+    fn reset_streams(&mut self) {
         if let Some(m) = self.model.as_mut() {
             m.scorer.reset_stream();
+        }
+        if let Some(shadow) = self.shadow.as_mut() {
+            shadow.reset_stream();
         }
     }
 
@@ -113,6 +129,29 @@ impl ScoringCore {
     pub fn name_joints(&mut self, joints: &[String]) -> Option<TorqueChunk> {
         self.chunker
             .relayout(ChannelLayout::Joints(joints.to_vec()))
+    }
+
+    /// Puts `candidate` in shadow from the next window on, replacing any other (`None`: drops
+    /// the one in shadow). Production scoring is untouched either way: no window is skipped.
+    pub fn set_candidate(&mut self, candidate: Option<LoadedModel>) {
+        match &candidate {
+            Some(m) => {
+                tracing::info!(robot = %self.robot, version = m.version, "candidate in shadow")
+            }
+            None if self.shadow.is_some() => {
+                tracing::info!(robot = %self.robot, "candidate dropped")
+            }
+            None => {}
+        }
+        self.metrics
+            .candidate_version
+            .set(candidate.as_ref().map_or(0, |m| m.version as i64));
+        self.shadow = candidate.map(|m| Shadow::new(m, self.alarm_policy));
+    }
+
+    /// The candidate in shadow, if any.
+    pub fn candidate(&self) -> Option<&Shadow> {
+        self.shadow.as_ref()
     }
 
     /// Frames pushed so far.
@@ -146,9 +185,7 @@ impl ScoringCore {
                 tracing::warn!(robot = %self.robot, frame = index, error = %e, rejected = self.invalid, "frame rejected");
             }
             self.cutter.restart();
-            if let Some(m) = self.model.as_mut() {
-                m.scorer.reset_stream();
-            }
+            self.reset_streams();
             out.rejected = Some(e);
             return out;
         }
@@ -230,6 +267,14 @@ impl ScoringCore {
                 channel_contributions: contributions.to_vec(),
                 model_version: m.version,
             });
+        }
+        if let Some(shadow) = self.shadow.as_mut() {
+            let t0 = Instant::now();
+            out.shadow = shadow.score(window_index, window, s.is_anomalous);
+            let elapsed = t0.elapsed().as_secs_f64();
+            if let Some(w) = &out.shadow {
+                self.metrics.candidate_window(w, elapsed, &shadow.tally());
+            }
         }
         out
     }

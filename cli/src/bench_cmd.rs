@@ -440,6 +440,50 @@ fn conditioned_cost(args: &ScorerBenchArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// What a candidate in shadow costs production (issue 20): at T = 150 with the default
+/// conditioned model, blocks of 250 windows alternate between production alone and production
+/// followed by a candidate (a second model of the same shape, as the agent's scoring thread runs
+/// it), so both see the same machine state. Production's verdict comes before the candidate
+/// runs, so its latency should not move; the window's whole cost doubles.
+fn shadow_cost(args: &ScorerBenchArgs) -> anyhow::Result<()> {
+    let t = sentinel_protocol::Rate::Hz100.paper_window().length;
+    let mut production = Scorer::from_bundle(&random_bundle(t, 0, InputSet::default()))?;
+    let mut candidate = Scorer::from_bundle(&random_bundle(t, 1, InputSet::default()))?;
+    let mut rng = StdRng::seed_from_u64(11);
+    let len = production.steps() * production.inputs();
+    let pool: Vec<Vec<f32>> = (0..64)
+        .map(|_| (0..len).map(|_| rng.gen_range(-40.0..40.0)).collect())
+        .collect();
+    // [production alone, production with a candidate, the whole window with a candidate]
+    let mut ms = [Vec::new(), Vec::new(), Vec::new()];
+    let mut sink = 0.0f32;
+    for block in 0..(2 * args.windows).div_ceil(250) {
+        let shadowed = block % 2 == 1;
+        for w in pool.iter().cycle().skip(block).take(250) {
+            let t0 = Instant::now();
+            sink += production.score(w)?.score;
+            let verdict = t0.elapsed().as_secs_f64() * 1e3;
+            if shadowed {
+                sink += candidate.score(w)?.score;
+                ms[1].push(verdict);
+                ms[2].push(t0.elapsed().as_secs_f64() * 1e3);
+            } else {
+                ms[0].push(verdict);
+            }
+        }
+    }
+    anyhow::ensure!(sink.is_finite(), "scores must be finite");
+    let [(_, alone, alone_p99), (_, with, with_p99), (_, whole, whole_p99)] =
+        ms.map(|mut m| summarize(&mut m));
+    println!(
+        "
+T = {t}, alternating blocks, a candidate in shadow: production's verdict {with:.3} ms median ({with_p99:.3} ms p99) against {alone:.3} ms ({alone_p99:.3} ms p99) alone: {:.2}x median, {:.2}x p99; the whole window with the candidate {whole:.3} ms median ({whole_p99:.3} ms p99)",
+        with / alone,
+        with_p99 / alone_p99,
+    );
+    Ok(())
+}
+
 pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
     let args = match cmd {
         BenchCommand::Scorer(args) => *args,
@@ -480,6 +524,7 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
             }
         }
         conditioned_cost(&args)?;
+        shadow_cost(&args)?;
     }
     println!(
         "{:<11} {:>4} {:>9} {:>10} {:>8} {:>8} {:>10} {:>12}",

@@ -1,0 +1,164 @@
+//! Shadow scoring through the scoring core, as the scoring thread drives it: a candidate scores
+//! every window next to production and raises nothing; production's windows, scores and alarms
+//! are the same with a candidate loaded, swapped or dropped as without one.
+
+#![allow(clippy::unwrap_used)] // tests fail loudly by design
+
+use std::sync::Arc;
+
+use prometheus_client::registry::Registry;
+use rand::rngs::StdRng;
+use rand::SeedableRng;
+use sentinel_agent::metrics::AgentMetrics;
+use sentinel_agent::scoring::ScoringCore;
+use sentinel_agent::shadow::ShadowWindow;
+use sentinel_agent::update::{self, Compatibility, LoadedModel};
+use sentinel_agent::{AlarmPolicy, LiveView};
+use sentinel_protocol::bundle::UnsignedBundle;
+use sentinel_protocol::{
+    test_util, AlarmState, Rate, RobotId, TrainerKey, TrustedKeys, N_CHANNELS,
+};
+
+const LENGTH: usize = 30;
+const STRIDE: usize = 10;
+const PERIOD_NS: u64 = 10_000_000;
+
+fn robot() -> RobotId {
+    RobotId::new("arm-01").unwrap()
+}
+
+/// Version `version` of a random model whose threshold is `threshold`.
+fn model(version: u64, threshold: f32) -> LoadedModel {
+    let key = TrainerKey::from_seed([9; 32]);
+    let mut manifest = test_util::manifest(robot(), version, LENGTH as u32);
+    manifest.calibration.threshold = threshold;
+    let weights = test_util::random_weights(&manifest, &mut StdRng::seed_from_u64(version));
+    let bytes = UnsignedBundle::new(manifest, weights)
+        .unwrap()
+        .sign(&key)
+        .to_bytes();
+    let compat = Compatibility {
+        fleet: sentinel_protocol::FleetId::new("demo").unwrap(),
+        robot: robot(),
+        window: (LENGTH, STRIDE),
+        rate: Rate::Hz100,
+        channels: sentinel_protocol::channels::standard_channel_names(),
+        joints: Default::default(),
+    };
+    update::load(&bytes, &TrustedKeys::new([key.public_key()]), &compat, None).unwrap()
+}
+
+fn frame(i: u64) -> [f32; N_CHANNELS] {
+    // A burst in the middle that production's threshold (0) sees as anomalous.
+    let burst = if (150..190).contains(&i) { 40.0 } else { 1.0 };
+    std::array::from_fn(|c| burst * ((i as f32) * 0.1 + c as f32).sin())
+}
+
+/// What production did: (window, score bits) and alarm transitions (window end, raised?).
+type Production = (Vec<(u64, u32)>, Vec<(u64, bool)>);
+
+/// Streams 400 frames scored by production v1 (threshold 0); before frame `at`, the candidate
+/// becomes `candidate` (`None`: dropped).
+fn stream(
+    metrics: AgentMetrics,
+    mut changes: Vec<(u64, Option<LoadedModel>)>,
+) -> (Production, Vec<ShadowWindow>) {
+    let mut core = ScoringCore::new(
+        robot(),
+        7,
+        100.0,
+        sentinel_protocol::ChannelLayout::STANDARD,
+        (LENGTH, STRIDE),
+        AlarmPolicy::default(),
+        metrics,
+        Arc::new(LiveView::default()),
+    );
+    let mut production = Some(model(1, 0.0));
+    let mut scored = Vec::new();
+    let mut alarms = Vec::new();
+    let mut shadowed = Vec::new();
+    changes.reverse();
+    for i in 0..400u64 {
+        while changes.last().is_some_and(|(at, _)| *at == i) {
+            core.set_candidate(changes.pop().unwrap().1);
+        }
+        let out = core.push(&frame(i), i * PERIOD_NS, || production.take());
+        if let Some(s) = out.scored {
+            scored.push((s.index, s.score.to_bits()));
+        }
+        if let Some(a) = out.alarm {
+            alarms.push((a.window_end_ns, a.state == AlarmState::Raised));
+        }
+        shadowed.extend(out.shadow);
+    }
+    ((scored, alarms), shadowed)
+}
+
+fn metrics() -> AgentMetrics {
+    AgentMetrics::register(&mut Registry::default(), &robot())
+}
+
+#[test]
+fn a_candidate_shadows_every_window_and_production_is_unchanged_by_it() {
+    let (alone, none) = stream(metrics(), vec![]);
+    assert!(none.is_empty());
+    assert!(!alone.1.is_empty(), "the burst raises a production alarm");
+
+    // v2 (flags everything) from frame 50, replaced by v3 (flags nothing) at 205, dropped at 300.
+    let m = metrics();
+    let (shadowed_run, shadow) = stream(
+        m.clone(),
+        vec![
+            (50, Some(model(2, f32::MIN))),
+            (205, Some(model(3, f32::MAX))),
+            (300, None),
+        ],
+    );
+    assert_eq!(
+        shadowed_run, alone,
+        "production scored and alarmed exactly as without a candidate"
+    );
+
+    // Windows end on frames 29, 39, …; window k ends on frame 29 + 10 k.
+    let versions: Vec<(u64, u64)> = shadow.iter().map(|w| (w.index, w.version)).collect();
+    let expected: Vec<(u64, u64)> = (3..28)
+        .map(|k| (k, if 29 + 10 * k < 205 { 2 } else { 3 }))
+        .collect();
+    assert_eq!(
+        versions, expected,
+        "every window while loaded, none after the drop"
+    );
+    let v2: Vec<&ShadowWindow> = shadow.iter().filter(|w| w.version == 2).collect();
+    assert!(v2.iter().all(|w| w.anomalous));
+    assert!(v2.last().unwrap().would_alarm, "its hysteresis would alarm");
+    assert_eq!(v2.iter().filter(|w| w.would_raise).count(), 1);
+    assert!(shadow
+        .iter()
+        .filter(|w| w.version == 3)
+        .all(|w| !w.anomalous && !w.would_alarm));
+    // Agreement: a candidate agrees where it calls the window as production (threshold 0) did.
+    let production: std::collections::BTreeMap<u64, f32> = alone
+        .0
+        .iter()
+        .map(|(k, bits)| (*k, f32::from_bits(*bits)))
+        .collect();
+    for w in &shadow {
+        assert_eq!(
+            w.agrees,
+            w.anomalous == (production[&w.index] > 0.0),
+            "{w:?}"
+        );
+    }
+
+    assert_eq!(m.candidate_windows.get(), shadow.len() as u64);
+    assert_eq!(m.candidate_would_raise.get(), 1);
+    assert_eq!(m.candidate_version.get(), 0, "dropped");
+    assert_eq!(
+        m.candidate_flagged.get(),
+        v2.len() as u64,
+        "v2 flagged all its windows, v3 none"
+    );
+    let agreed = shadow.iter().filter(|w| w.agrees).count() as u64;
+    assert_eq!(m.candidate_agreed.get(), agreed);
+    assert!(agreed > 0 && agreed < shadow.len() as u64);
+}
