@@ -9,39 +9,19 @@ use std::sync::mpsc;
 use std::sync::Arc;
 
 use prometheus_client::registry::Registry;
-use rand::rngs::StdRng;
-use rand::SeedableRng;
 use sentinel_agent::metrics::AgentMetrics;
 use sentinel_agent::scoring::{ScoredWindow, ScoringCore};
-use sentinel_agent::update::{self, Compatibility, LoadedModel};
+use sentinel_agent::update::LoadedModel;
 use sentinel_agent::{AlarmPolicy, LiveView};
-use sentinel_protocol::bundle::UnsignedBundle;
-use sentinel_protocol::{test_util, Rate, RobotId, TrainerKey, TrustedKeys, N_CHANNELS};
+use sentinel_protocol::{TrainerKey, N_CHANNELS};
 
-const LENGTH: usize = 30;
-const STRIDE: usize = 10;
+mod common;
+use common::{loaded, manifest, robot, LENGTH, STRIDE};
+
 const PERIOD_NS: u64 = 10_000_000;
 
-fn robot() -> RobotId {
-    RobotId::new("arm-01").unwrap()
-}
-
 fn model(version: u64, key: &TrainerKey) -> LoadedModel {
-    let manifest = test_util::manifest(robot(), version, LENGTH as u32);
-    let weights = test_util::random_weights(&manifest, &mut StdRng::seed_from_u64(version));
-    let bytes = UnsignedBundle::new(manifest, weights)
-        .unwrap()
-        .sign(key)
-        .to_bytes();
-    let compat = Compatibility {
-        fleet: sentinel_protocol::FleetId::new("demo").unwrap(),
-        robot: robot(),
-        window: (LENGTH, STRIDE),
-        rate: Rate::Hz100,
-        channels: sentinel_protocol::channels::standard_channel_names(),
-        joints: Default::default(),
-    };
-    update::load(&bytes, &TrustedKeys::new([key.public_key()]), &compat, None).unwrap()
+    loaded(manifest(version), key)
 }
 
 fn core() -> ScoringCore {

@@ -7,45 +7,23 @@
 use std::sync::Arc;
 
 use prometheus_client::registry::Registry;
-use rand::rngs::StdRng;
-use rand::SeedableRng;
 use sentinel_agent::metrics::AgentMetrics;
 use sentinel_agent::scoring::ScoringCore;
 use sentinel_agent::shadow::ShadowWindow;
-use sentinel_agent::update::{self, Compatibility, LoadedModel};
+use sentinel_agent::update::LoadedModel;
 use sentinel_agent::{AlarmPolicy, LiveView};
-use sentinel_protocol::bundle::UnsignedBundle;
-use sentinel_protocol::{
-    test_util, AlarmState, Rate, RobotId, TrainerKey, TrustedKeys, N_CHANNELS,
-};
+use sentinel_protocol::{AlarmState, TrainerKey, N_CHANNELS};
 
-const LENGTH: usize = 30;
-const STRIDE: usize = 10;
+mod common;
+use common::{loaded, manifest, robot, LENGTH, STRIDE};
+
 const PERIOD_NS: u64 = 10_000_000;
-
-fn robot() -> RobotId {
-    RobotId::new("arm-01").unwrap()
-}
 
 /// Version `version` of a random model whose threshold is `threshold`.
 fn model(version: u64, threshold: f32) -> LoadedModel {
-    let key = TrainerKey::from_seed([9; 32]);
-    let mut manifest = test_util::manifest(robot(), version, LENGTH as u32);
-    manifest.calibration.threshold = threshold;
-    let weights = test_util::random_weights(&manifest, &mut StdRng::seed_from_u64(version));
-    let bytes = UnsignedBundle::new(manifest, weights)
-        .unwrap()
-        .sign(&key)
-        .to_bytes();
-    let compat = Compatibility {
-        fleet: sentinel_protocol::FleetId::new("demo").unwrap(),
-        robot: robot(),
-        window: (LENGTH, STRIDE),
-        rate: Rate::Hz100,
-        channels: sentinel_protocol::channels::standard_channel_names(),
-        joints: Default::default(),
-    };
-    update::load(&bytes, &TrustedKeys::new([key.public_key()]), &compat, None).unwrap()
+    let mut m = manifest(version);
+    m.calibration.threshold = threshold;
+    loaded(m, &TrainerKey::from_seed([9; 32]))
 }
 
 fn frame(i: u64) -> [f32; N_CHANNELS] {
