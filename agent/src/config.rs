@@ -310,6 +310,12 @@ impl AgentConfig {
             }
         }
         if let Some(joints) = self.configured_joints() {
+            sentinel_ros2::sampling::check_joint_names(joints).map_err(|e| {
+                ConfigError::Invalid {
+                    field: "source.joints",
+                    detail: e.to_string(),
+                }
+            })?;
             if joints.len() != sentinel_protocol::N_JOINTS {
                 return invalid(
                     "source.joints",

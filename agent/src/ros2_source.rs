@@ -43,7 +43,7 @@ const DELAY_BUCKETS: [f64; 10] = [
 
 /// Every `result` a message can end with: `ok`, the decoder's and the sampler's error labels,
 /// `bad_attachment` (counted besides the message's own result) and `queue_full`.
-pub const RESULTS: [&str; 14] = [
+pub const RESULTS: [&str; 16] = [
     "ok",
     "malformed",
     "unsupported_encapsulation",
@@ -56,6 +56,8 @@ pub const RESULTS: [&str; 14] = [
     "missing_joint",
     "no_kinematics",
     "stamp_backwards",
+    "joint_count",
+    "bad_joint_names",
     "bad_attachment",
     "queue_full",
 ];
@@ -195,7 +197,8 @@ impl Ros2Source {
         let max_gap_ns = (config.max_gap_ms * 1e6) as u64;
         Ros2Source {
             samples,
-            sampler: JointStateSampler::new(config.joints.clone(), rate_hz, max_gap_ns),
+            sampler: JointStateSampler::new(config.joints.clone(), rate_hz, max_gap_ns)
+                .expecting_joints(sentinel_protocol::N_JOINTS),
             losses: LossCounter::default(),
             pending: VecDeque::new(),
             last_index: None,

@@ -137,6 +137,7 @@ impl ReplaySource {
         let resampled = sentinel_ros2::sampling::resample(
             &read.messages,
             joints,
+            sentinel_protocol::N_JOINTS,
             rate.hz(),
             sentinel_ros2::sampling::DEFAULT_MAX_GAP_NS,
         );

@@ -155,7 +155,8 @@ pub fn read_recording(
     first_id: i64,
 ) -> Result<RecordingSamples, RosbagSetError> {
     let read = read_joint_states(path, topic)?;
-    let resampled = resample(&read.messages, joints, rate.hz(), DEFAULT_MAX_GAP_NS);
+    let axes = InputSet::JointState.channels().n_reconstructed();
+    let resampled = resample(&read.messages, joints, axes, rate.hz(), DEFAULT_MAX_GAP_NS);
     let segment = ((segment_s * f64::from(rate.hz())).round() as usize).max(1);
     let width = InputSet::JointState.channels().width();
     let mut samples = Vec::new();

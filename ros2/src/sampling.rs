@@ -62,6 +62,38 @@ pub enum SampleError {
     /// A stamp before the epoch of the robot's clock.
     #[error("header.stamp is negative ({0} ns)")]
     NegativeStamp(i64),
+    /// The first message (no joint list configured) lists another number of joints than the
+    /// model reads: the joints to read must be named.
+    #[error("the message lists {found} joints ({names:?}), the model reads {expected}: name the {expected} to read in [source] joints")]
+    JointCount {
+        /// Joints in the message.
+        found: usize,
+        /// Joints the model reads.
+        expected: usize,
+        /// The message's joints.
+        names: Vec<String>,
+    },
+    /// A joint list with an empty name, a name over [`MAX_JOINT_NAME_LEN`] bytes, or a name
+    /// twice: chunks and bundles name joints uniquely.
+    #[error("joint names {0:?}: each must be 1 to 64 bytes and appear once")]
+    BadJointNames(Vec<String>),
+}
+
+/// Longest joint name, bytes (what chunks and bundles carry).
+pub const MAX_JOINT_NAME_LEN: usize = 64;
+
+/// Checks a joint list: not empty, every name 1 to [`MAX_JOINT_NAME_LEN`] bytes, none twice.
+pub fn check_joint_names(names: &[String]) -> Result<(), SampleError> {
+    let mut seen = std::collections::BTreeSet::new();
+    let ok = !names.is_empty()
+        && names
+            .iter()
+            .all(|n| !n.is_empty() && n.len() <= MAX_JOINT_NAME_LEN && seen.insert(n));
+    if ok {
+        Ok(())
+    } else {
+        Err(SampleError::BadJointNames(names.to_vec()))
+    }
 }
 
 impl SampleError {
@@ -72,6 +104,8 @@ impl SampleError {
             SampleError::NoKinematics { .. } => "no_kinematics",
             SampleError::StampBackwards { .. } => "stamp_backwards",
             SampleError::NegativeStamp(_) => "bad_stamp",
+            SampleError::JointCount { .. } => "joint_count",
+            SampleError::BadJointNames(_) => "bad_joint_names",
         }
     }
 }
@@ -92,6 +126,8 @@ pub struct Accepted {
 #[derive(Debug)]
 pub struct JointStateSampler {
     joints: Option<Vec<String>>,
+    /// How many joints the model reads, when the first message's list is adopted.
+    axes: Option<usize>,
     /// The names of the last accepted message, and where each joint of the list is in them.
     last_names: Vec<String>,
     positions: Vec<usize>,
@@ -109,6 +145,7 @@ impl JointStateSampler {
     pub fn new(joints: Option<Vec<String>>, rate_hz: u32, max_gap_ns: u64) -> JointStateSampler {
         JointStateSampler {
             joints,
+            axes: None,
             last_names: Vec::new(),
             positions: Vec::new(),
             period_ns: 1_000_000_000 / i64::from(rate_hz.max(1)),
@@ -118,6 +155,14 @@ impl JointStateSampler {
             next_index: 0,
             current: Vec::new(),
         }
+    }
+
+    /// Adopts a first message's joint list only when it has `axes` joints (the model's); a
+    /// message with another number is refused ([`SampleError::JointCount`]) until the joints
+    /// are named.
+    pub fn expecting_joints(mut self, axes: usize) -> JointStateSampler {
+        self.axes = Some(axes);
+        self
     }
 
     /// The joint list, axis 1 first, once known.
@@ -171,6 +216,14 @@ impl JointStateSampler {
         let joints = match &self.joints {
             Some(j) => j.clone(),
             None => {
+                if let Some(expected) = self.axes.filter(|a| *a != message.names.len()) {
+                    return Err(SampleError::JointCount {
+                        found: message.names.len(),
+                        expected,
+                        names: message.names.clone(),
+                    });
+                }
+                check_joint_names(&message.names)?;
                 accepted.adopted_joints = true;
                 message.names.clone()
             }
@@ -256,10 +309,11 @@ pub struct Resampled {
 pub fn resample(
     messages: &[JointState],
     joints: Option<Vec<String>>,
+    axes: usize,
     rate_hz: u32,
     max_gap_ns: u64,
 ) -> Resampled {
-    let mut sampler = JointStateSampler::new(joints, rate_hz, max_gap_ns);
+    let mut sampler = JointStateSampler::new(joints, rate_hz, max_gap_ns).expecting_joints(axes);
     let mut out = Resampled::default();
     for message in messages {
         if let Err(e) = sampler.push(message, &mut out.frames) {
@@ -343,6 +397,34 @@ mod tests {
             .push(&message(20.0, &["j2", "j1"]), &mut out)
             .unwrap();
         assert_eq!(out.len(), 3);
+    }
+
+    #[test]
+    fn a_first_message_with_another_joint_count_or_bad_names_is_not_adopted() {
+        let mut sampler = JointStateSampler::new(None, 100, (50 * MS) as u64).expecting_joints(2);
+        let mut out = Vec::new();
+        // A gripper joint beside the arm's two: which two to read must be named.
+        let err = sampler
+            .push(&message(0.0, &["j1", "j2", "j3"]), &mut out)
+            .unwrap_err();
+        assert_eq!(err.label(), "joint_count");
+        assert!(err.to_string().contains("[source] joints"), "{err}");
+        assert!(sampler.joints().is_none());
+        let mut twice = message(5.0, &["j1", "j1"]);
+        twice.names = vec!["j1".into(), "j1".into()];
+        assert_eq!(
+            sampler.push(&twice, &mut out).unwrap_err().label(),
+            "bad_joint_names"
+        );
+        assert!(
+            sampler
+                .push(&message(10.0, &["j1", "j2"]), &mut out)
+                .unwrap()
+                .adopted_joints
+        );
+        assert_eq!(out.len(), 1);
+        assert!(check_joint_names(&["a".repeat(65)]).is_err());
+        assert!(check_joint_names(&[]).is_err());
     }
 
     #[test]
