@@ -46,6 +46,6 @@ T0=$(ticks); sleep "$SECONDS_UNDER_LOAD"; T1=$(ticks)
 echo "agent CPU at $RATE Hz JointState:    $(share "$T0" "$T1" "$SECONDS_UNDER_LOAD") % of one core"
 wait "$PUBLISHER"
 sleep 1
-curl -s "$METRICS" | grep -E '^sentinel_agent_(ros2_stamp_to_score|scoring_latency)_seconds_(sum|count|bucket\{[^}]*le="0.001")|^sentinel_agent_ros2_messages_total\{[^}]*result="(ok|queue_full)"|^sentinel_agent_ros2_gap_frames_total'
+curl -s "$METRICS" | grep -E '^sentinel_agent_(ros2_stamp_to_score|ros2_transport_delay|scoring_latency)_seconds_(sum|count|bucket\{[^}]*le="0.001")|^sentinel_agent_ros2_messages_total\{[^}]*result="(ok|queue_full)"|^sentinel_agent_ros2_gap_frames_total'
 echo "publisher: $(cat "$WORK/publish.json")"
 echo "cpu: $(lscpu | sed -n 's/^Model name: *//p') ($(nproc) cores)"

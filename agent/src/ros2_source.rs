@@ -85,6 +85,9 @@ pub struct Ros2Metrics {
     pub monitorable: Gauge,
     /// From a window's last JointState stamp to its score, seconds (robot clock to agent clock).
     pub stamp_to_score: Histogram,
+    /// From a message's publication (its rmw_zenoh attachment's source timestamp) to its
+    /// arrival on the scoring thread, seconds (publisher clock to agent clock).
+    pub transport_delay: Histogram,
     /// Failed attempts to open the robot graph's session.
     pub session_open_failures: Counter,
     /// 1 once the robot graph's session is open.
@@ -101,6 +104,7 @@ impl Ros2Metrics {
             joint_list_changes: Counter::default(),
             monitorable: Gauge::default(),
             stamp_to_score: Histogram::new(DELAY_BUCKETS),
+            transport_delay: Histogram::new(DELAY_BUCKETS),
             session_open_failures: Counter::default(),
             session_open: Gauge::default(),
         };
@@ -142,6 +146,12 @@ impl Ros2Metrics {
             "From a window's last JointState stamp to its score",
             prometheus_client::registry::Unit::Seconds,
             m.stamp_to_score.clone(),
+        );
+        r.register_with_unit(
+            "transport_delay",
+            "From a message's publication (rmw_zenoh's source timestamp) to the scoring thread",
+            prometheus_client::registry::Unit::Seconds,
+            m.transport_delay.clone(),
         );
         r.register(
             "session_open_failures",
@@ -243,6 +253,13 @@ impl Ros2Source {
                 Ok(a) => {
                     if let Sequence::AfterLoss(n) = self.losses.observe(&a) {
                         self.metrics.messages_lost.inc_by(n);
+                    }
+                    // 0: a publisher that does not stamp its attachments.
+                    if a.source_timestamp_ns > 0 {
+                        let late = crate::runtime::now_ns() as i64 - a.source_timestamp_ns;
+                        self.metrics
+                            .transport_delay
+                            .observe(late.max(0) as f64 / 1e9);
                     }
                 }
                 Err(e) => self.refuse(e.label(), &e),

@@ -225,6 +225,13 @@ async fn a_rosbags_recording_trains_a_model_that_scores_the_replay_and_the_live_
         metric(&text, "sentinel_agent_model_version{robot=\"arm-02\"}"),
         Some(1.0)
     );
+    // rmw_zenoh's attachments carry the publication time: every accepted message was timed.
+    assert!(
+        metric(
+            &text,
+            "sentinel_agent_ros2_transport_delay_seconds_count{robot=\"arm-02\"}"
+        ) >= Some(rmw["sent"].as_f64().unwrap())
+    );
     // Every ROS 2 series the alert rules read is in a ROS 2 agent's /metrics (the
     // observability test's demo has no ROS 2 robot).
     let rules = std::fs::read_to_string(
@@ -259,6 +266,13 @@ async fn a_rosbags_recording_trains_a_model_that_scores_the_replay_and_the_live_
         ),
         Some(0.0),
         "a bridge sends no attachment: nothing to count"
+    );
+    assert_eq!(
+        metric(
+            &text,
+            "sentinel_agent_ros2_transport_delay_seconds_count{robot=\"arm-03\"}"
+        ),
+        Some(0.0)
     );
     assert_eq!(count(&text, "malformed"), 0.0);
 }
