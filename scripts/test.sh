@@ -90,7 +90,7 @@ only() { # crate allowed...: fails when the crate depends on any other sentinel 
   if [ -n "$extra" ]; then echo "FAIL: $crate depends on $(echo $extra)"; layering=1; fi
 }
 only sentinel-protocol
-only sentinel-ros2
+only sentinel-ros2 sentinel-protocol
 only sentinel-scorer sentinel-protocol
 only sentinel-dataset sentinel-protocol sentinel-ros2
 only sentinel-sim sentinel-protocol sentinel-dataset sentinel-ros2

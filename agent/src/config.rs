@@ -37,8 +37,8 @@ pub enum SourceConfig {
         /// The file.
         path: PathBuf,
         /// The JointState topic of a rosbag2 recording (e.g. `/joint_states`); `None` for a
-        /// Sentinel recording, or a rosbag2 one whose only JointState topic is
-        /// `/joint_states`.
+        /// Sentinel recording. A rosbag2 recording without one reads `/joint_states`
+        /// ([`SourceConfig::resolve_recording`]).
         #[serde(default)]
         topic: Option<String>,
         /// Joint names in axis order (rosbag2 only; `None`: the first message's order).
@@ -109,6 +109,23 @@ impl Ros2Source {
             namespace: self.namespace.clone(),
             topic: self.topic.clone(),
             bridge_namespace: self.bridge_namespace.clone(),
+        }
+    }
+}
+
+impl SourceConfig {
+    /// Tells a rosbag2 recording from a Sentinel one, once, when the config names no topic
+    /// (the file is read here, not again by the checks that follow).
+    pub fn resolve_recording(&mut self) {
+        if let SourceConfig::Mcap {
+            path,
+            topic: topic @ None,
+            ..
+        } = self
+        {
+            if sentinel_ros2::rosbag::holds_joint_states(path) {
+                *topic = Some(sentinel_ros2::rosbag::DEFAULT_TOPIC.into());
+            }
         }
     }
 }
@@ -229,10 +246,11 @@ impl AgentConfig {
             path: path.to_owned(),
             source,
         })?;
-        let config: AgentConfig = toml::from_str(&text).map_err(|e| ConfigError::Parse {
+        let mut config: AgentConfig = toml::from_str(&text).map_err(|e| ConfigError::Parse {
             path: path.to_owned(),
             detail: e.to_string(),
         })?;
+        config.source.resolve_recording();
         config.validate()?;
         Ok(config)
     }
@@ -257,9 +275,7 @@ impl AgentConfig {
     pub fn reads_joint_states(&self) -> bool {
         match &self.source {
             SourceConfig::Ros2(_) => true,
-            SourceConfig::Mcap { path, topic, .. } => {
-                topic.is_some() || sentinel_ros2::rosbag::holds_joint_states(path)
-            }
+            SourceConfig::Mcap { topic, .. } => topic.is_some(),
             _ => false,
         }
     }

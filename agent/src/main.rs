@@ -187,6 +187,7 @@ fn config(args: Args) -> anyhow::Result<AgentConfig> {
                     joints: args.joints.clone(),
                 }
             };
+            c.source.resolve_recording();
             if c.reads_joint_states() && args.inputs.is_none() {
                 c.inputs = InputSet::JointState;
             }

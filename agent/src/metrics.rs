@@ -67,6 +67,12 @@ impl SkipReason {
 /// Bucket bounds of a candidate's score relative to its threshold (1 = at the threshold).
 pub const SCORE_RATIO_BUCKETS: [f64; 10] = [0.25, 0.5, 0.75, 0.9, 1.0, 1.1, 1.25, 1.5, 2.0, 5.0];
 
+/// Whether the `nth` refusal of a kind is logged: the first five, then every 1000th, so a
+/// broken sensor or publisher cannot flood the log (the metrics count every one).
+pub(crate) fn worth_logging(nth: u64) -> bool {
+    nth <= 5 || nth.is_multiple_of(1000)
+}
+
 /// Frame rejection reasons, as [`crate::frames::FrameError::label`] spells them.
 pub const FRAME_REJECTIONS: [&str; 3] = ["channels", "non_finite", "time_backwards"];
 

@@ -223,8 +223,7 @@ impl Ros2Source {
     fn refuse(&mut self, label: &'static str, error: &dyn std::fmt::Display) {
         self.metrics.message(label).inc();
         self.refused += 1;
-        // The first few and then every 1000th: a broken publisher must not flood the log.
-        if self.refused <= 5 || self.refused.is_multiple_of(1000) {
+        if crate::metrics::worth_logging(self.refused) {
             tracing::warn!(result = label, %error, refused = self.refused, "JointState refused");
         }
     }

@@ -180,8 +180,7 @@ impl ScoringCore {
         if let Err(e) = self.validator.check(values, timestamp_ns) {
             self.metrics.frame_invalid(e.label()).inc();
             self.invalid += 1;
-            // The first few and then every 1000th: a broken sensor must not flood the log.
-            if self.invalid <= 5 || self.invalid.is_multiple_of(1000) {
+            if crate::metrics::worth_logging(self.invalid) {
                 tracing::warn!(robot = %self.robot, frame = index, error = %e, rejected = self.invalid, "frame rejected");
             }
             self.cutter.restart();

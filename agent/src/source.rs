@@ -11,9 +11,6 @@ use sentinel_dataset::{FrameSelector, Frames};
 use sentinel_protocol::{ChannelError, InputChannels, Rate, RobotId};
 
 use crate::config::SourceConfig;
-
-/// The JointState topic of a rosbag2 recording when the config names none.
-pub const DEFAULT_TOPIC: &str = "/joint_states";
 pub use crate::sim_source::SimControl;
 #[cfg(feature = "sim")]
 pub use crate::sim_source::{SimCommands, SimSource};
@@ -301,14 +298,11 @@ pub fn open(
             path,
             topic,
             joints,
-        } => {
-            if topic.is_some() || sentinel_ros2::rosbag::holds_joint_states(path) {
-                let topic = topic.as_deref().unwrap_or(DEFAULT_TOPIC);
-                Box::new(ReplaySource::rosbag(path, topic, joints.clone(), rate)?)
-            } else {
-                Box::new(ReplaySource::mcap(path, robot, inputs)?)
-            }
-        }
+        } => match topic {
+            // A rosbag2 recording (named, or told apart by `SourceConfig::resolve_recording`).
+            Some(topic) => Box::new(ReplaySource::rosbag(path, topic, joints.clone(), rate)?),
+            None => Box::new(ReplaySource::mcap(path, robot, inputs)?),
+        },
         SourceConfig::Ros2(_) => {
             return Err(SourceError::Ros2(
                 "a live ROS 2 source is opened with its session (ros2_source::open)".into(),

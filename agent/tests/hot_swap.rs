@@ -6,36 +6,18 @@
 #![allow(clippy::unwrap_used)] // tests fail loudly by design
 
 use std::sync::mpsc;
-use std::sync::Arc;
 
-use prometheus_client::registry::Registry;
-use sentinel_agent::metrics::AgentMetrics;
-use sentinel_agent::scoring::{ScoredWindow, ScoringCore};
+use sentinel_agent::scoring::ScoredWindow;
 use sentinel_agent::update::LoadedModel;
-use sentinel_agent::{AlarmPolicy, LiveView};
 use sentinel_protocol::{TrainerKey, N_CHANNELS};
 
 mod common;
-use common::{loaded, manifest, robot, LENGTH, STRIDE};
+use common::{core, loaded, manifest, metrics, LENGTH, STRIDE};
 
 const PERIOD_NS: u64 = 10_000_000;
 
 fn model(version: u64, key: &TrainerKey) -> LoadedModel {
     loaded(manifest(version), key)
-}
-
-fn core() -> ScoringCore {
-    let metrics = AgentMetrics::register(&mut Registry::default(), &robot());
-    ScoringCore::new(
-        robot(),
-        7,
-        100.0,
-        sentinel_protocol::ChannelLayout::STANDARD,
-        (LENGTH, STRIDE),
-        AlarmPolicy::default(),
-        metrics,
-        Arc::new(LiveView::default()),
-    )
 }
 
 fn frame(i: u64) -> [f32; N_CHANNELS] {
@@ -46,7 +28,7 @@ fn frame(i: u64) -> [f32; N_CHANNELS] {
 /// Returns every scored window and how many windows completed before any model arrived.
 fn stream(frames: u64, mut arrivals: Vec<(u64, LoadedModel)>) -> (Vec<ScoredWindow>, usize) {
     let (tx, rx) = mpsc::channel();
-    let mut core = core();
+    let mut core = core(metrics());
     let mut scored = Vec::new();
     let mut learning = 0;
     arrivals.sort_by_key(|(at, _)| *at);

@@ -4,18 +4,13 @@
 
 #![allow(clippy::unwrap_used)] // tests fail loudly by design
 
-use std::sync::Arc;
-
-use prometheus_client::registry::Registry;
 use sentinel_agent::metrics::AgentMetrics;
-use sentinel_agent::scoring::ScoringCore;
 use sentinel_agent::shadow::ShadowWindow;
 use sentinel_agent::update::LoadedModel;
-use sentinel_agent::{AlarmPolicy, LiveView};
 use sentinel_protocol::{AlarmState, TrainerKey, N_CHANNELS};
 
 mod common;
-use common::{loaded, manifest, robot, LENGTH, STRIDE};
+use common::{core, loaded, manifest, metrics};
 
 const PERIOD_NS: u64 = 10_000_000;
 
@@ -41,16 +36,7 @@ fn stream(
     metrics: AgentMetrics,
     mut changes: Vec<(u64, Option<LoadedModel>)>,
 ) -> (Production, Vec<ShadowWindow>) {
-    let mut core = ScoringCore::new(
-        robot(),
-        7,
-        100.0,
-        sentinel_protocol::ChannelLayout::STANDARD,
-        (LENGTH, STRIDE),
-        AlarmPolicy::default(),
-        metrics,
-        Arc::new(LiveView::default()),
-    );
+    let mut core = core(metrics);
     let mut production = Some(model(1, 0.0));
     let mut scored = Vec::new();
     let mut alarms = Vec::new();
@@ -70,10 +56,6 @@ fn stream(
         shadowed.extend(out.shadow);
     }
     ((scored, alarms), shadowed)
-}
-
-fn metrics() -> AgentMetrics {
-    AgentMetrics::register(&mut Registry::default(), &robot())
 }
 
 #[test]

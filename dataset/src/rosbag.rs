@@ -41,8 +41,7 @@ use crate::{Category, Frames};
 /// only [`TRAIN_SETTING`] means anything to a reader).
 pub const TEST_SETTING: i64 = 73;
 
-/// The default JointState topic.
-pub const DEFAULT_TOPIC: &str = "/joint_states";
+pub use sentinel_ros2::rosbag::DEFAULT_TOPIC;
 
 /// The default sample length, s.
 pub const DEFAULT_SEGMENT_S: f64 = 10.0;

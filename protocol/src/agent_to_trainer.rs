@@ -80,10 +80,7 @@ pub const MAX_JOINT_NAME_LEN: usize = 64;
 
 /// Checks a list of joint names (a [`ChannelLayout::Joints`], a bundle's `joints`): 1 to
 /// [`MAX_AXES`] names, each non-empty, at most [`MAX_JOINT_NAME_LEN`] bytes, none twice.
-pub(crate) fn check_joint_names(
-    field: &'static str,
-    joints: &[String],
-) -> Result<(), InvalidMessage> {
+pub fn check_joint_names(field: &'static str, joints: &[String]) -> Result<(), InvalidMessage> {
     if joints.is_empty() || joints.len() > MAX_AXES {
         return Err(InvalidMessage::OutOfRange {
             field,

@@ -12,6 +12,9 @@ use std::path::{Path, PathBuf};
 
 use crate::{decode_joint_state, JointState};
 
+/// The JointState topic a recording is read from when none is named.
+pub const DEFAULT_TOPIC: &str = "/joint_states";
+
 /// The schema name of a JointState channel.
 pub const JOINT_STATE_SCHEMA: &str = "sensor_msgs/msg/JointState";
 

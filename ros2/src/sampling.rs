@@ -73,27 +73,26 @@ pub enum SampleError {
         /// The message's joints.
         names: Vec<String>,
     },
-    /// A joint list with an empty name, a name over [`MAX_JOINT_NAME_LEN`] bytes, or a name
-    /// twice: chunks and bundles name joints uniquely.
-    #[error("joint names {0:?}: each must be 1 to 64 bytes and appear once")]
-    BadJointNames(Vec<String>),
+    /// A joint list that chunks and bundles cannot carry
+    /// ([`sentinel_protocol::agent_to_trainer::check_joint_names`]: an empty name, one over 64
+    /// bytes, one twice, or more than 16 joints).
+    #[error("joint names {names:?}: {detail}")]
+    BadJointNames {
+        /// The list.
+        names: Vec<String>,
+        /// What the protocol's check said.
+        detail: String,
+    },
 }
 
-/// Longest joint name, bytes (what chunks and bundles carry).
-pub const MAX_JOINT_NAME_LEN: usize = 64;
-
-/// Checks a joint list: not empty, every name 1 to [`MAX_JOINT_NAME_LEN`] bytes, none twice.
+/// Checks a joint list by the protocol's rule for the joints chunks and bundles name.
 pub fn check_joint_names(names: &[String]) -> Result<(), SampleError> {
-    let mut seen = std::collections::BTreeSet::new();
-    let ok = !names.is_empty()
-        && names
-            .iter()
-            .all(|n| !n.is_empty() && n.len() <= MAX_JOINT_NAME_LEN && seen.insert(n));
-    if ok {
-        Ok(())
-    } else {
-        Err(SampleError::BadJointNames(names.to_vec()))
-    }
+    sentinel_protocol::agent_to_trainer::check_joint_names("joints", names).map_err(|e| {
+        SampleError::BadJointNames {
+            names: names.to_vec(),
+            detail: e.to_string(),
+        }
+    })
 }
 
 impl SampleError {
@@ -105,7 +104,7 @@ impl SampleError {
             SampleError::StampBackwards { .. } => "stamp_backwards",
             SampleError::NegativeStamp(_) => "bad_stamp",
             SampleError::JointCount { .. } => "joint_count",
-            SampleError::BadJointNames(_) => "bad_joint_names",
+            SampleError::BadJointNames { .. } => "bad_joint_names",
         }
     }
 }
@@ -170,22 +169,6 @@ impl JointStateSampler {
         self.joints.as_deref()
     }
 
-    /// Where each joint of the list is in `names`, or the first one missing.
-    fn locate(&self, joints: &[String], names: &[String]) -> Result<Vec<usize>, SampleError> {
-        joints
-            .iter()
-            .map(|j| {
-                names
-                    .iter()
-                    .position(|n| n == j)
-                    .ok_or_else(|| SampleError::MissingJoint {
-                        name: j.clone(),
-                        found: names.to_vec(),
-                    })
-            })
-            .collect()
-    }
-
     /// Takes one message; appends the frames it completes to `out`.
     pub fn push(
         &mut self,
@@ -213,44 +196,40 @@ impl JointStateSampler {
                 return Err(SampleError::NoKinematics { field });
             }
         }
-        let joints = match &self.joints {
-            Some(j) => j.clone(),
-            None => {
-                if let Some(expected) = self.axes.filter(|a| *a != message.names.len()) {
-                    return Err(SampleError::JointCount {
-                        found: message.names.len(),
-                        expected,
-                        names: message.names.clone(),
-                    });
-                }
-                check_joint_names(&message.names)?;
-                accepted.adopted_joints = true;
-                message.names.clone()
+        if self.joints.is_none() {
+            if let Some(expected) = self.axes.filter(|a| *a != message.names.len()) {
+                return Err(SampleError::JointCount {
+                    found: message.names.len(),
+                    expected,
+                    names: message.names.clone(),
+                });
             }
-        };
-        let positions = if message.names == self.last_names {
-            std::mem::take(&mut self.positions)
-        } else {
-            let positions = self.locate(&joints, &message.names)?;
+            check_joint_names(&message.names)?;
+            accepted.adopted_joints = true;
+            self.joints = Some(message.names.clone());
+        }
+        // Where each joint sits in the message, worked out again only when its list changes.
+        if message.names != self.last_names {
+            let joints = self.joints.as_deref().unwrap_or_default();
+            self.positions = locate(joints, &message.names)?;
             accepted.joints_reordered = !self.last_names.is_empty();
             self.last_names = message.names.clone();
-            positions
-        };
-        self.joints = Some(joints);
+        }
         self.current.clear();
         for field in [&message.effort, &message.position, &message.velocity] {
-            self.current.extend(positions.iter().map(|p| field[*p]));
+            self.current
+                .extend(self.positions.iter().map(|p| field[*p]));
         }
-        self.positions = positions;
 
         let t = |k: u64| self.origin_ns + k as i64 * self.period_ns;
-        match self.previous.take() {
+        let previous = self.previous.take();
+        match &previous {
             None => {
                 self.origin_ns = stamp;
                 self.emit(0, stamp, None, out);
                 self.next_index = 1;
             }
-            Some((previous, values)) if stamp - previous > self.max_gap_ns => {
+            Some((previous, _)) if stamp - previous > self.max_gap_ns => {
                 // First grid point at or after the new stamp: those before it are the gap.
                 let after = (stamp - self.origin_ns + self.period_ns - 1) / self.period_ns;
                 let after = after as u64;
@@ -260,18 +239,19 @@ impl JointStateSampler {
                     self.emit(self.next_index, stamp, None, out);
                     self.next_index += 1;
                 }
-                drop(values);
             }
             Some((previous, values)) => {
                 while t(self.next_index) <= stamp {
                     let at = t(self.next_index);
                     let weight = (at - previous) as f64 / (stamp - previous) as f64;
-                    self.emit(self.next_index, at, Some((&values, weight)), out);
+                    self.emit(self.next_index, at, Some((values, weight)), out);
                     self.next_index += 1;
                 }
             }
         }
-        self.previous = Some((stamp, self.current.clone()));
+        // This message's values become the previous ones; the old buffer is the next current.
+        let spare = previous.map(|(_, values)| values).unwrap_or_default();
+        self.previous = Some((stamp, std::mem::replace(&mut self.current, spare)));
         Ok(accepted)
     }
 
@@ -292,6 +272,22 @@ impl JointStateSampler {
             values,
         });
     }
+}
+
+/// Where each joint of `joints` is in `names`, or the first one missing.
+fn locate(joints: &[String], names: &[String]) -> Result<Vec<usize>, SampleError> {
+    joints
+        .iter()
+        .map(|j| {
+            names
+                .iter()
+                .position(|n| n == j)
+                .ok_or_else(|| SampleError::MissingJoint {
+                    name: j.clone(),
+                    found: names.to_vec(),
+                })
+        })
+        .collect()
 }
 
 /// A whole recording's messages on the grid: what [`resample`] made of them.

@@ -1,8 +1,14 @@
 //! What the scoring-core tests share: a signed model laid out as the agent loads it.
 
+use std::sync::Arc;
+
+use prometheus_client::registry::Registry;
 use rand::rngs::StdRng;
 use rand::SeedableRng;
+use sentinel_agent::metrics::AgentMetrics;
+use sentinel_agent::scoring::ScoringCore;
 use sentinel_agent::update::{self, Compatibility, LoadedModel};
+use sentinel_agent::{AlarmPolicy, LiveView};
 use sentinel_protocol::bundle::{Manifest, UnsignedBundle};
 use sentinel_protocol::{test_util, Rate, RobotId, TrainerKey, TrustedKeys};
 
@@ -39,4 +45,23 @@ pub fn loaded(manifest: Manifest, key: &TrainerKey) -> LoadedModel {
         joints: Default::default(),
     };
     update::load(&bytes, &TrustedKeys::new([key.public_key()]), &compat, None).unwrap()
+}
+
+/// A scoring core for [`robot`]'s standard torque frames at 100 Hz, counting into `metrics`.
+pub fn core(metrics: AgentMetrics) -> ScoringCore {
+    ScoringCore::new(
+        robot(),
+        7,
+        100.0,
+        sentinel_protocol::ChannelLayout::STANDARD,
+        (LENGTH, STRIDE),
+        AlarmPolicy::default(),
+        metrics,
+        Arc::new(LiveView::default()),
+    )
+}
+
+/// Metrics of [`robot`], in a registry of their own.
+pub fn metrics() -> AgentMetrics {
+    AgentMetrics::register(&mut Registry::default(), &robot())
 }
