@@ -8,7 +8,9 @@
 //! The behaviour lives in small cores that tests drive without a network:
 //! [`scoring::ScoringCore`] (one frame in: chunk, window, swap point, score, alarm) and
 //! [`offline_buffer::OfflineBuffer`] (what the uplink holds, sends, resends and drops),
-//! [`ros2_source::Ros2Source`] (a ROS 2 robot's JointState samples in, frames out);
+//! [`ros2_source::Ros2Source`] (a ROS 2 robot's JointState samples in, frames out),
+//! [`shadow::Shadow`] (a candidate scoring next to production) and [`candidate::ShadowBatch`]
+//! (what the next shadow report holds);
 //! [`runtime`] is the thin thread-and-tasks shell around them, and its network tasks (the
 //! session opened in the background, uplink, alarms, status, model updates) live in `link`.
 //!
@@ -16,6 +18,7 @@
 //! - `sim` (default): the embedded simulator as a source (`[source] kind = "sim"`). Without
 //!   it the agent links no simulator and replays files only.
 
+pub mod candidate;
 pub mod config;
 pub mod frames;
 mod link;

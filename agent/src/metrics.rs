@@ -105,6 +105,12 @@ pub struct AgentMetrics {
     pub model_created: Gauge<f64, AtomicU64>,
     /// Bundles received, by verdict.
     pub model_updates: Family<UpdateResult, Counter>,
+    /// Candidate bundles and withdrawals received, by verdict (accepted, withdrawn or a
+    /// rejection reason).
+    pub candidate_orders: Family<UpdateResult, Counter>,
+    /// Shadow reports, by result (sent, failed, invalid) and window notes the scoring thread
+    /// dropped (dropped).
+    pub shadow_reports: Family<UpdateResult, Counter>,
     /// Frames read from the source.
     pub frames_read: Counter,
     /// Frames rejected at the source, by reason.
@@ -181,6 +187,8 @@ impl AgentMetrics {
             model_info: Family::default(),
             model_created: Gauge::default(),
             model_updates: Family::default(),
+            candidate_orders: Family::default(),
+            shadow_reports: Family::default(),
             frames_read: Counter::default(),
             frames_invalid: Family::default(),
             frames_published: Counter::default(),
@@ -264,6 +272,16 @@ impl AgentMetrics {
             "model_updates",
             "Model bundles received, by verdict",
             m.model_updates.clone(),
+        );
+        r.register(
+            "candidate_orders",
+            "Candidate bundles and withdrawals received, by verdict",
+            m.candidate_orders.clone(),
+        );
+        r.register(
+            "shadow_reports",
+            "Shadow reports sent or failed, and window notes dropped, by result",
+            m.shadow_reports.clone(),
         );
         r.register(
             "frames_read",
@@ -429,6 +447,19 @@ impl AgentMetrics {
         (*self.model_updates.get_or_create(&UpdateResult { result })).clone()
     }
 
+    /// The counter of candidate orders with this verdict.
+    pub fn candidate_order(&self, result: &'static str) -> Counter {
+        (*self
+            .candidate_orders
+            .get_or_create(&UpdateResult { result }))
+        .clone()
+    }
+
+    /// The counter of shadow reports with this result.
+    pub fn shadow_report(&self, result: &'static str) -> Counter {
+        (*self.shadow_reports.get_or_create(&UpdateResult { result })).clone()
+    }
+
     /// Frames rejected at the source, all reasons together.
     pub fn frames_invalid_total(&self) -> u64 {
         FRAME_REJECTIONS
@@ -442,7 +473,7 @@ impl AgentMetrics {
         &self,
         w: &crate::shadow::ShadowWindow,
         seconds: f64,
-        tally: &crate::shadow::ShadowTally,
+        tally: &sentinel_protocol::ShadowCounts,
     ) {
         self.candidate_windows.inc();
         if w.anomalous {

@@ -28,6 +28,7 @@ use sentinel_telemetry::{MetricsServer, SharedRegistry};
 use tokio::sync::{mpsc, watch};
 use zenoh::Session;
 
+use crate::candidate::{self, CandidateChange, CandidateUpdates, ShadowNote};
 use crate::config::{AgentConfig, SourceConfig};
 use crate::link::{self, Updates};
 use crate::metrics::AgentMetrics;
@@ -59,6 +60,8 @@ pub(crate) fn now_ns() -> u64 {
 pub struct LiveView {
     /// Version of the model in use (0: learning).
     pub model_version: AtomicU64,
+    /// Version of the candidate in shadow (0: none).
+    pub candidate_version: AtomicU64,
     /// Last score, f32 bits (NaN before the first).
     pub last_score: AtomicU32,
     /// Threshold, f32 bits.
@@ -190,6 +193,8 @@ pub async fn run(
     let stop = Arc::new(AtomicBool::new(false));
     let (chunk_tx, chunk_rx) = mpsc::unbounded_channel::<TorqueChunk>();
     let (alarm_tx, alarm_rx) = mpsc::unbounded_channel::<AlarmEvent>();
+    let (candidate_tx, candidate_rx) = std_mpsc::channel::<CandidateChange>();
+    let (note_tx, note_rx) = mpsc::channel::<ShadowNote>(candidate::NOTE_QUEUE);
 
     // Scoring first: the hot thread runs from here on, whatever the network does.
     let mut ros2_task = None;
@@ -235,6 +240,8 @@ pub async fn run(
             chunks: chunk_tx,
             alarms: alarm_tx,
             swaps: swap_rx,
+            candidates: candidate_rx,
+            shadow_notes: note_tx,
         };
         std::thread::Builder::new()
             .name(format!("score-{}", config.robot))
@@ -262,8 +269,8 @@ pub async fn run(
                 bundle_key: key(Topic::ModelBundle),
                 ack_key: key(Topic::ModelAck),
                 current_key: key(Topic::ModelCurrent),
-                trusted,
-                compat,
+                trusted: trusted.clone(),
+                compat: compat.clone(),
                 store,
                 version_floor,
                 current_version: current_version.clone(),
@@ -271,6 +278,25 @@ pub async fn run(
                 metrics: metrics.clone(),
             },
             reachable_rx,
+        )),
+        tokio::spawn(candidate::candidate_updates(
+            session_rx.clone(),
+            CandidateUpdates {
+                candidate_key: key(Topic::ModelCandidate),
+                ack_key: key(Topic::ModelAck),
+                trusted: trusted.clone(),
+                compat,
+                current_version: current_version.clone(),
+                tx: candidate_tx,
+                metrics: metrics.clone(),
+            },
+        )),
+        tokio::spawn(candidate::publish_shadow(
+            session_rx.clone(),
+            key(Topic::Shadow),
+            config.robot.clone(),
+            note_rx,
+            metrics.clone(),
         )),
         tokio::spawn(link::publish_status(
             session_rx.clone(),
@@ -348,6 +374,8 @@ struct HotLoop {
     chunks: mpsc::UnboundedSender<TorqueChunk>,
     alarms: mpsc::UnboundedSender<AlarmEvent>,
     swaps: std_mpsc::Receiver<LoadedModel>,
+    candidates: std_mpsc::Receiver<CandidateChange>,
+    shadow_notes: mpsc::Sender<ShadowNote>,
 }
 
 impl HotLoop {
@@ -404,7 +432,27 @@ impl HotLoop {
                     std::thread::sleep(wait);
                 }
             }
+            // Between two frames: a candidate put in shadow or dropped never splits a window.
+            while let Ok(change) = self.candidates.try_recv() {
+                match change {
+                    CandidateChange::Load(model) => core.set_candidate(Some(model)),
+                    CandidateChange::Drop { version } => {
+                        if core.candidate().is_some_and(|c| c.version() <= version) {
+                            core.set_candidate(None);
+                        }
+                    }
+                }
+            }
             let outcome = core.push(&values, timestamp, || self.swaps.try_recv().ok());
+            if let (Some(window), Some(candidate)) = (outcome.shadow, core.candidate()) {
+                let note = ShadowNote {
+                    window,
+                    counts: candidate.tally(),
+                };
+                if self.shadow_notes.try_send(note).is_err() {
+                    self.metrics.shadow_report("dropped").inc();
+                }
+            }
             if let (Some(delay), Some(window)) = (&self.stamp_to_score, &outcome.scored) {
                 delay.observe(now_ns().saturating_sub(window.end_ns) as f64 / 1e9);
             }

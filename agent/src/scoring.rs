@@ -146,6 +146,10 @@ impl ScoringCore {
         self.metrics
             .candidate_version
             .set(candidate.as_ref().map_or(0, |m| m.version as i64));
+        self.view.candidate_version.store(
+            candidate.as_ref().map_or(0, |m| m.version),
+            Ordering::Relaxed,
+        );
         self.shadow = candidate.map(|m| Shadow::new(m, self.alarm_policy));
     }
 
@@ -205,6 +209,18 @@ impl ScoringCore {
             self.view
                 .threshold
                 .store(next.threshold.to_bits(), Ordering::Relaxed);
+            // A production model at or past the candidate's version is its promotion (or
+            // supersedes it): the candidate has nothing left to show.
+            if self
+                .shadow
+                .as_ref()
+                .is_some_and(|c| c.version() <= next.version)
+            {
+                tracing::info!(robot = %self.robot, version = next.version, "candidate promoted or superseded: out of shadow");
+                self.shadow = None;
+                self.metrics.candidate_version.set(0);
+                self.view.candidate_version.store(0, Ordering::Relaxed);
+            }
             self.model = Some(next);
         }
         let Some(m) = self.model.as_mut() else {
@@ -269,7 +285,8 @@ impl ScoringCore {
         }
         if let Some(shadow) = self.shadow.as_mut() {
             let t0 = Instant::now();
-            out.shadow = shadow.score(window_index, window, s.is_anomalous);
+            let production = (m.version, s.score, m.threshold);
+            out.shadow = shadow.score(window_index, window, production, s.is_anomalous);
             let elapsed = t0.elapsed().as_secs_f64();
             if let Some(w) = &out.shadow {
                 self.metrics.candidate_window(w, elapsed, &shadow.tally());

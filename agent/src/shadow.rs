@@ -9,6 +9,7 @@
 //! without a thread or a network.
 
 use sentinel_protocol::alarm::{AlarmPolicy, Hysteresis, Transition};
+use sentinel_protocol::ShadowCounts;
 
 use crate::update::LoadedModel;
 
@@ -31,66 +32,15 @@ pub struct ShadowWindow {
     pub would_raise: bool,
     /// Whether the candidate called the window as production did.
     pub agrees: bool,
-}
-
-/// How a candidate compares with production over the windows it shadowed.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct ShadowTally {
-    /// Windows scored by both.
-    pub windows: u64,
-    /// Windows both called the same way.
-    pub agreed: u64,
-    /// Windows production called normal.
-    pub production_normal: u64,
-    /// Of those, the ones the candidate flagged (its false alarms, as far as production knows).
-    pub flagged_on_normal: u64,
-    /// Windows production flagged.
-    pub production_flagged: u64,
-    /// Of those, the ones the candidate flagged too.
-    pub flagged_with_production: u64,
-    /// Alarms the candidate's hysteresis would have raised.
-    pub would_raise: u64,
-}
-
-impl ShadowTally {
-    /// Share of production-normal windows the candidate flagged (0 before any).
-    pub fn flagged_on_normal_rate(&self) -> f64 {
-        ratio(self.flagged_on_normal, self.production_normal)
-    }
-
-    /// Share of production-flagged windows the candidate flagged too (1 before any: it has
-    /// missed nothing yet).
-    pub fn production_flags_caught(&self) -> f64 {
-        if self.production_flagged == 0 {
-            1.0
-        } else {
-            ratio(self.flagged_with_production, self.production_flagged)
-        }
-    }
-
-    /// Share of windows both called the same way (1 before any).
-    pub fn agreement(&self) -> f64 {
-        if self.windows == 0 {
-            1.0
-        } else {
-            ratio(self.agreed, self.windows)
-        }
-    }
-}
-
-fn ratio(part: u64, whole: u64) -> f64 {
-    if whole == 0 {
-        0.0
-    } else {
-        part as f64 / whole as f64
-    }
+    /// Production's version, score and threshold for the window.
+    pub production: (u64, f32, f32),
 }
 
 /// A candidate model in shadow: its scorer, its hysteresis, its tally.
 pub struct Shadow {
     model: LoadedModel,
     hysteresis: Hysteresis,
-    tally: ShadowTally,
+    tally: ShadowCounts,
 }
 
 impl Shadow {
@@ -99,7 +49,7 @@ impl Shadow {
         Shadow {
             model,
             hysteresis: Hysteresis::new(policy),
-            tally: ShadowTally::default(),
+            tally: ShadowCounts::default(),
         }
     }
 
@@ -109,7 +59,7 @@ impl Shadow {
     }
 
     /// The tally so far.
-    pub fn tally(&self) -> ShadowTally {
+    pub fn tally(&self) -> ShadowCounts {
         self.tally
     }
 
@@ -125,6 +75,7 @@ impl Shadow {
         &mut self,
         index: u64,
         window: &[f32],
+        production: (u64, f32, f32),
         production_anomalous: bool,
     ) -> Option<ShadowWindow> {
         let s = self.model.score(window).ok()?;
@@ -150,37 +101,7 @@ impl Shadow {
             would_alarm: self.hysteresis.active(),
             would_raise,
             agrees,
+            production,
         })
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_tally_compares_the_candidate_with_production() {
-        let mut t = ShadowTally::default();
-        assert_eq!(
-            (
-                t.flagged_on_normal_rate(),
-                t.production_flags_caught(),
-                t.agreement()
-            ),
-            (0.0, 1.0, 1.0),
-            "nothing shadowed yet: no false alarm, nothing missed"
-        );
-        t = ShadowTally {
-            windows: 10,
-            agreed: 7,
-            production_normal: 8,
-            flagged_on_normal: 2,
-            production_flagged: 2,
-            flagged_with_production: 1,
-            would_raise: 1,
-        };
-        assert_eq!(t.flagged_on_normal_rate(), 0.25);
-        assert_eq!(t.production_flags_caught(), 0.5);
-        assert_eq!(t.agreement(), 0.7);
     }
 }

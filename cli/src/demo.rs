@@ -3,7 +3,10 @@
 //! An in-process Zenoh router on 127.0.0.1, a trainer and N simulated robots, each with its own
 //! agent (every one a real Zenoh client session, scouting off). Robots run normal cycles; the
 //! trainer trains their first models with the fast preset; agents verify, swap and score; then
-//! the demo injects anomalies on some robots and drift on one, which triggers a retrain.
+//! the demo injects anomalies on some robots and drift on one, which triggers a retrain. A
+//! retrain goes to shadow first and is promoted by the trainer's policy; later the demo rolls a
+//! deliberately bad change out, whose canary candidate is rejected in shadow
+//! ([`crate::demo_shadow`]).
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -67,6 +70,11 @@ pub struct DemoArgs {
     /// robot to its own keys only, as a deployment does).
     #[arg(long)]
     plain_tcp: bool,
+    /// Seconds after every robot scores at which the demo rolls a deliberately bad change out
+    /// (a calibration on 3 cycles), canary first: its candidate is rejected in shadow and the
+    /// rollout pauses, with no production alarm from it (0: never).
+    #[arg(long, default_value_t = 90.0)]
+    bad_rollout_after_s: f64,
     /// At the end, measure a fleet-wide model push (every robot's model republished at once)
     /// and write the run's figures (frame loss, push time, CPU per robot) as JSON to this file.
     #[arg(long, value_name = "FILE")]
@@ -207,6 +215,21 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
             epochs: args.epochs,
             ..TrainingSettings::fast()
         },
+        // Shadow periods a demo can wait for: 100 windows (10 s of a robot at real time) and
+        // 30 s of wall time over the speed-up. The fast preset's small calibration sets get a
+        // 2 % budget; drift retrains are meant to stop production's drift flags, so missing
+        // them is no reason to reject (the deployed default requires half).
+        shadow: sentinel_trainer::promotion::ShadowPolicy {
+            min_windows: 100,
+            min_seconds: 30.0 / args.speed.max(1.0),
+            max_flagged_on_normal: 0.02,
+            min_flags_caught: 0.0,
+            ..Default::default()
+        },
+        rollout: sentinel_trainer::rollout::RolloutSettings {
+            soak_s: 30.0 / args.speed.max(1.0),
+            ..Default::default()
+        },
         // The demo's robots and no other, as a deployed trainer lists its fleet; robots that
         // run faster than real time send that much more.
         enrollment: Enrollment {
@@ -257,6 +280,9 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
     let mut next_injection = 0usize;
     let mut drift_steps = 0u32;
     let mut last_injection = Instant::now();
+    let mut seen = vec![crate::demo_shadow::Seen::default(); robots.len()];
+    let mut bad_rollout_started = false;
+    let mut rollout_seen = None;
     let deadline = args.duration.map(|d| started + Duration::from_secs_f64(d));
     loop {
         tokio::select! {
@@ -313,6 +339,37 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
                     robots[0].id,
                     100.0 * GAIN_STEP * drift_steps as f64,
                 ));
+            }
+        }
+        let elapsed = started.elapsed().as_secs_f64();
+        for (r, seen) in robots.iter().zip(&mut seen) {
+            for e in crate::demo_shadow::candidate_events(&r.id, &r.hooks.view, seen) {
+                scenario.events.push(format!("{elapsed:>5.0} s  {e}"));
+            }
+        }
+        if let Some(t0) = all_scoring_at {
+            let due = args.bad_rollout_after_s > 0.0
+                && t0.elapsed().as_secs_f64() >= args.settle_s + args.bad_rollout_after_s;
+            if due && !bad_rollout_started {
+                bad_rollout_started = true;
+                // The last robot: neither drifting (the first) nor the first faulty one.
+                let canary = robots[robots.len() - 1].id.clone();
+                let start = crate::demo_shadow::bad_rollout(canary);
+                if let Err(why) = crate::demo_shadow::rollout(&router, &args.fleet, start).await {
+                    scenario.events.push(format!(
+                        "{elapsed:>5.0} s  the bad rollout was refused: {why}"
+                    ));
+                }
+            }
+            if bad_rollout_started && started.elapsed().as_secs() % 5 == 0 {
+                let status = sentinel_protocol::RolloutCommand::Status;
+                if let Ok(Some(view)) =
+                    crate::demo_shadow::rollout(&router, &args.fleet, status).await
+                {
+                    if let Some(e) = crate::demo_shadow::rollout_event(&view, &mut rollout_seen) {
+                        scenario.events.push(format!("{elapsed:>5.0} s  {e}"));
+                    }
+                }
             }
         }
         if args.no_view {
@@ -459,6 +516,8 @@ fn state(view: &LiveView, first_model_after_cycles: usize) -> String {
         )
     } else if view.alarm_active.load(Ordering::Relaxed) {
         "ALARM".into()
+    } else if view.candidate_version.load(Ordering::Relaxed) > 0 {
+        format!("shadow v{}", view.candidate_version.load(Ordering::Relaxed))
     } else {
         "scoring".into()
     }

@@ -7,6 +7,7 @@ mod bench_cmd;
 mod bundle_cmd;
 mod demo;
 mod demo_report;
+mod demo_shadow;
 mod keys_cmd;
 mod loopback;
 mod model_cmd;

@@ -43,6 +43,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     write(&out, "decode_retrain_request", test_util::retrain_request)?;
     write(&out, "decode_rollback_request", test_util::rollback_request)?;
     write(&out, "decode_control_reply", test_util::control_reply)?;
+    write(&out, "decode_shadow_report", test_util::shadow_report)?;
+    write(
+        &out,
+        "decode_candidate_withdrawal",
+        test_util::candidate_withdrawal,
+    )?;
+    write(&out, "decode_rollout_request", test_util::rollout_request)?;
+    write(&out, "decode_rollout_reply", test_util::rollout_reply)?;
     // Bundles signed by the key the verify target trusts, with small windows (a few kB each).
     let key = TrainerKey::from_seed([9; 32]);
     let dir = out.join("verify_model_bundle");

@@ -2,11 +2,13 @@
 //! to and query which keys, by the common name of the certificate a session presents (Zenoh's
 //! `cert_common_names`, with mutual TLS). Default deny.
 //!
-//! - Robot `R` (CN `R`) may put its own torque, alarm, status and model ack, hold its own
-//!   liveliness token, subscribe to its own stored-acks and bundles, query its own current
+//! - Robot `R` (CN `R`) may put its own torque, alarm, status, model ack and shadow report,
+//!   hold its own liveliness token, subscribe to its own stored-acks, bundles and candidates,
+//!   query its own current
 //!   model, and receive what those deliver. Nothing of another robot.
 //! - The trainer (one CN) may do everything under the fleet's keys.
-//! - An operator (each CN) may query retrain and rollback, and receive the replies.
+//! - An operator (each CN) may query retrain, rollback and the fleet's rollout, and receive the
+//!   replies.
 
 use serde_json::{json, Value};
 
@@ -14,9 +16,15 @@ use crate::ids::{FleetId, RobotId};
 use crate::keys::{robot_key, Topic};
 
 /// Topics a robot writes.
-const ROBOT_PUTS: [Topic; 4] = [Topic::Torque, Topic::Alarm, Topic::Status, Topic::ModelAck];
+const ROBOT_PUTS: [Topic; 5] = [
+    Topic::Torque,
+    Topic::Alarm,
+    Topic::Status,
+    Topic::ModelAck,
+    Topic::Shadow,
+];
 /// Topics a robot subscribes to.
-const ROBOT_SUBSCRIBES: [Topic; 2] = [Topic::TorqueAck, Topic::ModelBundle];
+const ROBOT_SUBSCRIBES: [Topic; 3] = [Topic::TorqueAck, Topic::ModelBundle, Topic::ModelCandidate];
 
 /// The rule every robot's policy shares: it may be told of subscribers and queryables.
 const SEES_DECLARATIONS: &str = "robots-see-declarations";
@@ -127,6 +135,7 @@ pub fn router_access_control(who: &FleetIdentities) -> Value {
         let control = [Topic::ModelRetrain, Topic::ModelRollback]
             .iter()
             .map(|t| format!("{}/{fleet}/*/{}", crate::keys::PREFIX, t.suffix()))
+            .chain([crate::keys::rollout_key(fleet)])
             .collect();
         rules.push(rule(
             "operators-control".into(),

@@ -26,7 +26,9 @@ pub const MAGIC: [u8; 2] = *b"SN";
 /// History: 6 — ROS 2 robots: a torque chunk's layout can be a `JointState` with its joint
 /// names ([`crate::ChannelLayout::Joints`]), input set 3 is `joint-state`, the bundle
 /// manifest names the joints it was trained on ([`crate::bundle::Manifest::joints`]) and an
-/// agent's state can be `Unmonitorable` (a JointState without effort).
+/// agent's state can be `Unmonitorable` (a JointState without effort). Kinds 10-13 (shadow
+/// reports, candidate withdrawals, rollout requests and replies) were added within version 6,
+/// as kinds 6-8 were within 2.
 /// 5 — the bundle manifest names its fleet ([`crate::bundle::Manifest::fleet`]),
 /// which agents check, and a rejection can say `WrongFleet`.
 /// 4 — a torque chunk says the oldest chunk its agent still holds
@@ -66,6 +68,14 @@ pub enum MessageKind {
     ControlReply = 8,
     /// [`crate::StoredAck`].
     StoredAck = 9,
+    /// [`crate::ShadowReport`].
+    ShadowReport = 10,
+    /// [`crate::CandidateWithdrawal`].
+    CandidateWithdrawal = 11,
+    /// [`crate::RolloutRequest`].
+    RolloutRequest = 12,
+    /// [`crate::RolloutReply`].
+    RolloutReply = 13,
 }
 
 /// Size limits applied before a payload is parsed.
@@ -243,6 +253,13 @@ pub fn encode<M: Message>(message: &M) -> Result<Vec<u8>, InvalidMessage> {
     let header = vec![MAGIC[0], MAGIC[1], FORMAT_VERSION, M::KIND as u8];
     Ok(postcard::to_extend(message, header)
         .expect("postcard serializes our messages into a Vec without failure: no maps, no unsized sequences"))
+}
+
+/// The kind byte of a payload that starts with this format's header, if it does (for a key that
+/// carries more than one kind; [`decode`] still checks everything).
+pub fn kind_byte(bytes: &[u8]) -> Option<u8> {
+    (bytes.len() >= HEADER_LEN && bytes[..2] == MAGIC && bytes[2] == FORMAT_VERSION)
+        .then(|| bytes[3])
 }
 
 /// Decodes a message with its type's default [`Message::LIMITS`].

@@ -41,11 +41,17 @@ pub enum Topic {
     /// Queryable served by the trainer: republish an earlier version (query payload
     /// [`crate::RollbackRequest`], reply [`crate::ControlReply`]).
     ModelRollback,
+    /// A candidate bundle to shadow, or its withdrawal, trainer → agent
+    /// ([`crate::shadow::CandidateOrder`]).
+    ModelCandidate,
+    /// How the shadowed candidate compares with production, agent → trainer
+    /// ([`crate::ShadowReport`]).
+    Shadow,
 }
 
 impl Topic {
     /// Every topic, in table order.
-    pub const ALL: [Topic; 10] = [
+    pub const ALL: [Topic; 12] = [
         Topic::Torque,
         Topic::TorqueAck,
         Topic::Alarm,
@@ -56,6 +62,8 @@ impl Topic {
         Topic::ModelCurrent,
         Topic::ModelRetrain,
         Topic::ModelRollback,
+        Topic::ModelCandidate,
+        Topic::Shadow,
     ];
 
     /// The key chunks after `<robot>/`.
@@ -71,6 +79,8 @@ impl Topic {
             Topic::ModelCurrent => "model/current",
             Topic::ModelRetrain => "model/retrain",
             Topic::ModelRollback => "model/rollback",
+            Topic::ModelCandidate => "model/candidate",
+            Topic::Shadow => "shadow",
         }
     }
 
@@ -94,6 +104,19 @@ pub fn robot_key(fleet: &FleetId, robot: &RobotId, topic: Topic) -> String {
 /// `sentinel/v1/<fleet>/*/<topic>`. Used by the trainer and by dashboards' bridges.
 pub fn fleet_wildcard(fleet: &FleetId, topic: Topic) -> String {
     format!("{PREFIX}/{fleet}/*/{}", topic.suffix())
+}
+
+/// The chunk after the fleet of keys that belong to the whole fleet, not to one robot. A robot
+/// named so would own no more than any other robot: access rules name each robot's topics, and
+/// no robot topic is [`ROLLOUT_SUFFIX`].
+pub const FLEET_CHUNK: &str = "_fleet";
+/// The suffix of the trainer's rollout queryable, after [`FLEET_CHUNK`].
+pub const ROLLOUT_SUFFIX: &str = "rollout";
+
+/// The trainer's rollout queryable: `sentinel/v1/<fleet>/_fleet/rollout` (query payload
+/// [`crate::RolloutRequest`], reply [`crate::RolloutReply`]).
+pub fn rollout_key(fleet: &FleetId) -> String {
+    format!("{PREFIX}/{fleet}/{FLEET_CHUNK}/{ROLLOUT_SUFFIX}")
 }
 
 /// A parsed robot key.

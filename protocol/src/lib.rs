@@ -7,7 +7,9 @@
 //!   the named [`InputSet`]s.
 //! - [`rate`]: the supported frame rates ([`Rate`]), their dividers and the paper's windows.
 //! - [`agent_to_trainer`]: [`TorqueChunk`], [`AlarmEvent`], [`AgentStatus`], [`ModelAck`].
-//! - [`operator_to_trainer`]: [`RetrainRequest`], [`RollbackRequest`] and their [`ControlReply`].
+//! - [`operator_to_trainer`]: [`RetrainRequest`], [`RollbackRequest`] and their [`ControlReply`];
+//!   [`RolloutRequest`] and its [`RolloutReply`].
+//! - [`shadow`]: a candidate in shadow ([`CandidateOrder`]) and the agent's [`ShadowReport`].
 //! - [`bundle`]: the signed [`ModelBundle`] (trainer → agent): manifest, safetensors weights with
 //!   the PyTorch state_dict names, ed25519 signature.
 //! - [`alarm`]: how window decisions become alarms ([`alarm::Hysteresis`] under an
@@ -53,6 +55,7 @@ pub mod operator_to_trainer;
 pub mod rate;
 pub mod scoring;
 pub mod session;
+pub mod shadow;
 pub mod signing;
 #[cfg(feature = "test-util")]
 pub mod test_util;
@@ -72,10 +75,12 @@ pub use codec::{decode, decode_with_limits, encode, DecodeError, DecodeLimits, M
 pub use ids::{FleetId, IdError, RobotId};
 pub use inputs::{ChannelError, InputChannels, InputSet};
 pub use operator_to_trainer::{
-    ControlOutcome, ControlRefusal, ControlReply, RetrainRequest, RollbackRequest,
+    ControlOutcome, ControlRefusal, ControlReply, RetrainRequest, RollbackRequest, RolloutCommand,
+    RolloutPhase, RolloutPlan, RolloutReply, RolloutRequest, RolloutRobotView, RolloutView,
 };
 pub use rate::{Rate, RateError};
 pub use scoring::{ChannelStats, ErrorRule, ErrorScore, ScoreSmoother, UnknownName};
+pub use shadow::{CandidateOrder, CandidateWithdrawal, ShadowCounts, ShadowReport, ShadowSummary};
 pub use signing::{KeyError, PublicKey, TrainerKey, TrustedKeys};
 pub use trainer_to_agent::StoredAck;
 pub use zenoh_config::{ConfigError, TlsFiles, ZenohArgs, ZenohFlags};

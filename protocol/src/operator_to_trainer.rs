@@ -155,3 +155,200 @@ impl Message for ControlReply {
         }
     }
 }
+
+/// Longest `[training]` table a rollout carries, bytes.
+pub const MAX_TRAINING_TOML: usize = 16 * 1024;
+/// Most cohorts after the canary.
+pub const MAX_COHORTS: usize = 10;
+/// Most robots a rollout status lists.
+pub const MAX_ROLLOUT_ROBOTS: usize = 4096;
+
+/// A fleet-wide change to roll out cohort by cohort.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RolloutPlan {
+    /// What the change is, for people (at most [`MAX_TEXT_LEN`] bytes).
+    pub description: String,
+    /// The `[training]` keys (TOML) the rollout changes, on top of the trainer's own settings:
+    /// a new model configuration or scoring rule. The trainer checks them before anything
+    /// starts.
+    pub training_toml: String,
+    /// The canary robots, by name; empty: the first `canary_count` robots by name.
+    pub canary: Vec<RobotId>,
+    /// How many robots the canary cohort has when `canary` is empty (at least 1).
+    pub canary_count: u32,
+    /// After the canary, the share of the fleet each cohort brings the rollout to, in percent:
+    /// increasing, the last 100 (e.g. `[50, 100]`).
+    pub cohort_percents: Vec<u8>,
+}
+
+/// What an operator asks of the rollout.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub enum RolloutCommand {
+    /// Start a rollout (refused while one is running or paused).
+    Start(RolloutPlan),
+    /// Say where the rollout stands.
+    Status,
+    /// Stop starting robots and cohorts; nothing is rolled back.
+    Pause,
+    /// Go on with a paused rollout: its current cohort starts over.
+    Resume,
+    /// Stop for good and roll back every robot the rollout changed.
+    Abort,
+}
+
+/// A rollout request, the payload of a query on [`crate::keys::rollout_key`].
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RolloutRequest {
+    /// What to do.
+    pub command: RolloutCommand,
+}
+
+impl Message for RolloutRequest {
+    const KIND: MessageKind = MessageKind::RolloutRequest;
+
+    fn validate(&self) -> Result<(), InvalidMessage> {
+        let RolloutCommand::Start(plan) = &self.command else {
+            return Ok(());
+        };
+        check_text("description", &plan.description, MAX_TEXT_LEN)?;
+        check_text("training_toml", &plan.training_toml, MAX_TRAINING_TOML)?;
+        let out_of_range =
+            |field, detail: String| Err(InvalidMessage::OutOfRange { field, detail });
+        if plan.canary.len() > MAX_ROLLOUT_ROBOTS {
+            return out_of_range("canary", format!("{} robots", plan.canary.len()));
+        }
+        if plan.canary.is_empty() && plan.canary_count == 0 {
+            return out_of_range("canary_count", "0: a rollout starts with a canary".into());
+        }
+        let p = &plan.cohort_percents;
+        if p.len() > MAX_COHORTS
+            || p.windows(2).any(|w| w[0] >= w[1])
+            || p.first().is_some_and(|&first| first == 0)
+            || p.last().is_some_and(|&last| last != 100)
+        {
+            return out_of_range(
+                "cohort_percents",
+                format!(
+                    "{p:?}: at most {MAX_COHORTS} increasing shares from 1 to 100, the last 100"
+                ),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// Where a rollout is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum RolloutPhase {
+    /// Working on its current cohort.
+    Running,
+    /// Stopped by an error condition or an operator, waiting for `resume` or `abort`.
+    Paused,
+    /// Every cohort met its success condition.
+    Completed,
+    /// Aborted and rolled back.
+    Aborted,
+}
+
+impl RolloutPhase {
+    /// A fixed lowercase word for output and metric labels.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            RolloutPhase::Running => "running",
+            RolloutPhase::Paused => "paused",
+            RolloutPhase::Completed => "completed",
+            RolloutPhase::Aborted => "aborted",
+        }
+    }
+}
+
+/// One robot of a rollout, for people.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RolloutRobotView {
+    /// The robot.
+    pub robot: RobotId,
+    /// Its cohort (0: the canary).
+    pub cohort: u32,
+    /// What happened to it, e.g. `promoted v7 (was v3)` (at most [`MAX_TEXT_LEN`] bytes).
+    pub state: String,
+}
+
+/// A rollout's state, for people.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RolloutView {
+    /// The rollout's number (the trainer's first is 1).
+    pub id: u64,
+    /// The plan's description.
+    pub description: String,
+    /// Where it is.
+    pub phase: RolloutPhase,
+    /// The cohort it works on (or stopped at).
+    pub cohort: u32,
+    /// Its cohorts, the canary included.
+    pub cohorts: u32,
+    /// Why it paused or was aborted (empty otherwise).
+    pub reason: String,
+    /// Every robot of the rollout.
+    pub robots: Vec<RolloutRobotView>,
+}
+
+/// The trainer's answer to a [`RolloutRequest`].
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub enum RolloutReply {
+    /// Done; the rollout now (none: the trainer has never run one).
+    Status(Option<RolloutView>),
+    /// Nothing was done, and why (at most [`MAX_TEXT_LEN`] bytes).
+    Refused(String),
+}
+
+impl Message for RolloutReply {
+    const KIND: MessageKind = MessageKind::RolloutReply;
+
+    fn validate(&self) -> Result<(), InvalidMessage> {
+        match self {
+            RolloutReply::Refused(detail) => check_text("detail", detail, MAX_TEXT_LEN),
+            RolloutReply::Status(None) => Ok(()),
+            RolloutReply::Status(Some(view)) => {
+                check_text("description", &view.description, MAX_TEXT_LEN)?;
+                check_text("reason", &view.reason, MAX_TEXT_LEN)?;
+                if view.robots.len() > MAX_ROLLOUT_ROBOTS {
+                    return Err(InvalidMessage::OutOfRange {
+                        field: "robots",
+                        detail: format!(
+                            "{} robots, at most {MAX_ROLLOUT_ROBOTS}",
+                            view.robots.len()
+                        ),
+                    });
+                }
+                view.robots
+                    .iter()
+                    .try_for_each(|r| check_text("robots.state", &r.state, MAX_TEXT_LEN))
+            }
+        }
+    }
+}
+
+impl std::fmt::Display for RolloutView {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "rollout {} ({}): {}, cohort {} of {}",
+            self.id,
+            self.description,
+            self.phase.as_str(),
+            self.cohort + 1,
+            self.cohorts
+        )?;
+        if !self.reason.is_empty() {
+            write!(f, ": {}", self.reason)?;
+        }
+        for r in &self.robots {
+            let cohort = match r.cohort {
+                0 => "canary".to_owned(),
+                n => format!("cohort {}", n + 1),
+            };
+            write!(f, "\n  {:<16} {cohort:<9} {}", r.robot.as_str(), r.state)?;
+        }
+        Ok(())
+    }
+}

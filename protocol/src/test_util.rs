@@ -269,6 +269,94 @@ pub fn control_reply<R: Rng>(rng: &mut R) -> ControlReply {
     }
 }
 
+/// A random valid shadow report.
+pub fn shadow_report<R: Rng>(rng: &mut R) -> crate::ShadowReport {
+    let windows = rng.gen_range(0..1_000_000u64);
+    let production_flagged = rng.gen_range(0..=windows);
+    let production_normal = windows - production_flagged;
+    let counts = crate::ShadowCounts {
+        windows,
+        agreed: rng.gen_range(0..=windows),
+        production_normal,
+        flagged_on_normal: rng.gen_range(0..=production_normal),
+        production_flagged,
+        flagged_with_production: rng.gen_range(0..=production_flagged),
+        would_raise: rng.gen_range(0..=windows),
+    };
+    let summaries = (0..rng.gen_range(0..12))
+        .map(|_| crate::ShadowSummary {
+            index: counter(rng),
+            production_score: finite_f32(rng),
+            production_threshold: finite_f32(rng),
+            score: finite_f32(rng),
+            threshold: finite_f32(rng),
+            would_alarm: rng.gen(),
+            agrees: rng.gen(),
+        })
+        .collect();
+    crate::ShadowReport {
+        robot: robot(rng),
+        candidate_version: counter(rng),
+        production_version: counter(rng),
+        counts,
+        windows: summaries,
+        windows_left_out: counter(rng),
+    }
+}
+
+/// A random valid candidate withdrawal.
+pub fn candidate_withdrawal<R: Rng>(rng: &mut R) -> crate::CandidateWithdrawal {
+    crate::CandidateWithdrawal {
+        robot: robot(rng),
+        version: counter(rng),
+        reason: "flagged 4.1 % of the windows production calls normal".into(),
+    }
+}
+
+/// A random valid rollout request, every command included.
+pub fn rollout_request<R: Rng>(rng: &mut R) -> crate::RolloutRequest {
+    use crate::RolloutCommand as C;
+    // Half are plans: the other commands are one byte long, too short for most mutations to
+    // spare their header.
+    let command = match rng.gen_range(0..8) {
+        0 => C::Status,
+        1 => C::Pause,
+        2 => C::Resume,
+        3 => C::Abort,
+        _ => C::Start(crate::RolloutPlan {
+            description: "scoring rule worst-channel".into(),
+            training_toml: "error_score = \"worst-channel\"\nepochs = 4\n".into(),
+            canary: (0..rng.gen_range(0..3)).map(|_| robot(rng)).collect(),
+            canary_count: rng.gen_range(1..5),
+            cohort_percents: if rng.gen() { vec![50, 100] } else { vec![100] },
+        }),
+    };
+    crate::RolloutRequest { command }
+}
+
+/// A random valid rollout reply.
+pub fn rollout_reply<R: Rng>(rng: &mut R) -> crate::RolloutReply {
+    match rng.gen_range(0..3) {
+        0 => crate::RolloutReply::Refused("a rollout is already running".into()),
+        1 => crate::RolloutReply::Status(None),
+        _ => crate::RolloutReply::Status(Some(crate::RolloutView {
+            id: rng.gen(),
+            description: "epochs 4".into(),
+            phase: crate::RolloutPhase::Paused,
+            cohort: rng.gen_range(0..3),
+            cohorts: 3,
+            reason: "arm-04 did not answer".into(),
+            robots: (0..rng.gen_range(0..5))
+                .map(|i| crate::RolloutRobotView {
+                    robot: robot(rng),
+                    cohort: i,
+                    state: "promoted v4 (was v2)".into(),
+                })
+                .collect(),
+        })),
+    }
+}
+
 /// A manifest for `robot` of fleet `demo` (the default fleet) with the published
 /// architecture over the standard channels (no context; [`with_inputs`] gives it others).
 pub fn manifest(robot: RobotId, version: u64, window_len: u32) -> Manifest {

@@ -10,9 +10,9 @@ use rand::{Rng, SeedableRng};
 use sentinel_protocol::codec::{FORMAT_VERSION, HEADER_LEN, MAGIC};
 use sentinel_protocol::test_util;
 use sentinel_protocol::{
-    decode, encode, AgentStatus, AlarmEvent, ControlReply, DecodeError, Message, ModelAck,
-    ModelBundle, RetrainRequest, RollbackRequest, StoredAck, TorqueChunk, TrainerKey,
-    UnsignedBundle,
+    decode, encode, AgentStatus, AlarmEvent, CandidateWithdrawal, ControlReply, DecodeError,
+    Message, ModelAck, ModelBundle, RetrainRequest, RollbackRequest, RolloutReply, RolloutRequest,
+    ShadowReport, StoredAck, TorqueChunk, TrainerKey, UnsignedBundle,
 };
 
 const RANDOM_INPUTS: usize = 50_000;
@@ -189,6 +189,26 @@ fn control_decoders_survive_fuzzing() {
         encode(&test_util::control_reply(r)).unwrap()
     })
     .assert_reached_the_body("ControlReply");
+}
+
+#[test]
+fn shadow_and_rollout_decoders_survive_fuzzing() {
+    hammer::<ShadowReport>("ShadowReport", |r| {
+        encode(&test_util::shadow_report(r)).unwrap()
+    })
+    .assert_reached_the_body("ShadowReport");
+    hammer::<CandidateWithdrawal>("CandidateWithdrawal", |r| {
+        encode(&test_util::candidate_withdrawal(r)).unwrap()
+    })
+    .assert_reached_the_body("CandidateWithdrawal");
+    hammer::<RolloutRequest>("RolloutRequest", |r| {
+        encode(&test_util::rollout_request(r)).unwrap()
+    })
+    .assert_reached_the_body("RolloutRequest");
+    hammer::<RolloutReply>("RolloutReply", |r| {
+        encode(&test_util::rollout_reply(r)).unwrap()
+    })
+    .assert_reached_the_body("RolloutReply");
 }
 
 #[test]

@@ -11,9 +11,11 @@ use std::collections::BTreeMap;
 use sentinel_protocol::codec::FORMAT_VERSION;
 use sentinel_protocol::{
     encode, AckVerdict, AgentState, AgentStatus, AlarmEvent, AlarmState, Architecture, Calibration,
-    ChannelLayout, ChannelStats, ControlOutcome, ControlRefusal, ControlReply, ErrorScore,
-    InputSet, Manifest, ModelAck, ModelBundle, Normalization, RejectReason, RetrainRequest,
-    RobotId, RollbackRequest, StoredAck, TorqueChunk, TrainerKey, TrainingSummary, TrustedKeys,
+    CandidateWithdrawal, ChannelLayout, ChannelStats, ControlOutcome, ControlRefusal, ControlReply,
+    ErrorScore, InputSet, Manifest, ModelAck, ModelBundle, Normalization, RejectReason,
+    RetrainRequest, RobotId, RollbackRequest, RolloutCommand, RolloutPhase, RolloutPlan,
+    RolloutReply, RolloutRequest, RolloutRobotView, RolloutView, ShadowCounts, ShadowReport,
+    ShadowSummary, StoredAck, TorqueChunk, TrainerKey, TrainingSummary, TrustedKeys,
     UnsignedBundle, Weights, WindowSpec,
 };
 
@@ -271,6 +273,73 @@ fn control_message_bytes() {
 }
 
 #[test]
+fn shadow_and_rollout_message_bytes() {
+    let report = ShadowReport {
+        robot: robot(),
+        candidate_version: 3,
+        production_version: 2,
+        counts: ShadowCounts {
+            windows: 10,
+            agreed: 9,
+            production_normal: 8,
+            flagged_on_normal: 1,
+            production_flagged: 2,
+            flagged_with_production: 2,
+            would_raise: 1,
+        },
+        windows: vec![ShadowSummary {
+            index: 4,
+            production_score: 1.0,
+            production_threshold: 2.0,
+            score: 2.5,
+            threshold: 2.0,
+            would_alarm: true,
+            agrees: false,
+        }],
+        windows_left_out: 0,
+    };
+    let withdrawal = CandidateWithdrawal {
+        robot: robot(),
+        version: 3,
+        reason: "bad".into(),
+    };
+    let start = RolloutRequest {
+        command: RolloutCommand::Start(RolloutPlan {
+            description: "e4".into(),
+            training_toml: "epochs = 4".into(),
+            canary: vec![robot()],
+            canary_count: 1,
+            cohort_percents: vec![50, 100],
+        }),
+    };
+    let status = RolloutReply::Status(Some(RolloutView {
+        id: 1,
+        description: "e4".into(),
+        phase: RolloutPhase::Paused,
+        cohort: 1,
+        cohorts: 3,
+        reason: "r".into(),
+        robots: vec![RolloutRobotView {
+            robot: robot(),
+            cohort: 0,
+            state: "ok".into(),
+        }],
+    }));
+    let bytes = [
+        encode(&report).unwrap(),
+        encode(&withdrawal).unwrap(),
+        encode(&start).unwrap(),
+        encode(&RolloutRequest {
+            command: RolloutCommand::Abort,
+        })
+        .unwrap(),
+        encode(&status).unwrap(),
+    ]
+    .map(hex::encode);
+    assert_eq!(bytes, GOLDEN_SHADOW_AND_ROLLOUT);
+}
+
+#[test]
 fn every_scoring_rule_has_pinned_bundle_bytes() {
     let stats = |base: f32| ChannelStats {
         mu: vec![base],
@@ -333,6 +402,15 @@ const GOLDEN_ACK: &str = "534e06040661726d2d30310401020874616d7065726564";
 const GOLDEN_BUNDLE: (usize, u64) = (1794, 0x427b_7bd8_89f6_c447);
 const GOLDEN_RETRAIN: &str = "534e06060661726d2d3031";
 const GOLDEN_ROLLBACK: &str = "534e06070661726d2d303103";
+/// Kinds 10-13, added within version 6: a shadow report, a withdrawal, a rollout start and
+/// abort, a rollout status.
+const GOLDEN_SHADOW_AND_ROLLOUT: [&str; 5] = [
+    "534e060a0661726d2d303103020a09080102020101040000803f000000400000204000000040010000",
+    "534e060b0661726d2d30310303626164",
+    "534e060c000265340a65706f636873203d2034010661726d2d303101023264",
+    "534e060c04",
+    "534e060d0001010265340101030172010661726d2d303100026f6b",
+];
 const GOLDEN_REPLIES: [&str; 3] = [
     "534e06080661726d2d303100",
     "534e06080661726d2d3031010903",

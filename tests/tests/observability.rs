@@ -144,7 +144,8 @@ fn dashboard_exprs() -> Vec<(String, String)> {
         let d: serde_json::Value = serde_json::from_str(&text).unwrap();
         assert_eq!(d["schemaVersion"], 39, "{file}");
         for p in d["panels"].as_array().unwrap() {
-            for t in p["targets"].as_array().unwrap() {
+            // Rows group panels and query nothing.
+            for t in p["targets"].as_array().into_iter().flatten() {
                 let expr = t["expr"]
                     .as_str()
                     .unwrap()

@@ -193,6 +193,11 @@ pub struct TrainerConfig {
     pub retention: Retention,
     /// Which robots' data is accepted, and how fast.
     pub enrollment: Enrollment,
+    /// Whether retrains go to shadow first, and when a candidate is promoted
+    /// ([`crate::promotion`]).
+    pub shadow: crate::promotion::ShadowPolicy,
+    /// The success and error conditions of a staged rollout ([`crate::rollout`]).
+    pub rollout: crate::rollout::RolloutSettings,
 }
 
 impl Default for TrainerConfig {
@@ -216,6 +221,8 @@ impl Default for TrainerConfig {
             training: TrainingSettings::default(),
             retention: Retention::default(),
             enrollment: Enrollment::default(),
+            shadow: Default::default(),
+            rollout: Default::default(),
         }
     }
 }
@@ -237,6 +244,19 @@ impl TrainerConfig {
         anyhow::ensure!(self.queue_capacity >= 1, "queue_capacity must be >= 1");
         anyhow::ensure!(self.rotate_chunks >= 1, "rotate_chunks must be >= 1");
         self.enrollment.validate()?;
+        self.shadow.validate()?;
+        let ro = &self.rollout;
+        for (name, v) in [
+            ("ack_timeout_s", ro.ack_timeout_s),
+            ("soak_s", ro.soak_s),
+            ("max_alarm_rate_jump", ro.max_alarm_rate_jump),
+            ("baseline_s", ro.baseline_s),
+        ] {
+            anyhow::ensure!(
+                v.is_finite() && v > 0.0,
+                "[rollout] {name} must be above 0, got {v}"
+            );
+        }
         sentinel_protocol::TrustedKeys::from_hex(&self.previous_keys)
             .map_err(|e| anyhow::anyhow!("previous_keys: {e}"))?;
         let t = &self.triggers;
@@ -276,6 +296,21 @@ impl TrainerConfig {
             .get(robot)
             .copied()
             .unwrap_or(self.training.inputs)
+    }
+
+    /// This config with `training` in place of its own (what a rollout's trainings read),
+    /// checked as a whole; the input sets stay this config's.
+    pub fn with_training(&self, training: &TrainingSettings) -> anyhow::Result<TrainerConfig> {
+        let config = TrainerConfig {
+            training: TrainingSettings {
+                inputs: self.training.inputs,
+                robot_inputs: self.training.robot_inputs.clone(),
+                ..training.clone()
+            },
+            ..self.clone()
+        };
+        config.validate()?;
+        Ok(config)
     }
 
     /// Frames per training cycle.

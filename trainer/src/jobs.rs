@@ -26,6 +26,8 @@ pub enum Trigger {
     Drift,
     /// Someone asked (`sentinel-trainer retrain`).
     Request,
+    /// A staged rollout retrains the robot with its settings.
+    Rollout,
 }
 
 impl Trigger {
@@ -36,6 +38,7 @@ impl Trigger {
             Trigger::Periodic => "periodic",
             Trigger::Drift => "drift",
             Trigger::Request => "request",
+            Trigger::Rollout => "rollout",
         }
     }
 }
@@ -132,6 +135,7 @@ pub fn train_version(
         train_windows: model.training.windows,
         duration_s: model.training.duration_s,
         ack: None,
+        shadow: None,
     };
     Ok(Published {
         record,
@@ -167,6 +171,7 @@ pub fn rollback_version(
         train_windows: manifest.training.windows,
         duration_s: 0.0,
         ack: None,
+        shadow: None,
     };
     let bundle = UnsignedBundle::new(manifest, old.weights)?
         .sign(key)

@@ -3,7 +3,9 @@
 //!
 //! The behaviour lives in parts tests drive without a network: [`admission`] (whom it
 //! believes), [`scheduler`] (the trigger
-//! policy and the queue), [`control`] (operators' requests and their replies), [`delivery`] (models sent again until answered), [`store`], [`registry`], [`jobs`] (train, re-sign, measure drift);
+//! policy and the queue), [`control`] (operators' requests and their replies), [`delivery`] (models sent again until answered), [`store`], [`registry`], [`jobs`] (train, re-sign, measure drift), [`promotion`] (when a
+//! candidate in shadow is promoted or rejected), [`rollout`] (cohorts, success and error
+//! conditions of a staged rollout);
 //! [`service`] is the thin shell of Zenoh subscribers, queryables and tasks around them.
 
 pub mod admission;
@@ -13,7 +15,9 @@ pub mod delivery;
 pub mod jobs;
 pub mod keyfile;
 pub mod metrics;
+pub mod promotion;
 pub mod registry;
+pub mod rollout;
 pub mod scheduler;
 pub mod service;
 pub mod store;

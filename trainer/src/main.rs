@@ -9,7 +9,8 @@ use clap::{Parser, Subcommand};
 use sentinel_protocol::keys::{robot_key, Topic};
 use sentinel_protocol::{
     decode, encode, ControlOutcome, ControlReply, FleetId, RetrainRequest, RobotId,
-    RollbackRequest, ZenohArgs, ZenohFlags,
+    RollbackRequest, RolloutCommand, RolloutPlan, RolloutReply, RolloutRequest, ZenohArgs,
+    ZenohFlags,
 };
 use sentinel_trainer::{Backend, TrainerConfig};
 
@@ -48,6 +49,58 @@ enum Command {
         #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
         to: u64,
     },
+    /// Roll a fleet-wide change (new training settings: a model configuration or a scoring
+    /// rule) out cohort by cohort: a canary first, then the shares set with --cohorts. Each
+    /// cohort's new models go through shadow; an error (a rejected model, an agent that does not
+    /// answer, an alarm-rate jump) pauses the rollout and rolls that cohort back.
+    Rollout {
+        #[command(subcommand)]
+        command: RolloutCli,
+    },
+}
+
+#[derive(Subcommand, Debug)]
+enum RolloutCli {
+    /// Start a rollout (refused while another is running or paused).
+    Start {
+        /// TOML file of the `[training]` keys the rollout changes (a `[training]` table, or
+        /// its keys at the top level), e.g. `error_score = "worst-channel"`; every other key
+        /// stays the trainer's.
+        #[arg(long, value_name = "FILE")]
+        training: PathBuf,
+        /// What the change is, for the status and the logs.
+        #[arg(long, default_value = "")]
+        description: String,
+        /// A canary robot (repeat for more); without it, the first --canary-count robots by name.
+        #[arg(long = "canary", value_name = "ROBOT")]
+        canary: Vec<RobotId>,
+        /// How many robots the canary cohort has when no --canary is named.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
+        canary_count: u32,
+        /// After the canary, the share of the fleet each cohort brings the rollout to, in
+        /// percent, increasing, the last 100.
+        #[arg(long, value_delimiter = ',', default_value = "50,100")]
+        cohorts: Vec<u8>,
+        #[command(flatten)]
+        connect: ConnectArgs,
+    },
+    /// Say where the rollout stands, robot by robot.
+    Status(ConnectArgs),
+    /// Stop starting robots and cohorts (nothing is rolled back).
+    Pause(ConnectArgs),
+    /// Go on with a paused rollout; its current cohort starts over.
+    Resume(ConnectArgs),
+    /// Stop the rollout for good and roll back every robot it changed.
+    Abort(ConnectArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct ConnectArgs {
+    /// Fleet name.
+    #[arg(long, default_value = "demo")]
+    fleet: FleetId,
+    #[command(flatten)]
+    zenoh: ZenohFlags,
 }
 
 #[derive(clap::Args, Debug)]
@@ -137,18 +190,19 @@ fn run_config(args: RunArgs) -> anyhow::Result<TrainerConfig> {
 
 /// Sends one control request and prints the trainer's reply; an error when the trainer refused
 /// or nobody answered.
-async fn control(args: ControlArgs, topic: Topic, payload: Vec<u8>) -> anyhow::Result<()> {
+/// Queries `key` with `payload` through the router the flags name (default
+/// `tcp/127.0.0.1:7447`); every answer's bytes, at least one.
+async fn query(flags: ZenohFlags, key: &str, payload: Vec<u8>) -> anyhow::Result<Vec<Vec<u8>>> {
     let mut zenoh = ZenohArgs {
         connect: vec!["tcp/127.0.0.1:7447".into()],
         ..ZenohArgs::default()
     };
-    args.zenoh.apply(&mut zenoh);
+    flags.apply(&mut zenoh);
     let session = zenoh::open(zenoh.to_config()?)
         .await
         .map_err(|e| anyhow::anyhow!("opening zenoh: {e}"))?;
-    let key = robot_key(&args.fleet, &args.robot, topic);
     let replies = session
-        .get(&key)
+        .get(key)
         .payload(payload)
         .timeout(Duration::from_secs(10))
         .await
@@ -156,16 +210,69 @@ async fn control(args: ControlArgs, topic: Topic, payload: Vec<u8>) -> anyhow::R
     let mut answers = Vec::new();
     while let Ok(reply) = replies.recv_async().await {
         if let Ok(sample) = reply.result() {
-            answers.push(decode::<ControlReply>(&sample.payload().to_bytes()));
+            answers.push(sample.payload().to_bytes().into_owned());
         }
     }
     session.close().await.ok();
     anyhow::ensure!(!answers.is_empty(), "no trainer answered on {key}");
+    Ok(answers)
+}
+
+async fn control(args: ControlArgs, topic: Topic, payload: Vec<u8>) -> anyhow::Result<()> {
+    let key = robot_key(&args.fleet, &args.robot, topic);
+    let answers = query(args.zenoh, &key, payload).await?;
     let mut refused = false;
-    for answer in answers {
-        let reply = answer.map_err(|e| anyhow::anyhow!("a malformed reply on {key}: {e}"))?;
+    for bytes in answers {
+        let reply = decode::<ControlReply>(&bytes)
+            .map_err(|e| anyhow::anyhow!("a malformed reply on {key}: {e}"))?;
         println!("{reply}");
         refused |= matches!(reply.outcome, ControlOutcome::Refused { .. });
+    }
+    anyhow::ensure!(!refused, "the trainer refused the request");
+    Ok(())
+}
+
+/// The `[training]` settings of a rollout file, checked here so a typo fails before the
+/// trainer is asked.
+fn rollout_training(path: &std::path::Path) -> anyhow::Result<String> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| anyhow::anyhow!("reading {}: {e}", path.display()))?;
+    let mut table: toml::Table =
+        toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let table = match table.remove("training") {
+        Some(toml::Value::Table(training)) if table.is_empty() => training,
+        Some(_) => anyhow::bail!(
+            "{}: [training] must be the file's only table",
+            path.display()
+        ),
+        None => table,
+    };
+    // Every key must be a training setting: merged onto the defaults to check names and types.
+    let mut check = toml::Table::try_from(sentinel_trainer::TrainingSettings::default())?;
+    check.extend(table.clone());
+    check
+        .try_into::<sentinel_trainer::TrainingSettings>()
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    Ok(toml::to_string(&table)?)
+}
+
+/// Sends one rollout request and prints the rollout; an error when refused or unanswered.
+async fn rollout(connect: ConnectArgs, command: RolloutCommand) -> anyhow::Result<()> {
+    let payload = encode(&RolloutRequest { command })?;
+    let key = sentinel_protocol::keys::rollout_key(&connect.fleet);
+    let answers = query(connect.zenoh, &key, payload).await?;
+    let mut refused = false;
+    for bytes in answers {
+        match decode::<RolloutReply>(&bytes)
+            .map_err(|e| anyhow::anyhow!("a malformed reply on {key}: {e}"))?
+        {
+            RolloutReply::Status(Some(view)) => println!("{view}"),
+            RolloutReply::Status(None) => println!("no rollout has been started on this trainer"),
+            RolloutReply::Refused(why) => {
+                println!("refused: {why}");
+                refused = true;
+            }
+        }
     }
     anyhow::ensure!(!refused, "the trainer refused the request");
     Ok(())
@@ -195,6 +302,36 @@ fn main() -> anyhow::Result<()> {
                 to_version: to,
             })?;
             runtime.block_on(control(args, Topic::ModelRollback, request))
+        }
+        Command::Rollout { command } => {
+            let (connect, command) = match command {
+                RolloutCli::Start {
+                    training,
+                    description,
+                    canary,
+                    canary_count,
+                    cohorts,
+                    connect,
+                } => (
+                    connect,
+                    RolloutCommand::Start(RolloutPlan {
+                        training_toml: rollout_training(&training)?,
+                        description: if description.is_empty() {
+                            format!("training settings of {}", training.display())
+                        } else {
+                            description
+                        },
+                        canary,
+                        canary_count,
+                        cohort_percents: cohorts,
+                    }),
+                ),
+                RolloutCli::Status(c) => (c, RolloutCommand::Status),
+                RolloutCli::Pause(c) => (c, RolloutCommand::Pause),
+                RolloutCli::Resume(c) => (c, RolloutCommand::Resume),
+                RolloutCli::Abort(c) => (c, RolloutCommand::Abort),
+            };
+            runtime.block_on(rollout(connect, command))
         }
         Command::Run(args) => {
             let config = run_config(args)?;

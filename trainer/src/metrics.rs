@@ -11,6 +11,9 @@ use prometheus_client::registry::{Registry, Unit};
 
 use crate::admission::Refusal;
 
+mod rollout;
+pub use rollout::{PhaseLabel, RolloutMetrics};
+
 /// A `result`/`reason` label: a fixed word from the error types' own labels
 /// ([`sentinel_protocol::DecodeError::reason`], [`crate::store::Refused::label`], …).
 #[derive(Debug, Clone, Copy, Hash, PartialEq, Eq, EncodeLabelSet)]
@@ -128,6 +131,8 @@ pub struct TrainerMetrics {
     pub disk_free: Gauge,
     /// Size of that file system, bytes.
     pub disk_total: Gauge,
+    /// Candidates in shadow and the rollout ([`RolloutMetrics`]).
+    pub rollout: RolloutMetrics,
     /// Models sent again because their agent had not answered.
     pub models_redelivered: Counter,
     /// Robots whose agent has not answered the model last sent.
@@ -165,8 +170,13 @@ impl TrainerMetrics {
             store_files_deleted: Counter::default(),
             disk_free: Gauge::default(),
             disk_total: Gauge::default(),
+            rollout: RolloutMetrics::default(),
         };
         let r = registry.sub_registry_with_prefix("sentinel_trainer");
+        let m = TrainerMetrics {
+            rollout: RolloutMetrics::register(r),
+            ..m
+        };
         r.register_with_unit(
             "training_duration",
             "Wall time of one training (fit and calibration)",

@@ -34,6 +34,35 @@ pub struct VersionRecord {
     pub duration_s: f32,
     /// The agent's verdict: "accepted" or "rejected: REASON" (none yet: absent).
     pub ack: Option<String>,
+    /// Its time in shadow, if it went through it (none: published straight to production).
+    #[serde(default)]
+    pub shadow: Option<ShadowOutcome>,
+}
+
+/// What became of a version put in shadow.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum ShadowOutcome {
+    /// In shadow since then (ns since the Unix epoch).
+    Shadowing {
+        /// When it was put in shadow.
+        since_ns: u64,
+    },
+    /// Promoted to production.
+    Promoted {
+        /// When it was put in shadow.
+        since_ns: u64,
+        /// When.
+        at_ns: u64,
+    },
+    /// Rejected, and why (the promotion policy's or the agent's words).
+    Rejected {
+        /// When it was put in shadow.
+        since_ns: u64,
+        /// When.
+        at_ns: u64,
+        /// Why, for people.
+        reason: String,
+    },
 }
 
 /// A robot's history.
@@ -46,6 +75,9 @@ pub struct RobotRecord {
     /// The highest version number handed out, published or not (0: none).
     #[serde(default)]
     pub reserved: u64,
+    /// The version in shadow, if one is.
+    #[serde(default)]
+    pub candidate: Option<u64>,
 }
 
 /// What opening the registry found.
@@ -174,6 +206,100 @@ impl Registry {
         })
     }
 
+    /// Adds a version in shadow: stored and registered, not current. A candidate it replaces
+    /// is rejected as superseded.
+    pub fn add_candidate(
+        &mut self,
+        robot: &str,
+        mut record: VersionRecord,
+        bundle: &[u8],
+        now_ns: u64,
+    ) -> anyhow::Result<()> {
+        if let Some(r) = self.robots.get(robot) {
+            if r.versions.iter().any(|v| v.version == record.version) {
+                anyhow::bail!("{robot} already has a version {}", record.version);
+            }
+        }
+        let path = self.bundle_path(robot, record.version);
+        if let Some(parent) = path.parent() {
+            std::fs::create_dir_all(parent).map_err(|e| io(parent, e))?;
+        }
+        write_atomic(&path, bundle)?;
+        let version = record.version;
+        record.shadow = Some(ShadowOutcome::Shadowing { since_ns: now_ns });
+        self.commit(robot, |r| {
+            if let Some(old) = r.candidate.take() {
+                settle(r, old, now_ns, Some(format!("superseded by v{version}")));
+            }
+            r.candidate = Some(version);
+            r.reserved = r.reserved.max(version);
+            r.versions.push(record);
+            r.versions.sort_by_key(|v| v.version);
+        })
+    }
+
+    /// The version in shadow and since when (ns), if one is.
+    pub fn candidate(&self, robot: &str) -> Option<(u64, u64)> {
+        let r = self.robots.get(robot)?;
+        let version = r.candidate?;
+        let since = r
+            .versions
+            .iter()
+            .find(|v| v.version == version)?
+            .shadow
+            .as_ref();
+        match since {
+            Some(ShadowOutcome::Shadowing { since_ns }) => Some((version, *since_ns)),
+            _ => Some((version, 0)),
+        }
+    }
+
+    /// Every robot's candidate: (robot, version, since ns).
+    pub fn candidates(&self) -> Vec<(String, u64, u64)> {
+        self.robots
+            .keys()
+            .filter_map(|robot| {
+                self.candidate(robot)
+                    .map(|(version, since)| (robot.clone(), version, since))
+            })
+            .collect()
+    }
+
+    /// Makes the candidate `version` current (unless a higher version already is). False when
+    /// it is not the robot's candidate (any more).
+    pub fn promote(&mut self, robot: &str, version: u64, now_ns: u64) -> anyhow::Result<bool> {
+        if self.robots.get(robot).and_then(|r| r.candidate) != Some(version) {
+            return Ok(false);
+        }
+        self.commit(robot, |r| {
+            r.candidate = None;
+            settle(r, version, now_ns, None);
+            if r.current.is_none_or(|c| c < version) {
+                r.current = Some(version);
+            }
+            true
+        })
+    }
+
+    /// Rejects the candidate `version` with `reason`. False when it is not the robot's
+    /// candidate (any more).
+    pub fn reject_candidate(
+        &mut self,
+        robot: &str,
+        version: u64,
+        reason: String,
+        now_ns: u64,
+    ) -> anyhow::Result<bool> {
+        if self.robots.get(robot).and_then(|r| r.candidate) != Some(version) {
+            return Ok(false);
+        }
+        self.commit(robot, |r| {
+            r.candidate = None;
+            settle(r, version, now_ns, Some(reason));
+            true
+        })
+    }
+
     /// Records an agent's verdict on a version.
     pub fn record_ack(
         &mut self,
@@ -219,6 +345,25 @@ impl Registry {
     }
 }
 
+/// Ends a version's time in shadow: promoted (`rejected` none) or rejected.
+fn settle(r: &mut RobotRecord, version: u64, at_ns: u64, rejected: Option<String>) {
+    let Some(v) = r.versions.iter_mut().find(|v| v.version == version) else {
+        return;
+    };
+    let since_ns = match v.shadow {
+        Some(ShadowOutcome::Shadowing { since_ns }) => since_ns,
+        _ => 0,
+    };
+    v.shadow = Some(match rejected {
+        None => ShadowOutcome::Promoted { since_ns, at_ns },
+        Some(reason) => ShadowOutcome::Rejected {
+            since_ns,
+            at_ns,
+            reason,
+        },
+    });
+}
+
 fn now_ns() -> u64 {
     std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -259,6 +404,7 @@ fn rebuild(bundles: &Path) -> anyhow::Result<BTreeMap<String, RobotRecord>> {
                 .collect(),
             current: Some(last),
             reserved: last,
+            candidate: None,
         };
         robots.insert(robot, record);
     }
@@ -285,6 +431,7 @@ fn recovered(path: &Path, version: u64) -> VersionRecord {
         train_windows: manifest.as_ref().map_or(0, |m| m.training.windows),
         duration_s: manifest.as_ref().map_or(0.0, |m| m.training.duration_s),
         ack: None,
+        shadow: None,
     }
 }
 
@@ -308,7 +455,63 @@ mod tests {
             train_windows: 40,
             duration_s: 1.0,
             ack: None,
+            shadow: None,
         }
+    }
+
+    #[test]
+    fn a_candidate_is_current_only_once_promoted_and_its_fate_survives_a_reopen() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut r = Registry::open(dir.path()).unwrap();
+        let v1 = r.reserve("arm-01").unwrap();
+        r.add("arm-01", record(v1), b"v1").unwrap();
+        let v2 = r.reserve("arm-01").unwrap();
+        r.add_candidate("arm-01", record(v2), b"v2", 100).unwrap();
+        assert_eq!(
+            r.current_bundle("arm-01").unwrap().0,
+            v1,
+            "a candidate is not current"
+        );
+        assert_eq!(r.candidate("arm-01"), Some((v2, 100)));
+        let v3 = r.reserve("arm-01").unwrap();
+        r.add_candidate("arm-01", record(v3), b"v3", 200).unwrap();
+        assert!(
+            !r.promote("arm-01", v2, 300).unwrap(),
+            "superseded: no longer the candidate"
+        );
+        let r = {
+            drop(r);
+            let mut r = Registry::open(dir.path()).unwrap();
+            assert_eq!(r.candidates(), [("arm-01".to_owned(), v3, 200)]);
+            assert!(r.promote("arm-01", v3, 300).unwrap());
+            r
+        };
+        let record = r.robot("arm-01").unwrap();
+        assert_eq!(record.current, Some(v3));
+        assert_eq!(record.candidate, None);
+        assert!(matches!(
+            &record.versions[1].shadow,
+            Some(ShadowOutcome::Rejected { reason, .. }) if reason == "superseded by v3"
+        ));
+        assert_eq!(
+            record.versions[2].shadow,
+            Some(ShadowOutcome::Promoted {
+                since_ns: 200,
+                at_ns: 300
+            })
+        );
+        let mut r = r;
+        let v4 = r.reserve("arm-01").unwrap();
+        r.add_candidate("arm-01", record_of(v4), b"v4", 400)
+            .unwrap();
+        assert!(r
+            .reject_candidate("arm-01", v4, "too many flags".into(), 500)
+            .unwrap());
+        assert_eq!(r.current_bundle("arm-01").unwrap().0, v3);
+    }
+
+    fn record_of(version: u64) -> VersionRecord {
+        record(version)
     }
 
     #[test]

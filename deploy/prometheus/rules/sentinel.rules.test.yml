@@ -308,3 +308,41 @@ tests:
             exp_annotations:
               summary: "Trainer t:9200 has under 10 % of its disk free"
               description: "Stores grow with every robot's frames; lower retention.max_age_days or max_gib_per_robot, or add space, before writes fail (a failed write abandons its file and the agents keep the chunks until it is stored)."
+
+  - name: candidate rejected
+    interval: 1m
+    input_series:
+      - series: 'sentinel_trainer_candidate_decisions_total{instance="t:9200",result="promoted"}'
+        values: '0 1 2 3+0x40'
+      - series: 'sentinel_trainer_candidate_decisions_total{instance="t:9200",result="false_alarms"}'
+        values: '0+0x10 1+0x30'
+    alert_rule_test:
+      - eval_time: 5m
+        alertname: SentinelCandidateRejected
+        exp_alerts: []
+      - eval_time: 15m
+        alertname: SentinelCandidateRejected
+        exp_alerts:
+          - exp_labels: { severity: warning, instance: "t:9200", result: false_alarms }
+            exp_annotations:
+              summary: "Trainer t:9200 rejected a candidate model (false_alarms)"
+              description: "A retrained model failed its shadow period and never alarmed; production keeps its model. `sentinel-trainer rollout status` or the trainer's log says which robot and why."
+
+  - name: rollout paused
+    interval: 1m
+    input_series:
+      - series: 'sentinel_trainer_rollout_phase{instance="t:9200",phase="running"}'
+        values: '1 1 1 0+0x10'
+      - series: 'sentinel_trainer_rollout_phase{instance="t:9200",phase="paused"}'
+        values: '0 0 0 1+0x10'
+    alert_rule_test:
+      - eval_time: 3m
+        alertname: SentinelRolloutPaused
+        exp_alerts: []
+      - eval_time: 6m
+        alertname: SentinelRolloutPaused
+        exp_alerts:
+          - exp_labels: { severity: critical, instance: "t:9200" }
+            exp_annotations:
+              summary: "The rollout on trainer t:9200 is paused"
+              description: "An error condition (a rejected model, an agent that did not answer, an alarm-rate jump) or an operator paused it, and the failed cohort was rolled back; `sentinel-trainer rollout status` says why, then resume or abort."

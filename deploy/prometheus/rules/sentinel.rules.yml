@@ -101,6 +101,19 @@ groups:
         annotations:
           summary: "Trainer {{ $labels.instance }} refused messages under another robot's key or from robots not enrolled"
           description: "A device on the robot network writes data it may not, or a new robot is missing from [enrollment] robots; the trainer's log names the key and the robot."
+      - alert: SentinelCandidateRejected
+        expr: sum by (instance, result) (increase(sentinel_trainer_candidate_decisions_total{result!="promoted"}[30m])) > 0
+        labels: { severity: warning }
+        annotations:
+          summary: "Trainer {{ $labels.instance }} rejected a candidate model ({{ $labels.result }})"
+          description: "A retrained model failed its shadow period and never alarmed; production keeps its model. `sentinel-trainer rollout status` or the trainer's log says which robot and why."
+      - alert: SentinelRolloutPaused
+        expr: max by (instance) (sentinel_trainer_rollout_phase{phase="paused"}) == 1
+        for: 1m
+        labels: { severity: critical }
+        annotations:
+          summary: "The rollout on trainer {{ $labels.instance }} is paused"
+          description: "An error condition (a rejected model, an agent that did not answer, an alarm-rate jump) or an operator paused it, and the failed cohort was rolled back; `sentinel-trainer rollout status` says why, then resume or abort."
       - alert: SentinelTrainerDiskLow
         expr: sentinel_trainer_disk_free_bytes / sentinel_trainer_disk_total_bytes < 0.1
         for: 5m

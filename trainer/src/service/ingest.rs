@@ -3,6 +3,8 @@
 //! key's robot is the payload's, of this fleet, enrolled; torque within its rate), counts every
 //! refusal, and never panics on what it reads.
 
+use sentinel_protocol::AlarmState;
+
 use super::*;
 
 /// Stores a chunk; returns the acknowledgement to send when it is stored, or was already.
@@ -87,6 +89,9 @@ pub(super) fn on_alarm(shared: &Shared, key: &str, payload: &[u8]) {
         return;
     }
     let robot = event.robot.clone();
+    if event.state == AlarmState::Raised {
+        shared.alarm_raised(&robot);
+    }
     match shared.with_store(&robot, |s| s.record_alarm(&event, payload)) {
         Ok(Ok(())) => {}
         Ok(Err(e)) => {
@@ -112,7 +117,25 @@ pub(super) fn on_ack(shared: &Shared, key: &str, payload: &[u8]) {
         shared.metrics.message_refused("ack", refusal.label());
         return;
     }
+    let candidate = lock(&shared.registry)
+        .candidate(ack.robot.as_str())
+        .map(|c| c.0);
     let (label, verdict) = match &ack.verdict {
+        // The agent verified its candidate and shadows it.
+        AckVerdict::Accepted if candidate == Some(ack.version) => {
+            ("shadowing", "shadowing".to_owned())
+        }
+        AckVerdict::Rejected { reason, detail } if candidate == Some(ack.version) => {
+            let why = crate::promotion::RejectionReason::RefusedByAgent(format!(
+                "{}: {detail}",
+                reason.as_str()
+            ));
+            shared.settle_rejection(&ack.robot, ack.version, &why);
+            (
+                reason.as_str(),
+                format!("rejected: {}: {detail}", reason.as_str()),
+            )
+        }
         AckVerdict::Accepted => ("accepted", "accepted".to_owned()),
         AckVerdict::Rejected { reason, detail } => (
             reason.as_str(),

@@ -9,6 +9,8 @@
 //! | `ingest` | torque chunks (stored, acknowledged), alarm events, model acks |
 //! | `tasks` | retention, model redelivery, the scheduler, the dispatcher and one training |
 //! | `requests` | retrain and rollback requests and their typed replies |
+//! | `shadow` | candidates: publishing, shadow reports, the promotion policy every second |
+//! | `rollout` | the staged rollout: operators' requests, the driver, its actions |
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -22,8 +24,8 @@ use sentinel_model::Device;
 use sentinel_protocol::keys::{fleet_wildcard, parse_key, robot_key, Topic};
 use sentinel_protocol::{
     decode, encode, AckVerdict, AlarmEvent, ControlOutcome, ControlRefusal, ControlReply, ModelAck,
-    ModelBundle, RetrainRequest, RobotId, RollbackRequest, StoredAck, TorqueChunk, TrainerKey,
-    TrustedKeys,
+    ModelBundle, RetrainRequest, RobotId, RollbackRequest, RolloutPhase, StoredAck, TorqueChunk,
+    TrainerKey, TrustedKeys,
 };
 use sentinel_telemetry::{MetricsServer, SharedRegistry};
 use tokio::sync::{watch, Notify, Semaphore};
@@ -33,7 +35,7 @@ use zenoh::query::Query;
 use zenoh::Session;
 
 use crate::admission::Admission;
-use crate::config::TrainerConfig;
+use crate::config::{TrainerConfig, TrainingSettings};
 use crate::control::{self, ControlRequest};
 use crate::delivery::Deliveries;
 use crate::jobs::{self, Trigger};
@@ -44,6 +46,8 @@ use crate::store::{Refused, RobotStore};
 
 mod ingest;
 mod requests;
+mod rollout;
+mod shadow;
 mod tasks;
 
 use ingest::{on_ack, on_alarm, on_chunk};
@@ -75,6 +79,12 @@ struct Shared {
     /// Whom it believes ([`crate::admission`]).
     admission: Mutex<Admission>,
     work: Notify,
+    /// The newest shadow report on each robot's candidate: (version, counts).
+    shadows: Mutex<HashMap<RobotId, (u64, sentinel_protocol::ShadowCounts)>>,
+    /// When each robot raised its recent alarms, ns (the rollout's alarm-rate condition).
+    alarm_times: Mutex<HashMap<RobotId, std::collections::VecDeque<u64>>>,
+    /// The newest rollout ([`crate::rollout`]), as in `rollout.json`.
+    rollout: Mutex<Option<crate::rollout::Rollout>>,
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
@@ -136,6 +146,13 @@ impl Shared {
                 Err(refusal)
             }
         }
+    }
+
+    /// Verifies and loads a bundle of ours (for drift checks).
+    fn load_model(&self, bundle: &[u8]) -> anyhow::Result<TrainedModel> {
+        let verified =
+            ModelBundle::from_bytes(bundle)?.verify(&self.trusted, &Default::default())?;
+        Ok(TrainedModel::from_bundle(&verified, &self.device)?)
     }
 
     /// Makes `model` the robot's current model for drift checks.
@@ -234,13 +251,18 @@ pub async fn run(config: TrainerConfig, mut shutdown: watch::Receiver<bool>) -> 
         deliveries: Mutex::new(Deliveries::default()),
         admission: Mutex::new(admission),
         work: Notify::new(),
+        shadows: Mutex::new(HashMap::new()),
+        alarm_times: Mutex::new(HashMap::new()),
+        rollout: Mutex::new(None),
     });
     restore(&shared)?;
+    rollout::restore_rollout(&shared)?;
 
     let fleet = &config.fleet;
     let torque = subscribe(&session, fleet, Topic::Torque).await?;
     let alarms = subscribe(&session, fleet, Topic::Alarm).await?;
     let acks = subscribe(&session, fleet, Topic::ModelAck).await?;
+    let shadow_reports = subscribe(&session, fleet, Topic::Shadow).await?;
     let alive = session
         .liveliness()
         .declare_subscriber(fleet_wildcard(fleet, Topic::Alive))
@@ -249,6 +271,11 @@ pub async fn run(config: TrainerConfig, mut shutdown: watch::Receiver<bool>) -> 
     let current = serve(&session, fleet, Topic::ModelCurrent).await?;
     let retrain = serve(&session, fleet, Topic::ModelRetrain).await?;
     let rollback = serve(&session, fleet, Topic::ModelRollback).await?;
+    let rollout_key = sentinel_protocol::keys::rollout_key(fleet);
+    let rollout_requests = session
+        .declare_queryable(&rollout_key)
+        .await
+        .map_err(|e| anyhow!("declaring the queryable {rollout_key}: {e}"))?;
 
     let mut tasks = tokio::task::JoinSet::new();
     {
@@ -275,6 +302,30 @@ pub async fn run(config: TrainerConfig, mut shutdown: watch::Receiver<bool>) -> 
         tasks.spawn(async move {
             while let Ok(sample) = acks.recv_async().await {
                 on_ack(&s, sample.key_expr().as_str(), &sample.payload().to_bytes());
+            }
+        });
+    }
+    {
+        let s = shared.clone();
+        tasks.spawn(async move {
+            while let Ok(sample) = shadow_reports.recv_async().await {
+                shadow::on_shadow(&s, sample.key_expr().as_str(), &sample.payload().to_bytes());
+            }
+        });
+    }
+    {
+        let s = shared.clone();
+        tasks.spawn(async move {
+            while let Ok(query) = rollout_requests.recv_async().await {
+                let reply = rollout::rollout_reply(&s, &query).await;
+                match encode(&reply) {
+                    Ok(bytes) => {
+                        if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
+                            tracing::warn!(error = %e, "answering a rollout query");
+                        }
+                    }
+                    Err(e) => tracing::error!(error = %e, "a rollout reply failed validation"),
+                }
             }
         });
     }
@@ -330,6 +381,18 @@ pub async fn run(config: TrainerConfig, mut shutdown: watch::Receiver<bool>) -> 
                 }
                 if let Ok(parsed) = parse_key(sample.key_expr().as_str()) {
                     lock(&s.deliveries).appeared(&parsed.robot, Instant::now());
+                    // Agents do not keep candidates across restarts: send it again.
+                    let candidate = {
+                        let registry = lock(&s.registry);
+                        registry
+                            .candidate(parsed.robot.as_str())
+                            .and_then(|(v, _)| registry.bundle(parsed.robot.as_str(), v).ok())
+                    };
+                    if let Some(bundle) = candidate {
+                        if let Err(e) = s.publish_candidate(&parsed.robot, bundle).await {
+                            tracing::warn!(robot = %parsed.robot, error = %e, "sending a candidate again");
+                        }
+                    }
                 }
             }
         });
@@ -337,6 +400,8 @@ pub async fn run(config: TrainerConfig, mut shutdown: watch::Receiver<bool>) -> 
     tasks.spawn(redeliver(shared.clone()));
     tasks.spawn(housekeeping(shared.clone()));
     tasks.spawn(scheduler(shared.clone()));
+    tasks.spawn(shadow::promoter(shared.clone()));
+    tasks.spawn(rollout::rollout_driver(shared.clone()));
     let workers = Arc::new(Semaphore::new(config.max_concurrent));
     tasks.spawn(dispatcher(shared.clone(), workers));
 

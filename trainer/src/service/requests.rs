@@ -61,14 +61,18 @@ pub(super) async fn rollback_reply(shared: &Arc<Shared>, request: RollbackReques
     }
 }
 
-enum RollbackError {
+pub(super) enum RollbackError {
     /// The version is not in the registry.
     Unknown(anyhow::Error),
     /// Re-signing, storing or publishing failed.
     Failed(anyhow::Error),
 }
 
-async fn do_rollback(shared: &Arc<Shared>, robot: &RobotId, to: u64) -> Result<u64, RollbackError> {
+pub(super) async fn do_rollback(
+    shared: &Shared,
+    robot: &RobotId,
+    to: u64,
+) -> Result<u64, RollbackError> {
     let (version, record, bundle) = {
         let mut registry = lock(&shared.registry);
         let old = registry
@@ -84,12 +88,7 @@ async fn do_rollback(shared: &Arc<Shared>, robot: &RobotId, to: u64) -> Result<u
             .map_err(RollbackError::Failed)?;
         (version, record, bundle)
     };
-    let loaded = (|| -> anyhow::Result<TrainedModel> {
-        let verified =
-            ModelBundle::from_bytes(&bundle)?.verify(&shared.trusted, &Default::default())?;
-        Ok(TrainedModel::from_bundle(&verified, &shared.device)?)
-    })()
-    .map_err(RollbackError::Failed)?;
+    let loaded = shared.load_model(&bundle).map_err(RollbackError::Failed)?;
     shared.set_model(robot, Arc::new(loaded));
     shared.note_current(robot, version, record.created_at_ns);
     shared

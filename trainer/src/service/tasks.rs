@@ -171,10 +171,13 @@ pub(super) async fn dispatcher(shared: Arc<Shared>, workers: Arc<Semaphore>) {
                 .unwrap_or_else(|e| Err(anyhow!("the training task failed: {e}")));
             let trained = result.is_ok();
             match result {
-                Ok(model) => s.set_model(&robot, model),
+                Ok(Some(model)) => s.set_model(&robot, model),
+                // In shadow: it becomes the drift checks' model when promoted.
+                Ok(None) => {}
                 Err(e) => {
                     s.metrics.training_failures.inc();
                     tracing::error!(%robot, error = %format!("{e:#}"), "training failed");
+                    s.rollout_training_failed(&robot, format!("{e:#}"));
                 }
             }
             lock(&s.queue).finished(&robot, Instant::now(), trained);
@@ -183,12 +186,19 @@ pub(super) async fn dispatcher(shared: Arc<Shared>, workers: Arc<Semaphore>) {
     }
 }
 
+/// Trains a version of `robot` (with the rollout's settings when the rollout is training it)
+/// and publishes it: to shadow when `[shadow]` says so, else to production. The model, for
+/// drift checks, when it went to production.
 async fn train_and_publish(
     shared: &Arc<Shared>,
     robot: &RobotId,
     trigger: Trigger,
-) -> anyhow::Result<Arc<TrainedModel>> {
-    let config = &shared.config;
+) -> anyhow::Result<Option<Arc<TrainedModel>>> {
+    let rollout_settings = shared.rollout_training(robot);
+    let config = &match &rollout_settings {
+        Some(training) => shared.config.with_training(training)?,
+        None => shared.config.clone(),
+    };
     let cycle_frames = config.cycle_frames();
     let (mut cycles, joints) = shared.with_store(robot, |s| {
         (
@@ -208,13 +218,19 @@ async fn train_and_publish(
         })
         .inc();
     shared.metrics.trainings_running.inc();
+    let trigger = if rollout_settings.is_some() {
+        Trigger::Rollout
+    } else {
+        trigger
+    };
     tracing::info!(%robot, version, cycles = cycles.len(), trigger = trigger.as_str(), "training");
     let started = Instant::now();
     let s = shared.clone();
     let r = robot.clone();
+    let settings = config.clone();
     let published = tokio::task::spawn_blocking(move || {
         jobs::train_version(
-            &r, version, trigger, &cycles, joints, &s.config, &s.key, &s.device,
+            &r, version, trigger, &cycles, joints, &settings, &s.key, &s.device,
         )
     })
     .await;
@@ -224,6 +240,33 @@ async fn train_and_publish(
         .metrics
         .training_duration
         .observe(started.elapsed().as_secs_f64());
+    if rollout_settings.is_some() && !shared.rollout_trained(robot, version) {
+        anyhow::bail!(
+            "version {version} was trained for a rollout step undone meanwhile; not published"
+        );
+    }
+    // A robot running a model gets the new one in shadow first; a first model has nothing to
+    // be compared with.
+    let has_model = lock(&shared.registry)
+        .current_bundle(robot.as_str())
+        .is_some();
+    if config.shadow.enabled && has_model && trigger != Trigger::First {
+        lock(&shared.registry).add_candidate(
+            robot.as_str(),
+            published.record.clone(),
+            &published.bundle,
+            jobs::now_ns(),
+        )?;
+        shared
+            .metrics
+            .rollout
+            .candidate_version
+            .get_or_create(&Robot::of(robot))
+            .set(version as i64);
+        shared.publish_candidate(robot, published.bundle).await?;
+        tracing::info!(%robot, version, threshold = published.record.threshold, "candidate in shadow");
+        return Ok(None);
+    }
     let current =
         lock(&shared.registry).add(robot.as_str(), published.record.clone(), &published.bundle)?;
     if !current {
@@ -239,5 +282,5 @@ async fn train_and_publish(
         threshold = published.record.threshold,
         "model published"
     );
-    Ok(Arc::new(published.model))
+    Ok(Some(Arc::new(published.model)))
 }
