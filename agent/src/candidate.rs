@@ -34,8 +34,8 @@ pub const NOTE_QUEUE: usize = 1024;
 /// What the scoring thread is to do with the candidate, between two frames.
 #[derive(Debug)]
 pub enum CandidateChange {
-    /// Shadow this verified model (replacing any other).
-    Load(LoadedModel),
+    /// Shadow this verified model (replacing any other); boxed, as it is large and rare.
+    Load(Box<LoadedModel>),
     /// Drop the candidate if it is this version or older.
     Drop {
         /// The withdrawn version.
@@ -160,7 +160,7 @@ impl CandidateUpdates {
                         let version = model.version;
                         tracing::info!(version, "candidate verified; shadowing it");
                         self.metrics.candidate_order("accepted").inc();
-                        self.tx.send(CandidateChange::Load(model)).ok();
+                        self.tx.send(CandidateChange::Load(Box::new(model))).ok();
                         (version, AckVerdict::Accepted)
                     }
                     Err(r) => {

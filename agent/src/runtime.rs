@@ -435,7 +435,12 @@ impl HotLoop {
             // Between two frames: a candidate put in shadow or dropped never splits a window.
             while let Ok(change) = self.candidates.try_recv() {
                 match change {
-                    CandidateChange::Load(model) => core.set_candidate(Some(model)),
+                    // The same candidate sent again (after a reconnect) keeps its tally.
+                    CandidateChange::Load(model)
+                        if core
+                            .candidate()
+                            .is_some_and(|c| c.version() == model.version) => {}
+                    CandidateChange::Load(model) => core.set_candidate(Some(*model)),
                     CandidateChange::Drop { version } => {
                         if core.candidate().is_some_and(|c| c.version() <= version) {
                             core.set_candidate(None);

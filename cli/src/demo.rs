@@ -361,7 +361,7 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
                     ));
                 }
             }
-            if bad_rollout_started && started.elapsed().as_secs() % 5 == 0 {
+            if bad_rollout_started && started.elapsed().as_secs().is_multiple_of(5) {
                 let status = sentinel_protocol::RolloutCommand::Status;
                 if let Ok(Some(view)) =
                     crate::demo_shadow::rollout(&router, &args.fleet, status).await
