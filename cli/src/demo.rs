@@ -215,7 +215,7 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
             epochs: args.epochs,
             ..TrainingSettings::fast()
         },
-        // Shadow periods a demo can wait for: 100 windows (10 s of a robot at real time) and
+        // Shadow periods a demo can wait for: 100 windows (50 s of a robot at real time) and
         // 30 s of wall time over the speed-up. The fast preset's small calibration sets get a
         // 2 % budget; drift retrains are meant to stop production's drift flags, so missing
         // them is no reason to reject (the deployed default requires half).

@@ -14,7 +14,7 @@ use crate::codec::{check_counter, check_finite, check_text, InvalidMessage, Mess
 use crate::ids::RobotId;
 
 /// At most this many window summaries in one report (the agent sends at most one report a
-/// second; at 100 Hz with a stride of 10 that is 10 windows, so nothing is cut in normal use).
+/// second; at 100 Hz a window comes every half second, so nothing is cut in normal use).
 pub const MAX_SHADOW_WINDOWS: usize = 256;
 
 /// How the candidate compared with production over every window it shadowed.

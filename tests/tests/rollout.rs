@@ -94,6 +94,16 @@ async fn a_good_candidate_is_promoted_after_shadow_and_a_bad_one_rejected_withou
         .await
         .unwrap();
 
+    // Production's windows over the candidates' lives: one per stride of frames read.
+    let first = scrape(agent).await;
+    let counted = |t: &str| {
+        (
+            value(t, "sentinel_agent_frames_read_total"),
+            value(t, "sentinel_agent_windows_scored_total"),
+        )
+    };
+    let (frames0, windows0) = counted(&first);
+
     // A retrain goes to shadow first, then is promoted by the policy.
     let (ok, said) = fleet.control(&["retrain", "--robot", "arm-01"]);
     assert!(ok, "{said}");
@@ -192,6 +202,16 @@ async fn a_good_candidate_is_promoted_after_shadow_and_a_bad_one_rejected_withou
         value(t, "sentinel_agent_windows_scored_total") > scored
     })
     .await;
+    // Loaded, promoted (a swap), loaded again and dropped: production scored a window every
+    // stride (50 frames at 100 Hz) throughout; the two counters are read a frame or so apart.
+    let (frames1, windows1) = counted(&scrape(agent).await);
+    let expected = (frames1 - frames0) / 50.0;
+    assert!(
+        ((windows1 - windows0) - expected).abs() <= 2.0,
+        "{} windows scored over {} frames: production skipped windows",
+        windows1 - windows0,
+        frames1 - frames0
+    );
     // The candidate raised nothing: every alarm the robot sent is production's.
     while let Ok(Some(sample)) = alarms.try_recv() {
         let event: AlarmEvent = decode(&sample.payload().to_bytes()).unwrap();

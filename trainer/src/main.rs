@@ -65,9 +65,10 @@ enum RolloutCli {
     Start {
         /// TOML file of the `[training]` keys the rollout changes (a `[training]` table, or
         /// its keys at the top level), e.g. `error_score = "worst-channel"`; every other key
-        /// stays the trainer's.
+        /// stays the trainer's. Without it, the fleet is retrained and re-signed by this
+        /// trainer as it is (after an upgrade: a new software version's bundle format).
         #[arg(long, value_name = "FILE")]
-        training: PathBuf,
+        training: Option<PathBuf>,
         /// What the change is, for the status and the logs.
         #[arg(long, default_value = "")]
         description: String,
@@ -315,11 +316,19 @@ fn main() -> anyhow::Result<()> {
                 } => (
                     connect,
                     RolloutCommand::Start(RolloutPlan {
-                        training_toml: rollout_training(&training)?,
-                        description: if description.is_empty() {
-                            format!("training settings of {}", training.display())
-                        } else {
-                            description
+                        training_toml: match &training {
+                            Some(file) => rollout_training(file)?,
+                            None => String::new(),
+                        },
+                        description: match (description.is_empty(), &training) {
+                            (false, _) => description,
+                            (true, Some(file)) => {
+                                format!("training settings of {}", file.display())
+                            }
+                            (true, None) => format!(
+                                "retrained by sentinel-trainer {}",
+                                env!("CARGO_PKG_VERSION")
+                            ),
                         },
                         canary,
                         canary_count,

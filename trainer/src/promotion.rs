@@ -3,8 +3,8 @@
 //! it has shadowed.
 //!
 //! The default rule, and why:
-//! - **Shadow period**: at least `min_windows` windows (600: 10 minutes at 100 Hz with a stride
-//!   of 10) and `min_seconds` (600). A candidate is judged on live data it was not calibrated
+//! - **Shadow period**: at least `min_windows` windows (600: 5 minutes at 100 Hz, a window
+//!   every half second) and `min_seconds` (600). A candidate is judged on live data it was not calibrated
 //!   on, long enough to see several work cycles.
 //! - **False-alarm budget**: of the windows production calls normal, the candidate may flag
 //!   at most `max_flagged_on_normal` (1 %). The calibration aims at 0.01 % of normal windows
@@ -23,10 +23,11 @@
 
 use std::fmt;
 
-use sentinel_protocol::ShadowCounts;
+use sentinel_protocol::{RobotId, ShadowCounts};
 use serde::{Deserialize, Serialize};
 
-/// The `[shadow]` settings: whether retrains go to shadow first, and the promotion rule.
+/// The `[shadow]` settings: whether retrains go to shadow first, and the promotion rule, for
+/// the fleet, with per-robot exceptions (`[shadow.robots.arm-09]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ShadowPolicy {
@@ -45,6 +46,29 @@ pub struct ShadowPolicy {
     pub min_production_flags: u64,
     /// Seconds after which a candidate with no decision is rejected.
     pub max_seconds: f64,
+    /// Robots whose rule differs from the fleet's in the keys given (e.g. a robot with a
+    /// noisier process gets a larger budget).
+    pub robots: std::collections::BTreeMap<RobotId, ShadowOverride>,
+}
+
+/// A robot's exceptions to the fleet's `[shadow]` rule: each key given replaces the fleet's.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ShadowOverride {
+    /// See [`ShadowPolicy::enabled`].
+    pub enabled: Option<bool>,
+    /// See [`ShadowPolicy::min_windows`].
+    pub min_windows: Option<u64>,
+    /// See [`ShadowPolicy::min_seconds`].
+    pub min_seconds: Option<f64>,
+    /// See [`ShadowPolicy::max_flagged_on_normal`].
+    pub max_flagged_on_normal: Option<f64>,
+    /// See [`ShadowPolicy::min_flags_caught`].
+    pub min_flags_caught: Option<f64>,
+    /// See [`ShadowPolicy::min_production_flags`].
+    pub min_production_flags: Option<u64>,
+    /// See [`ShadowPolicy::max_seconds`].
+    pub max_seconds: Option<f64>,
 }
 
 impl Default for ShadowPolicy {
@@ -57,13 +81,47 @@ impl Default for ShadowPolicy {
             min_flags_caught: 0.5,
             min_production_flags: 20,
             max_seconds: 3600.0,
+            robots: Default::default(),
         }
     }
 }
 
 impl ShadowPolicy {
-    /// Checks the settings.
+    /// The rule for `robot`: the fleet's, with its exceptions.
+    pub fn for_robot(&self, robot: &RobotId) -> ShadowPolicy {
+        let fleet = ShadowPolicy {
+            robots: Default::default(),
+            ..self.clone()
+        };
+        let Some(o) = self.robots.get(robot) else {
+            return fleet;
+        };
+        ShadowPolicy {
+            enabled: o.enabled.unwrap_or(fleet.enabled),
+            min_windows: o.min_windows.unwrap_or(fleet.min_windows),
+            min_seconds: o.min_seconds.unwrap_or(fleet.min_seconds),
+            max_flagged_on_normal: o
+                .max_flagged_on_normal
+                .unwrap_or(fleet.max_flagged_on_normal),
+            min_flags_caught: o.min_flags_caught.unwrap_or(fleet.min_flags_caught),
+            min_production_flags: o.min_production_flags.unwrap_or(fleet.min_production_flags),
+            max_seconds: o.max_seconds.unwrap_or(fleet.max_seconds),
+            robots: Default::default(),
+        }
+    }
+
+    /// Checks the fleet's settings and every robot's.
     pub fn validate(&self) -> anyhow::Result<()> {
+        self.check()?;
+        for robot in self.robots.keys() {
+            self.for_robot(robot)
+                .check()
+                .map_err(|e| anyhow::anyhow!("[shadow.robots.{robot}]: {e}"))?;
+        }
+        Ok(())
+    }
+
+    fn check(&self) -> anyhow::Result<()> {
         let share = |name: &str, v: f64| {
             anyhow::ensure!(
                 (0.0..=1.0).contains(&v),
@@ -312,6 +370,23 @@ mod tests {
             reason.to_string().contains("reported 0 windows"),
             "{reason}"
         );
+    }
+
+    #[test]
+    fn a_robot_s_exceptions_replace_the_fleet_s_rule_key_by_key() {
+        let text = "max_flagged_on_normal = 0.02\n[robots.arm-09]\nmax_flagged_on_normal = 0.05\nenabled = false\n";
+        let p: ShadowPolicy = toml::from_str(text).unwrap();
+        let arm9 = p.for_robot(&RobotId::new("arm-09").unwrap());
+        assert_eq!((arm9.max_flagged_on_normal, arm9.enabled), (0.05, false));
+        assert_eq!(
+            arm9.min_windows, 600,
+            "what it does not give stays the fleet's"
+        );
+        let other = p.for_robot(&RobotId::new("arm-01").unwrap());
+        assert_eq!((other.max_flagged_on_normal, other.enabled), (0.02, true));
+        let bad: ShadowPolicy =
+            toml::from_str("[robots.arm-09]\nmin_flags_caught = 3.0\n").unwrap();
+        assert!(bad.validate().unwrap_err().to_string().contains("arm-09"));
     }
 
     #[test]

@@ -172,7 +172,7 @@ pub(super) async fn promoter(shared: Arc<Shared>) {
                 _ => ShadowCounts::default(),
             };
             let seconds = jobs::now_ns().saturating_sub(since_ns) as f64 / 1e9;
-            match promotion::decide(&shared.config.shadow, &counts, seconds) {
+            match promotion::decide(&shared.config.shadow.for_robot(&robot), &counts, seconds) {
                 Decision::Wait => {}
                 Decision::Promote => {
                     if let Err(e) = shared.promote(&robot, version).await {

@@ -250,7 +250,7 @@ async fn train_and_publish(
     let has_model = lock(&shared.registry)
         .current_bundle(robot.as_str())
         .is_some();
-    if config.shadow.enabled && has_model && trigger != Trigger::First {
+    if config.shadow.for_robot(robot).enabled && has_model && trigger != Trigger::First {
         lock(&shared.registry).add_candidate(
             robot.as_str(),
             published.record.clone(),
