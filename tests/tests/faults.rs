@@ -30,6 +30,10 @@ fn unchecked<M: Message>(message: &M) -> Vec<u8> {
     bytes
 }
 
+/// Trainer flags of the tests about versions in production: retrains replace the model at
+/// once, without a shadow period (tests/rollout.rs tests shadow and promotion).
+const IMMEDIATE: [&str; 1] = ["--no-shadow"];
+
 fn gauge(text: &str, name: &str) -> Option<f64> {
     metric(text, &series(text, name))
 }
@@ -121,7 +125,7 @@ async fn crafted_chunks_a_corrupt_registry_and_an_unreadable_store_file_do_not_s
     let dir = tmp.path().to_owned();
     let mut procs = Procs::default();
     let fleet = Fleet::start(&dir, &mut procs);
-    let mut trainer = fleet.trainer(&mut procs);
+    let mut trainer = fleet.trainer_with(&mut procs, &IMMEDIATE);
     let agent = fleet.agent(&mut procs, "arm-02", &[]);
 
     // A stock client plays the attacker while arm-02 collects its first cycles: a chunk for a
@@ -197,7 +201,7 @@ async fn crafted_chunks_a_corrupt_registry_and_an_unreadable_store_file_do_not_s
         b"garbage",
     )
     .unwrap();
-    trainer = fleet.trainer(&mut procs);
+    trainer = fleet.trainer_with(&mut procs, &IMMEDIATE);
     let restarted = until("the trainer back, serving arm-02", trainer, &dir, |t| {
         metric(t, "sentinel_trainer_model_version{robot=\"arm-02\"}") == Some(1.0)
     })
@@ -352,7 +356,7 @@ async fn a_rollback_racing_a_training_and_a_trainer_killed_mid_training_keep_ver
     let mut procs = Procs::default();
     let fleet = Fleet::start(&dir, &mut procs);
     // Trainings long enough (seconds) that a rollback and a kill surely land while one runs.
-    let slow_training = ["--epochs", "60"];
+    let slow_training = ["--epochs", "60", "--no-shadow"];
     let mut trainer = fleet.trainer_with(&mut procs, &slow_training);
     let agent = fleet.agent(&mut procs, "arm-07", &[]);
     let on_version = |v: f64| move |t: &str| gauge(t, "sentinel_agent_model_version") == Some(v);
@@ -529,7 +533,7 @@ async fn a_weekly_retrain_fires_across_trainer_restarts() {
     let fleet = Fleet::start(&dir, &mut procs);
     let config = dir.join("trainer.toml");
     std::fs::write(&config, "[triggers]\nperiodic_s = 604800.0\n").unwrap();
-    let flags = ["--config", config.to_str().unwrap()];
+    let flags = ["--config", config.to_str().unwrap(), "--no-shadow"];
     let _first = fleet.trainer_with(&mut procs, &flags);
     let agent = fleet.agent(&mut procs, "arm-10", &[]);
     until("arm-10 on v1", agent, &dir, |t| {

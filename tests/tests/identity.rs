@@ -96,7 +96,7 @@ async fn an_older_signed_bundle_is_refused_after_the_agents_current_bundle_is_de
     let dir = tmp.path().to_owned();
     let mut procs = Procs::default();
     let fleet = Fleet::start(&dir, &mut procs);
-    let _trainer = fleet.trainer(&mut procs);
+    let _trainer = fleet.trainer_with(&mut procs, &["--no-shadow"]);
     let mut agent = fleet.agent(&mut procs, "arm-05", &[]);
     let on_version = |v: f64| move |t: &str| labelled(t, "sentinel_agent_model_version", "") == v;
     until("arm-05 on v1", agent, &dir, on_version(1.0)).await;

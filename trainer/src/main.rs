@@ -135,6 +135,10 @@ struct RunArgs {
     /// Use the fast training preset (the demo's: few epochs, recent cycles only).
     #[arg(long)]
     fast: bool,
+    /// Publish retrains to production at once, with no shadow period (`[shadow] enabled =
+    /// false`): for test benches; a deployment lets new models shadow first.
+    #[arg(long)]
+    no_shadow: bool,
 }
 
 #[derive(clap::Args, Debug)]
@@ -184,6 +188,12 @@ fn run_config(args: RunArgs) -> anyhow::Result<TrainerConfig> {
     }
     if let Some(v) = args.epochs {
         c.training.epochs = v;
+    }
+    if args.no_shadow {
+        c.shadow.enabled = false;
+        for exception in c.shadow.robots.values_mut() {
+            exception.enabled = Some(false);
+        }
     }
     c.validate()?;
     Ok(c)

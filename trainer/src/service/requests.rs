@@ -88,6 +88,15 @@ pub(super) async fn do_rollback(
             .map_err(RollbackError::Failed)?;
         (version, record, bundle)
     };
+    // The rollback outranks a candidate in shadow (agents drop it too: its version is now
+    // below production's).
+    let candidate = lock(&shared.registry).candidate(robot.as_str());
+    if let Some((candidate, _)) = candidate {
+        let why = crate::promotion::RejectionReason::Withdrawn(format!(
+            "superseded by the rollback to the weights of v{to} (v{version})"
+        ));
+        shared.settle_rejection(robot, candidate, &why);
+    }
     let loaded = shared.load_model(&bundle).map_err(RollbackError::Failed)?;
     shared.set_model(robot, Arc::new(loaded));
     shared.note_current(robot, version, record.created_at_ns);

@@ -247,10 +247,15 @@ async fn train_and_publish(
     }
     // A robot running a model gets the new one in shadow first; a first model has nothing to
     // be compared with.
-    let has_model = lock(&shared.registry)
-        .current_bundle(robot.as_str())
-        .is_some();
-    if config.shadow.for_robot(robot).enabled && has_model && trigger != Trigger::First {
+    // (One older than the current version, overtaken by a rollback, takes the production
+    // path below, which keeps it unpublished.)
+    let current = lock(&shared.registry)
+        .robot(robot.as_str())
+        .and_then(|r| r.current);
+    let to_shadow = config.shadow.for_robot(robot).enabled
+        && current.is_some_and(|c| c < version)
+        && trigger != Trigger::First;
+    if to_shadow {
         lock(&shared.registry).add_candidate(
             robot.as_str(),
             published.record.clone(),
