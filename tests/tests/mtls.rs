@@ -108,6 +108,9 @@ async fn arm_01s_certificate_reaches_none_of_arm_02s_keys() {
     // Retraining is an operator's request: a robot's certificate cannot send it.
     let (ok, said) = fleet.control_as("robots", "arm-01", &["retrain", "--robot", "arm-02"]);
     assert!(!ok, "{said}");
+    // So is the fleet's rollout: the router drops a robot's query on the rollout key.
+    let (ok, said) = fleet.control_as("robots", "arm-01", &["rollout", "status"]);
+    assert!(!ok, "{said}");
     // A bundle on arm-02's key while arm-02 listens.
     intruder
         .put(key("arm-02", Topic::ModelBundle), vec![0u8; 4096])
@@ -203,6 +206,8 @@ async fn arm_01s_certificate_reaches_none_of_arm_02s_keys() {
     // The operator's certificate may.
     let (ok, said) = fleet.control(&["retrain", "--robot", "arm-01"]);
     assert!(ok, "{said}");
+    let (ok, said) = fleet.control(&["rollout", "status"]);
+    assert!(ok && said.contains("no rollout has been started"), "{said}");
 }
 
 /// A new PKI directory `dir/name` holding the fleet's CA (certificate and key), to issue
