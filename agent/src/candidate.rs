@@ -166,8 +166,7 @@ impl CandidateUpdates {
                     Err(r) => {
                         tracing::warn!(error = %r, "candidate rejected; production goes on alone");
                         self.metrics.candidate_order(r.reason.as_str()).inc();
-                        let mut detail = r.detail;
-                        detail.truncate(sentinel_protocol::agent_to_trainer::MAX_TEXT_LEN);
+                        let detail = sentinel_protocol::agent_to_trainer::clip_text(r.detail);
                         let reason = r.reason;
                         (r.version, AckVerdict::Rejected { reason, detail })
                     }

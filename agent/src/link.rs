@@ -240,8 +240,7 @@ impl Updates {
             }
             Ok(Err(r)) => {
                 tracing::warn!(error = %r, "model rejected; the previous model keeps scoring");
-                let mut detail = r.detail.clone();
-                detail.truncate(sentinel_protocol::agent_to_trainer::MAX_TEXT_LEN);
+                let detail = sentinel_protocol::agent_to_trainer::clip_text(r.detail.clone());
                 (
                     r.version,
                     AckVerdict::Rejected {

@@ -319,6 +319,19 @@ pub enum AgentState {
 /// Longest free-text field (agent version, rejection detail), in bytes.
 pub const MAX_TEXT_LEN: usize = 1024;
 
+/// `text` cut to [`MAX_TEXT_LEN`] bytes on a character boundary, so it fits any free-text
+/// field (an error message may be longer, and may not be ASCII).
+pub fn clip_text(mut text: String) -> String {
+    if text.len() > MAX_TEXT_LEN {
+        let mut end = MAX_TEXT_LEN;
+        while !text.is_char_boundary(end) {
+            end -= 1;
+        }
+        text.truncate(end);
+    }
+    text
+}
+
 /// Periodic agent status, published next to the liveliness token.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct AgentStatus {
@@ -448,5 +461,20 @@ impl Message for ModelAck {
             AckVerdict::Accepted => Ok(()),
             AckVerdict::Rejected { detail, .. } => check_text("detail", detail, MAX_TEXT_LEN),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn text_is_clipped_on_a_character_boundary() {
+        assert_eq!(clip_text("short".into()), "short");
+        // 'é' is two bytes: 1023 of 'a' and then 'é' straddles the limit.
+        let long = format!("{}é and more", "a".repeat(MAX_TEXT_LEN - 1));
+        let clipped = clip_text(long);
+        assert_eq!(clipped.len(), MAX_TEXT_LEN - 1);
+        assert!(clipped.chars().all(|c| c == 'a'));
     }
 }

@@ -111,14 +111,7 @@ pub struct ControlReply {
 impl ControlReply {
     /// A refusal, its detail cut to [`MAX_TEXT_LEN`] bytes on a character boundary.
     pub fn refused(robot: RobotId, reason: ControlRefusal, detail: impl Into<String>) -> Self {
-        let mut detail = detail.into();
-        if detail.len() > MAX_TEXT_LEN {
-            let mut end = MAX_TEXT_LEN;
-            while !detail.is_char_boundary(end) {
-                end -= 1;
-            }
-            detail.truncate(end);
-        }
+        let detail = crate::agent_to_trainer::clip_text(detail.into());
         ControlReply {
             robot,
             outcome: ControlOutcome::Refused { reason, detail },

@@ -165,6 +165,20 @@ impl Registry {
             .join(format!("v{version:06}.bundle"))
     }
 
+    /// Writes the bundle of a new version (refused when the version is known already).
+    fn store_bundle(&self, robot: &str, version: u64, bundle: &[u8]) -> anyhow::Result<()> {
+        if let Some(r) = self.robots.get(robot) {
+            if r.versions.iter().any(|v| v.version == version) {
+                anyhow::bail!("{robot} already has a version {version}");
+            }
+        }
+        let path = self.bundle_path(robot, version);
+        if let Some(parent) = path.parent() {
+            std::fs::create_dir_all(parent).map_err(|e| io(parent, e))?;
+        }
+        write_atomic(&path, bundle)
+    }
+
     /// Reserves the next version number for `robot`, on disk before it is returned: no later
     /// reservation, here or after a restart, gets it again.
     pub fn reserve(&mut self, robot: &str) -> anyhow::Result<u64> {
@@ -184,16 +198,7 @@ impl Registry {
         record: VersionRecord,
         bundle: &[u8],
     ) -> anyhow::Result<bool> {
-        if let Some(r) = self.robots.get(robot) {
-            if r.versions.iter().any(|v| v.version == record.version) {
-                anyhow::bail!("{robot} already has a version {}", record.version);
-            }
-        }
-        let path = self.bundle_path(robot, record.version);
-        if let Some(parent) = path.parent() {
-            std::fs::create_dir_all(parent).map_err(|e| io(parent, e))?;
-        }
-        write_atomic(&path, bundle)?;
+        self.store_bundle(robot, record.version, bundle)?;
         self.commit(robot, |r| {
             let current = r.current.is_none_or(|c| c < record.version);
             if current {
@@ -215,16 +220,7 @@ impl Registry {
         bundle: &[u8],
         now_ns: u64,
     ) -> anyhow::Result<()> {
-        if let Some(r) = self.robots.get(robot) {
-            if r.versions.iter().any(|v| v.version == record.version) {
-                anyhow::bail!("{robot} already has a version {}", record.version);
-            }
-        }
-        let path = self.bundle_path(robot, record.version);
-        if let Some(parent) = path.parent() {
-            std::fs::create_dir_all(parent).map_err(|e| io(parent, e))?;
-        }
-        write_atomic(&path, bundle)?;
+        self.store_bundle(robot, record.version, bundle)?;
         let version = record.version;
         record.shadow = Some(ShadowOutcome::Shadowing { since_ns: now_ns });
         self.commit(robot, |r| {

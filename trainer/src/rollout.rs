@@ -553,7 +553,7 @@ impl RobotStep {
     /// One line for the status view.
     fn describe(&self) -> String {
         let before = self.before;
-        let mut text = match &self.step {
+        let text = match &self.step {
             Step::Pending => format!("pending (runs v{before})"),
             Step::Training { .. } => format!("training (runs v{before})"),
             Step::Delivered {
@@ -569,8 +569,7 @@ impl RobotStep {
                 None => format!("rolled back before its training ended (runs v{before}): {reason}"),
             },
         };
-        text.truncate(sentinel_protocol::agent_to_trainer::MAX_TEXT_LEN);
-        text
+        sentinel_protocol::agent_to_trainer::clip_text(text)
     }
 }
 

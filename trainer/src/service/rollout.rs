@@ -219,17 +219,9 @@ pub(super) async fn rollout_reply(shared: &Arc<Shared>, query: &Query) -> Rollou
         }
         Err(why) => {
             tracing::warn!(%why, "rollout request refused");
-            RolloutReply::Refused(truncate(why))
+            RolloutReply::Refused(sentinel_protocol::agent_to_trainer::clip_text(why))
         }
     }
-}
-
-fn truncate(mut text: String) -> String {
-    let max = sentinel_protocol::agent_to_trainer::MAX_TEXT_LEN;
-    while text.len() > max {
-        text.pop();
-    }
-    text
 }
 
 /// The trainer's `[training]` settings with the rollout's keys in place of theirs.

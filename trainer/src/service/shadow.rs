@@ -59,7 +59,7 @@ impl Shared {
         let withdrawal = CandidateWithdrawal {
             robot: robot.clone(),
             version,
-            reason: truncated(reason.to_string()),
+            reason: sentinel_protocol::agent_to_trainer::clip_text(reason.to_string()),
         };
         let key = robot_key(&self.config.fleet, robot, Topic::ModelCandidate);
         match encode(&withdrawal) {
@@ -102,18 +102,6 @@ impl Shared {
             }
         }
     }
-}
-
-fn truncated(mut text: String) -> String {
-    let max = sentinel_protocol::agent_to_trainer::MAX_TEXT_LEN;
-    if text.len() > max {
-        let mut end = max;
-        while !text.is_char_boundary(end) {
-            end -= 1;
-        }
-        text.truncate(end);
-    }
-    text
 }
 
 /// Takes in a shadow report: believed only from the robot it names, and kept only when it is
