@@ -280,9 +280,7 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
     let mut next_injection = 0usize;
     let mut drift_steps = 0u32;
     let mut last_injection = Instant::now();
-    let mut seen = vec![crate::demo_shadow::Seen::default(); robots.len()];
-    let mut bad_rollout_started = false;
-    let mut rollout_seen = None;
+    let mut shadow = crate::demo_shadow::ShadowScenario::new(robots.len());
     let deadline = args.duration.map(|d| started + Duration::from_secs_f64(d));
     loop {
         tokio::select! {
@@ -342,35 +340,16 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
             }
         }
         let elapsed = started.elapsed().as_secs_f64();
-        for (r, seen) in robots.iter().zip(&mut seen) {
-            for e in crate::demo_shadow::candidate_events(&r.id, &r.hooks.view, seen) {
-                scenario.events.push(format!("{elapsed:>5.0} s  {e}"));
-            }
-        }
-        if let Some(t0) = all_scoring_at {
-            let due = args.bad_rollout_after_s > 0.0
-                && t0.elapsed().as_secs_f64() >= args.settle_s + args.bad_rollout_after_s;
-            if due && !bad_rollout_started {
-                bad_rollout_started = true;
-                // The last robot: neither drifting (the first) nor the first faulty one.
-                let canary = robots[robots.len() - 1].id.clone();
-                let start = crate::demo_shadow::bad_rollout(canary);
-                if let Err(why) = crate::demo_shadow::rollout(&router, &args.fleet, start).await {
-                    scenario.events.push(format!(
-                        "{elapsed:>5.0} s  the bad rollout was refused: {why}"
-                    ));
-                }
-            }
-            if bad_rollout_started && started.elapsed().as_secs().is_multiple_of(5) {
-                let status = sentinel_protocol::RolloutCommand::Status;
-                if let Ok(Some(view)) =
-                    crate::demo_shadow::rollout(&router, &args.fleet, status).await
-                {
-                    if let Some(e) = crate::demo_shadow::rollout_event(&view, &mut rollout_seen) {
-                        scenario.events.push(format!("{elapsed:>5.0} s  {e}"));
-                    }
-                }
-            }
+        let views: Vec<_> = robots.iter().map(|r| (&r.id, &*r.hooks.view)).collect();
+        let bad_rollout_due = all_scoring_at.is_some_and(|t0| {
+            args.bad_rollout_after_s > 0.0
+                && t0.elapsed().as_secs_f64() >= args.settle_s + args.bad_rollout_after_s
+        });
+        for e in shadow
+            .tick(&views, bad_rollout_due, &router, &args.fleet)
+            .await
+        {
+            scenario.events.push(format!("{elapsed:>5.0} s  {e}"));
         }
         if args.no_view {
             for e in scenario.events.drain(..) {

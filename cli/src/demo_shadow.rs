@@ -63,6 +63,58 @@ pub fn candidate_events(robot: &RobotId, view: &LiveView, seen: &mut Seen) -> Ve
     events
 }
 
+/// The shadow half of the demo's scenario: candidate events of every robot, the bad rollout
+/// once it is due, and its state every 5 s after.
+pub struct ShadowScenario {
+    seen: Vec<Seen>,
+    bad_rollout_started: bool,
+    rollout_seen: Option<(RolloutPhase, u32)>,
+    ticks: u64,
+}
+
+impl ShadowScenario {
+    /// For `robots` robots.
+    pub fn new(robots: usize) -> ShadowScenario {
+        ShadowScenario {
+            seen: vec![Seen::default(); robots],
+            bad_rollout_started: false,
+            rollout_seen: None,
+            ticks: 0,
+        }
+    }
+
+    /// One second of the demo: what happened since the last tick. The bad rollout's canary
+    /// is the last robot, neither the drifting one (the first) nor the first faulty one.
+    pub async fn tick(
+        &mut self,
+        robots: &[(&RobotId, &LiveView)],
+        bad_rollout_due: bool,
+        session: &zenoh::Session,
+        fleet: &FleetId,
+    ) -> Vec<String> {
+        self.ticks += 1;
+        let mut events = Vec::new();
+        for ((robot, view), seen) in robots.iter().zip(&mut self.seen) {
+            events.extend(candidate_events(robot, view, seen));
+        }
+        if bad_rollout_due && !self.bad_rollout_started {
+            self.bad_rollout_started = true;
+            if let Some((canary, _)) = robots.last() {
+                let start = bad_rollout((*canary).clone());
+                if let Err(why) = rollout(session, fleet, start).await {
+                    events.push(format!("the bad rollout was refused: {why}"));
+                }
+            }
+        }
+        if self.bad_rollout_started && self.ticks.is_multiple_of(5) {
+            if let Ok(Some(view)) = rollout(session, fleet, RolloutCommand::Status).await {
+                events.extend(rollout_event(&view, &mut self.rollout_seen));
+            }
+        }
+        events
+    }
+}
+
 /// Sends one rollout command through `session`; the trainer's view, or its refusal.
 pub async fn rollout(
     session: &zenoh::Session,
