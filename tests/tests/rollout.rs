@@ -4,7 +4,9 @@
 //! - A retrain goes to shadow, is promoted after its shadow period, and the shadow reports
 //!   show the candidate scored every production window while it was loaded (consecutive
 //!   indices); a deliberately bad rollout's candidate is rejected with a reason an operator can
-//!   read, and no alarm ever carried its version.
+//!   read, and no alarm ever carried its version; a forged candidate, a cut withdrawal, shadow
+//!   reports that are malformed, from another robot or about no candidate, and a malformed
+//!   rollout request are each refused and counted.
 //! - A rollout over 10 agents in 3 cohorts: the second cohort's error condition (an agent that
 //!   never answers) pauses it and rolls back exactly that cohort; the trainer, killed while the
 //!   rollout runs, resumes it after its restart.
@@ -15,8 +17,11 @@ use std::path::Path;
 use std::time::Instant;
 
 use sentinel_protocol::keys::{robot_key, Topic};
-use sentinel_protocol::{decode, AlarmEvent, FleetId, RobotId, ShadowReport};
-use sentinel_tests::{metric, scrape, series, until, Fleet, Procs, DEADLINE, POLL};
+use sentinel_protocol::{
+    decode, encode, AlarmEvent, CandidateWithdrawal, FleetId, RobotId, RolloutReply, ShadowCounts,
+    ShadowReport,
+};
+use sentinel_tests::{labelled, metric, scrape, series, until, Fleet, Procs, DEADLINE, POLL};
 
 /// Shadow periods and rollout conditions a test can wait for. The good candidate is trained
 /// like production (the fast preset, which flags a few per cent of normal windows), the bad
@@ -151,6 +156,89 @@ async fn a_good_candidate_is_promoted_after_shadow_and_a_bad_one_rejected_withou
         last_counts.unwrap().windows,
         indices.len() as u64,
         "the tally counts exactly the windows reported"
+    );
+
+    // Hostile input on the new keys: each is refused and counted, and changes nothing.
+    let on = |topic| robot_key(&demo, &arm, topic);
+    let mut forged = std::fs::read(dir.join("trainer/bundles/arm-01/v000002.bundle")).unwrap();
+    let n = forged.len();
+    forged[n - 10] ^= 0x01; // inside the signature
+    session
+        .put(on(Topic::ModelCandidate), forged)
+        .await
+        .unwrap();
+    let mut cut = encode(&CandidateWithdrawal {
+        robot: arm.clone(),
+        version: 2,
+        reason: "r".into(),
+    })
+    .unwrap();
+    cut.truncate(6);
+    session.put(on(Topic::ModelCandidate), cut).await.unwrap();
+    until(
+        "the forged candidate and the cut withdrawal refused",
+        agent,
+        &dir,
+        |t| {
+            labelled(t, "sentinel_agent_candidate_orders_total", "bad_signature") == 1.0
+                && labelled(t, "sentinel_agent_candidate_orders_total", "truncated") == 1.0
+                && value(t, "sentinel_agent_candidate_version") == 0.0
+        },
+    )
+    .await;
+    let report = |robot: &str, candidate_version| ShadowReport {
+        robot: RobotId::new(robot).unwrap(),
+        candidate_version,
+        production_version: 2,
+        counts: ShadowCounts::default(),
+        windows: Vec::new(),
+        windows_left_out: 0,
+    };
+    let shadow_key = on(Topic::Shadow);
+    session
+        .put(&shadow_key, b"SN\x06\x0agarbage".to_vec())
+        .await
+        .unwrap();
+    // Another robot's report under arm-01's key, and one about no candidate of arm-01's.
+    session
+        .put(&shadow_key, encode(&report("arm-02", 3)).unwrap())
+        .await
+        .unwrap();
+    session
+        .put(&shadow_key, encode(&report("arm-01", 99)).unwrap())
+        .await
+        .unwrap();
+    let t = until("the bad shadow reports refused", trainer, &dir, |t| {
+        let reports = |result: &str| {
+            metric(
+                t,
+                &format!("sentinel_trainer_shadow_reports_total{{result=\"{result}\"}}"),
+            )
+        };
+        reports("malformed") == Some(1.0)
+            && reports("refused") == Some(1.0)
+            && reports("stale") >= Some(1.0)
+    })
+    .await;
+    assert_eq!(
+        metric(
+            &t,
+            "sentinel_trainer_candidate_decisions_total{result=\"promoted\"}"
+        ),
+        Some(1.0),
+        "no decision came of them"
+    );
+    let replies = session
+        .get(sentinel_protocol::keys::rollout_key(&demo))
+        .payload(b"not a request".to_vec())
+        .timeout(std::time::Duration::from_secs(10))
+        .await
+        .unwrap();
+    let reply = replies.recv_async().await.unwrap();
+    let reply: RolloutReply = decode(&reply.result().unwrap().payload().to_bytes()).unwrap();
+    assert!(
+        matches!(&reply, RolloutReply::Refused(why) if why.contains("malformed rollout request")),
+        "{reply:?}"
     );
 
     // A deliberately bad rollout: its canary's candidate is rejected with a readable reason.
