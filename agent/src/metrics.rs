@@ -125,6 +125,9 @@ pub struct AgentMetrics {
     pub frames_buffered: Gauge,
     /// 1 while a trainer subscribes to this robot's torque key (through the router).
     pub zenoh_connected: Gauge,
+    /// Times the trainer's subscription went away after it had been there: a router or
+    /// trainer outage, or a dropped link. Zero on a healthy fleet.
+    pub trainer_link_losses: Counter,
     /// 1 while scoring, 0 while learning (no model yet).
     pub scoring: Gauge,
     /// 1 once the fleet's Zenoh session is open (the agent scores without it).
@@ -196,6 +199,7 @@ impl AgentMetrics {
             frames_dropped: Counter::default(),
             frames_buffered: Gauge::default(),
             zenoh_connected: Gauge::default(),
+            trainer_link_losses: Counter::default(),
             scoring: Gauge::default(),
             session_open: Gauge::default(),
             session_open_failures: Counter::default(),
@@ -317,6 +321,11 @@ impl AgentMetrics {
             "zenoh_connected",
             "1 while a trainer subscribes to this robot's torque key",
             m.zenoh_connected.clone(),
+        );
+        r.register(
+            "trainer_link_losses",
+            "Times the trainer's subscription went away after it had been there (outage or dropped link)",
+            m.trainer_link_losses.clone(),
         );
         r.register(
             "scoring",

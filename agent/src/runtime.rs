@@ -78,6 +78,8 @@ pub struct LiveView {
     pub frames_valid: AtomicU64,
     /// Whether a trainer listens.
     pub connected: AtomicBool,
+    /// Times a trainer that listened stopped listening (`trainer_link_losses_total`).
+    pub trainer_link_losses: AtomicU64,
     /// Whether the source's data cannot be scored (a ROS 2 JointState without effort).
     pub unmonitorable: AtomicBool,
     /// The metrics URL, once bound.

@@ -113,6 +113,8 @@ pub(crate) async fn uplink(
                         tracing::info!(held = buffer.held_frames(), resent = change.requeued_chunks, "trainer reachable");
                         reachable.send_modify(|n| *n += 1);
                     } else {
+                        metrics.trainer_link_losses.inc();
+                        view.trainer_link_losses.fetch_add(1, Ordering::Relaxed);
                         tracing::warn!("no trainer subscribed (router down?): holding frames");
                     }
                 }

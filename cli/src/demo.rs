@@ -380,8 +380,20 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
     }
     if let Some(path) = &args.report {
         let trainer_addr = metrics_addr(trainer_metrics_port, 0);
-        let report =
-            crate::demo_report::build(&robots_view(&robots), trainer_addr, push, cpu, wall).await;
+        let transport = if args.plain_tcp {
+            "plain TCP"
+        } else {
+            "mutual TLS"
+        };
+        let report = crate::demo_report::build(
+            transport,
+            &robots_view(&robots),
+            trainer_addr,
+            push,
+            cpu,
+            wall,
+        )
+        .await;
         std::fs::write(path, serde_json::to_vec_pretty(&report)?)
             .with_context(|| format!("writing {}", path.display()))?;
         println!("{}", crate::demo_report::describe(&report));

@@ -61,6 +61,8 @@ pub struct RobotFigures {
     pub alarms: u64,
     /// Scoring p99 over the last 1024 windows, ms.
     pub scoring_p99_ms: Option<f32>,
+    /// Times the trainer stopped being reachable from this agent ("no trainer subscribed").
+    pub trainer_link_losses: u64,
 }
 
 /// The run's figures.
@@ -68,6 +70,8 @@ pub struct RobotFigures {
 pub struct Report {
     /// Robots.
     pub robots: usize,
+    /// The fleet's links: "mutual TLS" or "plain TCP".
+    pub transport: &'static str,
     /// Wall time of the run, s.
     pub wall_s: f64,
     /// Frames sent over all robots.
@@ -88,8 +92,20 @@ pub struct Report {
     /// Whole-process CPU per robot, percent of one core (an upper bound for an agent: it
     /// includes the router and the trainer's training).
     pub process_cpu_percent_per_robot: f64,
+    /// Peak resident memory of the process (router, trainer and every agent), MiB.
+    pub peak_rss_mib: Option<f64>,
+    /// Times any agent lost the trainer (sum of the robots' `trainer_link_losses`).
+    pub trainer_link_losses: u64,
     /// Per robot.
     pub per_robot: Vec<RobotFigures>,
+}
+
+/// This process's peak resident set (VmHWM), MiB (Linux; `None` elsewhere).
+fn peak_rss_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib / 1024.0)
 }
 
 fn stored_frames(text: &str, robot: &str) -> u64 {
@@ -102,6 +118,7 @@ fn stored_frames(text: &str, robot: &str) -> u64 {
 /// Builds the report after the agents stopped (their buffers flushed): polls the trainer's
 /// /metrics until every sent frame is stored or 10 s passed.
 pub async fn build(
+    transport: &'static str,
     robots: &[(RobotId, Arc<LiveView>)],
     trainer: Option<SocketAddr>,
     push: Option<(usize, f64)>,
@@ -139,6 +156,7 @@ pub async fn build(
             windows_scored: v.windows_scored.load(Ordering::Relaxed),
             alarms: v.alarms_raised.load(Ordering::Relaxed),
             scoring_p99_ms: v.latency_p99().map(|s| s * 1e3),
+            trainer_link_losses: v.trainer_link_losses.load(Ordering::Relaxed),
         })
         .collect();
     let frames_sent: u64 = per_robot.iter().map(|r| r.frames_sent).sum();
@@ -147,8 +165,10 @@ pub async fn build(
         .map(|r| r.frames_stored.min(r.frames_sent))
         .sum();
     let n = robots.len().max(1) as f64;
+    let trainer_link_losses = per_robot.iter().map(|r| r.trainer_link_losses).sum();
     Report {
         robots: robots.len(),
+        transport,
         wall_s,
         frames_sent,
         frames_stored,
@@ -162,6 +182,8 @@ pub async fn build(
         cpu,
         scoring_cpu_percent_per_robot: 100.0 * cpu.scoring_threads / wall_s / n,
         process_cpu_percent_per_robot: 100.0 * cpu.process / wall_s / n,
+        peak_rss_mib: peak_rss_mib(),
+        trainer_link_losses,
         per_robot,
     }
 }
@@ -169,16 +191,21 @@ pub async fn build(
 /// One paragraph for the terminal.
 pub fn describe(r: &Report) -> String {
     format!(
-        "{} robots, {:.0} s: {} frames sent, {} stored, loss {:.3} %; push to all agents {}; \
-         CPU per robot: scoring thread {:.2} % of a core, whole process {:.2} %",
+        "{} robots over {}, {:.0} s: {} frames sent, {} stored, loss {:.3} %; trainer lost {} times; \
+         push to all agents {}; CPU per robot: scoring thread {:.2} % of a core, whole process \
+         {:.2} %; peak RSS {}",
         r.robots,
+        r.transport,
         r.wall_s,
         r.frames_sent,
         r.frames_stored,
         r.frame_loss_percent,
+        r.trainer_link_losses,
         r.push_all_s
             .map_or("not measured".into(), |s| format!("{s:.2} s")),
         r.scoring_cpu_percent_per_robot,
-        r.process_cpu_percent_per_robot
+        r.process_cpu_percent_per_robot,
+        r.peak_rss_mib
+            .map_or("unknown".into(), |m| format!("{m:.0} MiB"))
     )
 }

@@ -5,7 +5,7 @@
 //! | helper | what |
 //! |---|---|
 //! | [`bin`] | path of `target/release/<name>`, with a clear message when it is missing |
-//! | [`Procs`] | spawn with logs, kill, wait for exit; everything killed on drop |
+//! | [`Procs`] | spawn with logs, kill, see or wait for an exit; everything killed on drop |
 //! | [`wait_for_line`] | the first line of a log that a parser accepts, within a deadline |
 //! | [`metrics_addr`] | the `/metrics` address a process logged after binding port 0 |
 //! | [`scrape`], [`metric`], [`labelled`], [`series`], [`until`] | read `/metrics`, poll it until a predicate holds |
@@ -71,6 +71,16 @@ impl Procs {
             child.kill().ok();
             child.wait().ok();
         }
+    }
+
+    /// How `name` ended, if it has (without waiting); a process that ended stays listed.
+    pub fn exited(&mut self, name: &str) -> Option<std::process::ExitStatus> {
+        let (_, child) = self
+            .0
+            .iter_mut()
+            .find(|(n, _)| n == name)
+            .unwrap_or_else(|| panic!("no process {name}"));
+        child.try_wait().expect("try_wait on a child")
     }
 
     /// Waits for `name` to exit on its own.
@@ -385,8 +395,8 @@ impl Fleet {
         self.trainer_with(procs, &["--config", config.to_str().unwrap_or_default()])
     }
 
-    /// Starts an agent for `robot` (speed 5, metrics on a port the OS picks) with `extra`
-    /// flags and returns its metrics address.
+    /// Starts an agent for `robot` (speed 5 unless `extra` names `--speed`, metrics on a port
+    /// the OS picks) with `extra` flags and returns its metrics address.
     pub fn agent(&self, procs: &mut Procs, robot: &str, extra: &[&str]) -> SocketAddr {
         self.agent_via(&self.endpoint, procs, robot, extra)
     }
@@ -415,9 +425,12 @@ impl Fleet {
                     .unwrap_or_default(),
                 "--trust",
                 &self.public_key,
-                "--speed",
-                "5",
             ])
+            .args(if extra.contains(&"--speed") {
+                &[][..]
+            } else {
+                &["--speed", "5"][..]
+            })
             .args(extra);
         let log = self.dir.join(format!("{robot}.log"));
         procs.spawn(robot, &mut cmd, &log);
