@@ -1,5 +1,7 @@
-//! `sentinel router`: a Zenoh router for tests and small setups (zenohd serves deployments),
-//! with the same endpoint, TLS and access-control options as a deployed router.
+//! `sentinel router`: the fleet's Zenoh router, in deployments (`--zenoh-config` with
+//! zenohd's `router.json5`) and in tests. It is zenoh's router built with the corrected TLS
+//! link of `vendor/zenoh-link-tls` (eclipse-zenoh/zenoh#2557); zenohd 1.10.2's own TLS link
+//! corrupts memory under load, so a mutual-TLS fleet must not run on zenohd.
 
 use std::path::PathBuf;
 
@@ -10,9 +12,10 @@ use sentinel_protocol::zenoh_config::{Mode, ZenohArgs, ZenohFlags};
 /// Options of `sentinel router`.
 #[derive(clap::Args, Debug)]
 pub struct RouterArgs {
-    /// Zenoh endpoints and TLS (default: listen on tls/127.0.0.1:7447; port 0 lets the OS
-    /// pick). tls/ needs the --tls-* files (the router's from `sentinel pki issue --router`);
-    /// tcp/ needs --allow-plain-tcp. The mode is always router.
+    /// Zenoh endpoints and TLS (default: the --zenoh-config file's listen endpoints, else
+    /// tls/127.0.0.1:7447; port 0 lets the OS pick). tls/ needs the --tls-* files (the
+    /// router's from `sentinel pki issue --router`) or the file's transport.link.tls; tcp/
+    /// needs --allow-plain-tcp. The mode is always router.
     #[command(flatten)]
     zenoh: ZenohFlags,
     /// Access control by certificate common name: the JSON `sentinel acl` prints.
@@ -21,11 +24,11 @@ pub struct RouterArgs {
 }
 
 pub fn run(args: RouterArgs) -> anyhow::Result<()> {
-    let mut zenoh = ZenohArgs {
-        listen: vec!["tls/127.0.0.1:7447".into()],
-        ..ZenohArgs::default()
-    };
+    let mut zenoh = ZenohArgs::default();
     args.zenoh.apply(&mut zenoh);
+    if zenoh.listen.is_empty() && zenoh.config_file.is_none() {
+        zenoh.listen = vec!["tls/127.0.0.1:7447".into()];
+    }
     zenoh.mode = Mode::Router;
     let mut config = zenoh.to_config()?;
     if let Some(path) = &args.acl {
@@ -44,7 +47,10 @@ pub fn run(args: RouterArgs) -> anyhow::Result<()> {
             let endpoint = bound_loopback_endpoint(&session).await;
             // One line on stdout for scripts: where to connect.
             println!("{}", endpoint.unwrap_or_else(|| zenoh.listen.join(",")));
-            tokio::signal::ctrl_c().await?;
+            // Ctrl-C or SIGTERM (systemd's stop) closes the sessions cleanly.
+            let (stop_tx, mut stop_rx) = tokio::sync::watch::channel(false);
+            sentinel_telemetry::stop_on_signal(stop_tx);
+            stop_rx.wait_for(|stop| *stop).await.ok();
             session.close().await.map_err(|e| anyhow!("closing: {e}"))
         })
 }

@@ -123,6 +123,21 @@ fn set(config: &mut Config, key: &'static str, json5: &str) -> Result<(), Config
         })
 }
 
+/// The endpoints a loaded config lists under `key` for `mode`: a plain list, or zenoh's
+/// per-mode form (`{ router: [...], peer: [...] }`).
+fn mode_endpoints(config: &Config, key: &str, mode: Mode) -> Vec<String> {
+    let Ok(json) = config.get_json(key) else {
+        return Vec::new();
+    };
+    match serde_json::from_str::<serde_json::Value>(&json) {
+        Ok(serde_json::Value::Object(by_mode)) => by_mode.get(mode.as_str()).cloned(),
+        Ok(list) => Some(list),
+        Err(_) => None,
+    }
+    .and_then(|list| serde_json::from_value(list).ok())
+    .unwrap_or_default()
+}
+
 fn set_endpoints(
     config: &mut Config,
     key: &'static str,
@@ -344,9 +359,17 @@ impl ZenohArgs {
         let has_certificates = base
             .get_json("transport/link/tls/root_ca_certificate")
             .is_ok_and(|v| v != "null");
-        let endpoints: Vec<String> = self.listen.iter().chain(&self.connect).cloned().collect();
+        // A router started from zenohd's file (`sentinel router --zenoh-config router.json5`)
+        // listens where the file says unless a flag or the table names endpoints.
+        let listen = match (&self.config_file, self.mode) {
+            (Some(_), Mode::Router) if self.listen.is_empty() => {
+                mode_endpoints(&base, "listen/endpoints", Mode::Router)
+            }
+            _ => self.listen.clone(),
+        };
+        let endpoints: Vec<String> = listen.iter().chain(&self.connect).cloned().collect();
         check_transports(&endpoints, has_certificates, self.allow_plain_tcp)?;
-        build(base, self.mode, &self.listen, &self.connect)
+        build(base, self.mode, &listen, &self.connect)
     }
 
     /// Whether these are a deployed configuration's options: certificates given, plain TCP

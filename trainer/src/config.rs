@@ -433,6 +433,16 @@ mod router_config {
             json("listen/endpoints"),
             serde_json::json!(["tls/127.0.0.1:7447"])
         );
+        // Without --listen, `sentinel router --zenoh-config` listens where the file says.
+        let from_file = sentinel_protocol::ZenohArgs {
+            listen: Vec::new(),
+            ..args.clone()
+        };
+        let endpoints = from_file.to_config().unwrap();
+        assert_eq!(
+            endpoints.get_json("listen/endpoints").unwrap(),
+            r#"["tls/0.0.0.0:7447"]"#
+        );
         assert_eq!(json("transport/link/tls/enable_mtls"), true);
         assert_eq!(json("transport/link/tls/close_link_on_expiration"), true);
         for field in [

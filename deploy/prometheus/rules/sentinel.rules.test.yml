@@ -250,6 +250,25 @@ tests:
               summary: "Robot arm-09: JointState messages refused or lost"
               description: "Over 100 in 10 minutes were malformed, missed a joint of the agent's list, went back in time, overflowed the queue or never arrived (rmw_zenoh sequence numbers); sentinel_agent_ros2_messages_total{result} says which, the agent's log shows the first ones."
 
+  - name: an agent keeps losing the trainer
+    interval: 1m
+    input_series:
+      - series: 'sentinel_agent_trainer_link_losses_total{robot="arm-03",instance="a:9103",job="sentinel-agent"}'
+        values: '0 1 2 3 4 5 6'
+      - series: 'sentinel_agent_trainer_link_losses_total{robot="arm-04",instance="a:9104",job="sentinel-agent"}'
+        values: '0 1 1 1 1 1 1'
+    alert_rule_test:
+      - eval_time: 2m
+        alertname: SentinelTrainerLinkFlapping
+        exp_alerts: []
+      - eval_time: 6m
+        alertname: SentinelTrainerLinkFlapping
+        exp_alerts:
+          - exp_labels: { severity: warning, robot: arm-03 }
+            exp_annotations:
+              summary: "Robot arm-03 keeps losing the trainer"
+              description: "Its agent lost the trainer's subscription more than 3 times in 15 minutes (it holds and resends its frames, so nothing is lost yet). A healthy fleet shows none: look for a router, trainer or network restarting, or a router on a Zenoh TLS link without the fix for eclipse-zenoh/zenoh#2557 (deploy/README.md)."
+
   - name: trainer quarantined a file
     interval: 1m
     input_series:

@@ -89,6 +89,12 @@ groups:
         annotations:
           summary: "Robot {{ $labels.robot }}: JointState messages refused or lost"
           description: "Over 100 in 10 minutes were malformed, missed a joint of the agent's list, went back in time, overflowed the queue or never arrived (rmw_zenoh sequence numbers); sentinel_agent_ros2_messages_total{result} says which, the agent's log shows the first ones."
+      - alert: SentinelTrainerLinkFlapping
+        expr: sum by (robot) (increase(sentinel_agent_trainer_link_losses_total[15m])) > 3
+        labels: { severity: warning }
+        annotations:
+          summary: "Robot {{ $labels.robot }} keeps losing the trainer"
+          description: "Its agent lost the trainer's subscription more than 3 times in 15 minutes (it holds and resends its frames, so nothing is lost yet). A healthy fleet shows none: look for a router, trainer or network restarting, or a router on a Zenoh TLS link without the fix for eclipse-zenoh/zenoh#2557 (deploy/README.md)."
       - alert: SentinelTrainerQuarantined
         expr: sum by (instance, what) (increase(sentinel_trainer_quarantined_files_total[1h])) > 0
         labels: { severity: warning }
