@@ -4,8 +4,10 @@
 #   scripts/soak-tls.sh bench [ROBOTS...]  the README's fleet benchmark (demo, 240 s) over mutual TLS
 #                                          and over plain TCP, one after the other, per fleet size
 #                                          (default 50 100); reports in target/soak-tls/
-#   scripts/soak-tls.sh soak [MINUTES]     one demo of 50 robots over mutual TLS for MINUTES
-#                                          (default 30), the trainer retraining (drift, rollout)
+#   scripts/soak-tls.sh soak [MINUTES] [--plain-tcp]
+#                                          one demo of 50 robots over mutual TLS (or plain TCP,
+#                                          its twin) for MINUTES (default 30), the trainer
+#                                          retraining (drift, shadow candidates, rollout)
 #   scripts/soak-tls.sh load [ROBOTS] [SECONDS] [SPEED]
 #                                          tests/tests/tls_load.rs larger and longer: separate
 #                                          router, trainer and agent processes (default 24 300 20)
@@ -62,14 +64,18 @@ case "${1:-bench}" in
     ;;
   soak)
     minutes=${2:-30}
-    demo "soak-tls-50-${minutes}m" 50 $((minutes * 60))
+    if [ "${3:-}" = --plain-tcp ]; then
+      demo "soak-tcp-50-${minutes}m" 50 $((minutes * 60)) --plain-tcp
+    else
+      demo "soak-tls-50-${minutes}m" 50 $((minutes * 60))
+    fi
     ;;
   load)
     SENTINEL_TLS_LOAD_ROBOTS=${2:-24} SENTINEL_TLS_LOAD_SECONDS=${3:-300} SENTINEL_TLS_LOAD_SPEED=${4:-20} \
       cargo test --release --locked --workspace --test tls_load -- --nocapture
     ;;
   *)
-    echo "usage: $0 bench [ROBOTS...] | soak [MINUTES] | load [ROBOTS] [SECONDS] [SPEED]" >&2
+    echo "usage: $0 bench [ROBOTS...] | soak [MINUTES] [--plain-tcp] | load [ROBOTS] [SECONDS] [SPEED]" >&2
     exit 2
     ;;
 esac
