@@ -24,6 +24,7 @@ use sentinel_sim::{fleet_robot, Category, FleetRobot};
 use sentinel_trainer::{Enrollment, TrainerConfig, TrainingSettings, Triggers};
 use tokio::sync::watch;
 
+use crate::demo_report;
 use crate::pki::{self, Identity};
 
 /// Options of `sentinel demo`.
@@ -370,7 +371,7 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
         Some(_) => measure_push(&router, &args.fleet, &robots).await,
         None => None,
     };
-    let cpu = crate::demo_report::thread_cpu_seconds();
+    let cpu = demo_report::thread_cpu_seconds();
     let wall = started.elapsed().as_secs_f64();
     stop_tx.send(true).ok();
     while let Some(r) = agents.join_next().await {
@@ -379,24 +380,12 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
         }
     }
     if let Some(path) = &args.report {
-        let trainer_addr = metrics_addr(trainer_metrics_port, 0);
-        let transport = if args.plain_tcp {
-            "plain TCP"
-        } else {
-            "mutual TLS"
-        };
-        let report = crate::demo_report::build(
-            transport,
-            &robots_view(&robots),
-            trainer_addr,
-            push,
-            cpu,
-            wall,
-        )
-        .await;
+        let views = robots_view(&robots);
+        let addr = metrics_addr(trainer_metrics_port, 0);
+        let report = demo_report::build(args.plain_tcp, &views, addr, push, cpu, wall).await;
         std::fs::write(path, serde_json::to_vec_pretty(&report)?)
             .with_context(|| format!("writing {}", path.display()))?;
-        println!("{}", crate::demo_report::describe(&report));
+        println!("{}", demo_report::describe(&report));
     }
     trainer_stop_tx.send(true).ok();
     match tokio::time::timeout(Duration::from_secs(15), trainer).await {

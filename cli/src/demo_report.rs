@@ -118,7 +118,7 @@ fn stored_frames(text: &str, robot: &str) -> u64 {
 /// Builds the report after the agents stopped (their buffers flushed): polls the trainer's
 /// /metrics until every sent frame is stored or 10 s passed.
 pub async fn build(
-    transport: &'static str,
+    plain_tcp: bool,
     robots: &[(RobotId, Arc<LiveView>)],
     trainer: Option<SocketAddr>,
     push: Option<(usize, f64)>,
@@ -168,7 +168,7 @@ pub async fn build(
     let trainer_link_losses = per_robot.iter().map(|r| r.trainer_link_losses).sum();
     Report {
         robots: robots.len(),
-        transport,
+        transport: if plain_tcp { "plain TCP" } else { "mutual TLS" },
         wall_s,
         frames_sent,
         frames_stored,
