@@ -90,14 +90,23 @@ only() { # crate allowed...: fails when the crate depends on any other sentinel 
   if [ -n "$extra" ]; then echo "FAIL: $crate depends on $(echo $extra)"; layering=1; fi
 }
 only sentinel-protocol
+only sentinel-net sentinel-protocol
 only sentinel-ros2 sentinel-protocol
 only sentinel-scorer sentinel-protocol
 only sentinel-dataset sentinel-protocol sentinel-ros2
 only sentinel-sim sentinel-protocol sentinel-dataset sentinel-ros2
 only sentinel-model sentinel-protocol sentinel-scorer sentinel-dataset sentinel-ros2
 only sentinel-telemetry
-only sentinel-agent sentinel-protocol sentinel-scorer sentinel-dataset sentinel-ros2 sentinel-telemetry sentinel-sim
-only sentinel-trainer sentinel-protocol sentinel-dataset sentinel-ros2 sentinel-model sentinel-scorer sentinel-telemetry
+only sentinel-agent sentinel-protocol sentinel-net sentinel-scorer sentinel-dataset sentinel-ros2 sentinel-telemetry sentinel-sim
+only sentinel-trainer sentinel-protocol sentinel-net sentinel-dataset sentinel-ros2 sentinel-model sentinel-scorer sentinel-telemetry
+# The ground floor is only the contract: the protocol and every crate that is not a network
+# process (scorer, ROS 2 messages, data sets, simulator, model) link no Zenoh and no async
+# runtime at any depth; the network runtime is sentinel-net's alone.
+for crate in sentinel-protocol sentinel-scorer sentinel-ros2 sentinel-dataset sentinel-sim sentinel-model; do
+  if cargo tree --locked -p "$crate" -e normal --prefix none | grep -E '^(zenoh(-[a-z0-9-]+)?|tokio) v'; then
+    echo "FAIL: $crate links zenoh or tokio"; layering=1
+  fi
+done
 # The agent stays small: no ML framework in its tree; without its `sim` feature, no simulator.
 if cargo tree --locked -p sentinel-agent -e normal --prefix none | grep -E '^burn(-[a-z-]+)? v'; then
   echo "FAIL: sentinel-agent depends on burn"; layering=1
@@ -105,21 +114,17 @@ fi
 if deps_of sentinel-agent --no-default-features | grep -qx sentinel-sim; then
   echo "FAIL: sentinel-agent without its sim feature still links sentinel-sim"; layering=1
 fi
-# The data-set crate carries no ML framework, and no Zenoh of its own (the protocol's config
-# helpers bring zenoh's config types, nothing more).
+# The data-set crate carries no ML framework.
 if cargo tree --locked -p sentinel-dataset -e normal --prefix none | grep -E '^burn(-[a-z-]+)? v'; then
   echo "FAIL: sentinel-dataset depends on burn"; layering=1
 fi
-if cargo tree --locked -p sentinel-dataset -e normal --prefix none --depth 1 | grep -E '^zenoh(-[a-z-]+)? v'; then
-  echo "FAIL: sentinel-dataset depends on zenoh directly"; layering=1
-fi
-# No Zenoh session may ever scout: configs come only from protocol::zenoh_config, which
+# No Zenoh session may ever scout: configs come only from sentinel-net's config module, which
 # switches multicast and gossip scouting off. Any other file naming zenoh and building a
 # default Config is a bug.
-for f in $(grep -rl --include='*.rs' 'zenoh' protocol ros2 scorer dataset model sim telemetry agent trainer cli tests 2>/dev/null); do
-  case "$f" in protocol/src/zenoh_config.rs) continue ;; esac
+for f in $(grep -rl --include='*.rs' 'zenoh' protocol net ros2 scorer dataset model sim telemetry agent trainer cli tests 2>/dev/null); do
+  case "$f" in net/src/config/*.rs) continue ;; esac
   if grep -nE '(^|[^A-Za-z0-9_])Config::(default|from_file|from_env|from_json5)\(' "$f"; then
-    echo "FAIL: $f builds a zenoh Config outside protocol/src/zenoh_config.rs"; layering=1
+    echo "FAIL: $f builds a zenoh Config outside net/src/config/"; layering=1
   fi
 done
 # The Python clients the tests drive (eclipse-zenoh) start from zenoh's default config, whose

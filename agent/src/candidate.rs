@@ -165,7 +165,7 @@ impl CandidateUpdates {
                     }
                     Err(r) => {
                         tracing::warn!(error = %r, "candidate rejected; production goes on alone");
-                        self.metrics.candidate_order(r.reason.as_str()).inc();
+                        self.metrics.candidate_order(r.reason.name()).inc();
                         let detail = sentinel_protocol::agent_to_trainer::clip_text(r.detail);
                         let reason = r.reason;
                         (r.version, AckVerdict::Rejected { reason, detail })

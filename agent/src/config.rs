@@ -3,8 +3,9 @@
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
+use sentinel_net::ZenohArgs;
 pub use sentinel_protocol::alarm::AlarmPolicy;
-use sentinel_protocol::{ChannelLayout, FleetId, InputSet, Rate, RobotId, ZenohArgs};
+use sentinel_protocol::{ChannelLayout, FleetId, InputSet, Rate, RobotId};
 use sentinel_ros2::{KeyLayout, TopicAddress};
 use serde::{Deserialize, Serialize};
 

@@ -8,7 +8,7 @@
 //! The behaviour lives in small cores that tests drive without a network:
 //! [`scoring::ScoringCore`] (one frame in: chunk, window, swap point, score, alarm) and
 //! [`offline_buffer::OfflineBuffer`] (what the uplink holds, sends, resends and drops),
-//! [`ros2_source::Ros2Source`] (a ROS 2 robot's JointState samples in, frames out),
+//! [`source::Ros2Source`] (a ROS 2 robot's JointState samples in, frames out),
 //! [`shadow::Shadow`] (a candidate scoring next to production) and [`candidate::ShadowBatch`]
 //! (what the next shadow report holds);
 //! [`runtime`] is the thin thread-and-tasks shell around them, and its network tasks (the
@@ -22,18 +22,18 @@ pub mod candidate;
 pub mod config;
 pub mod frames;
 mod link;
+pub mod live;
 pub mod metrics;
 pub mod model_store;
 pub mod offline_buffer;
-pub mod ros2_source;
 pub mod runtime;
 pub mod scoring;
 pub mod shadow;
-pub mod sim_source;
 pub mod source;
 pub mod spill;
 pub mod update;
 mod uplink;
 
 pub use config::{AgentConfig, AlarmPolicy, SourceConfig};
-pub use runtime::{run, AgentHooks, LiveView};
+pub use live::LiveView;
+pub use runtime::{run, AgentHooks};

@@ -9,6 +9,7 @@
 //! a router restart, a healed partition) the uplink says so, and the update task asks the
 //! trainer for the current model, so a model published while the robot was away arrives.
 
+use sentinel_protocol::clock::unix_now_ns;
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{mpsc as std_mpsc, Arc};
@@ -22,9 +23,9 @@ use zenoh::qos::{CongestionControl, Priority};
 use zenoh::Session;
 
 use crate::config::AgentConfig;
+use crate::live::LiveView;
 use crate::metrics::AgentMetrics;
 use crate::model_store::{minimum_update_version, ModelStore};
-use crate::runtime::{now_ns, LiveView};
 use crate::update::{self, Compatibility, LoadedModel, Rejection};
 
 /// The fleet session once it is open.
@@ -161,7 +162,7 @@ pub(crate) async fn publish_status(
         let version = view.model_version.load(Ordering::Relaxed);
         let status = AgentStatus {
             robot: config.robot.clone(),
-            timestamp_ns: now_ns(),
+            timestamp_ns: unix_now_ns(),
             state: if view.unmonitorable.load(Ordering::Relaxed) {
                 AgentState::Unmonitorable
             } else if version == 0 {
@@ -178,6 +179,9 @@ pub(crate) async fn publish_status(
             frames_buffered: view.frames_buffered.load(Ordering::Relaxed),
             frames_dropped: metrics.frames_dropped.get(),
             agent_version: env!("CARGO_PKG_VERSION").into(),
+            needs_format: u8::try_from(metrics.needs_format.get())
+                .ok()
+                .filter(|needs| *needs > 0),
         };
         if let Ok(bytes) = encode(&status) {
             if let Err(e) = session.put(&key, bytes).await {
@@ -217,6 +221,7 @@ impl Updates {
                 version: model.version,
                 reason: RejectReason::Persist,
                 detail: e.to_string(),
+                needs_format: None,
             })?;
             Ok::<_, Rejection>(model)
         })
@@ -226,6 +231,7 @@ impl Updates {
                 let version = model.version;
                 self.current_version.store(version, Ordering::SeqCst);
                 self.swap_tx.send(model).ok();
+                self.metrics.needs_format.set(0);
                 tracing::info!(version, "model accepted");
                 (version, AckVerdict::Accepted, "accepted")
             }
@@ -239,6 +245,11 @@ impl Updates {
                 });
             }
             Ok(Err(r)) => {
+                if let Some(needs) = r.needs_format {
+                    // Only a newer model than any refused before raises the flag; an older
+                    // one that needs an upgrade says nothing new.
+                    self.metrics.needs_format.set(i64::from(needs));
+                }
                 tracing::warn!(error = %r, "model rejected; the previous model keeps scoring");
                 let detail = sentinel_protocol::agent_to_trainer::clip_text(r.detail.clone());
                 (
@@ -247,7 +258,7 @@ impl Updates {
                         reason: r.reason,
                         detail,
                     },
-                    r.reason.as_str(),
+                    r.reason.name(),
                 )
             }
             Err(e) => {

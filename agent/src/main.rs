@@ -7,7 +7,8 @@ use std::path::PathBuf;
 use clap::Parser;
 use sentinel_agent::config::Ros2Source;
 use sentinel_agent::{AgentConfig, AgentHooks, SourceConfig};
-use sentinel_protocol::{FleetId, InputSet, Rate, RobotId, ZenohFlags};
+use sentinel_net::ZenohFlags;
+use sentinel_protocol::{FleetId, InputSet, Rate, RobotId};
 use sentinel_ros2::KeyLayout;
 
 /// The Sentinel agent: reads the robot's joint torques (12 sensors, or a ROS 2 robot's JointState

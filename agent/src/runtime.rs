@@ -14,10 +14,10 @@
 //! is [`ScoringCore`]'s, what the network tasks do is `link`'s (the session is opened
 //! there, in the background, for as long as it takes): this module only wires them together.
 
-use std::collections::VecDeque;
-use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
+use sentinel_protocol::clock::unix_now_ns;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{mpsc as std_mpsc, Arc, Mutex, OnceLock};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, Context};
 use prometheus_client::metrics::histogram::Histogram;
@@ -31,11 +31,11 @@ use zenoh::Session;
 use crate::candidate::{self, CandidateChange, CandidateUpdates, ShadowNote};
 use crate::config::{AgentConfig, SourceConfig};
 use crate::link::{self, Updates};
+use crate::live::LiveView;
 use crate::metrics::AgentMetrics;
 use crate::model_store::ModelStore;
-use crate::ros2_source::{self, Ros2Metrics, Ros2Source};
 use crate::scoring::ScoringCore;
-use crate::source::{self, FrameSource, Next, SimControl};
+use crate::source::{self, FrameSource, Next, Ros2Metrics, SimControl, SourceContext};
 use crate::spill::Spill;
 use crate::update::{self, Compatibility, LoadedModel};
 use crate::uplink::{self, Holding, UplinkKeys};
@@ -44,75 +44,6 @@ use crate::uplink::{self, Holding, UplinkKeys};
 const CLOSE_TIMEOUT: Duration = Duration::from_secs(10);
 /// Where, inside the model directory, chunks wait on disk for the trainer's acknowledgement.
 pub const SPILL_DIR: &str = "outbox";
-/// Latencies kept for the live p99.
-const LATENCY_RING: usize = 1024;
-
-/// Wall clock, ns since the Unix epoch.
-pub(crate) fn now_ns() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.as_nanos() as u64)
-        .unwrap_or(0)
-}
-
-/// What the agent is doing right now, for in-process viewers (the demo's terminal view).
-#[derive(Debug, Default)]
-pub struct LiveView {
-    /// Version of the model in use (0: learning).
-    pub model_version: AtomicU64,
-    /// Version of the candidate in shadow (0: none).
-    pub candidate_version: AtomicU64,
-    /// Last score, f32 bits (NaN before the first).
-    pub last_score: AtomicU32,
-    /// Threshold, f32 bits.
-    pub threshold: AtomicU32,
-    /// Whether an alarm is active.
-    pub alarm_active: AtomicBool,
-    /// Alarms raised.
-    pub alarms_raised: AtomicU64,
-    /// Windows scored.
-    pub windows_scored: AtomicU64,
-    /// Frames waiting in the offline buffer.
-    pub frames_buffered: AtomicU64,
-    /// Valid frames handed to the uplink (each is sent once; what a trainer should store).
-    pub frames_valid: AtomicU64,
-    /// Whether a trainer listens.
-    pub connected: AtomicBool,
-    /// Times a trainer that listened stopped listening (`trainer_link_losses_total`).
-    pub trainer_link_losses: AtomicU64,
-    /// Whether the source's data cannot be scored (a ROS 2 JointState without effort).
-    pub unmonitorable: AtomicBool,
-    /// The metrics URL, once bound.
-    pub metrics_url: Mutex<Option<String>>,
-    latencies: Mutex<VecDeque<f32>>,
-}
-
-impl LiveView {
-    /// The 99th percentile of the last scoring latencies, seconds.
-    pub fn latency_p99(&self) -> Option<f32> {
-        let ring = self.latencies.lock().unwrap_or_else(|p| p.into_inner());
-        if ring.is_empty() {
-            return None;
-        }
-        let mut v: Vec<f32> = ring.iter().copied().collect();
-        v.sort_by(f32::total_cmp);
-        Some(v[((v.len() as f64 * 0.99).ceil() as usize).clamp(1, v.len()) - 1])
-    }
-
-    pub(crate) fn record_latency(&self, seconds: f32) {
-        let mut ring = self.latencies.lock().unwrap_or_else(|p| p.into_inner());
-        if ring.len() == LATENCY_RING {
-            ring.pop_front();
-        }
-        ring.push_back(seconds);
-    }
-
-    /// The last score, if a window was scored.
-    pub fn score(&self) -> Option<f32> {
-        let s = f32::from_bits(self.last_score.load(Ordering::Relaxed));
-        (self.windows_scored.load(Ordering::Relaxed) > 0).then_some(s)
-    }
-}
 
 /// Handles for whoever runs the agent in-process.
 #[derive(Debug, Clone, Default)]
@@ -199,39 +130,20 @@ pub async fn run(
     let (note_tx, note_rx) = mpsc::channel::<ShadowNote>(candidate::NOTE_QUEUE);
 
     // Scoring first: the hot thread runs from here on, whatever the network does.
-    let mut ros2_task = None;
+    let opened = source::open(
+        &config.source,
+        &SourceContext {
+            robot: &config.robot,
+            rate: config.rate_hz,
+            inputs: &config.inputs.channels(),
+            start_ns: unix_now_ns(),
+            control: hooks.sim.clone(),
+            ros2: ros2_metrics.clone().map(|m| (m, hooks.view.clone())),
+        },
+    )?;
+    let ros2_task = opened.feed;
     let hot = {
-        let source: Box<dyn FrameSource> = match (&config.source, &ros2_metrics) {
-            (SourceConfig::Ros2(ros2), Some(ros2_metrics)) => {
-                let (queue, samples) = ros2_source::queue(ros2.queue);
-                let key = ros2.address().key_expr()?;
-                let session = ros2
-                    .zenoh
-                    .to_config()
-                    .context("the [source.zenoh] of the ROS 2 source")?;
-                ros2_task = Some(tokio::spawn(ros2_source::subscribe(
-                    session,
-                    key,
-                    queue,
-                    ros2_metrics.clone(),
-                )));
-                Box::new(Ros2Source::new(
-                    ros2,
-                    config.rate_hz.hz(),
-                    samples,
-                    ros2_metrics.clone(),
-                    hooks.view.clone(),
-                ))
-            }
-            _ => source::open(
-                &config.source,
-                &config.robot,
-                config.rate_hz,
-                &config.inputs.channels(),
-                now_ns(),
-                hooks.sim.clone(),
-            )?,
-        };
+        let source = opened.frames;
         let ctx = HotLoop {
             joints,
             stamp_to_score: ros2_metrics.map(|m| m.stamp_to_score),
@@ -461,7 +373,7 @@ impl HotLoop {
                 }
             }
             if let (Some(delay), Some(window)) = (&self.stamp_to_score, &outcome.scored) {
-                delay.observe(now_ns().saturating_sub(window.end_ns) as f64 / 1e9);
+                delay.observe(unix_now_ns().saturating_sub(window.end_ns) as f64 / 1e9);
             }
             if let Some(chunk) = outcome.chunk {
                 self.chunks.send(chunk).ok();

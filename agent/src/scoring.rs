@@ -12,8 +12,8 @@ use std::time::Instant;
 use sentinel_protocol::{AlarmEvent, AlarmState, ChannelLayout, RobotId, TorqueChunk};
 
 use crate::frames::{Chunker, FrameError, FrameValidator, WindowCutter};
+use crate::live::LiveView;
 use crate::metrics::{AgentMetrics, SkipReason};
-use crate::runtime::LiveView;
 use crate::shadow::{Shadow, ShadowWindow};
 use crate::update::LoadedModel;
 use sentinel_protocol::alarm::{AlarmPolicy, Hysteresis, Transition};

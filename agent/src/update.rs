@@ -8,7 +8,9 @@ use std::sync::{Arc, OnceLock};
 
 use sentinel_protocol::bundle::VerifyPolicy;
 use sentinel_protocol::channels::JointMap;
-use sentinel_protocol::{FleetId, ModelBundle, Rate, RejectReason, RobotId, TrustedKeys};
+use sentinel_protocol::{
+    BundleError, FleetId, ModelBundle, Rate, RejectReason, RobotId, TrustedKeys,
+};
 use sentinel_scorer::{Scorer, ScorerError, WindowScore};
 
 /// Which values of the agent's frames a model reads, in the model's order (its reconstructed
@@ -85,7 +87,7 @@ impl LoadedModel {
 
 /// A refused bundle.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("model v{version} rejected ({}): {detail}", reason.as_str())]
+#[error("model v{version} rejected ({}): {detail}", reason.name())]
 pub struct Rejection {
     /// The version it claimed (0 when unreadable).
     pub version: u64,
@@ -93,6 +95,22 @@ pub struct Rejection {
     pub reason: RejectReason,
     /// The error message.
     pub detail: String,
+    /// For [`RejectReason::NeedsUpgrade`]: the format the model needs.
+    pub needs_format: Option<u8>,
+}
+
+impl Rejection {
+    fn of_bundle(version: u64, error: &BundleError) -> Self {
+        Rejection {
+            version,
+            reason: error.reason(),
+            detail: error.to_string(),
+            needs_format: match error {
+                BundleError::NeedsUpgrade { needs, .. } => Some(*needs),
+                _ => None,
+            },
+        }
+    }
 }
 
 /// What a model must match to run on this agent.
@@ -121,11 +139,7 @@ pub fn load(
     compat: &Compatibility,
     min_version: Option<u64>,
 ) -> Result<LoadedModel, Rejection> {
-    let bundle = ModelBundle::from_bytes(bytes).map_err(|e| Rejection {
-        version: 0,
-        reason: e.reason(),
-        detail: e.to_string(),
-    })?;
+    let bundle = ModelBundle::from_bytes(bytes).map_err(|e| Rejection::of_bundle(0, &e))?;
     // Only the claimed version, for the rejection ack: nothing else of an unverified
     // manifest is decoded.
     let claimed = bundle.claimed_identity().map_or(0, |(_, version)| version);
@@ -138,15 +152,12 @@ pub fn load(
                 min_version,
             },
         )
-        .map_err(|e| Rejection {
-            version: claimed,
-            reason: e.reason(),
-            detail: e.to_string(),
-        })?;
+        .map_err(|e| Rejection::of_bundle(claimed, &e))?;
     let m = &verified.manifest;
     let incompatible = |detail: String| Rejection {
         version: m.version,
         reason: RejectReason::Incompatible,
+        needs_format: None,
         detail,
     };
     let window = (m.window.length as usize, m.window.stride as usize);
@@ -266,6 +277,35 @@ mod tests {
             lacking.detail
         );
         assert!(load(&conditioned, &trusted, &compat(), None).is_ok());
+    }
+
+    #[test]
+    fn a_model_needing_a_newer_format_is_refused_as_needs_upgrade_naming_the_format() {
+        let key = TrainerKey::from_seed([6; 32]);
+        let trusted = TrustedKeys::new([key.public_key()]);
+        let robot = RobotId::new("arm-01").unwrap();
+        let inputs = sentinel_protocol::InputSet::TorquesKinematics.channels();
+        let mut manifest = test_util::with_inputs(test_util::manifest(robot, 3, 30), &inputs);
+        manifest.min_format = sentinel_protocol::FORMAT_VERSION + 1;
+        let weights = test_util::random_weights(&manifest, &mut StdRng::seed_from_u64(1));
+        let bytes = UnsignedBundle::new(manifest.clone(), weights.clone())
+            .unwrap()
+            .sign(&key)
+            .to_bytes();
+        let refused = load(&bytes, &trusted, &compat(), None).unwrap_err();
+        assert_eq!(refused.reason, RejectReason::NeedsUpgrade);
+        assert_eq!(
+            refused.needs_format,
+            Some(sentinel_protocol::FORMAT_VERSION + 1)
+        );
+        assert_eq!(refused.version, 3);
+        // The same model at this build's format runs.
+        manifest.min_format = sentinel_protocol::FORMAT_VERSION;
+        let runnable = UnsignedBundle::new(manifest, weights)
+            .unwrap()
+            .sign(&key)
+            .to_bytes();
+        assert!(load(&runnable, &trusted, &compat(), None).is_ok());
     }
 
     #[test]

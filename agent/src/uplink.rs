@@ -2,6 +2,7 @@
 //! disk in [`Spill`]) until the trainer acknowledges it stored it, and sent while a trainer
 //! listens. The fleet session comes from `link`, whenever it opens.
 
+use sentinel_protocol::clock::unix_now_ns;
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -12,9 +13,9 @@ use zenoh::qos::CongestionControl;
 use zenoh::Session;
 
 use crate::link::SessionSlot;
+use crate::live::LiveView;
 use crate::metrics::AgentMetrics;
 use crate::offline_buffer::{Dropped, Held, OfflineBuffer};
-use crate::runtime::{now_ns, LiveView};
 use crate::spill::Spill;
 
 /// How often the uplink re-checks whether a trainer is listening.
@@ -118,12 +119,12 @@ pub(crate) async fn uplink(
                         tracing::warn!("no trainer subscribed (router down?): holding frames");
                     }
                 }
-                let expired = buffer.expire(now_ns());
+                let expired = buffer.expire(unix_now_ns());
                 outbox.dropped(expired);
             }
         }
         if let Some(p) = &publisher {
-            let now = now_ns();
+            let now = unix_now_ns();
             while let Some(chunk) = buffer.next_to_send(now) {
                 let bytes = match encode(&chunk) {
                     Ok(b) => b,
@@ -239,7 +240,7 @@ impl Outbox {
 
     /// Holds a new chunk, on disk too.
     fn take(&mut self, chunk: TorqueChunk, buffer: &mut OfflineBuffer) {
-        let arrived_ns = now_ns();
+        let arrived_ns = unix_now_ns();
         if let Some(spill) = &self.spill {
             let held = Held {
                 arrived_ns,

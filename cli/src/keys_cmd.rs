@@ -24,7 +24,7 @@ pub fn keys(args: KeysArgs) -> anyhow::Result<()> {
         writeln!(
             out,
             "{:<14} {:<48} {}",
-            topic.suffix(),
+            topic.name(),
             robot_key(&args.fleet, &args.robot, topic),
             fleet_wildcard(&args.fleet, topic)
         )?;
@@ -74,13 +74,12 @@ pub fn acl(args: AclArgs) -> anyhow::Result<()> {
     );
     robots.sort();
     robots.dedup();
-    let acl =
-        sentinel_protocol::acl::router_access_control(&sentinel_protocol::acl::FleetIdentities {
-            fleet: args.fleet,
-            robots,
-            trainer: args.trainer_cn,
-            operators: args.operators,
-        });
+    let acl = sentinel_net::acl::router_access_control(&sentinel_net::acl::FleetIdentities {
+        fleet: args.fleet,
+        robots,
+        trainer: args.trainer_cn,
+        operators: args.operators,
+    });
     println!("{}", serde_json::to_string_pretty(&acl)?);
     Ok(())
 }

@@ -6,15 +6,16 @@
 //! every chunk strictly and reports what arrived. The frames are synthetic sine waves, not
 //! physics: the simulator issue brings real arms, the fleet issue the real agents.
 
+use sentinel_protocol::clock::unix_now_ns;
 use std::collections::BTreeMap;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, Context};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
+use sentinel_net::config::{client_config, router_config, LOOPBACK_ANY_PORT};
+use sentinel_net::session::{bound_loopback_endpoint, wait_for_subscriber};
 use sentinel_protocol::keys::{fleet_wildcard, parse_key, robot_key, Topic};
-use sentinel_protocol::session::{bound_loopback_endpoint, wait_for_subscriber};
-use sentinel_protocol::zenoh_config::{client_config, router_config, LOOPBACK_ANY_PORT};
 use sentinel_protocol::{decode, encode, ChannelLayout, FleetId, InputSet, RobotId, TorqueChunk};
 use zenoh::qos::CongestionControl;
 use zenoh::sample::SampleKind;
@@ -48,13 +49,6 @@ const STEP: Duration = Duration::from_secs(10);
 
 /// After the robots stop, how long the monitor waits for chunks still in flight.
 const DRAIN: Duration = Duration::from_secs(2);
-
-fn now_ns() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.as_nanos() as u64)
-        .unwrap_or(0)
-}
 
 /// Awaits one zenoh step (open, declare, close) under the [`STEP`] timeout.
 async fn step<T, F>(what: &str, fut: F) -> anyhow::Result<T>
@@ -135,7 +129,7 @@ async fn robot_task(
     let mut ticker = tokio::time::interval(chunk_period);
     ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
     let stream = rng.gen();
-    let start_ns = now_ns();
+    let start_ns = unix_now_ns();
     let started = Instant::now();
     let mut sent = Sent {
         robot: robot.clone(),
@@ -249,7 +243,7 @@ async fn run_async(args: LoopbackArgs) -> anyhow::Result<()> {
             }
             sample = torque.recv_async() => {
                 let sample = sample.map_err(|e| anyhow!("{e}"))?;
-                let received_ns = now_ns();
+                let received_ns = unix_now_ns();
                 match decode::<TorqueChunk>(&sample.payload().to_bytes()) {
                     Ok(chunk) => {
                         let key_robot = parse_key(sample.key_expr().as_str()).map(|k| k.robot).ok();

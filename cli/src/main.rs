@@ -3,11 +3,9 @@
 //! The fleet demo (`demo`), a router, the simulator (`sim`), training and evaluation, offline
 //! scoring, benchmarks, trainer keys, the fleet PKI, bundle inspection and the key space.
 
-mod bench_cmd;
+mod bench;
 mod bundle_cmd;
 mod demo;
-mod demo_report;
-mod demo_shadow;
 mod keys_cmd;
 mod loopback;
 mod model_cmd;
@@ -45,7 +43,7 @@ enum Command {
     Sim(sim_cmd::SimArgs),
     /// Benchmarks (release build): `sentinel bench scorer`.
     #[command(subcommand)]
-    Bench(bench_cmd::BenchCommand),
+    Bench(bench::BenchCommand),
     /// Print the Zenoh key expressions of a robot (and the fleet-wide wildcards).
     Keys(keys_cmd::KeysArgs),
     /// Print the router's access control for a fleet (default deny; each robot's certificate
@@ -88,7 +86,7 @@ fn main() -> anyhow::Result<()> {
         Command::Router(args) => router_cmd::run(args),
         Command::Loopback(args) => loopback::run(args),
         Command::Sim(args) => sim_cmd::run(args),
-        Command::Bench(cmd) => bench_cmd::run(cmd),
+        Command::Bench(cmd) => bench::run(cmd),
         Command::Keys(args) => keys_cmd::keys(args),
         Command::Keygen(args) => keys_cmd::keygen(args),
         Command::Acl(args) => keys_cmd::acl(args),

@@ -12,7 +12,8 @@ use rcgen::{
     BasicConstraints, CertificateParams, DistinguishedName, DnType, ExtendedKeyUsagePurpose, IsCa,
     Issuer, KeyPair, KeyUsagePurpose,
 };
-use sentinel_protocol::{FleetId, RobotId, TlsFiles};
+use sentinel_net::TlsFiles;
+use sentinel_protocol::{FleetId, RobotId};
 use sentinel_telemetry::durable::{write_atomic, write_atomic_private};
 use time::{Duration, OffsetDateTime};
 

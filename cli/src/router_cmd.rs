@@ -6,8 +6,8 @@
 use std::path::PathBuf;
 
 use anyhow::{anyhow, Context};
-use sentinel_protocol::session::bound_loopback_endpoint;
-use sentinel_protocol::zenoh_config::{Mode, ZenohArgs, ZenohFlags};
+use sentinel_net::config::{Mode, ZenohArgs, ZenohFlags};
+use sentinel_net::session::bound_loopback_endpoint;
 
 /// Options of `sentinel router`.
 #[derive(clap::Args, Debug)]

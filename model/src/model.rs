@@ -15,11 +15,10 @@
 
 use burn::module::{Module, Param};
 use burn::prelude::*;
-use burn::tensor::activation::{sigmoid, tanh};
 use burn::tensor::TensorData;
 use rand::rngs::StdRng;
 
-use crate::fused::{gelu, has_fused_ops, lstm_recurrence};
+use crate::fused::{gelu, has_fused_ops, lstm_cell, lstm_recurrence};
 use rand::{Rng, SeedableRng};
 
 /// A sequence as one `[batch, features]` tensor per time step.
@@ -226,19 +225,6 @@ impl LstmLayer {
         }
         out
     }
-}
-
-/// One LSTM step from its pre-activation gates `[batch, 4H]` (order i, f, g, o) and the cell
-/// state `[batch, H]`: returns the new `(h, c)`.
-pub fn lstm_cell(gates: Tensor<2>, c: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
-    let hidden = gates.dims()[1] / 4;
-    let sig = sigmoid(gates.clone());
-    let input_gate = sig.clone().narrow(1, 0, hidden);
-    let forget_gate = sig.clone().narrow(1, hidden, hidden);
-    let output_gate = sig.narrow(1, 3 * hidden, hidden);
-    let candidate = tanh(gates.narrow(1, 2 * hidden, hidden));
-    let c = forget_gate * c + input_gate * candidate;
-    (output_gate * tanh(c.clone()), c)
 }
 
 /// A stack of LSTM layers (`torch.nn.LSTM(num_layers = n)`).

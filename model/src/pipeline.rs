@@ -433,6 +433,7 @@ impl TrainedModel {
             calibration: self.calibration.clone(),
             training: self.training.clone(),
             metrics: Default::default(),
+            min_format: sentinel_protocol::OLDEST_FORMAT,
         }
     }
 

@@ -4,8 +4,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::channels::{N_CHANNELS, N_JOINTS};
 use crate::codec::{
-    check_counter, check_finite, check_len, check_plausible, check_text, InvalidMessage, Message,
-    MessageKind,
+    check_counter, check_finite, check_len, check_plausible, check_text, DecodeError,
+    ExtensionReader, ExtensionWriter, InvalidMessage, Message, MessageKind,
 };
 use crate::ids::RobotId;
 use crate::inputs::{
@@ -104,17 +104,7 @@ pub fn check_joint_names(field: &'static str, joints: &[String]) -> Result<(), I
 /// cap only bounds what a confused peer can make a trainer allocate per message.
 pub const MAX_FRAMES_PER_CHUNK: u32 = 6000;
 
-/// The largest sequence number, frame index or robot-clock timestamp (ns) a message may carry:
-/// 2^62. No real stream comes near it (2^62 ns after 1970 is the year 2116; 2^62 frames at
-/// 1 kHz take 146 million years), and it leaves receivers room to add a chunk's length or a
-/// window's duration without overflowing a `u64`.
-pub const MAX_COUNTER: u64 = 1 << 62;
-
-/// The largest magnitude of a frame value: 10^6. Joint torques of industrial arms stay under
-/// 10^4 N m, positions under 10^2 rad, velocities under 10^3 rad/s; a value beyond 10^6 is a
-/// broken sensor or a crafted message, and refusing it keeps the squares and sums that
-/// normalization and scoring compute (over at most 6000 frames) far below `f32::MAX`.
-pub const MAX_ABS_VALUE: f32 = 1.0e6;
+pub use crate::codec::{MAX_ABS_VALUE, MAX_COUNTER};
 
 /// The highest sample rate a chunk may state, Hz (joint controllers run at 1-8 kHz).
 pub const MAX_SAMPLE_RATE_HZ: f32 = 100_000.0;
@@ -359,6 +349,10 @@ pub struct AgentStatus {
     pub frames_dropped: u64,
     /// The agent's software version.
     pub agent_version: String,
+    /// The format the agent would need to run the newest model it was offered, when that is
+    /// newer than it speaks ("needs upgrade"); `None` when it runs what it is given. Format 7.
+    #[serde(skip)]
+    pub needs_format: Option<u8>,
 }
 
 impl Message for AgentStatus {
@@ -370,61 +364,55 @@ impl Message for AgentStatus {
         }
         check_text("agent_version", &self.agent_version, MAX_TEXT_LEN)
     }
-}
 
-/// Why an agent refused a bundle. Mirrors [`crate::BundleError::reason`] plus the agent-side
-/// failures that happen after verification.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-pub enum RejectReason {
-    /// The payload is not a well-formed bundle.
-    Malformed,
-    /// Signed by a key the agent does not trust.
-    UntrustedKey,
-    /// The signature does not match manifest and weights.
-    BadSignature,
-    /// Built for another robot.
-    WrongRobot,
-    /// Not newer than the agent's minimum version.
-    StaleVersion,
-    /// The manifest is inconsistent (channels, window, calibration).
-    BadManifest,
-    /// A required tensor is absent.
-    MissingTensor,
-    /// A tensor the architecture does not have.
-    UnexpectedTensor,
-    /// A tensor has the wrong shape or dtype.
-    WrongShape,
-    /// A MAF weight is non-zero where its mask is zero.
-    MaskViolation,
-    /// A weight is NaN or infinite.
-    NonFinite,
-    /// Verified, but this agent cannot run it (e.g. another window length or rate).
-    Incompatible,
-    /// Verified, but the agent could not store it.
-    Persist,
-    /// Built for another fleet.
-    WrongFleet,
-}
+    fn write_extensions(&self, fields: &mut ExtensionWriter) {
+        fields.field(7, &self.needs_format);
+    }
 
-impl RejectReason {
-    /// A fixed lowercase word for metric labels.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            RejectReason::Malformed => "malformed",
-            RejectReason::UntrustedKey => "untrusted_key",
-            RejectReason::BadSignature => "bad_signature",
-            RejectReason::WrongRobot => "wrong_robot",
-            RejectReason::StaleVersion => "stale_version",
-            RejectReason::BadManifest => "bad_manifest",
-            RejectReason::MissingTensor => "missing_tensor",
-            RejectReason::UnexpectedTensor => "unexpected_tensor",
-            RejectReason::WrongShape => "wrong_shape",
-            RejectReason::MaskViolation => "mask_violation",
-            RejectReason::NonFinite => "non_finite",
-            RejectReason::Incompatible => "incompatible",
-            RejectReason::Persist => "persist",
-            RejectReason::WrongFleet => "wrong_fleet",
+    fn read_extensions(&mut self, fields: &mut ExtensionReader<'_>) -> Result<(), DecodeError> {
+        if let Some(needs_format) = fields.field()? {
+            self.needs_format = needs_format;
         }
+        Ok(())
+    }
+}
+
+crate::vocabulary! {
+    /// Why an agent refused a bundle. Mirrors [`crate::BundleError::reason`] plus the agent-side
+    /// failures that happen after verification.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+    pub enum RejectReason("rejection reason") {
+        /// The payload is not a well-formed bundle.
+        Malformed => "malformed",
+        /// Signed by a key the agent does not trust.
+        UntrustedKey => "untrusted_key",
+        /// The signature does not match manifest and weights.
+        BadSignature => "bad_signature",
+        /// Built for another robot.
+        WrongRobot => "wrong_robot",
+        /// Not newer than the agent's minimum version.
+        StaleVersion => "stale_version",
+        /// The manifest is inconsistent (channels, window, calibration).
+        BadManifest => "bad_manifest",
+        /// A required tensor is absent.
+        MissingTensor => "missing_tensor",
+        /// A tensor the architecture does not have.
+        UnexpectedTensor => "unexpected_tensor",
+        /// A tensor has the wrong shape or dtype.
+        WrongShape => "wrong_shape",
+        /// A MAF weight is non-zero where its mask is zero.
+        MaskViolation => "mask_violation",
+        /// A weight is NaN or infinite.
+        NonFinite => "non_finite",
+        /// Verified, but this agent cannot run it (e.g. another window length or rate).
+        Incompatible => "incompatible",
+        /// Verified, but the agent could not store it.
+        Persist => "persist",
+        /// Built for another fleet.
+        WrongFleet => "wrong_fleet",
+        /// Signed and for this robot, but its manifest needs a newer format than the agent
+        /// speaks: the agent keeps the model it runs until it is upgraded. Format 7.
+        NeedsUpgrade => "needs_upgrade",
     }
 }
 
@@ -455,6 +443,16 @@ pub struct ModelAck {
 
 impl Message for ModelAck {
     const KIND: MessageKind = MessageKind::ModelAck;
+
+    fn required_format(&self) -> u8 {
+        match self.verdict {
+            AckVerdict::Rejected {
+                reason: RejectReason::NeedsUpgrade,
+                ..
+            } => 7,
+            _ => crate::codec::OLDEST_FORMAT,
+        }
+    }
 
     fn validate(&self) -> Result<(), InvalidMessage> {
         match &self.verdict {

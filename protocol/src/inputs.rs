@@ -9,7 +9,6 @@
 use serde::{Deserialize, Serialize};
 
 use crate::channels::{CHANNEL_NAMES, N_JOINTS};
-use crate::scoring::UnknownName;
 
 /// The per-axis signals of voraus-AD, the vocabulary channel names are built from.
 pub const AXIS_SIGNALS: [&str; 21] = [
@@ -185,65 +184,33 @@ impl InputChannels {
     }
 }
 
-/// The named input sets (`--inputs`, the trainer's `inputs`), all for a 6-axis arm: two torque
-/// sensors per joint, or a ROS 2 JointState's one effort per joint. The discriminants are the wire
-/// encoding: append, never reorder.
-///
-/// In config files and JSON a set is its name; on the wire (postcard) it is one byte, its index
-/// in [`InputSet::ALL`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
-pub enum InputSet {
-    /// The 12 torques alone: the paper's model and every bundle before context existed.
-    Torques = 0,
-    /// The torques, conditioned on the 6 joint positions and the 6 joint velocities (what a
-    /// ROS 2 `JointState` carries besides effort).
-    TorquesKinematics = 1,
-    /// As [`InputSet::TorquesKinematics`], plus the controller's 6 target (feed-forward)
-    /// torques as context, where the data has them (voraus-AD, the simulator). The default:
-    /// the best on the validation set (`model/EXPERIMENTS.md`).
-    #[default]
-    TorquesKinematicsTarget = 2,
-    /// What a ROS 2 arm's `sensor_msgs/JointState` carries for 6 joints: the 6 efforts
-    /// reconstructed, conditioned on the 6 joint positions and the 6 velocities (one torque per
-    /// joint, where voraus-AD arms have two sensors).
-    JointState = 3,
+crate::vocabulary! {
+    /// The named input sets (`--inputs`, the trainer's `inputs`), all for a 6-axis arm: two
+    /// torque sensors per joint, or a ROS 2 JointState's one effort per joint. The
+    /// discriminants are the wire encoding: append, never reorder.
+    ///
+    /// In config files and JSON a set is its name; on the wire (postcard) it is one byte, its
+    /// index in [`InputSet::ALL`].
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+    pub enum InputSet("input set", serde) {
+        /// The 12 torques alone: the paper's model and every bundle before context existed.
+        Torques = 0 => "torques" (help = "the 12 torques only (the paper)"),
+        /// The torques, conditioned on the 6 joint positions and the 6 joint velocities (what
+        /// a ROS 2 `JointState` carries besides effort).
+        TorquesKinematics = 1 => "torques+kinematics" (help = "12 torques reconstructed, conditioned on 6 joint positions and 6 velocities"),
+        /// As [`InputSet::TorquesKinematics`], plus the controller's 6 target (feed-forward)
+        /// torques as context, where the data has them (voraus-AD, the simulator). The
+        /// default: the best on the validation set (`model/EXPERIMENTS.md`).
+        #[default]
+        TorquesKinematicsTarget = 2 => "torques+kinematics+target" (help = "as torques+kinematics, plus the 6 target torques as context"),
+        /// What a ROS 2 arm's `sensor_msgs/JointState` carries for 6 joints: the 6 efforts
+        /// reconstructed, conditioned on the 6 joint positions and the 6 velocities (one torque
+        /// per joint, where voraus-AD arms have two sensors).
+        JointState = 3 => "joint-state" (help = "a ROS 2 JointState: 6 efforts reconstructed, 6 positions and 6 velocities as context"),
+    }
 }
 
 impl InputSet {
-    /// Every set, in `--help` order.
-    pub const ALL: [InputSet; 4] = [
-        InputSet::Torques,
-        InputSet::TorquesKinematics,
-        InputSet::TorquesKinematicsTarget,
-        InputSet::JointState,
-    ];
-
-    /// The set's name on the command line and in config files.
-    pub const fn name(self) -> &'static str {
-        match self {
-            InputSet::Torques => "torques",
-            InputSet::TorquesKinematics => "torques+kinematics",
-            InputSet::TorquesKinematicsTarget => "torques+kinematics+target",
-            InputSet::JointState => "joint-state",
-        }
-    }
-
-    /// One line for `--help`.
-    pub const fn describe(self) -> &'static str {
-        match self {
-            InputSet::Torques => "the 12 torques only (the paper)",
-            InputSet::TorquesKinematics => {
-                "12 torques reconstructed, conditioned on 6 joint positions and 6 velocities"
-            }
-            InputSet::TorquesKinematicsTarget => {
-                "as torques+kinematics, plus the 6 target torques as context"
-            }
-            InputSet::JointState => {
-                "a ROS 2 JointState: 6 efforts reconstructed, 6 positions and 6 velocities as context"
-            }
-        }
-    }
-
     /// The set's channels.
     pub fn channels(self) -> InputChannels {
         if self == InputSet::JointState {
@@ -280,56 +247,6 @@ pub fn joint_state_channels(joints: usize) -> InputChannels {
     InputChannels {
         reconstructed: per_axis("joint_effort", joints).collect(),
         context,
-    }
-}
-
-impl std::fmt::Display for InputSet {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl std::str::FromStr for InputSet {
-    type Err = UnknownName;
-
-    fn from_str(text: &str) -> Result<InputSet, UnknownName> {
-        UnknownName::find("input set", text, InputSet::ALL, InputSet::name)
-    }
-}
-
-impl Serialize for InputSet {
-    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
-        if serializer.is_human_readable() {
-            serializer.serialize_str(self.name())
-        } else {
-            serializer.serialize_u8(*self as u8)
-        }
-    }
-}
-
-impl<'de> Deserialize<'de> for InputSet {
-    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<InputSet, D::Error> {
-        use serde::de::Error;
-        if deserializer.is_human_readable() {
-            let text = String::deserialize(deserializer)?;
-            text.parse().map_err(D::Error::custom)
-        } else {
-            let index = u8::deserialize(deserializer)?;
-            InputSet::ALL
-                .get(usize::from(index))
-                .copied()
-                .ok_or_else(|| D::Error::custom(format!("unknown input set {index}")))
-        }
-    }
-}
-
-impl clap::ValueEnum for InputSet {
-    fn value_variants<'a>() -> &'a [Self] {
-        &InputSet::ALL
-    }
-
-    fn to_possible_value(&self) -> Option<clap::builder::PossibleValue> {
-        Some(clap::builder::PossibleValue::new(self.name()).help(self.describe()))
     }
 }
 

@@ -9,101 +9,55 @@
 //! new prefix, so both generations can share one router during a rolling upgrade. It is
 //! independent of the payload format version in [`crate::codec`].
 
-use std::fmt;
-
 use crate::ids::{FleetId, IdError, RobotId};
 
 /// First two chunks of every key.
 pub const PREFIX: &str = "sentinel/v1";
 
-/// What a key carries. The suffix of each topic follows the robot id.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum Topic {
-    /// Torque frame chunks, agent → trainer ([`crate::TorqueChunk`]).
-    Torque,
-    /// What the trainer stored of them, trainer → agent ([`crate::StoredAck`]).
-    TorqueAck,
-    /// Alarm raised/cleared events, agent → operators and trainer ([`crate::AlarmEvent`]).
-    Alarm,
-    /// Periodic agent status ([`crate::AgentStatus`]).
-    Status,
-    /// The agent's liveliness token (no payload).
-    Alive,
-    /// Signed model bundles, trainer → agent ([`crate::ModelBundle`]).
-    ModelBundle,
-    /// The agent's verdict on a bundle, agent → trainer ([`crate::ModelAck`]).
-    ModelAck,
-    /// Queryable served by the trainer: the robot's current bundle.
-    ModelCurrent,
-    /// Queryable served by the trainer: queue a retraining of the robot (query payload
-    /// [`crate::RetrainRequest`], reply [`crate::ControlReply`]).
-    ModelRetrain,
-    /// Queryable served by the trainer: republish an earlier version (query payload
-    /// [`crate::RollbackRequest`], reply [`crate::ControlReply`]).
-    ModelRollback,
-    /// A candidate bundle to shadow, or its withdrawal, trainer → agent
-    /// ([`crate::shadow::CandidateOrder`]).
-    ModelCandidate,
-    /// How the shadowed candidate compares with production, agent → trainer
-    /// ([`crate::ShadowReport`]).
-    Shadow,
-}
-
-impl Topic {
-    /// Every topic, in table order.
-    pub const ALL: [Topic; 12] = [
-        Topic::Torque,
-        Topic::TorqueAck,
-        Topic::Alarm,
-        Topic::Status,
-        Topic::Alive,
-        Topic::ModelBundle,
-        Topic::ModelAck,
-        Topic::ModelCurrent,
-        Topic::ModelRetrain,
-        Topic::ModelRollback,
-        Topic::ModelCandidate,
-        Topic::Shadow,
-    ];
-
-    /// The key chunks after `<robot>/`.
-    pub fn suffix(self) -> &'static str {
-        match self {
-            Topic::Torque => "torque",
-            Topic::TorqueAck => "torque/ack",
-            Topic::Alarm => "alarm",
-            Topic::Status => "status",
-            Topic::Alive => "alive",
-            Topic::ModelBundle => "model/bundle",
-            Topic::ModelAck => "model/ack",
-            Topic::ModelCurrent => "model/current",
-            Topic::ModelRetrain => "model/retrain",
-            Topic::ModelRollback => "model/rollback",
-            Topic::ModelCandidate => "model/candidate",
-            Topic::Shadow => "shadow",
-        }
-    }
-
-    fn from_suffix(suffix: &str) -> Option<Topic> {
-        Topic::ALL.into_iter().find(|t| t.suffix() == suffix)
-    }
-}
-
-impl fmt::Display for Topic {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.suffix())
+crate::vocabulary! {
+    /// What a key carries. Its name is the key chunks after the robot id.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+    pub enum Topic("topic") {
+        /// Torque frame chunks, agent → trainer ([`crate::TorqueChunk`]).
+        Torque => "torque",
+        /// What the trainer stored of them, trainer → agent ([`crate::StoredAck`]).
+        TorqueAck => "torque/ack",
+        /// Alarm raised/cleared events, agent → operators and trainer ([`crate::AlarmEvent`]).
+        Alarm => "alarm",
+        /// Periodic agent status ([`crate::AgentStatus`]).
+        Status => "status",
+        /// The agent's liveliness token (no payload).
+        Alive => "alive",
+        /// Signed model bundles, trainer → agent ([`crate::ModelBundle`]).
+        ModelBundle => "model/bundle",
+        /// The agent's verdict on a bundle, agent → trainer ([`crate::ModelAck`]).
+        ModelAck => "model/ack",
+        /// Queryable served by the trainer: the robot's current bundle.
+        ModelCurrent => "model/current",
+        /// Queryable served by the trainer: queue a retraining of the robot (query payload
+        /// [`crate::RetrainRequest`], reply [`crate::ControlReply`]).
+        ModelRetrain => "model/retrain",
+        /// Queryable served by the trainer: republish an earlier version (query payload
+        /// [`crate::RollbackRequest`], reply [`crate::ControlReply`]).
+        ModelRollback => "model/rollback",
+        /// A candidate bundle to shadow, or its withdrawal, trainer → agent
+        /// ([`crate::shadow::CandidateOrder`]).
+        ModelCandidate => "model/candidate",
+        /// How the shadowed candidate compares with production, agent → trainer
+        /// ([`crate::ShadowReport`]).
+        Shadow => "shadow",
     }
 }
 
 /// The key of one robot's topic: `sentinel/v1/<fleet>/<robot>/<topic>`.
 pub fn robot_key(fleet: &FleetId, robot: &RobotId, topic: Topic) -> String {
-    format!("{PREFIX}/{fleet}/{robot}/{}", topic.suffix())
+    format!("{PREFIX}/{fleet}/{robot}/{}", topic.name())
 }
 
 /// A key expression matching one topic of every robot of a fleet:
 /// `sentinel/v1/<fleet>/*/<topic>`. Used by the trainer and by dashboards' bridges.
 pub fn fleet_wildcard(fleet: &FleetId, topic: Topic) -> String {
-    format!("{PREFIX}/{fleet}/*/{}", topic.suffix())
+    format!("{PREFIX}/{fleet}/*/{}", topic.name())
 }
 
 /// The chunk after the fleet of keys that belong to the whole fleet, not to one robot. A robot
@@ -180,7 +134,7 @@ pub fn parse_key(key: &str) -> Result<ParsedKey, KeyError> {
     Ok(ParsedKey {
         fleet: FleetId::new(fleet).map_err(id_err)?,
         robot: RobotId::new(robot).map_err(id_err)?,
-        topic: Topic::from_suffix(topic).ok_or_else(|| KeyError::Topic {
+        topic: topic.parse::<Topic>().map_err(|_| KeyError::Topic {
             key: key.into(),
             topic: topic.into(),
         })?,
@@ -190,7 +144,6 @@ pub fn parse_key(key: &str) -> Result<ParsedKey, KeyError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use zenoh::key_expr::KeyExpr;
 
     fn ids() -> (FleetId, RobotId) {
         (
@@ -200,11 +153,10 @@ mod tests {
     }
 
     #[test]
-    fn every_key_is_a_valid_zenoh_key_and_parses_back() {
+    fn every_key_parses_back() {
         let (fleet, robot) = ids();
         for topic in Topic::ALL {
             let key = robot_key(&fleet, &robot, topic);
-            let ke = KeyExpr::try_from(key.clone()).expect("valid key expression");
             assert!(!key.contains('*'), "{key} must be concrete");
             let parsed = parse_key(&key).unwrap();
             assert_eq!(
@@ -215,17 +167,7 @@ mod tests {
                     topic
                 }
             );
-            let wild = KeyExpr::try_from(fleet_wildcard(&fleet, topic)).unwrap();
-            assert!(wild.intersects(&ke), "{wild} should match {ke}");
         }
-    }
-
-    #[test]
-    fn wildcard_of_one_topic_does_not_match_another() {
-        let (fleet, robot) = ids();
-        let wild = KeyExpr::try_from(fleet_wildcard(&fleet, Topic::Torque)).unwrap();
-        let alarm = KeyExpr::try_from(robot_key(&fleet, &robot, Topic::Alarm)).unwrap();
-        assert!(!wild.intersects(&alarm));
     }
 
     #[test]

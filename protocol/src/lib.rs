@@ -3,6 +3,7 @@
 //! - [`keys`]: the key-expression space `sentinel/v1/<fleet>/<robot>/<topic>`, built only here.
 //! - [`ids`]: [`FleetId`] and [`RobotId`], validated so they are always safe key chunks.
 //! - [`channels`]: the channel order `A1, B1, …, A6, B6`, stated once.
+//! - [`clock`]: the wall clock every timestamp is read from ([`clock::unix_now_ns`]).
 //! - [`inputs`]: what a model reads ([`InputChannels`]: reconstructed and context channels) and
 //!   the named [`InputSet`]s.
 //! - [`rate`]: the supported frame rates ([`Rate`]), their dividers and the paper's windows.
@@ -17,8 +18,10 @@
 //! - [`scoring`]: how window errors become anomaly scores ([`ErrorScore`], [`ScoreSmoother`]),
 //!   as calibrated by the trainer and applied by every agent.
 //! - [`codec`]: [`encode`] / [`decode`], a versioned, strict binary format.
-//! - [`zenoh_config`]: router/peer/client configs with scouting off, and [`ZenohArgs`];
-//!   [`session`]: helpers on open sessions (bound endpoint, waiting for a subscriber).
+//! - [`vocabulary`]: named enums stated once ([`vocabulary!`]).
+//!
+//! No Zenoh and no async runtime: the configs, sessions and access control that carry this
+//! contract are `sentinel-net`, so the scorer, the data sets and the model link none of it.
 //!
 //! # Example
 //! ```
@@ -39,14 +42,16 @@
 //! ```
 //!
 //! # Feature flags
-//! - `test-util`: random message constructors and the loopback Zenoh router helper
-//!   ([`test_util`]), for tests in other crates.
+//! - `test-util`: random message constructors, manifests and forged bundles ([`test_util`]),
+//!   for tests in other crates.
+//! - `clap`: `clap::ValueEnum` for [`Rate`], [`InputSet`] and [`ErrorRule`], for binaries that
+//!   take them as flags.
 
-pub mod acl;
 pub mod agent_to_trainer;
 pub mod alarm;
 pub mod bundle;
 pub mod channels;
+pub mod clock;
 pub mod codec;
 pub mod ids;
 pub mod inputs;
@@ -54,13 +59,12 @@ pub mod keys;
 pub mod operator_to_trainer;
 pub mod rate;
 pub mod scoring;
-pub mod session;
 pub mod shadow;
 pub mod signing;
 #[cfg(feature = "test-util")]
 pub mod test_util;
 pub mod trainer_to_agent;
-pub mod zenoh_config;
+pub mod vocabulary;
 
 pub use agent_to_trainer::{
     AckVerdict, AgentState, AgentStatus, AlarmEvent, AlarmState, ChannelLayout, ModelAck,
@@ -71,7 +75,10 @@ pub use bundle::{
     Tensor, TrainingSummary, UnsignedBundle, VerifiedBundle, VerifyPolicy, Weights, WindowSpec,
 };
 pub use channels::{CHANNEL_NAMES, N_CHANNELS, N_JOINTS};
-pub use codec::{decode, decode_with_limits, encode, DecodeError, DecodeLimits, Message};
+pub use codec::{
+    decode, decode_with_limits, encode, encode_as, format_of, reply_format, DecodeError,
+    DecodeLimits, EncodeError, Message, FORMAT_VERSION, OLDEST_FORMAT,
+};
 pub use ids::{FleetId, IdError, RobotId};
 pub use inputs::{ChannelError, InputChannels, InputSet};
 pub use operator_to_trainer::{
@@ -79,8 +86,16 @@ pub use operator_to_trainer::{
     RolloutPhase, RolloutPlan, RolloutReply, RolloutRequest, RolloutRobotView, RolloutView,
 };
 pub use rate::{Rate, RateError};
-pub use scoring::{ChannelStats, ErrorRule, ErrorScore, ScoreSmoother, UnknownName};
+pub use scoring::{ChannelStats, ErrorRule, ErrorScore, ScoreSmoother};
+pub use vocabulary::UnknownName;
+
+/// clap, for [`vocabulary!`]'s `ValueEnum` (feature `clap`).
+#[cfg(feature = "clap")]
+#[doc(hidden)]
+pub use clap as __clap;
+/// serde, for [`vocabulary!`]'s serde by name.
+#[doc(hidden)]
+pub use serde as __serde;
 pub use shadow::{CandidateOrder, CandidateWithdrawal, ShadowCounts, ShadowReport, ShadowSummary};
 pub use signing::{KeyError, PublicKey, TrainerKey, TrustedKeys};
 pub use trainer_to_agent::StoredAck;
-pub use zenoh_config::{ConfigError, TlsFiles, ZenohArgs, ZenohFlags};

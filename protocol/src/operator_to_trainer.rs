@@ -50,31 +50,20 @@ impl Message for RollbackRequest {
     }
 }
 
-/// Why a request did not do what it asked.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-pub enum ControlRefusal {
-    /// A training of this robot is already queued or running.
-    AlreadyQueued,
-    /// The training queue is full.
-    QueueFull,
-    /// The request did not decode, or names another robot than its key.
-    BadRequest,
-    /// The version to roll back to is not in the registry.
-    UnknownVersion,
-    /// The rollback failed (re-signing, storing or publishing).
-    Failed,
-}
-
-impl ControlRefusal {
-    /// A fixed lowercase word for logs and metric labels.
-    pub const fn as_str(self) -> &'static str {
-        match self {
-            ControlRefusal::AlreadyQueued => "already_queued",
-            ControlRefusal::QueueFull => "queue_full",
-            ControlRefusal::BadRequest => "bad_request",
-            ControlRefusal::UnknownVersion => "unknown_version",
-            ControlRefusal::Failed => "failed",
-        }
+crate::vocabulary! {
+    /// Why a request did not do what it asked.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+    pub enum ControlRefusal("control refusal") {
+        /// A training of this robot is already queued or running.
+        AlreadyQueued => "already_queued",
+        /// The training queue is full.
+        QueueFull => "queue_full",
+        /// The request did not decode, or names another robot than its key.
+        BadRequest => "bad_request",
+        /// The version to roll back to is not in the registry.
+        UnknownVersion => "unknown_version",
+        /// The rollback failed (re-signing, storing or publishing).
+        Failed => "failed",
     }
 }
 
@@ -132,7 +121,7 @@ impl std::fmt::Display for ControlReply {
                 self.robot
             ),
             ControlOutcome::Refused { reason, detail } => {
-                write!(f, "{}: refused ({}): {detail}", self.robot, reason.as_str())
+                write!(f, "{}: refused ({}): {detail}", self.robot, reason.name())
             }
         }
     }
@@ -230,28 +219,18 @@ impl Message for RolloutRequest {
     }
 }
 
-/// Where a rollout is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub enum RolloutPhase {
-    /// Working on its current cohort.
-    Running,
-    /// Stopped by an error condition or an operator, waiting for `resume` or `abort`.
-    Paused,
-    /// Every cohort met its success condition.
-    Completed,
-    /// Aborted and rolled back.
-    Aborted,
-}
-
-impl RolloutPhase {
-    /// A fixed lowercase word for output and metric labels.
-    pub const fn as_str(self) -> &'static str {
-        match self {
-            RolloutPhase::Running => "running",
-            RolloutPhase::Paused => "paused",
-            RolloutPhase::Completed => "completed",
-            RolloutPhase::Aborted => "aborted",
-        }
+crate::vocabulary! {
+    /// Where a rollout is.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+    pub enum RolloutPhase("rollout phase") {
+        /// Working on its current cohort.
+        Running => "running",
+        /// Stopped by an error condition or an operator, waiting for `resume` or `abort`.
+        Paused => "paused",
+        /// Every cohort met its success condition.
+        Completed => "completed",
+        /// Aborted and rolled back.
+        Aborted => "aborted",
     }
 }
 
@@ -328,7 +307,7 @@ impl std::fmt::Display for RolloutView {
             "rollout {} ({}): {}, cohort {} of {}",
             self.id,
             self.description,
-            self.phase.as_str(),
+            self.phase.name(),
             self.cohort + 1,
             self.cohorts
         )?;

@@ -143,6 +143,7 @@ impl fmt::Display for Rate {
     }
 }
 
+#[cfg(feature = "clap")]
 impl clap::ValueEnum for Rate {
     fn value_variants<'a>() -> &'a [Self] {
         &Rate::ALL

@@ -137,57 +137,32 @@ pub fn channel_ripple(residual: &[f32], n: usize, c: usize) -> f32 {
     energy / (steps - 2 * half) as f32
 }
 
-/// Which [`ErrorScore`] a calibration fits: the rule's name without its statistics. Written as
-/// its name in config files, on the command line and in reports.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
-pub enum ErrorRule {
-    /// The paper: the window's total L1 error.
-    #[serde(rename = "total")]
-    Total,
-    /// Each channel's L1 error against its own calibration; the worst channel.
-    #[serde(rename = "worst-channel")]
-    WorstChannel,
-    /// The worst channel of L1 error or ripple energy (the residual's fast part): the default
-    /// of torque-only training, chosen on a validation set (`model/EXPERIMENTS.md`).
-    #[serde(rename = "worst-channel+ripple")]
-    WorstChannelOrRipple,
-    /// The worst channel of L1 error, ripple energy or bias (the residual's window mean).
-    #[serde(rename = "worst-channel+ripple+bias")]
-    WorstChannelRippleOrBias,
-    /// The worst channel of L1 error, ripple energy or band energy (oscillations of a few Hz).
-    #[serde(rename = "worst-channel+ripple+band")]
-    WorstChannelRippleOrBand,
-    /// [`ErrorRule::WorstChannelRippleOrBand`] and each channel's shape error (the L1 error
-    /// less the residual's window mean, blind to drifting sensor offsets): the default of
-    /// training, chosen on two validation sets (`model/EXPERIMENTS.md`).
-    #[default]
-    #[serde(rename = "worst-channel+ripple+band+shape")]
-    WorstChannelRippleBandOrShape,
+crate::vocabulary! {
+    /// Which [`ErrorScore`] a calibration fits: the rule's name without its statistics. Written
+    /// as its name in config files, on the command line and in reports.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+    pub enum ErrorRule("scoring rule", serde) {
+        /// The paper: the window's total L1 error.
+        Total => "total",
+        /// Each channel's L1 error against its own calibration; the worst channel.
+        WorstChannel => "worst-channel",
+        /// The worst channel of L1 error or ripple energy (the residual's fast part): the
+        /// default of torque-only training, chosen on a validation set (`model/EXPERIMENTS.md`).
+        WorstChannelOrRipple => "worst-channel+ripple",
+        /// The worst channel of L1 error, ripple energy or bias (the residual's window mean).
+        WorstChannelRippleOrBias => "worst-channel+ripple+bias",
+        /// The worst channel of L1 error, ripple energy or band energy (oscillations of a few
+        /// Hz).
+        WorstChannelRippleOrBand => "worst-channel+ripple+band",
+        /// [`ErrorRule::WorstChannelRippleOrBand`] and each channel's shape error (the L1 error
+        /// less the residual's window mean, blind to drifting sensor offsets): the default of
+        /// training, chosen on two validation sets (`model/EXPERIMENTS.md`).
+        #[default]
+        WorstChannelRippleBandOrShape => "worst-channel+ripple+band+shape",
+    }
 }
 
 impl ErrorRule {
-    /// Every rule, the paper's first.
-    pub const ALL: [ErrorRule; 6] = [
-        ErrorRule::Total,
-        ErrorRule::WorstChannel,
-        ErrorRule::WorstChannelOrRipple,
-        ErrorRule::WorstChannelRippleOrBias,
-        ErrorRule::WorstChannelRippleOrBand,
-        ErrorRule::WorstChannelRippleBandOrShape,
-    ];
-
-    /// Its name on the command line, in config files and in reports.
-    pub const fn name(self) -> &'static str {
-        match self {
-            ErrorRule::Total => "total",
-            ErrorRule::WorstChannel => "worst-channel",
-            ErrorRule::WorstChannelOrRipple => "worst-channel+ripple",
-            ErrorRule::WorstChannelRippleOrBias => "worst-channel+ripple+bias",
-            ErrorRule::WorstChannelRippleOrBand => "worst-channel+ripple+band",
-            ErrorRule::WorstChannelRippleBandOrShape => "worst-channel+ripple+band+shape",
-        }
-    }
-
     /// How many per-channel statistics (L1, ripple, ...) it takes the worst of; 0 for the
     /// total.
     pub const fn families(self) -> usize {
@@ -198,61 +173,6 @@ impl ErrorRule {
             ErrorRule::WorstChannelRippleOrBias | ErrorRule::WorstChannelRippleOrBand => 3,
             ErrorRule::WorstChannelRippleBandOrShape => 4,
         }
-    }
-}
-
-impl std::fmt::Display for ErrorRule {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl std::str::FromStr for ErrorRule {
-    type Err = UnknownName;
-
-    fn from_str(text: &str) -> Result<ErrorRule, UnknownName> {
-        UnknownName::find("scoring rule", text, ErrorRule::ALL, |r| r.name())
-    }
-}
-
-impl clap::ValueEnum for ErrorRule {
-    fn value_variants<'a>() -> &'a [Self] {
-        &ErrorRule::ALL
-    }
-
-    fn to_possible_value(&self) -> Option<clap::builder::PossibleValue> {
-        Some(clap::builder::PossibleValue::new(self.name()))
-    }
-}
-
-/// A name that is not one of a vocabulary's, e.g. an unknown scoring rule in a config file.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("`{given}` is not a {what}; expected one of {expected}")]
-pub struct UnknownName {
-    /// What kind of name was expected (`scoring rule`, `hold-out`).
-    pub what: &'static str,
-    /// What arrived.
-    pub given: String,
-    /// The valid names, comma-separated.
-    pub expected: String,
-}
-
-impl UnknownName {
-    /// The value among `all` whose `name` is `text`, or the error that lists every name.
-    pub fn find<T: Copy>(
-        what: &'static str,
-        text: &str,
-        all: impl IntoIterator<Item = T> + Clone,
-        name: impl Fn(T) -> &'static str,
-    ) -> Result<T, UnknownName> {
-        all.clone()
-            .into_iter()
-            .find(|v| name(*v) == text)
-            .ok_or_else(|| UnknownName {
-                what,
-                given: text.to_owned(),
-                expected: all.into_iter().map(name).collect::<Vec<_>>().join(", "),
-            })
     }
 }
 

@@ -1,17 +1,10 @@
-//! Helpers for tests across the workspace (feature `test-util`): random message constructors and
-//! the one loopback Zenoh setup every test uses.
-//!
-//! The loopback router listens on `tcp/127.0.0.1:0`, reads back the port the OS gave it, and
-//! hands out client configs pointing at it; every config is built by [`crate::zenoh_config`], so
-//! scouting is off. Every await goes through [`within`], so a broken network fails a test in
-//! seconds instead of hanging CI.
+//! Helpers for tests across the workspace (feature `test-util`): random message constructors,
+//! manifests and weights, and forged bundles for tests that play an attacker. The loopback Zenoh
+//! router lives in `sentinel-net`'s `test_util`.
 
 use std::collections::BTreeMap;
-use std::future::IntoFuture;
-use std::time::Duration;
 
 use rand::Rng;
-use zenoh::{Config, Session};
 
 use crate::agent_to_trainer::{
     AckVerdict, AgentState, AgentStatus, AlarmEvent, AlarmState, ChannelLayout, ModelAck,
@@ -26,62 +19,6 @@ use crate::ids::RobotId;
 use crate::operator_to_trainer::{
     ControlOutcome, ControlRefusal, ControlReply, RetrainRequest, RollbackRequest,
 };
-use crate::session::bound_loopback_endpoint;
-use crate::zenoh_config::{client_config, router_config, LOOPBACK_ANY_PORT};
-
-/// Upper bound for any single network step in a test.
-pub const STEP_TIMEOUT: Duration = Duration::from_secs(10);
-
-/// Awaits `fut` (a future or a zenoh builder), panicking with `what` if it takes longer than
-/// [`STEP_TIMEOUT`].
-pub async fn within<F: IntoFuture>(what: &str, fut: F) -> F::Output {
-    match tokio::time::timeout(STEP_TIMEOUT, fut.into_future()).await {
-        Ok(out) => out,
-        Err(_) => panic!("timed out after {STEP_TIMEOUT:?} waiting for {what}"),
-    }
-}
-
-/// An in-process Zenoh router on a loopback port picked by the OS.
-pub struct LoopbackRouter {
-    /// The router's own session.
-    pub session: Session,
-    /// Its bound endpoint, e.g. `tcp/127.0.0.1:41234`.
-    pub endpoint: String,
-}
-
-impl LoopbackRouter {
-    /// Starts the router and reads its bound endpoint back.
-    pub async fn start() -> Self {
-        let config =
-            router_config(&[LOOPBACK_ANY_PORT.to_owned()]).expect("loopback router config");
-        let session = within("router open", zenoh::open(config))
-            .await
-            .expect("router session opens");
-        let endpoint = within("router locators", bound_loopback_endpoint(&session))
-            .await
-            .expect("router reports its bound loopback locator");
-        Self { session, endpoint }
-    }
-
-    /// A client config connected to this router.
-    pub fn client_config(&self) -> Config {
-        client_config(std::slice::from_ref(&self.endpoint)).expect("loopback client config")
-    }
-
-    /// Opens a client session on this router.
-    pub async fn client(&self) -> Session {
-        within("client open", zenoh::open(self.client_config()))
-            .await
-            .expect("client session opens")
-    }
-
-    /// Closes the router (after its clients, so they do not reconnect-loop).
-    pub async fn close(self) {
-        within("router close", self.session.close())
-            .await
-            .expect("router closes");
-    }
-}
 
 /// A robot id from a small pool.
 pub fn robot<R: Rng>(rng: &mut R) -> RobotId {
@@ -192,6 +129,7 @@ pub fn agent_status<R: Rng>(rng: &mut R) -> AgentStatus {
         frames_buffered: rng.gen(),
         frames_dropped: rng.gen(),
         agent_version: format!("0.{}.{}", rng.gen_range(0..9), rng.gen_range(0..99)),
+        needs_format: rng.gen::<bool>().then(|| rng.gen_range(7..=20)),
     }
 }
 
@@ -206,11 +144,12 @@ pub fn stored_ack<R: Rng>(rng: &mut R) -> crate::StoredAck {
 
 /// A random valid model ack.
 pub fn model_ack<R: Rng>(rng: &mut R) -> ModelAck {
-    const REASONS: [RejectReason; 4] = [
+    const REASONS: [RejectReason; 5] = [
         RejectReason::BadSignature,
         RejectReason::StaleVersion,
         RejectReason::WrongShape,
         RejectReason::Persist,
+        RejectReason::NeedsUpgrade,
     ];
     ModelAck {
         robot: robot(rng),
@@ -397,6 +336,7 @@ pub fn manifest(robot: RobotId, version: u64, window_len: u32) -> Manifest {
             backend: "flex".into(),
         },
         metrics: BTreeMap::from([("calibration_false_alarm_rate".to_owned(), 0.001)]),
+        min_format: crate::codec::OLDEST_FORMAT,
     }
 }
 

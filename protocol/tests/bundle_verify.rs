@@ -133,16 +133,31 @@ fn a_flipped_byte_anywhere_is_rejected() {
     assert!(bytes.len() < 4096, "{} bytes", bytes.len());
     let mut seen = std::collections::BTreeSet::new();
     for i in 0..bytes.len() {
+        if i == 2 {
+            continue; // the format byte: framing, not signed content (below)
+        }
         for bit in [0x01u8, 0x80] {
             let mut damaged = bytes.clone();
             damaged[i] ^= bit;
             match verify(&damaged, &VerifyPolicy::default()) {
                 Ok(()) => panic!("byte {i} flipped with {bit:#x} still verifies"),
                 Err(e) => {
-                    seen.insert(e.reason().as_str());
+                    seen.insert(e.reason().name());
                 }
             }
         }
+    }
+    // The format byte says how the envelope is framed, and the envelope of a bundle is alike
+    // in every readable format (the signature covers the manifest and weights, never the
+    // framing): an older (6) or newer (135) format byte frames the same signed model.
+    for (format, verifies) in [(6u8, true), (135, true), (5, false)] {
+        let mut reframed = bytes.clone();
+        reframed[2] = format;
+        assert_eq!(
+            verify(&reframed, &VerifyPolicy::default()).is_ok(),
+            verifies,
+            "format byte {format}"
+        );
     }
     // Damage inside the signed contents is a bad signature, in the signer an untrusted key,
     // in the framing a decode error.
@@ -533,4 +548,40 @@ fn the_claimed_identity_reads_two_fields_and_nothing_of_the_lists_after_them() {
         ),
         Err(BundleError::BadSignature)
     ));
+}
+
+#[test]
+fn a_model_needing_a_newer_format_is_refused_as_needs_upgrade_after_its_signature() {
+    let (mut m, w) = tiny_parts();
+    m.min_format = sentinel_protocol::FORMAT_VERSION;
+    let runnable = signed(m.clone(), w.clone());
+    assert!(verify(&runnable, &VerifyPolicy::default()).is_ok());
+    let bundle = ModelBundle::from_bytes(&runnable).unwrap();
+    assert_eq!(
+        bundle.min_format().unwrap(),
+        sentinel_protocol::FORMAT_VERSION
+    );
+
+    m.min_format = sentinel_protocol::FORMAT_VERSION + 1;
+    let newer = signed(m, w);
+    let err = verify(&newer, &VerifyPolicy::default()).unwrap_err();
+    assert_eq!(
+        err,
+        BundleError::NeedsUpgrade {
+            version: 5,
+            needs: sentinel_protocol::FORMAT_VERSION + 1,
+            speaks: sentinel_protocol::FORMAT_VERSION
+        }
+    );
+    assert_eq!(err.reason(), RejectReason::NeedsUpgrade);
+    assert!(err.to_string().contains("upgrade the agent"), "{err}");
+    // Untrusted first: nobody learns what format a forger's model claims to need.
+    let foreign = ModelBundle::from_bytes(&newer)
+        .unwrap()
+        .verify(
+            &TrustedKeys::new([TrainerKey::from_seed([9; 32]).public_key()]),
+            &VerifyPolicy::default(),
+        )
+        .unwrap_err();
+    assert_eq!(foreign.reason(), RejectReason::UntrustedKey);
 }

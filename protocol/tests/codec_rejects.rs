@@ -5,7 +5,7 @@
 use rand::rngs::StdRng;
 use rand::SeedableRng;
 use sentinel_protocol::agent_to_trainer::{MAX_ABS_VALUE, MAX_COUNTER};
-use sentinel_protocol::codec::{InvalidMessage, FORMAT_VERSION, HEADER_LEN};
+use sentinel_protocol::codec::{InvalidMessage, FORMAT_VERSION, HEADER_LEN, OLDEST_FORMAT};
 use sentinel_protocol::test_util;
 use sentinel_protocol::{
     decode, decode_with_limits, encode, AgentStatus, AlarmEvent, ChannelLayout, DecodeError,
@@ -17,21 +17,41 @@ fn chunk() -> TorqueChunk {
 }
 
 #[test]
-fn wrong_version_names_both_versions() {
+fn a_format_older_than_the_oldest_is_refused_naming_the_range() {
     let mut bytes = encode(&chunk()).unwrap();
-    bytes[2] = FORMAT_VERSION + 1;
+    bytes[2] = OLDEST_FORMAT - 1;
     let err = decode::<TorqueChunk>(&bytes).unwrap_err();
     assert_eq!(
         err,
         DecodeError::UnsupportedVersion {
-            found: FORMAT_VERSION + 1,
-            supported: FORMAT_VERSION
+            found: OLDEST_FORMAT - 1,
+            oldest: OLDEST_FORMAT,
+            newest: FORMAT_VERSION
         }
     );
     assert_eq!(err.reason(), "version");
     assert!(err
         .to_string()
-        .contains(&format!("version {}", FORMAT_VERSION + 1)));
+        .contains(&format!("version {}", OLDEST_FORMAT - 1)));
+}
+
+#[test]
+fn a_newer_format_is_read_and_its_added_fields_skipped_but_not_from_an_equal_or_older_one() {
+    let chunk = chunk();
+    let mut bytes = encode(&chunk).unwrap();
+    bytes.extend_from_slice(&[0x05, 0xaa, 0xbb]); // fields a later format appended
+    bytes[2] = FORMAT_VERSION + 1;
+    assert_eq!(decode::<TorqueChunk>(&bytes).unwrap(), chunk);
+    for sender in [FORMAT_VERSION, OLDEST_FORMAT] {
+        bytes[2] = sender;
+        assert!(
+            matches!(
+                decode::<TorqueChunk>(&bytes),
+                Err(DecodeError::TrailingBytes { count: 3, .. })
+            ),
+            "format {sender}"
+        );
+    }
 }
 
 #[test]

@@ -477,10 +477,8 @@ impl Fleet {
             Some(_) => self
                 .client_config("operators", "operator", None)
                 .expect("the operator's TLS config"),
-            None => {
-                sentinel_protocol::zenoh_config::client_config(std::slice::from_ref(&self.endpoint))
-                    .expect("a loopback client config")
-            }
+            None => sentinel_net::config::client_config(std::slice::from_ref(&self.endpoint))
+                .expect("a loopback client config"),
         };
         let started = Instant::now();
         loop {
@@ -503,14 +501,12 @@ impl Fleet {
         &self,
         role: &str,
         name: &str,
-        files: Option<sentinel_protocol::TlsFiles>,
-    ) -> Result<zenoh::Config, sentinel_protocol::zenoh_config::ConfigError> {
+        files: Option<sentinel_net::TlsFiles>,
+    ) -> Result<zenoh::Config, sentinel_net::config::ConfigError> {
         let pki = self.pki.as_ref().expect("a fleet started with start_tls");
-        sentinel_protocol::ZenohArgs {
+        sentinel_net::ZenohArgs {
             connect: vec![self.endpoint.clone()],
-            tls: Some(
-                files.unwrap_or_else(|| sentinel_protocol::TlsFiles::in_pki_dir(pki, role, name)),
-            ),
+            tls: Some(files.unwrap_or_else(|| sentinel_net::TlsFiles::in_pki_dir(pki, role, name))),
             ..Default::default()
         }
         .to_config()

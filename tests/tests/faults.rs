@@ -337,16 +337,11 @@ async fn an_agent_killed_during_an_outage_sends_what_it_held_after_its_restart()
 
 /// The version numbers in the trainer's registry for `robot`, and its current one.
 fn registry_versions(dir: &std::path::Path, robot: &str) -> (Vec<u64>, Option<u64>) {
-    let text = std::fs::read_to_string(dir.join("trainer/registry.json")).unwrap();
-    let registry: serde_json::Value = serde_json::from_str(&text).unwrap();
-    let record = &registry[robot];
-    let versions = record["versions"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v["version"].as_u64().unwrap())
-        .collect();
-    (versions, record["current"].as_u64())
+    let registry =
+        sentinel_trainer::registry::read_file(&dir.join("trainer/registry.json")).unwrap();
+    let record = &registry[&RobotId::new(robot).unwrap()];
+    let versions = record.versions.iter().map(|v| v.version).collect();
+    (versions, record.current)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -512,17 +507,14 @@ async fn a_trainer_killed_as_it_publishes_and_an_agent_killed_as_it_swaps_end_on
 
 /// Sets the time of `robot`'s last training in the stopped trainer's registry to `days_ago`.
 fn backdate_last_training(dir: &std::path::Path, robot: &str, days_ago: u64) {
+    use sentinel_trainer::registry::file;
     let path = dir.join("trainer/registry.json");
-    let mut registry: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
-    let now_ns = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap()
-        .as_nanos() as u64;
-    let versions = registry[robot]["versions"].as_array_mut().unwrap();
-    let last = versions.last_mut().unwrap();
-    last["created_at_ns"] = (now_ns - days_ago * 86_400 * 1_000_000_000).into();
-    std::fs::write(&path, serde_json::to_vec_pretty(&registry).unwrap()).unwrap();
+    let mut registry = file::read_file(&path).unwrap();
+    let now_ns = sentinel_protocol::clock::unix_now_ns();
+    let record = registry.get_mut(&RobotId::new(robot).unwrap()).unwrap();
+    let last = record.versions.last_mut().unwrap();
+    last.created_at_ns = now_ns - days_ago * 86_400 * 1_000_000_000;
+    file::write_file(&path, &registry).unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

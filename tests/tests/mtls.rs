@@ -11,8 +11,9 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
+use sentinel_net::TlsFiles;
 use sentinel_protocol::keys::{fleet_wildcard, Topic};
-use sentinel_protocol::{FleetId, TlsFiles};
+use sentinel_protocol::FleetId;
 use sentinel_tests::forged::{self, chunk, key};
 use sentinel_tests::{frames_stored, labelled, metric, run_ok, until, Fleet, Procs, DEADLINE};
 
@@ -35,11 +36,16 @@ fn snapshot(dirs: &[PathBuf]) -> BTreeMap<PathBuf, Vec<u8>> {
     files
 }
 
-/// arm-02's entry of the trainer's registry (the file holds every robot's).
-fn registry_entry(trainer_dir: &Path, robot: &str) -> serde_json::Value {
-    let text = std::fs::read_to_string(trainer_dir.join("registry.json")).unwrap();
-    let registry: serde_json::Value = serde_json::from_str(&text).unwrap();
-    registry[robot].clone()
+/// `robot`'s entry of the trainer's registry (the file holds every robot's).
+fn registry_entry(
+    trainer_dir: &Path,
+    robot: &str,
+) -> Option<sentinel_trainer::registry::RobotRecord> {
+    let registry =
+        sentinel_trainer::registry::read_file(&trainer_dir.join("registry.json")).unwrap();
+    registry
+        .get(&sentinel_protocol::RobotId::new(robot).unwrap())
+        .cloned()
 }
 
 fn count(text: &str, series: &str) -> f64 {
@@ -333,8 +339,7 @@ async fn only_valid_certificates_of_the_fleet_ca_connect() {
 
     // Plain TCP to the TLS port.
     let port = fleet.endpoint.rsplit(':').next().unwrap();
-    let plain =
-        sentinel_protocol::zenoh_config::client_config(&[format!("tcp/127.0.0.1:{port}")]).unwrap();
+    let plain = sentinel_net::config::client_config(&[format!("tcp/127.0.0.1:{port}")]).unwrap();
     assert!(!connects(plain).await, "plain TCP");
 
     // And a binary asked for plain TCP without --allow-plain-tcp says why it will not.

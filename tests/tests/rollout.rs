@@ -409,26 +409,25 @@ async fn a_rollout_pauses_on_its_second_cohort_rolls_back_exactly_it_and_survive
     }
     // Exactly the second cohort: its live agents run v1's weights again, the third never
     // left v1, the canary keeps v2.
-    let registry: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(dir.join("trainer/registry.json")).unwrap()).unwrap();
+    let registry =
+        sentinel_trainer::registry::read_file(&dir.join("trainer/registry.json")).unwrap();
     for (i, robot) in robots.iter().enumerate() {
-        let record = &registry[robot.as_str()];
-        let current = record["current"].as_u64().unwrap();
-        let weights_of = record["versions"]
-            .as_array()
-            .unwrap()
+        let record = &registry[&sentinel_protocol::RobotId::new(robot.as_str()).unwrap()];
+        let current = record.current.unwrap();
+        let weights_of = record
+            .versions
             .iter()
-            .find(|v| v["version"].as_u64() == Some(current))
-            .map(|v| v["rollback_of"].as_u64().unwrap_or(current))
+            .find(|v| v.version == current)
+            .map(|v| v.rollback_of.unwrap_or(current))
             .unwrap();
         let expected = if i == 0 { 2 } else { 1 };
         assert_eq!(
             weights_of, expected,
-            "{robot} runs the weights of v{weights_of}: {record}"
+            "{robot} runs the weights of v{weights_of}: {record:?}"
         );
         assert!(
-            record["candidate"].is_null(),
-            "{robot} keeps no candidate: {record}"
+            record.candidate.is_none(),
+            "{robot} keeps no candidate: {record:?}"
         );
         if robot == "arm-04" {
             continue;

@@ -4,8 +4,9 @@ use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
 use sentinel_model::calibration::{ErrorRule, FamilyScale, HoldOut, ScoringOptions, ThresholdRule};
+use sentinel_net::ZenohArgs;
 use sentinel_protocol::scoring::MAX_SMOOTHING_WINDOWS;
-use sentinel_protocol::{FleetId, InputSet, Rate, RobotId, ZenohArgs};
+use sentinel_protocol::{FleetId, InputSet, Rate, RobotId};
 use serde::{Deserialize, Serialize};
 
 pub use crate::admission::Enrollment;
@@ -197,7 +198,7 @@ pub struct TrainerConfig {
     /// ([`crate::promotion`]).
     pub shadow: crate::promotion::ShadowPolicy,
     /// The success and error conditions of a staged rollout ([`crate::rollout`]).
-    pub rollout: crate::rollout::RolloutSettings,
+    pub rollout: RolloutSettings,
 }
 
 impl Default for TrainerConfig {
@@ -319,6 +320,36 @@ impl TrainerConfig {
     }
 }
 
+/// The `[rollout]` settings: the success and error conditions.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RolloutSettings {
+    /// Seconds a robot's agent has to answer its new version (accept it as a candidate or as
+    /// production) before that is an error.
+    pub ack_timeout_s: f64,
+    /// Seconds a cohort must run its new versions, error-free, before the next one starts.
+    pub soak_s: f64,
+    /// Alarms per robot-hour since going live, over the same robots' rate before the rollout,
+    /// above which the cohort fails.
+    pub max_alarm_rate_jump: f64,
+    /// Fewer alarms than this never trip the alarm-rate condition.
+    pub min_alarms_for_jump: u64,
+    /// The window before the rollout whose alarms are its baseline, seconds.
+    pub baseline_s: f64,
+}
+
+impl Default for RolloutSettings {
+    fn default() -> Self {
+        RolloutSettings {
+            ack_timeout_s: 120.0,
+            soak_s: 600.0,
+            max_alarm_rate_jump: 3.0,
+            min_alarms_for_jump: 3,
+            baseline_s: 86_400.0,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -418,8 +449,8 @@ mod router_config {
     fn the_deploy_router_config_loads_with_scouting_off() {
         let path =
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/zenoh/router.json5");
-        let args = sentinel_protocol::ZenohArgs {
-            mode: sentinel_protocol::zenoh_config::Mode::Router,
+        let args = sentinel_net::ZenohArgs {
+            mode: sentinel_net::config::Mode::Router,
             listen: vec!["tls/127.0.0.1:7447".into()],
             config_file: Some(path.clone()),
             ..Default::default()
@@ -434,7 +465,7 @@ mod router_config {
             serde_json::json!(["tls/127.0.0.1:7447"])
         );
         // Without --listen, `sentinel router --zenoh-config` listens where the file says.
-        let from_file = sentinel_protocol::ZenohArgs {
+        let from_file = sentinel_net::ZenohArgs {
             listen: Vec::new(),
             ..args.clone()
         };
@@ -463,7 +494,7 @@ mod router_config {
             .collect();
         assert!(text.contains("multicast:{enabled:false}"), "{text}");
         assert!(text.contains("gossip:{enabled:false}"), "{text}");
-        let bound = sentinel_protocol::zenoh_config::MAX_MESSAGE_BYTES.to_string();
+        let bound = sentinel_net::config::MAX_MESSAGE_BYTES.to_string();
         assert!(
             text.contains(&format!("max_message_size:{bound}")),
             "the file states the protocol's bound itself (zenohd reads it): {bound}"
@@ -476,14 +507,14 @@ mod router_config {
     fn the_deploy_router_admits_exactly_the_enrolled_robots() {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy");
         let trainer = super::TrainerConfig::from_file(&dir.join("trainer.toml")).unwrap();
-        let who = sentinel_protocol::acl::FleetIdentities {
+        let who = sentinel_net::acl::FleetIdentities {
             fleet: trainer.fleet.clone(),
             robots: trainer.enrollment.robots.clone().unwrap(),
             trainer: "trainer".into(),
             operators: vec!["operator".into()],
         };
-        let generated = sentinel_protocol::acl::router_access_control(&who);
-        let access_control = |args: sentinel_protocol::ZenohArgs, acl: Option<&str>| {
+        let generated = sentinel_net::acl::router_access_control(&who);
+        let access_control = |args: sentinel_net::ZenohArgs, acl: Option<&str>| {
             let mut config = args.to_config().unwrap();
             if let Some(acl) = acl {
                 config.insert_json5("access_control", acl).unwrap();
@@ -492,14 +523,14 @@ mod router_config {
             serde_json::from_str::<serde_json::Value>(&text).unwrap()
         };
         let loopback = || {
-            sentinel_protocol::ZenohArgs::plain_loopback(
-                sentinel_protocol::zenoh_config::Mode::Router,
+            sentinel_net::ZenohArgs::plain_loopback(
+                sentinel_net::config::Mode::Router,
                 &["tcp/127.0.0.1:7447".into()],
                 &[],
             )
         };
         let from_file = access_control(
-            sentinel_protocol::ZenohArgs {
+            sentinel_net::ZenohArgs {
                 config_file: Some(dir.join("zenoh/router.json5")),
                 ..loopback()
             },

@@ -1,7 +1,7 @@
 //! The work a trainer does for one robot, without the network: train and sign a version,
 //! re-sign an old version for a rollback, measure drift.
 
-use std::time::{SystemTime, UNIX_EPOCH};
+use sentinel_protocol::clock::unix_now_ns;
 
 use sentinel_dataset::Frames;
 use sentinel_model::calibration::ScoringOptions;
@@ -14,34 +14,7 @@ use sentinel_protocol::{InputSet, ModelBundle, RobotId, TrainerKey, TrustedKeys}
 
 use crate::config::{Backend, TrainerConfig};
 use crate::registry::VersionRecord;
-
-/// What started a training.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Trigger {
-    /// Enough normal data for a first model.
-    First,
-    /// The periodic schedule.
-    Periodic,
-    /// Recent normal windows drifted past the bound.
-    Drift,
-    /// Someone asked (`sentinel-trainer retrain`).
-    Request,
-    /// A staged rollout retrains the robot with its settings.
-    Rollout,
-}
-
-impl Trigger {
-    /// A fixed word for labels and the registry.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Trigger::First => "first",
-            Trigger::Periodic => "periodic",
-            Trigger::Drift => "drift",
-            Trigger::Request => "request",
-            Trigger::Rollout => "rollout",
-        }
-    }
-}
+use crate::trigger::Trigger;
 
 /// A signed version, ready to publish and register.
 #[derive(Debug)]
@@ -52,14 +25,6 @@ pub struct Published {
     pub bundle: Vec<u8>,
     /// The model, for drift checks.
     pub model: TrainedModel,
-}
-
-/// Wall clock, ns since the Unix epoch.
-pub(crate) fn now_ns() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.as_nanos() as u64)
-        .unwrap_or(0)
 }
 
 /// The burn device of a backend.
@@ -122,13 +87,13 @@ pub fn train_version(
     let normal: Vec<&Frames> = cycles.iter().collect();
     let mut model = fit(&normal, &options, device, &no_progress)?;
     model.joints = joints.unwrap_or_default();
-    let created_at_ns = now_ns();
+    let created_at_ns = unix_now_ns();
     let unsigned = model.to_bundle(config.fleet.clone(), robot.clone(), version, created_at_ns)?;
     let bundle = unsigned.sign(key).to_bytes();
     let record = VersionRecord {
         version,
         created_at_ns,
-        trigger: trigger.as_str().into(),
+        trigger,
         rollback_of: None,
         threshold: model.calibration.threshold,
         calibration_windows: model.calibration.windows,
@@ -157,14 +122,14 @@ pub fn rollback_version(
     let mut manifest = old.manifest.clone();
     let rollback_of = manifest.version;
     manifest.version = version;
-    manifest.created_at_ns = now_ns();
+    manifest.created_at_ns = unix_now_ns();
     manifest
         .metrics
         .insert("rollback_of_version".into(), rollback_of as f64);
     let record = VersionRecord {
         version,
         created_at_ns: manifest.created_at_ns,
-        trigger: "rollback".into(),
+        trigger: Trigger::Rollback,
         rollback_of: Some(rollback_of),
         threshold: manifest.calibration.threshold,
         calibration_windows: manifest.calibration.windows,

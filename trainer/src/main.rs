@@ -6,11 +6,11 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use clap::{Parser, Subcommand};
+use sentinel_net::{ZenohArgs, ZenohFlags};
 use sentinel_protocol::keys::{robot_key, Topic};
 use sentinel_protocol::{
     decode, encode, ControlOutcome, ControlReply, FleetId, RetrainRequest, RobotId,
-    RollbackRequest, RolloutCommand, RolloutPlan, RolloutReply, RolloutRequest, ZenohArgs,
-    ZenohFlags,
+    RollbackRequest, RolloutCommand, RolloutPlan, RolloutReply, RolloutRequest,
 };
 use sentinel_trainer::{Backend, TrainerConfig};
 

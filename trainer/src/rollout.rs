@@ -27,35 +27,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::TrainingSettings;
 
-/// The `[rollout]` settings: the success and error conditions.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct RolloutSettings {
-    /// Seconds a robot's agent has to answer its new version (accept it as a candidate or as
-    /// production) before that is an error.
-    pub ack_timeout_s: f64,
-    /// Seconds a cohort must run its new versions, error-free, before the next one starts.
-    pub soak_s: f64,
-    /// Alarms per robot-hour since going live, over the same robots' rate before the rollout,
-    /// above which the cohort fails.
-    pub max_alarm_rate_jump: f64,
-    /// Fewer alarms than this never trip the alarm-rate condition.
-    pub min_alarms_for_jump: u64,
-    /// The window before the rollout whose alarms are its baseline, seconds.
-    pub baseline_s: f64,
-}
-
-impl Default for RolloutSettings {
-    fn default() -> Self {
-        RolloutSettings {
-            ack_timeout_s: 120.0,
-            soak_s: 600.0,
-            max_alarm_rate_jump: 3.0,
-            min_alarms_for_jump: 3,
-            baseline_s: 86_400.0,
-        }
-    }
-}
+pub use crate::config::RolloutSettings;
 
 /// What became of a version the rollout delivered, as far as the trainer knows.
 #[derive(Debug, Clone, PartialEq)]
@@ -332,7 +304,7 @@ impl Rollout {
             other => Err(format!(
                 "rollout {} is {}, not running",
                 self.id,
-                other.as_str()
+                other.name()
             )),
         }
     }
@@ -343,7 +315,7 @@ impl Rollout {
             return Err(format!(
                 "rollout {} is {}, not paused",
                 self.id,
-                self.phase.as_str()
+                self.phase.name()
             ));
         }
         self.phase = RolloutPhase::Running;
@@ -363,7 +335,7 @@ impl Rollout {
             return Err(format!(
                 "rollout {} is already {}",
                 self.id,
-                self.phase.as_str()
+                self.phase.name()
             ));
         }
         self.phase = RolloutPhase::Aborted;
@@ -586,7 +558,10 @@ pub fn load(path: &Path) -> anyhow::Result<Option<Rollout>> {
 
 /// Writes the rollout file atomically.
 pub fn save(path: &Path, rollout: &Rollout) -> anyhow::Result<()> {
-    crate::registry::write_atomic(path, &serde_json::to_vec_pretty(rollout)?)
+    Ok(sentinel_telemetry::durable::write_atomic(
+        path,
+        &serde_json::to_vec_pretty(rollout)?,
+    )?)
 }
 
 #[cfg(test)]

@@ -18,7 +18,7 @@ use sentinel_protocol::{ControlRefusal, RobotId};
 use tokio::time::Instant;
 
 use crate::config::Triggers;
-use crate::jobs::Trigger;
+use crate::trigger::Trigger;
 
 /// One robot's scheduling state.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]

@@ -6,8 +6,8 @@
 use std::time::Duration;
 
 use sentinel_protocol::{ControlRefusal, RobotId};
-use sentinel_trainer::jobs::Trigger;
 use sentinel_trainer::scheduler::{next_trigger, restored_instant, Next, Schedule, TrainingQueue};
+use sentinel_trainer::trigger::Trigger;
 use sentinel_trainer::Triggers;
 use tokio::time::{advance, Instant};
 

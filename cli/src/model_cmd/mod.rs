@@ -11,8 +11,9 @@ pub use import_torch::{import_torch, ImportTorchCmd};
 pub use score::{score, ScoreCmd};
 pub use train::{train, TrainCmd};
 
+use sentinel_protocol::clock::unix_now_ns;
 use std::path::PathBuf;
-use std::time::{Instant, SystemTime, UNIX_EPOCH};
+use std::time::Instant;
 
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -318,7 +319,7 @@ impl BundleOut {
                 self.fleet.clone(),
                 self.robot.clone(),
                 self.version,
-                now_ns(),
+                unix_now_ns(),
             )?
             .sign(&key);
         Ok(sentinel_telemetry::durable::write_atomic(
@@ -462,12 +463,6 @@ fn train_model(
         "trained"
     );
     Ok(model)
-}
-
-fn now_ns() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64)
 }
 
 fn load_model(path: &PathBuf, trust: Option<PublicKey>) -> anyhow::Result<TrainedModel> {

@@ -9,8 +9,7 @@
 //! worst channel reaches, at the rate [`FAMILY_TAIL_RATE`], the level the L1 family reaches
 //! there; every family then contributes alike to the false alarms at the threshold.
 
-use sentinel_protocol::scoring::{ChannelStats, UnknownName};
-use serde::{Deserialize, Serialize};
+use sentinel_protocol::scoring::ChannelStats;
 
 use super::threshold::tail_quantile;
 
@@ -18,52 +17,17 @@ use super::threshold::tail_quantile;
 /// threshold's (`tail:0.0001`), so they are matched where alarms are decided.
 pub const FAMILY_TAIL_RATE: f64 = 1e-4;
 
-/// How each statistic family of a rule is scaled before the worst value is taken.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum FamilyScale {
-    /// By its calibration standard deviation only (every rule before the tail scale).
-    Spread,
-    /// Then matched at the tail, [`FAMILY_TAIL_RATE`], to the L1 family (the default: better
-    /// on both validation sets, see `model/EXPERIMENTS.md`).
-    #[default]
-    Tail,
-}
-
-impl FamilyScale {
-    /// Every scale, the default first.
-    pub const ALL: [FamilyScale; 2] = [FamilyScale::Tail, FamilyScale::Spread];
-
-    /// Its name on the command line and in config files.
-    pub const fn name(self) -> &'static str {
-        match self {
-            FamilyScale::Spread => "spread",
-            FamilyScale::Tail => "tail",
-        }
-    }
-}
-
-impl std::fmt::Display for FamilyScale {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl std::str::FromStr for FamilyScale {
-    type Err = UnknownName;
-
-    fn from_str(text: &str) -> Result<FamilyScale, UnknownName> {
-        UnknownName::find("family scale", text, FamilyScale::ALL, |s| s.name())
-    }
-}
-
-impl clap::ValueEnum for FamilyScale {
-    fn value_variants<'a>() -> &'a [Self] {
-        &FamilyScale::ALL
-    }
-
-    fn to_possible_value(&self) -> Option<clap::builder::PossibleValue> {
-        Some(clap::builder::PossibleValue::new(self.name()))
+sentinel_protocol::vocabulary! {
+    /// How each statistic family of a rule is scaled before the worst value is taken.
+    /// `ALL` lists the default first.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+    pub enum FamilyScale("family scale", serde) {
+        /// Matched at the tail, [`FAMILY_TAIL_RATE`], to the L1 family after the spread (the
+        /// default: better on both validation sets, see `model/EXPERIMENTS.md`).
+        #[default]
+        Tail => "tail",
+        /// By its calibration standard deviation only (every rule before the tail scale).
+        Spread => "spread",
     }
 }
 

@@ -14,9 +14,8 @@ use sentinel_protocol::bundle::Calibration;
 pub use sentinel_protocol::scoring::ErrorRule;
 use sentinel_protocol::scoring::{
     channel_band, channel_bias, channel_l1, channel_ripple, channel_shape, ChannelStats,
-    ErrorScore, ScoreSmoother, UnknownName, MAX_SMOOTHING_WINDOWS,
+    ErrorScore, ScoreSmoother, MAX_SMOOTHING_WINDOWS,
 };
-use serde::{Deserialize, Serialize};
 
 use crate::data::Windows;
 
@@ -76,53 +75,17 @@ impl Default for ScoringOptions {
     }
 }
 
-/// Which training samples are held out for calibration.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum HoldOut {
-    /// A seeded random share, spread over the whole training period (the default: better on
-    /// the validation set, see `model/EXPERIMENTS.md`).
-    #[default]
-    Random,
-    /// The newest share (samples are in time order): the calibration then sees the latest
-    /// state of the robot (its wear, its sensors' drift), as the windows to come will.
-    Newest,
-}
-
-impl HoldOut {
-    /// Every hold-out, the default first.
-    pub const ALL: [HoldOut; 2] = [HoldOut::Random, HoldOut::Newest];
-
-    /// Its name on the command line and in config files.
-    pub const fn name(self) -> &'static str {
-        match self {
-            HoldOut::Random => "random",
-            HoldOut::Newest => "newest",
-        }
-    }
-}
-
-impl std::fmt::Display for HoldOut {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl std::str::FromStr for HoldOut {
-    type Err = UnknownName;
-
-    fn from_str(text: &str) -> Result<HoldOut, UnknownName> {
-        UnknownName::find("hold-out", text, HoldOut::ALL, |h| h.name())
-    }
-}
-
-impl clap::ValueEnum for HoldOut {
-    fn value_variants<'a>() -> &'a [Self] {
-        &HoldOut::ALL
-    }
-
-    fn to_possible_value(&self) -> Option<clap::builder::PossibleValue> {
-        Some(clap::builder::PossibleValue::new(self.name()))
+sentinel_protocol::vocabulary! {
+    /// Which training samples are held out for calibration.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+    pub enum HoldOut("hold-out", serde) {
+        /// A seeded random share, spread over the whole training period (the default: better on
+        /// the validation set, see `model/EXPERIMENTS.md`).
+        #[default]
+        Random => "random",
+        /// The newest share (samples are in time order): the calibration then sees the latest
+        /// state of the robot (its wear, its sensors' drift), as the windows to come will.
+        Newest => "newest",
     }
 }
 

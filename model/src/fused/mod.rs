@@ -15,7 +15,7 @@ pub mod gelu;
 pub mod recurrence;
 
 pub use gelu::gelu;
-pub use recurrence::{composed_recurrence, lstm_recurrence};
+pub use recurrence::{composed_recurrence, lstm_cell, lstm_recurrence};
 
 use burn::backend::ops::FloatTensorOps;
 use burn::backend::tensor::FloatTensor;

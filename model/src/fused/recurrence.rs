@@ -25,12 +25,12 @@ use burn::backend::ops::FloatTensorOps;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{backend_extension, Autodiff, Backend, Dispatch, Flex, TensorMetadata};
 use burn::prelude::*;
+use burn::tensor::activation::{sigmoid, tanh};
 use rayon::prelude::*;
 use sentinel_scorer::activations;
 use sentinel_scorer::arith::{self, Kernel, MulAdd};
 
 use super::{flex_tensor, has_fused_ops, host};
-use crate::model::lstm_cell;
 
 /// The fused recurrence as a backend operation.
 #[backend_extension(Flex, Autodiff)]
@@ -494,3 +494,16 @@ fn dot<M: MulAdd>(a: &[f32], b: &[f32]) -> f32 {
 
 /// Two AVX2 registers of partial sums.
 const DOT_LANES: usize = 16;
+
+/// One LSTM step from its pre-activation gates `[batch, 4H]` (order i, f, g, o) and the cell
+/// state `[batch, H]`: returns the new `(h, c)`.
+pub fn lstm_cell(gates: Tensor<2>, c: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+    let hidden = gates.dims()[1] / 4;
+    let sig = sigmoid(gates.clone());
+    let input_gate = sig.clone().narrow(1, 0, hidden);
+    let forget_gate = sig.clone().narrow(1, hidden, hidden);
+    let output_gate = sig.narrow(1, 3 * hidden, hidden);
+    let candidate = tanh(gates.narrow(1, 2 * hidden, hidden));
+    let c = forget_gate * c + input_gate * candidate;
+    (output_gate * tanh(c.clone()), c)
+}

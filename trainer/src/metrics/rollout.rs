@@ -26,100 +26,41 @@ const PHASES: [RolloutPhase; 4] = [
     RolloutPhase::Aborted,
 ];
 
-/// Candidates in shadow, their decisions, and the rollout's state.
-#[derive(Debug, Clone, Default)]
-pub struct RolloutMetrics {
-    /// Version of each robot's candidate in shadow (0: none).
-    pub candidate_version: Family<Robot, Gauge>,
-    /// Windows each robot's candidate shadowed (the agent's newest report).
-    pub candidate_windows: Family<Robot, Gauge>,
-    /// Share of production-normal windows each candidate flagged.
-    pub candidate_flagged_on_normal: Family<Robot, Gauge<f64, AtomicU64>>,
-    /// Share of production's flags each candidate flagged too.
-    pub candidate_flags_caught: Family<Robot, Gauge<f64, AtomicU64>>,
-    /// Share of windows each candidate called as production did.
-    pub candidate_agreement: Family<Robot, Gauge<f64, AtomicU64>>,
-    /// Candidates decided: `promoted` or a rejection reason.
-    pub candidate_decisions: Family<Outcome, Counter>,
-    /// Shadow reports taken in, refused (malformed, wrong key, not enrolled) or stale (not
-    /// about the robot's candidate).
-    pub shadow_reports: Family<Outcome, Counter>,
-    /// 1 for the phase of the newest rollout.
-    pub rollout_phase: Family<PhaseLabel, Gauge>,
-    /// The cohort the rollout works on (0: the canary).
-    pub rollout_cohort: Gauge,
-    /// Cohorts of the rollout, the canary included.
-    pub rollout_cohorts: Gauge,
-    /// Times a rollout paused on an error condition.
-    pub rollout_paused: Counter,
-    /// Robots a rollout rolled back.
-    pub rollout_rollbacks: Counter,
+sentinel_telemetry::metric_set! {
+    /// Candidates in shadow, their decisions, and the rollout's state.
+    pub struct RolloutMetrics {
+        /// Version of the robot's candidate in shadow (0: none).
+        pub candidate_version: Family<Robot, Gauge>,
+        /// Windows the robot's candidate shadowed.
+        pub candidate_windows: Family<Robot, Gauge>,
+        /// Share of the windows production calls normal that the candidate flagged.
+        pub candidate_flagged_on_normal_ratio: Family<Robot, Gauge<f64, AtomicU64>>,
+        /// Share of production's flagged windows the candidate flagged too.
+        pub candidate_flags_caught_ratio: Family<Robot, Gauge<f64, AtomicU64>>,
+        /// Share of windows the candidate called as production did.
+        pub candidate_agreement_ratio: Family<Robot, Gauge<f64, AtomicU64>>,
+        /// Candidates promoted, or rejected by reason.
+        pub candidate_decisions: Family<Outcome, Counter>,
+        /// Shadow reports, by result.
+        pub shadow_reports: Family<Outcome, Counter>,
+        /// 1 for the phase of the newest rollout.
+        pub rollout_phase: Family<PhaseLabel, Gauge>,
+        /// The cohort the rollout works on (0: the canary).
+        pub rollout_cohort: Gauge,
+        /// Cohorts of the rollout, the canary included.
+        pub rollout_cohorts: Gauge,
+        /// Times a rollout paused on an error condition.
+        pub rollout_paused: Counter,
+        /// Robots a rollout rolled back.
+        pub rollout_rollbacks: Counter,
+    }
 }
 
 impl RolloutMetrics {
     /// Registers every series under `r` (already prefixed `sentinel_trainer`).
     pub fn register(r: &mut Registry) -> RolloutMetrics {
-        let m = RolloutMetrics::default();
-        r.register(
-            "candidate_version",
-            "Version of the robot's candidate in shadow (0: none)",
-            m.candidate_version.clone(),
-        );
-        r.register(
-            "candidate_windows",
-            "Windows the robot's candidate shadowed",
-            m.candidate_windows.clone(),
-        );
-        r.register(
-            "candidate_flagged_on_normal_ratio",
-            "Share of the windows production calls normal that the candidate flagged",
-            m.candidate_flagged_on_normal.clone(),
-        );
-        r.register(
-            "candidate_flags_caught_ratio",
-            "Share of production's flagged windows the candidate flagged too",
-            m.candidate_flags_caught.clone(),
-        );
-        r.register(
-            "candidate_agreement_ratio",
-            "Share of windows the candidate called as production did",
-            m.candidate_agreement.clone(),
-        );
-        r.register(
-            "candidate_decisions",
-            "Candidates promoted, or rejected by reason",
-            m.candidate_decisions.clone(),
-        );
-        r.register(
-            "shadow_reports",
-            "Shadow reports, by result",
-            m.shadow_reports.clone(),
-        );
-        r.register(
-            "rollout_phase",
-            "1 for the phase of the newest rollout",
-            m.rollout_phase.clone(),
-        );
-        r.register(
-            "rollout_cohort",
-            "The cohort the rollout works on (0: the canary)",
-            m.rollout_cohort.clone(),
-        );
-        r.register(
-            "rollout_cohorts",
-            "Cohorts of the rollout, the canary included",
-            m.rollout_cohorts.clone(),
-        );
-        r.register(
-            "rollout_paused",
-            "Times a rollout paused on an error condition",
-            m.rollout_paused.clone(),
-        );
-        r.register(
-            "rollout_rollbacks",
-            "Robots a rollout rolled back",
-            m.rollout_rollbacks.clone(),
-        );
+        let m = RolloutMetrics::new();
+        m.register_in(r);
         for result in [
             "promoted",
             "false_alarms",
@@ -135,7 +76,7 @@ impl RolloutMetrics {
         }
         for phase in PHASES {
             drop(m.rollout_phase.get_or_create(&PhaseLabel {
-                phase: phase.as_str(),
+                phase: phase.name(),
             }));
         }
         m
@@ -149,13 +90,13 @@ impl RolloutMetrics {
         self.candidate_windows
             .get_or_create(robot)
             .set(counts.windows as i64);
-        self.candidate_flagged_on_normal
+        self.candidate_flagged_on_normal_ratio
             .get_or_create(robot)
             .set(counts.flagged_on_normal_rate());
-        self.candidate_flags_caught
+        self.candidate_flags_caught_ratio
             .get_or_create(robot)
             .set(counts.production_flags_caught());
-        self.candidate_agreement
+        self.candidate_agreement_ratio
             .get_or_create(robot)
             .set(counts.agreement());
     }
@@ -173,7 +114,7 @@ impl RolloutMetrics {
     pub fn rollout(&self, phase: RolloutPhase, cohort: usize, cohorts: usize) {
         for p in PHASES {
             self.rollout_phase
-                .get_or_create(&PhaseLabel { phase: p.as_str() })
+                .get_or_create(&PhaseLabel { phase: p.name() })
                 .set(i64::from(p == phase));
         }
         self.rollout_cohort.set(cohort as i64);

@@ -28,6 +28,7 @@ pub(super) fn on_chunk(shared: &Shared, key: &str, payload: &[u8]) -> Option<Sto
         shared.metrics.refused(refusal.label());
         return None;
     }
+    shared.heard(&chunk.robot, payload);
     let robot = chunk.robot.clone();
     let outcome = shared.with_store(&robot, |s| {
         (
@@ -88,6 +89,7 @@ pub(super) fn on_alarm(shared: &Shared, key: &str, payload: &[u8]) {
         shared.metrics.message_refused("alarm", refusal.label());
         return;
     }
+    shared.heard(&event.robot, payload);
     let robot = event.robot.clone();
     if event.state == AlarmState::Raised {
         shared.alarm_raised(&robot);
@@ -117,9 +119,37 @@ pub(super) fn on_ack(shared: &Shared, key: &str, payload: &[u8]) {
         shared.metrics.message_refused("ack", refusal.label());
         return;
     }
-    let candidate = lock(&shared.registry)
-        .candidate(ack.robot.as_str())
-        .map(|c| c.0);
+    shared.heard(&ack.robot, payload);
+    let needs_format = match &ack.verdict {
+        AckVerdict::Rejected {
+            reason: sentinel_protocol::RejectReason::NeedsUpgrade,
+            detail,
+        } => Some(needs_format_in(detail)),
+        _ => None,
+    };
+    settle_ack(shared, &ack, needs_format);
+}
+
+/// The format a `NeedsUpgrade` refusal names ("... needs format 8 ..."), or ours + 1 when the
+/// agent did not say.
+fn needs_format_in(detail: &str) -> u8 {
+    detail
+        .split("needs format ")
+        .nth(1)
+        .and_then(|rest| rest.split(|c: char| !c.is_ascii_digit()).next())
+        .and_then(|digits| digits.parse().ok())
+        .unwrap_or(sentinel_protocol::FORMAT_VERSION + 1)
+}
+
+/// Acts on an agent's verdict on a bundle (or the trainer's own, for a bundle it withheld):
+/// the candidate's shadow, the delivery, the registry, and what it says of an upgrade.
+pub(super) fn settle_ack(shared: &Shared, ack: &ModelAck, needs_format: Option<u8>) {
+    match (&ack.verdict, needs_format) {
+        (_, Some(needs)) => shared.note_upgrade(&ack.robot, Some(needs)),
+        (AckVerdict::Accepted, None) => shared.note_upgrade(&ack.robot, None),
+        _ => {}
+    }
+    let candidate = lock(&shared.registry).candidate(&ack.robot).map(|c| c.0);
     let (label, verdict) = match &ack.verdict {
         // The agent verified its candidate and shadows it.
         AckVerdict::Accepted if candidate == Some(ack.version) => {
@@ -128,18 +158,18 @@ pub(super) fn on_ack(shared: &Shared, key: &str, payload: &[u8]) {
         AckVerdict::Rejected { reason, detail } if candidate == Some(ack.version) => {
             let why = crate::promotion::RejectionReason::RefusedByAgent(format!(
                 "{}: {detail}",
-                reason.as_str()
+                reason.name()
             ));
             shared.settle_rejection(&ack.robot, ack.version, &why);
             (
-                reason.as_str(),
-                format!("rejected: {}: {detail}", reason.as_str()),
+                reason.name(),
+                format!("rejected: {}: {detail}", reason.name()),
             )
         }
         AckVerdict::Accepted => ("accepted", "accepted".to_owned()),
         AckVerdict::Rejected { reason, detail } => (
-            reason.as_str(),
-            format!("rejected: {}: {detail}", reason.as_str()),
+            reason.name(),
+            format!("rejected: {}: {detail}", reason.name()),
         ),
     };
     tracing::info!(robot = %ack.robot, version = ack.version, verdict, "ack");
@@ -149,7 +179,7 @@ pub(super) fn on_ack(shared: &Shared, key: &str, payload: &[u8]) {
         .get_or_create(&Outcome { result: label })
         .inc();
     lock(&shared.deliveries).answered(&ack.robot, ack.version);
-    if let Err(e) = lock(&shared.registry).record_ack(ack.robot.as_str(), ack.version, verdict) {
+    if let Err(e) = lock(&shared.registry).record_ack(&ack.robot, ack.version, verdict) {
         tracing::error!(error = %e, "recording an ack");
     }
 }

@@ -12,6 +12,7 @@
 //! | `shadow` | candidates: publishing, shadow reports, the promotion policy every second |
 //! | `rollout` | the staged rollout: operators' requests, the driver, its actions |
 
+use sentinel_protocol::clock::unix_now_ns;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -38,12 +39,14 @@ use crate::admission::Admission;
 use crate::config::{TrainerConfig, TrainingSettings};
 use crate::control::{self, ControlRequest};
 use crate::delivery::Deliveries;
-use crate::jobs::{self, Trigger};
+use crate::jobs;
 use crate::metrics::{Outcome, Quarantined, Robot, TrainerMetrics, TriggerLabel};
 use crate::registry::Registry;
 use crate::scheduler::{next_trigger, restored_instant, Next, TrainingQueue};
 use crate::store::{Refused, RobotStore};
+use crate::trigger::Trigger;
 
+mod formats;
 mod ingest;
 mod requests;
 mod rollout;
@@ -85,6 +88,8 @@ struct Shared {
     alarm_times: Mutex<HashMap<RobotId, std::collections::VecDeque<u64>>>,
     /// The newest rollout ([`crate::rollout`]), as in `rollout.json`.
     rollout: Mutex<Option<crate::rollout::Rollout>>,
+    /// The wire format each robot's agent speaks ([`crate::peers`]).
+    peers: Mutex<crate::peers::PeerFormats>,
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
@@ -135,7 +140,7 @@ impl Shared {
         match lock(&self.queue).enqueue(robot, trigger) {
             Ok(queued) => {
                 self.metrics.queue_length.set(queued as i64);
-                tracing::info!(%robot, trigger = trigger.as_str(), queued, "training queued");
+                tracing::info!(%robot, trigger = trigger.name(), queued, "training queued");
                 self.work.notify_one();
                 Ok(())
             }
@@ -165,6 +170,9 @@ impl Shared {
     /// ([`Deliveries`]), even when this send fails.
     async fn publish(&self, robot: &RobotId, version: u64, bundle: Vec<u8>) -> anyhow::Result<()> {
         lock(&self.deliveries).published(robot, version, Instant::now());
+        let Some(bundle) = self.frame_bundle(robot, version, bundle) else {
+            return Ok(());
+        };
         let key = robot_key(&self.config.fleet, robot, Topic::ModelBundle);
         self.session
             .put(&key, bundle)
@@ -179,7 +187,7 @@ impl Shared {
     /// repeated on the next chunk, or on the resend it causes).
     async fn acknowledge(&self, ack: StoredAck) {
         let key = robot_key(&self.config.fleet, &ack.robot, Topic::TorqueAck);
-        match encode(&ack) {
+        match self.encode_for(&ack.robot, &ack) {
             Ok(bytes) => {
                 if let Err(e) = self.session.put(&key, bytes).await {
                     tracing::debug!(error = %e, "sending a stored acknowledgement");
@@ -196,7 +204,7 @@ impl Shared {
             .get_or_create(&label)
             .set(version as i64);
         self.metrics
-            .model_published
+            .model_published_timestamp
             .get_or_create(&label)
             .set(created_at_ns as f64 / 1e9);
     }
@@ -254,6 +262,7 @@ pub async fn run(config: TrainerConfig, mut shutdown: watch::Receiver<bool>) -> 
         shadows: Mutex::new(HashMap::new()),
         alarm_times: Mutex::new(HashMap::new()),
         rollout: Mutex::new(None),
+        peers: Mutex::new(crate::peers::PeerFormats::default()),
     });
     restore(&shared)?;
     rollout::restore_rollout(&shared)?;
@@ -336,8 +345,10 @@ pub async fn run(config: TrainerConfig, mut shutdown: watch::Receiver<bool>) -> 
                 let Ok(parsed) = parse_key(query.key_expr().as_str()) else {
                     continue;
                 };
-                let bundle = lock(&s.registry).current_bundle(parsed.robot.as_str());
-                if let Some((_, bytes)) = bundle {
+                let bundle = lock(&s.registry).current_bundle(&parsed.robot);
+                let framed = bundle
+                    .and_then(|(version, bytes)| s.frame_bundle(&parsed.robot, version, bytes));
+                if let Some(bytes) = framed {
                     if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
                         tracing::warn!(error = %e, "answering a current-model query");
                     }
@@ -385,11 +396,11 @@ pub async fn run(config: TrainerConfig, mut shutdown: watch::Receiver<bool>) -> 
                     let candidate = {
                         let registry = lock(&s.registry);
                         registry
-                            .candidate(parsed.robot.as_str())
-                            .and_then(|(v, _)| registry.bundle(parsed.robot.as_str(), v).ok())
+                            .candidate(&parsed.robot)
+                            .and_then(|(v, _)| Some((v, registry.bundle(&parsed.robot, v).ok()?)))
                     };
-                    if let Some(bundle) = candidate {
-                        if let Err(e) = s.publish_candidate(&parsed.robot, bundle).await {
+                    if let Some((version, bundle)) = candidate {
+                        if let Err(e) = s.publish_candidate(&parsed.robot, version, bundle).await {
                             tracing::warn!(robot = %parsed.robot, error = %e, "sending a candidate again");
                         }
                     }
@@ -481,8 +492,12 @@ fn restore(shared: &Shared) -> anyhow::Result<()> {
     if let Ok(entries) = std::fs::read_dir(&robots_dir) {
         for entry in entries.flatten() {
             let name = entry.file_name().to_string_lossy().into_owned();
-            let Ok(robot) = RobotId::new(name) else {
-                continue;
+            let robot = match RobotId::new(&name) {
+                Ok(robot) => robot,
+                Err(e) => {
+                    tracing::warn!(dir = %entry.path().display(), error = %e, "not a robot's store directory; skipped");
+                    continue;
+                }
             };
             let frames = shared.with_store(&robot, |s| s.frames())?;
             tracing::info!(%robot, frames, "store reopened");
@@ -496,9 +511,7 @@ fn restore(shared: &Shared) -> anyhow::Result<()> {
     let trusted = &shared.trusted;
     let registry = lock(&shared.registry);
     for (robot, record) in registry.robots() {
-        let Ok(id) = RobotId::new(robot.clone()) else {
-            continue;
-        };
+        let id = robot;
         let Some((version, bytes)) = registry.current_bundle(robot) else {
             continue;
         };
@@ -509,20 +522,18 @@ fn restore(shared: &Shared) -> anyhow::Result<()> {
         match loaded {
             Ok(model) => {
                 let created = record.versions.last().map_or(0, |v| v.created_at_ns);
-                shared.note_current(&id, version, created);
-                shared.set_model(&id, Arc::new(model));
+                shared.note_current(id, version, created);
+                shared.set_model(id, Arc::new(model));
                 // The schedule survives restarts: the last training is in the registry.
                 let trained = record
                     .versions
                     .iter()
                     .rev()
-                    .find(|v| v.trigger != "rollback" && v.created_at_ns > 0)
-                    .and_then(|v| {
-                        restored_instant(v.created_at_ns, jobs::now_ns(), Instant::now())
-                    });
-                lock(&shared.queue).schedule_mut(&id).last_trained = trained;
+                    .find(|v| v.trigger != Trigger::Rollback && v.created_at_ns > 0)
+                    .and_then(|v| restored_instant(v.created_at_ns, unix_now_ns(), Instant::now()));
+                lock(&shared.queue).schedule_mut(id).last_trained = trained;
             }
-            Err(e) => tracing::warn!(robot, error = %e, "current model not loadable"),
+            Err(e) => tracing::warn!(%robot, error = %e, "current model not loadable"),
         }
     }
     Ok(())

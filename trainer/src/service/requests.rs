@@ -2,6 +2,7 @@
 //! answered with a typed [`ControlReply`].
 
 use super::*;
+use crate::registry::RegistryError;
 
 /// Decodes a control request ([`control::decode_request`]); a refusal is logged, counted and
 /// returned as the reply to send.
@@ -63,7 +64,7 @@ pub(super) async fn rollback_reply(shared: &Arc<Shared>, request: RollbackReques
 
 pub(super) enum RollbackError {
     /// The version is not in the registry.
-    Unknown(anyhow::Error),
+    Unknown(RegistryError),
     /// Re-signing, storing or publishing failed.
     Failed(anyhow::Error),
 }
@@ -75,22 +76,20 @@ pub(super) async fn do_rollback(
 ) -> Result<u64, RollbackError> {
     let (version, record, bundle) = {
         let mut registry = lock(&shared.registry);
-        let old = registry
-            .bundle(robot.as_str(), to)
-            .map_err(RollbackError::Unknown)?;
+        let old = registry.bundle(robot, to).map_err(RollbackError::Unknown)?;
         let version = registry
-            .reserve(robot.as_str())
-            .map_err(RollbackError::Failed)?;
+            .reserve(robot)
+            .map_err(|e| RollbackError::Failed(e.into()))?;
         let (record, bundle) = jobs::rollback_version(&old, version, &shared.key, &shared.trusted)
             .map_err(RollbackError::Failed)?;
         registry
-            .add(robot.as_str(), record.clone(), &bundle)
-            .map_err(RollbackError::Failed)?;
+            .add(robot, record.clone(), &bundle)
+            .map_err(|e| RollbackError::Failed(e.into()))?;
         (version, record, bundle)
     };
     // The rollback outranks a candidate in shadow (agents drop it too: its version is now
     // below production's).
-    let candidate = lock(&shared.registry).candidate(robot.as_str());
+    let candidate = lock(&shared.registry).candidate(robot);
     if let Some((candidate, _)) = candidate {
         let why = crate::promotion::RejectionReason::Withdrawn(format!(
             "superseded by the rollback to the weights of v{to} (v{version})"

@@ -2,6 +2,7 @@
 //! asking [`Rollout::advance`] every second, and the actions it returns (trainings queued,
 //! cohorts rolled back). Every change of the rollout is in `rollout.json` before it acts.
 
+use sentinel_protocol::clock::unix_now_ns;
 use std::collections::VecDeque;
 
 use sentinel_protocol::{RolloutCommand, RolloutReply, RolloutRequest};
@@ -17,6 +18,10 @@ pub(super) const ROLLOUT_TICK: Duration = Duration::from_secs(1);
 /// Alarm times kept per robot for the alarm-rate condition.
 pub(super) const ALARMS_KEPT: usize = 10_000;
 
+/// How the registry records a `NeedsUpgrade` answer (the agent's, or the trainer's own for a
+/// model it withheld from a format-6 agent).
+const NEEDS_UPGRADE: &str = "rejected: needs_upgrade";
+
 /// What the trainer knows of its fleet, as the rollout reads it.
 struct FleetView<'a> {
     registry: &'a Registry,
@@ -25,7 +30,7 @@ struct FleetView<'a> {
 
 impl Observe for FleetView<'_> {
     fn fate(&self, robot: &RobotId, version: u64) -> Fate {
-        let Some(record) = self.registry.robot(robot.as_str()) else {
+        let Some(record) = self.registry.robot(robot) else {
             return Fate::Unanswered;
         };
         let Some(v) = record.versions.iter().find(|v| v.version == version) else {
@@ -35,6 +40,10 @@ impl Observe for FleetView<'_> {
             return Fate::Rejected(reason.clone());
         }
         match v.ack.as_deref() {
+            Some(ack) if ack.starts_with(NEEDS_UPGRADE) => Fate::Rejected(format!(
+                "needs upgrade: {}",
+                ack[NEEDS_UPGRADE.len()..].trim_start_matches(": ")
+            )),
             Some(ack) if ack.starts_with("rejected") => Fate::Rejected(format!("the agent {ack}")),
             Some("accepted") if record.current == Some(version) => Fate::Live,
             Some(_) => Fate::Shadowing,
@@ -60,7 +69,7 @@ impl Shared {
         if times.len() == ALARMS_KEPT {
             times.pop_front();
         }
-        times.push_back(jobs::now_ns());
+        times.push_back(unix_now_ns());
     }
 
     /// Writes the rollout (first) and its metrics.
@@ -84,7 +93,7 @@ impl Shared {
         let Some(r) = guard.as_mut() else {
             return false;
         };
-        let publish = r.trained(robot, version, jobs::now_ns());
+        let publish = r.trained(robot, version, unix_now_ns());
         self.save_rollout(r);
         publish
     }
@@ -105,7 +114,7 @@ impl Shared {
                 Action::Train(robot) => match self.enqueue(&robot, Trigger::Rollout) {
                     // A training already queued for the robot reads the rollout's settings.
                     Ok(()) | Err(ControlRefusal::AlreadyQueued) => {}
-                    Err(refusal) => self.rollout_training_failed(&robot, refusal.as_str().into()),
+                    Err(refusal) => self.rollout_training_failed(&robot, refusal.name().into()),
                 },
                 Action::RollBack {
                     robot,
@@ -114,12 +123,9 @@ impl Shared {
                     reason,
                 } => {
                     self.metrics.rollout.rollout_rollbacks.inc();
-                    let current = lock(&self.registry)
-                        .robot(robot.as_str())
-                        .and_then(|r| r.current);
+                    let current = lock(&self.registry).robot(&robot).and_then(|r| r.current);
                     let Some(version) = version else { continue };
-                    if lock(&self.registry).candidate(robot.as_str()).map(|c| c.0) == Some(version)
-                    {
+                    if lock(&self.registry).candidate(&robot).map(|c| c.0) == Some(version) {
                         self.reject(&robot, version, RejectionReason::Withdrawn(reason))
                             .await;
                     } else if current == Some(version) {
@@ -127,7 +133,10 @@ impl Shared {
                             Ok(v) => {
                                 tracing::warn!(%robot, version = v, weights_of = to, %reason, "rollout: robot rolled back")
                             }
-                            Err(RollbackError::Unknown(e) | RollbackError::Failed(e)) => {
+                            Err(RollbackError::Unknown(e)) => {
+                                tracing::error!(%robot, error = %e, "rollout: rolling back failed")
+                            }
+                            Err(RollbackError::Failed(e)) => {
                                 tracing::error!(%robot, error = %format!("{e:#}"), "rollout: rolling back failed")
                             }
                         }
@@ -146,7 +155,7 @@ pub(super) fn restore_rollout(shared: &Shared) -> anyhow::Result<()> {
     if r.is_open() {
         tracing::info!(
             id = r.id,
-            phase = r.phase.as_str(),
+            phase = r.phase.name(),
             cohort = r.cohort + 1,
             "resuming the rollout"
         );
@@ -174,7 +183,7 @@ pub(super) async fn rollout_driver(shared: Arc<Shared>) {
                 registry: &registry,
                 alarms: &alarms,
             };
-            let actions = r.advance(&shared.config.rollout, &view, jobs::now_ns());
+            let actions = r.advance(&shared.config.rollout, &view, unix_now_ns());
             if *r != before {
                 if r.phase == RolloutPhase::Paused {
                     shared.metrics.rollout.rollout_paused.inc();
@@ -183,7 +192,7 @@ pub(super) async fn rollout_driver(shared: Arc<Shared>) {
                     tracing::info!(
                         id = r.id,
                         cohort = r.cohort + 1,
-                        phase = r.phase.as_str(),
+                        phase = r.phase.name(),
                         "rollout moved on"
                     );
                 }
@@ -247,7 +256,7 @@ fn command(
                 return Err(format!(
                     "rollout {} is {}: abort it first",
                     r.id,
-                    r.phase.as_str()
+                    r.phase.name()
                 ));
             }
             let training = changed_training(&shared.config.training, &plan.training_toml)?;
@@ -257,12 +266,10 @@ fn command(
                 .map_err(|e| format!("the rollout's [training] settings: {e:#}"))?;
             let robots: Vec<(RobotId, u64)> = lock(&shared.registry)
                 .robots()
-                .filter_map(|(robot, record)| {
-                    Some((RobotId::new(robot.clone()).ok()?, record.current?))
-                })
+                .filter_map(|(robot, record)| Some((robot.clone(), record.current?)))
                 .collect();
             let id = slot.as_ref().map_or(1, |r| r.id + 1);
-            let r = Rollout::plan(id, &plan, config.training, robots, jobs::now_ns())?;
+            let r = Rollout::plan(id, &plan, config.training, robots, unix_now_ns())?;
             tracing::info!(id, description = %r.description, cohorts = r.cohorts, robots = r.robots.len(), "rollout started");
             *slot = Some(r);
             Vec::new()

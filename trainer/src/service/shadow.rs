@@ -1,6 +1,7 @@
 //! Candidates in shadow: publishing one, taking in the agents' shadow reports, and the
 //! promotion policy ([`crate::promotion::decide`]) asked every second for every candidate.
 
+use sentinel_protocol::clock::unix_now_ns;
 use sentinel_protocol::{CandidateWithdrawal, ShadowCounts, ShadowReport};
 
 use super::*;
@@ -15,8 +16,12 @@ impl Shared {
     pub(super) async fn publish_candidate(
         &self,
         robot: &RobotId,
+        version: u64,
         bundle: Vec<u8>,
     ) -> anyhow::Result<()> {
+        let Some(bundle) = self.frame_bundle(robot, version, bundle) else {
+            return Ok(());
+        };
         let key = robot_key(&self.config.fleet, robot, Topic::ModelCandidate);
         self.session
             .put(&key, bundle)
@@ -28,17 +33,17 @@ impl Shared {
     /// Promotes `robot`'s candidate `version`: current in the registry, published as
     /// production (the agent swaps it in and drops it from shadow), loaded for drift checks.
     pub(super) async fn promote(&self, robot: &RobotId, version: u64) -> anyhow::Result<()> {
-        if !lock(&self.registry).promote(robot.as_str(), version, jobs::now_ns())? {
+        if !lock(&self.registry).promote(robot, version, unix_now_ns())? {
             return Ok(());
         }
         self.metrics.rollout.decided(&Robot::of(robot), None);
         let (bundle, created_at_ns) = {
             let registry = lock(&self.registry);
             let created = registry
-                .robot(robot.as_str())
+                .robot(robot)
                 .and_then(|r| r.versions.iter().find(|v| v.version == version))
                 .map_or(0, |v| v.created_at_ns);
-            (registry.bundle(robot.as_str(), version)?, created)
+            (registry.bundle(robot, version)?, created)
         };
         self.note_current(robot, version, created_at_ns);
         match self.load_model(&bundle) {
@@ -62,7 +67,7 @@ impl Shared {
             reason: sentinel_protocol::agent_to_trainer::clip_text(reason.to_string()),
         };
         let key = robot_key(&self.config.fleet, robot, Topic::ModelCandidate);
-        match encode(&withdrawal) {
+        match self.encode_for(robot, &withdrawal) {
             Ok(bytes) => {
                 if let Err(e) = self.session.put(&key, bytes).await {
                     tracing::warn!(%robot, error = %e, "sending a candidate withdrawal");
@@ -81,10 +86,10 @@ impl Shared {
         reason: &RejectionReason,
     ) -> bool {
         let settled = lock(&self.registry).reject_candidate(
-            robot.as_str(),
+            robot,
             version,
             reason.to_string(),
-            jobs::now_ns(),
+            unix_now_ns(),
         );
         match settled {
             Ok(true) => {
@@ -131,7 +136,8 @@ pub(super) fn on_shadow(shared: &Shared, key: &str, payload: &[u8]) {
         count("refused");
         return;
     }
-    let candidate = lock(&shared.registry).candidate(report.robot.as_str());
+    shared.heard(&report.robot, payload);
+    let candidate = lock(&shared.registry).candidate(&report.robot);
     if candidate.map(|(v, _)| v) != Some(report.candidate_version) {
         count("stale");
         return;
@@ -152,14 +158,11 @@ pub(super) async fn promoter(shared: Arc<Shared>) {
         tick.tick().await;
         let candidates = lock(&shared.registry).candidates();
         for (robot, version, since_ns) in candidates {
-            let Ok(robot) = RobotId::new(robot) else {
-                continue;
-            };
             let counts = match lock(&shared.shadows).get(&robot) {
                 Some((v, counts)) if *v == version => *counts,
                 _ => ShadowCounts::default(),
             };
-            let seconds = jobs::now_ns().saturating_sub(since_ns) as f64 / 1e9;
+            let seconds = unix_now_ns().saturating_sub(since_ns) as f64 / 1e9;
             match promotion::decide(&shared.config.shadow.for_robot(&robot), &counts, seconds) {
                 Decision::Wait => {}
                 Decision::Promote => {

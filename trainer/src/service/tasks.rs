@@ -2,6 +2,7 @@
 //! scheduler asking [`next_trigger`] for every robot, and the dispatcher running trainings.
 
 use super::*;
+use sentinel_protocol::clock::unix_now_ns;
 
 /// Every minute: the retention policy on every store, and the disk figures.
 pub(super) async fn housekeeping(shared: Arc<Shared>) {
@@ -25,7 +26,7 @@ pub(super) async fn housekeeping(shared: Arc<Shared>) {
                         .inc_by(retained.files_deleted as u64);
                     shared
                         .metrics
-                        .store_bytes
+                        .store
                         .get_or_create(&Robot::of(&robot))
                         .set(retained.bytes_kept as i64);
                 }
@@ -59,7 +60,7 @@ pub(super) async fn redeliver(shared: Arc<Shared>) {
         tick.tick().await;
         let due = lock(&shared.deliveries).due(Instant::now());
         for (robot, version) in due {
-            let current = lock(&shared.registry).current_bundle(robot.as_str());
+            let current = lock(&shared.registry).current_bundle(&robot);
             match current {
                 Some((v, bundle)) if v == version => {
                     tracing::info!(%robot, version, "no answer from the agent: sending the model again");
@@ -209,12 +210,12 @@ async fn train_and_publish(
     let keep = cycles.len().saturating_sub(config.training.max_cycles);
     let cycles = cycles.split_off(keep);
     // Reserved before training: a rollback meanwhile takes the next number, never this one.
-    let version = lock(&shared.registry).reserve(robot.as_str())?;
+    let version = lock(&shared.registry).reserve(robot)?;
     shared
         .metrics
         .trainings_started
         .get_or_create(&TriggerLabel {
-            trigger: trigger.as_str(),
+            trigger: trigger.name(),
         })
         .inc();
     shared.metrics.trainings_running.inc();
@@ -223,7 +224,7 @@ async fn train_and_publish(
     } else {
         trigger
     };
-    tracing::info!(%robot, version, cycles = cycles.len(), trigger = trigger.as_str(), "training");
+    tracing::info!(%robot, version, cycles = cycles.len(), trigger = trigger.name(), "training");
     let started = Instant::now();
     let s = shared.clone();
     let r = robot.clone();
@@ -249,18 +250,16 @@ async fn train_and_publish(
     // be compared with.
     // (One older than the current version, overtaken by a rollback, takes the production
     // path below, which keeps it unpublished.)
-    let current = lock(&shared.registry)
-        .robot(robot.as_str())
-        .and_then(|r| r.current);
+    let current = lock(&shared.registry).robot(robot).and_then(|r| r.current);
     let to_shadow = config.shadow.for_robot(robot).enabled
         && current.is_some_and(|c| c < version)
         && trigger != Trigger::First;
     if to_shadow {
         lock(&shared.registry).add_candidate(
-            robot.as_str(),
+            robot,
             published.record.clone(),
             &published.bundle,
-            jobs::now_ns(),
+            unix_now_ns(),
         )?;
         shared
             .metrics
@@ -268,12 +267,14 @@ async fn train_and_publish(
             .candidate_version
             .get_or_create(&Robot::of(robot))
             .set(version as i64);
-        shared.publish_candidate(robot, published.bundle).await?;
+        shared
+            .publish_candidate(robot, version, published.bundle)
+            .await?;
         tracing::info!(%robot, version, threshold = published.record.threshold, "candidate in shadow");
         return Ok(None);
     }
     let current =
-        lock(&shared.registry).add(robot.as_str(), published.record.clone(), &published.bundle)?;
+        lock(&shared.registry).add(robot, published.record.clone(), &published.bundle)?;
     if !current {
         // A rollback published a higher version while this one trained; agents only move up.
         anyhow::bail!("version {version} was superseded during its training; kept, not published");

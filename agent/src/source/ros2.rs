@@ -12,6 +12,7 @@
 //! on the scoring thread that tests drive without a network, every refused message counted by
 //! its error's label in `sentinel_agent_ros2_messages_total{result}`.
 
+use sentinel_protocol::clock::unix_now_ns;
 use std::collections::VecDeque;
 use std::sync::atomic::Ordering;
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, SyncSender, TrySendError};
@@ -29,9 +30,9 @@ use sentinel_ros2::attachment::{decode_attachment, LossCounter, Sequence};
 use sentinel_ros2::sampling::{JointStateSampler, Sampled};
 use sentinel_ros2::{decode_joint_state, JointStateError};
 
+use super::{FrameSource, Next, Opened, SourceContext, SourceError};
 use crate::config::Ros2Source as Ros2Config;
-use crate::runtime::LiveView;
-use crate::source::{FrameSource, Next};
+use crate::live::LiveView;
 
 /// How long the scoring thread waits for a message before it looks at its stop flag again.
 const IDLE_WAIT: Duration = Duration::from_millis(100);
@@ -69,99 +70,45 @@ pub struct MessageResult {
     pub result: &'static str,
 }
 
-/// The ROS 2 source's metrics (`sentinel_agent_ros2_*`, with the robot label).
-#[derive(Debug, Clone)]
-pub struct Ros2Metrics {
-    /// JointState messages received, by result.
-    pub messages: Family<MessageResult, Counter>,
-    /// Messages the publishers sent that never arrived (rmw_zenoh sequence numbers).
-    pub messages_lost: Counter,
-    /// Grid frames never made because the stamps had a gap.
-    pub gap_frames: Counter,
-    /// Messages whose joint list changed (another order or more joints) but still held every
-    /// joint of the agent's list.
-    pub joint_list_changes: Counter,
-    /// 1 while the robot can be monitored; 0 while its messages carry no effort.
-    pub monitorable: Gauge,
-    /// From a window's last JointState stamp to its score, seconds (robot clock to agent clock).
-    pub stamp_to_score: Histogram,
-    /// From a message's publication (its rmw_zenoh attachment's source timestamp) to its
-    /// arrival on the scoring thread, seconds (publisher clock to agent clock).
-    pub transport_delay: Histogram,
-    /// Failed attempts to open the robot graph's session.
-    pub session_open_failures: Counter,
-    /// 1 once the robot graph's session is open.
-    pub session_open: Gauge,
+sentinel_telemetry::metric_set! {
+    /// The ROS 2 source's metrics (`sentinel_agent_ros2_*`, with the robot label).
+    pub struct Ros2Metrics {
+        /// JointState messages received, by result (ok, or why one was refused).
+        pub messages: Family<MessageResult, Counter>,
+        /// Messages the robot's publishers sent that never arrived (rmw_zenoh sequence numbers).
+        pub messages_lost: Counter,
+        /// Frames of the model's grid never made because the stamps had a gap.
+        pub gap_frames: Counter,
+        /// Messages listing the joints otherwise than the one before (still holding every joint).
+        pub joint_list_changes: Counter,
+        /// 1 while the robot can be monitored, 0 while its JointState carries no effort.
+        pub monitorable: Gauge,
+        /// From a window's last JointState stamp to its score.
+        #[unit(Seconds)]
+        pub stamp_to_score: Histogram = Histogram::new(DELAY_BUCKETS),
+        /// From a message's publication (rmw_zenoh's source timestamp) to the scoring thread.
+        #[unit(Seconds)]
+        pub transport_delay: Histogram = Histogram::new(DELAY_BUCKETS),
+        /// Failed attempts to open the robot graph's Zenoh session; the agent keeps retrying.
+        pub session_open_failures: Counter,
+        /// 1 once the robot graph's Zenoh session is open.
+        pub session_open: Gauge,
+    }
 }
 
 impl Ros2Metrics {
     /// Registers the metrics under `sentinel_agent_ros2_`, labelled with `robot`.
     pub fn register(registry: &mut Registry, robot: &RobotId) -> Ros2Metrics {
-        let m = Ros2Metrics {
-            messages: Family::default(),
-            messages_lost: Counter::default(),
-            gap_frames: Counter::default(),
-            joint_list_changes: Counter::default(),
-            monitorable: Gauge::default(),
-            stamp_to_score: Histogram::new(DELAY_BUCKETS),
-            transport_delay: Histogram::new(DELAY_BUCKETS),
-            session_open_failures: Counter::default(),
-            session_open: Gauge::default(),
-        };
+        let m = Ros2Metrics::new();
         m.monitorable.set(1);
         for result in RESULTS {
             drop(m.message(result));
         }
         let labels = [("robot".into(), robot.as_str().to_owned().into())];
-        let r = registry
-            .sub_registry_with_prefix("sentinel_agent_ros2")
-            .sub_registry_with_labels(labels.into_iter());
-        r.register(
-            "messages",
-            "JointState messages received, by result (ok, or why one was refused)",
-            m.messages.clone(),
-        );
-        r.register(
-            "messages_lost",
-            "Messages the robot's publishers sent that never arrived (rmw_zenoh sequence numbers)",
-            m.messages_lost.clone(),
-        );
-        r.register(
-            "gap_frames",
-            "Frames of the model's grid never made because the stamps had a gap",
-            m.gap_frames.clone(),
-        );
-        r.register(
-            "joint_list_changes",
-            "Messages listing the joints otherwise than the one before (still holding every joint)",
-            m.joint_list_changes.clone(),
-        );
-        r.register(
-            "monitorable",
-            "1 while the robot can be monitored, 0 while its JointState carries no effort",
-            m.monitorable.clone(),
-        );
-        r.register_with_unit(
-            "stamp_to_score",
-            "From a window's last JointState stamp to its score",
-            prometheus_client::registry::Unit::Seconds,
-            m.stamp_to_score.clone(),
-        );
-        r.register_with_unit(
-            "transport_delay",
-            "From a message's publication (rmw_zenoh's source timestamp) to the scoring thread",
-            prometheus_client::registry::Unit::Seconds,
-            m.transport_delay.clone(),
-        );
-        r.register(
-            "session_open_failures",
-            "Failed attempts to open the robot graph's Zenoh session; the agent keeps retrying",
-            m.session_open_failures.clone(),
-        );
-        r.register(
-            "session_open",
-            "1 once the robot graph's Zenoh session is open",
-            m.session_open.clone(),
+        m.register_in(
+            registry
+                .sub_registry_with_prefix("sentinel_agent_ros2")
+                .sub_registry_with_labels(labels.into_iter()),
         );
         m
     }
@@ -255,7 +202,7 @@ impl Ros2Source {
                     }
                     // 0: a publisher that does not stamp its attachments.
                     if a.source_timestamp_ns > 0 {
-                        let late = crate::runtime::now_ns() as i64 - a.source_timestamp_ns;
+                        let late = unix_now_ns() as i64 - a.source_timestamp_ns;
                         self.metrics
                             .transport_delay
                             .observe(late.max(0) as f64 / 1e9);
@@ -377,6 +324,37 @@ pub async fn subscribe(
             tracing::error!(key = %key_expr, error = %e, "subscribing to the robot's JointState failed: nothing will be scored");
         }
     }
+}
+
+/// Opens a live ROS 2 source: its bounded queue, the subscription task feeding it, and the
+/// frame source reading it.
+pub(super) fn open(config: &Ros2Config, ctx: &SourceContext<'_>) -> Result<Opened, SourceError> {
+    let Some((metrics, view)) = &ctx.ros2 else {
+        return Err(SourceError::Ros2(
+            "a live ROS 2 source needs its metrics registered".into(),
+        ));
+    };
+    let key = config
+        .address()
+        .key_expr()
+        .map_err(|e| SourceError::Ros2(format!("the ROS 2 topic's key: {e}")))?;
+    let session = config
+        .zenoh
+        .to_config()
+        .map_err(|e| SourceError::Ros2(format!("the [source.zenoh] of the ROS 2 source: {e}")))?;
+    let (queue, samples) = self::queue(config.queue);
+    let feed = tokio::spawn(subscribe(session, key, queue, metrics.clone()));
+    let frames = Box::new(Ros2Source::new(
+        config,
+        ctx.rate.hz(),
+        samples,
+        metrics.clone(),
+        view.clone(),
+    ));
+    Ok(Opened {
+        frames,
+        feed: Some(feed),
+    })
 }
 
 #[cfg(test)]

@@ -6,9 +6,8 @@
 //! the demo injects anomalies on some robots and drift on one, which triggers a retrain. A
 //! retrain goes to shadow first and is promoted by the trainer's policy; later the demo rolls a
 //! deliberately bad change out, whose canary candidate is rejected in shadow
-//! ([`crate::demo_shadow`]).
+//! ([`shadow`]).
 
-use std::io::Write;
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
@@ -16,16 +15,22 @@ use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, Context};
 use sentinel_agent::{AgentConfig, AgentHooks, LiveView, SourceConfig};
-use sentinel_protocol::acl::{router_access_control, FleetIdentities};
-use sentinel_protocol::session::bound_loopback_endpoint;
-use sentinel_protocol::zenoh_config::{Mode, LOOPBACK_ANY_PORT};
-use sentinel_protocol::{FleetId, RobotId, ZenohArgs};
+use sentinel_net::acl::{router_access_control, FleetIdentities};
+use sentinel_net::config::{Mode, LOOPBACK_ANY_PORT};
+use sentinel_net::session::bound_loopback_endpoint;
+use sentinel_net::ZenohArgs;
+use sentinel_protocol::{FleetId, RobotId};
 use sentinel_sim::{fleet_robot, Category, FleetRobot};
 use sentinel_trainer::{Enrollment, TrainerConfig, TrainingSettings, Triggers};
 use tokio::sync::watch;
 
-use crate::demo_report;
 use crate::pki::{self, Identity};
+
+mod report;
+mod shadow;
+mod view;
+
+use view::{draw, print_intro, summary};
 
 /// Options of `sentinel demo`.
 #[derive(clap::Args, Debug)]
@@ -281,7 +286,7 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
     let mut next_injection = 0usize;
     let mut drift_steps = 0u32;
     let mut last_injection = Instant::now();
-    let mut shadow = crate::demo_shadow::ShadowScenario::new(robots.len());
+    let mut shadow = shadow::ShadowScenario::new(robots.len());
     let deadline = args.duration.map(|d| started + Duration::from_secs_f64(d));
     loop {
         tokio::select! {
@@ -371,7 +376,7 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
         Some(_) => measure_push(&router, &args.fleet, &robots).await,
         None => None,
     };
-    let cpu = demo_report::thread_cpu_seconds();
+    let cpu = report::thread_cpu_seconds();
     let wall = started.elapsed().as_secs_f64();
     stop_tx.send(true).ok();
     while let Some(r) = agents.join_next().await {
@@ -382,10 +387,10 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
     if let Some(path) = &args.report {
         let views = robots_view(&robots);
         let addr = metrics_addr(trainer_metrics_port, 0);
-        let report = demo_report::build(args.plain_tcp, &views, addr, push, cpu, wall).await;
+        let report = report::build(args.plain_tcp, &views, addr, push, cpu, wall).await;
         std::fs::write(path, serde_json::to_vec_pretty(&report)?)
             .with_context(|| format!("writing {}", path.display()))?;
-        println!("{}", demo_report::describe(&report));
+        println!("{}", report::describe(&report));
     }
     trainer_stop_tx.send(true).ok();
     match tokio::time::timeout(Duration::from_secs(15), trainer).await {
@@ -457,142 +462,4 @@ async fn measure_push(
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
     None
-}
-
-fn print_intro(args: &DemoArgs, endpoint: &str, trainer_url: &str, data_dir: &std::path::Path) {
-    println!(
-        "Sentinel demo: router {endpoint}, {} robots, data in {}",
-        args.robots,
-        data_dir.display()
-    );
-    println!("trainer metrics: {trainer_url}");
-    if args.metrics_port != 0 {
-        println!(
-            "agent metrics:   http://127.0.0.1:{}/metrics .. :{}/metrics",
-            args.metrics_port + 1,
-            args.metrics_port as usize + args.robots
-        );
-    }
-    println!(
-        "first models after {} normal cycles (~{} s), then anomalies and drift; Ctrl-C ends it",
-        args.first_model_after_cycles,
-        args.first_model_after_cycles * 10
-    );
-    println!(
-        "Prometheus (rules + alerts, scrapes these default ports):\n  \
-         prometheus --config.file=deploy/prometheus/prometheus.yml --storage.tsdb.path=/tmp/sentinel-prometheus\n\
-         Grafana: provision dashboards/provisioning (datasource http://127.0.0.1:9090), see dashboards/README.md"
-    );
-}
-
-/// The robot's state; while learning, how many of the cycles its first model needs it has
-/// streamed (10 s cycles at 100 Hz, the trainer's default).
-fn state(view: &LiveView, first_model_after_cycles: usize) -> String {
-    if view.model_version.load(Ordering::Relaxed) == 0 {
-        let cycles = view.frames_valid.load(Ordering::Relaxed) / 1000;
-        format!(
-            "learn {}/{first_model_after_cycles}",
-            cycles.min(first_model_after_cycles as u64)
-        )
-    } else if view.alarm_active.load(Ordering::Relaxed) {
-        "ALARM".into()
-    } else if view.candidate_version.load(Ordering::Relaxed) > 0 {
-        format!("shadow v{}", view.candidate_version.load(Ordering::Relaxed))
-    } else {
-        "scoring".into()
-    }
-}
-
-fn draw(
-    robots: &[Robot],
-    scenario: &Scenario,
-    started: Instant,
-    trainer_url: &str,
-    first_model_after_cycles: usize,
-) -> anyhow::Result<()> {
-    let mut out = String::new();
-    out.push_str("\x1b[2J\x1b[H");
-    out.push_str(&format!(
-        "Sentinel demo  {:>5.0} s   trainer {trainer_url}   Ctrl-C to stop\n\n",
-        started.elapsed().as_secs_f64()
-    ));
-    out.push_str(&format!(
-        "{:<8} {:<11} {:>5} {:>8} {:>9} {:>7} {:>10} {:>9} {:>6}  {}\n",
-        "robot",
-        "state",
-        "model",
-        "score",
-        "threshold",
-        "alarms",
-        "windows",
-        "p99 ms",
-        "buffer",
-        "metrics"
-    ));
-    let shown = robots.len().min(40);
-    for r in &robots[..shown] {
-        let v = &r.hooks.view;
-        let score = v.score().map_or("-".into(), |s| format!("{s:.2}"));
-        let version = v.model_version.load(Ordering::Relaxed);
-        let threshold = if version > 0 {
-            format!("{:.2}", f32::from_bits(v.threshold.load(Ordering::Relaxed)))
-        } else {
-            "-".into()
-        };
-        let p99 = v
-            .latency_p99()
-            .map_or("-".into(), |s| format!("{:.3}", s * 1e3));
-        let url = v
-            .metrics_url
-            .lock()
-            .map(|u| u.clone().unwrap_or_default())
-            .unwrap_or_default();
-        out.push_str(&format!(
-            "{:<8} {:<11} {:>5} {:>8} {:>9} {:>7} {:>10} {:>9} {:>6}  {}\n",
-            r.id.as_str(),
-            state(v, first_model_after_cycles),
-            if version > 0 {
-                format!("v{version}")
-            } else {
-                "-".into()
-            },
-            score,
-            threshold,
-            v.alarms_raised.load(Ordering::Relaxed),
-            v.windows_scored.load(Ordering::Relaxed),
-            p99,
-            v.frames_buffered.load(Ordering::Relaxed),
-            url
-        ));
-    }
-    if robots.len() > shown {
-        out.push_str(&format!("... and {} more robots\n", robots.len() - shown));
-    }
-    out.push_str("\nevents\n");
-    for e in scenario.events.iter().rev().take(8).rev() {
-        out.push_str(&format!("  {e}\n"));
-    }
-    if !scenario.injected {
-        out.push_str("  (anomalies start once every robot scores)\n");
-    }
-    let mut stdout = std::io::stdout().lock();
-    stdout.write_all(out.as_bytes())?;
-    stdout.flush()?;
-    Ok(())
-}
-
-fn summary(robots: &[Robot], started: Instant) {
-    println!("\nafter {:.0} s:", started.elapsed().as_secs_f64());
-    for r in robots {
-        let v: &Arc<LiveView> = &r.hooks.view;
-        println!(
-            "  {}: model v{}, {} windows scored, {} alarms, scoring p99 {}",
-            r.id,
-            v.model_version.load(Ordering::Relaxed),
-            v.windows_scored.load(Ordering::Relaxed),
-            v.alarms_raised.load(Ordering::Relaxed),
-            v.latency_p99()
-                .map_or("-".into(), |s| format!("{:.3} ms", s * 1e3)),
-        );
-    }
 }

@@ -161,7 +161,7 @@ pub fn rollout_event(view: &RolloutView, last: &mut Option<(RolloutPhase, u32)>)
         "rollout {} ({}): {}, cohort {} of {}",
         view.id,
         view.description,
-        view.phase.as_str(),
+        view.phase.name(),
         view.cohort + 1,
         view.cohorts
     );

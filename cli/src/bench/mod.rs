@@ -19,6 +19,12 @@ use sentinel_protocol::{
 use sentinel_scorer::Scorer;
 use serde::Serialize;
 
+mod engines;
+mod training;
+
+use engines::{burn_latency, summarize, torch_latency, EngineLatency};
+pub use training::TrainingBenchArgs;
+
 /// Benchmarks.
 #[derive(clap::Subcommand, Debug)]
 pub enum BenchCommand {
@@ -27,84 +33,6 @@ pub enum BenchCommand {
     /// Training throughput of the burn model (forward + backward + both AdamW steps) on random
     /// windows of the paper's shapes.
     Training(TrainingBenchArgs),
-}
-
-/// Options of `sentinel bench training`.
-#[derive(clap::Args, Debug)]
-pub struct TrainingBenchArgs {
-    /// Windows per step (8 samples of about 20 windows at 100 Hz).
-    #[arg(long, default_value_t = 160)]
-    batch: usize,
-    /// Window length T.
-    #[arg(long, default_value_t = 150)]
-    window: usize,
-    /// Timed steps (after one warm-up step).
-    #[arg(long, default_value_t = 6)]
-    steps: usize,
-    /// Windows per epoch, to print the epoch time (default: the 300-sample simulator set).
-    #[arg(long, default_value_t = 4670)]
-    epoch_windows: usize,
-    /// Shards each step is split into, on parallel threads (default: the training default).
-    #[arg(long)]
-    shards: Option<usize>,
-    /// Context channels conditioning the model (12 = joint positions and velocities; 0 = the
-    /// paper's torque-only model).
-    #[arg(long, default_value_t = 0)]
-    context: usize,
-}
-
-fn bench_training(args: TrainingBenchArgs) -> anyhow::Result<()> {
-    use rand::Rng;
-    use sentinel_model::data::{SampleWindows, Windows};
-    use sentinel_model::model::ModelConfig;
-    use sentinel_model::training::TrainingConfig;
-    let mut rng = rand::rngs::StdRng::seed_from_u64(1);
-    let n = args.batch * (args.steps + 1);
-    let mut values =
-        |k: usize| -> Vec<f32> { (0..k).map(|_| rng.gen_range(-2.0f32..2.0)).collect() };
-    let windows = Windows {
-        data: values(n * args.window * 12),
-        context: values(n * args.window * args.context),
-        ..Windows::empty(args.window, 12, args.context)
-    };
-    // One "sample" per step's worth of windows, one sample per batch.
-    let data = SampleWindows {
-        windows,
-        offsets: (0..=args.steps + 1).map(|i| i * args.batch).collect(),
-    };
-    let model = ModelConfig::new()
-        .with_window(args.window)
-        .with_context(args.context);
-    let mut config = TrainingConfig::paper_100hz(model)
-        .with_epochs(1)
-        .with_batch_samples(1);
-    if let Some(shards) = args.shards {
-        config.shards = shards;
-    }
-    let started = std::time::Instant::now();
-    let outcome = sentinel_model::training::train(
-        &config,
-        &sentinel_model::cpu_device(),
-        &data,
-        &sentinel_model::training::no_progress,
-    );
-    let total = started.elapsed().as_secs_f64();
-    anyhow::ensure!(outcome.history[0].loss_g.is_finite(), "training diverged");
-    // Includes the warm-up step: (steps + 1) steps in `total`.
-    let per_step = total / (args.steps + 1) as f64;
-    let per_window = per_step / args.batch as f64;
-    println!(
-        "burn flex: {:.0} ms per step of {} windows (T={}, {} context channels, {} shards), {:.0} windows/s, epoch of {} windows ~ {:.1} s",
-        per_step * 1e3,
-        args.batch,
-        args.window,
-        args.context,
-        config.shards,
-        1.0 / per_window,
-        args.epoch_windows,
-        per_window * args.epoch_windows as f64
-    );
-    Ok(())
 }
 
 /// Options of `sentinel bench scorer`.
@@ -134,149 +62,6 @@ pub struct ScorerBenchArgs {
     /// (scripts/bench-scorer.sh installs them).
     #[arg(long)]
     torch: bool,
-}
-
-/// Another engine's latency on the same weights, batch 1.
-#[derive(Debug, Serialize)]
-struct EngineLatency {
-    engine: String,
-    windows: usize,
-    mean_ms: f64,
-    median_ms: f64,
-    p99_ms: f64,
-    /// Its median over the scorer's median.
-    slower_than_scorer: f64,
-}
-
-fn burn_latency(bundle: &VerifiedBundle, n: usize) -> anyhow::Result<(f64, f64, f64)> {
-    let device = sentinel_model::cpu_device();
-    let m = &bundle.manifest;
-    let t = m.window.length as usize;
-    let (n_rec, n_ctx) = (m.channels.len(), m.context_channels.len());
-    let generator = sentinel_model::export::from_weights(
-        &bundle.weights,
-        &m.architecture,
-        n_rec,
-        n_ctx,
-        t,
-        &device,
-    )?;
-    let mut rng = StdRng::seed_from_u64(7);
-    let pool: Vec<sentinel_model::data::Windows> = (0..16)
-        .map(|_| {
-            let values: Vec<f32> = (0..t * (n_rec + n_ctx))
-                .map(|_| rng.gen_range(-3.0..3.0))
-                .collect();
-            sentinel_model::data::Windows::from_interleaved(&values, t, n_rec, n_ctx)
-        })
-        .collect();
-    let run = |w| {
-        sentinel_model::inference::reconstruct(
-            &generator,
-            w,
-            &device,
-            sentinel_model::inference::Sampling::Deterministic,
-        )
-    };
-    for w in pool.iter().take(5) {
-        run(w);
-    }
-    let mut ms: Vec<f64> = pool
-        .iter()
-        .cycle()
-        .take(n)
-        .map(|w| {
-            let t0 = Instant::now();
-            let out = run(w);
-            let elapsed = t0.elapsed().as_secs_f64() * 1e3;
-            std::hint::black_box(out);
-            elapsed
-        })
-        .collect();
-    Ok(summarize(&mut ms))
-}
-
-/// (mean, median, p99) of latencies in ms.
-fn summarize(ms: &mut [f64]) -> (f64, f64, f64) {
-    ms.sort_by(f64::total_cmp);
-    let pick = |q: f64| ms[((ms.len() - 1) as f64 * q).round() as usize];
-    (
-        ms.iter().sum::<f64>() / ms.len() as f64,
-        pick(0.5),
-        pick(0.99),
-    )
-}
-
-fn torch_latency(bundle: &VerifiedBundle, n: usize) -> anyhow::Result<(String, f64, f64, f64)> {
-    let dir = std::env::temp_dir().join(format!("sentinel-bench-{}", std::process::id()));
-    std::fs::create_dir_all(&dir)?;
-    let weights = dir.join(format!(
-        "weights-{}.safetensors",
-        bundle.manifest.window.length
-    ));
-    std::fs::write(&weights, bundle.weights.to_safetensors())?;
-    let script =
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/torch_forward_bench.py");
-    let out = std::process::Command::new("python3")
-        .arg(&script)
-        .arg("--weights")
-        .arg(&weights)
-        .args([
-            "--t",
-            &bundle.manifest.window.length.to_string(),
-            "--windows",
-            &n.to_string(),
-        ])
-        .output()
-        .context("running python3 (install torch with scripts/bench-scorer.sh)")?;
-    std::fs::remove_dir_all(&dir).ok();
-    anyhow::ensure!(
-        out.status.success(),
-        "{} failed: {}",
-        script.display(),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout)?;
-    let f = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
-    // Parity: PyTorch's own LSTM/GELU on our exported weights reconstructs the probe window
-    // as our scorer does.
-    let theirs: Vec<f32> = v["probe_reconstruction"]
-        .as_array()
-        .map(|a| {
-            a.iter()
-                .filter_map(|x| x.as_f64())
-                .map(|x| x as f32)
-                .collect()
-        })
-        .unwrap_or_default();
-    let t = bundle.manifest.window.length as usize;
-    let probe: Vec<f32> = (0..t)
-        .flat_map(|i| (0..12).map(move |c| (0.1 * i as f32 + c as f32).sin()))
-        .collect();
-    let mut scorer = Scorer::from_bundle(bundle)?;
-    let ours = scorer.reconstruct_normalized(&probe)?.to_vec();
-    anyhow::ensure!(
-        theirs.len() == ours.len(),
-        "pytorch returned {} values, expected {}",
-        theirs.len(),
-        ours.len()
-    );
-    let scale = ours.iter().fold(0f32, |m, x| m.max(x.abs())).max(1e-6);
-    let worst = ours
-        .iter()
-        .zip(&theirs)
-        .fold(0f32, |m, (a, b)| m.max((a - b).abs()))
-        / scale;
-    anyhow::ensure!(
-        worst < 1e-4,
-        "the scorer and PyTorch disagree on the probe window: max relative difference {worst:e}"
-    );
-    Ok((
-        format!("pytorch {}", v["torch"].as_str().unwrap_or("?")),
-        f("mean_ms"),
-        f("median_ms"),
-        f("p99_ms"),
-    ))
 }
 
 #[derive(Debug, Serialize)]
@@ -487,7 +272,7 @@ T = {t}, alternating blocks, a candidate in shadow: production's verdict {with:.
 pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
     let args = match cmd {
         BenchCommand::Scorer(args) => *args,
-        BenchCommand::Training(args) => return bench_training(args),
+        BenchCommand::Training(args) => return training::bench_training(args),
     };
     anyhow::ensure!(args.windows >= 100, "--windows must be at least 100");
     let mut reports = Vec::new();

@@ -12,8 +12,8 @@
 
 use serde_json::{json, Value};
 
-use crate::ids::{FleetId, RobotId};
-use crate::keys::{robot_key, Topic};
+use sentinel_protocol::keys::{robot_key, Topic};
+use sentinel_protocol::{FleetId, RobotId};
 
 /// Topics a robot writes.
 const ROBOT_PUTS: [Topic; 5] = [
@@ -99,7 +99,7 @@ pub fn router_access_control(who: &FleetIdentities) -> Value {
             "subjects": [robot.as_str()],
         }));
     }
-    let fleet_keys = vec![format!("{}/{fleet}/**", crate::keys::PREFIX)];
+    let fleet_keys = vec![format!("{}/{fleet}/**", sentinel_protocol::keys::PREFIX)];
     // A publisher learns that someone subscribes from the router's declarations (the trainer
     // subscribes to `*/torque`); an agent waits for that before it sends, so robots must
     // receive declarations. They carry key expressions, never data.
@@ -134,8 +134,8 @@ pub fn router_access_control(who: &FleetIdentities) -> Value {
     if !who.operators.is_empty() {
         let control = [Topic::ModelRetrain, Topic::ModelRollback]
             .iter()
-            .map(|t| format!("{}/{fleet}/*/{}", crate::keys::PREFIX, t.suffix()))
-            .chain([crate::keys::rollout_key(fleet)])
+            .map(|t| format!("{}/{fleet}/*/{}", sentinel_protocol::keys::PREFIX, t.name()))
+            .chain([sentinel_protocol::keys::rollout_key(fleet)])
             .collect();
         rules.push(rule(
             "operators-control".into(),
@@ -179,10 +179,7 @@ mod tests {
     fn zenoh_loads_the_generated_access_control() {
         let acl = router_access_control(&identities());
         let mut config =
-            crate::zenoh_config::router_config(
-                &[crate::zenoh_config::LOOPBACK_ANY_PORT.to_owned()],
-            )
-            .unwrap();
+            crate::config::router_config(&[crate::config::LOOPBACK_ANY_PORT.to_owned()]).unwrap();
         config
             .insert_json5("access_control", &acl.to_string())
             .unwrap();
@@ -198,8 +195,8 @@ mod tests {
     /// A router with `acl` (or none), a subscriber and a publisher without certificates on
     /// arm-01's torque key: whether a put gets through within a few seconds.
     async fn gets_through(acl: Option<&Value>) -> bool {
+        use crate::config::{client_config, router_config, LOOPBACK_ANY_PORT};
         use crate::test_util::within;
-        use crate::zenoh_config::{client_config, router_config, LOOPBACK_ANY_PORT};
         let mut config = router_config(&[LOOPBACK_ANY_PORT.to_owned()]).unwrap();
         if let Some(acl) = acl {
             config

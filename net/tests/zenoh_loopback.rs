@@ -5,10 +5,11 @@
 
 use rand::rngs::StdRng;
 use rand::SeedableRng;
+use sentinel_net::config::is_scouting_disabled;
+use sentinel_net::session::wait_for_subscriber;
+use sentinel_net::test_util::{within, LoopbackRouter, STEP_TIMEOUT};
 use sentinel_protocol::keys::{fleet_wildcard, parse_key, robot_key, Topic};
-use sentinel_protocol::session::wait_for_subscriber;
-use sentinel_protocol::test_util::{self, within, LoopbackRouter, STEP_TIMEOUT};
-use sentinel_protocol::zenoh_config::is_scouting_disabled;
+use sentinel_protocol::test_util;
 use sentinel_protocol::{decode, encode, FleetId, TorqueChunk};
 use zenoh::sample::SampleKind;
 

@@ -1,5 +1,6 @@
 //! The model registry: every version published per robot, its figures, its acks, which one
-//! is current, on disk as `registry.json` (replaced atomically) plus one bundle file per version.
+//! is current, on disk as `registry.json` (replaced atomically; its format is [`file`]'s alone)
+//! plus one bundle file per version.
 //!
 //! Every change is written before memory takes it, so what a caller was told is on disk. A
 //! version number is reserved (and that written) before the work that fills it starts, so a
@@ -10,8 +11,17 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use sentinel_protocol::ModelBundle;
+use sentinel_protocol::clock::unix_now_ns;
+use sentinel_protocol::RobotId;
 use serde::{Deserialize, Serialize};
+
+use crate::trigger::Trigger;
+
+mod error;
+pub mod file;
+
+pub use error::RegistryError;
+pub use file::{read_file, SCHEMA};
 
 /// One published version.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -20,8 +30,8 @@ pub struct VersionRecord {
     pub version: u64,
     /// When it was made, ns since the Unix epoch.
     pub created_at_ns: u64,
-    /// What started the training (first, periodic, drift, request) or `rollback`.
-    pub trigger: String,
+    /// Why the version exists (what started its training, a rollback, a recovery).
+    pub trigger: Trigger,
     /// The version whose weights a rollback republished.
     pub rollback_of: Option<u64>,
     /// Alarm threshold.
@@ -93,36 +103,39 @@ pub struct RegistryRecovery {
 #[derive(Debug)]
 pub struct Registry {
     dir: PathBuf,
-    robots: BTreeMap<String, RobotRecord>,
+    robots: BTreeMap<RobotId, RobotRecord>,
     recovery: RegistryRecovery,
 }
 
-fn io(path: &Path, e: std::io::Error) -> anyhow::Error {
-    anyhow::anyhow!("registry {}: {e}", path.display())
+/// Every robot's history, by robot.
+pub type Robots = BTreeMap<RobotId, RobotRecord>;
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RegistryError + '_ {
+    move |source| RegistryError::Io {
+        path: path.to_owned(),
+        source,
+    }
 }
 
 impl Registry {
     /// Opens the registry in `dir` (empty when new). A `registry.json` that does not parse is
     /// quarantined and the registry rebuilt from the bundle files ([`Registry::recovery`]).
-    pub fn open(dir: &Path) -> anyhow::Result<Registry> {
-        std::fs::create_dir_all(dir.join("bundles")).map_err(|e| io(dir, e))?;
-        let file = dir.join("registry.json");
+    pub fn open(dir: &Path) -> Result<Registry, RegistryError> {
+        std::fs::create_dir_all(dir.join("bundles")).map_err(io(dir))?;
+        let path = dir.join(file::FILE_NAME);
         let mut recovery = RegistryRecovery::default();
-        let robots = match std::fs::read(&file) {
-            Ok(bytes) => match serde_json::from_slice(&bytes) {
-                Ok(robots) => robots,
-                Err(e) => {
-                    let aside = dir.join(format!("registry.json.corrupt-{}", now_ns()));
-                    std::fs::rename(&file, &aside).map_err(|e| io(&file, e))?;
-                    tracing::error!(error = %e, moved_to = %aside.display(), "registry.json does not parse; rebuilding it from the bundle files");
-                    recovery.quarantined = Some(aside);
-                    let robots = rebuild(&dir.join("bundles"))?;
-                    recovery.versions_recovered = robots.values().map(|r| r.versions.len()).sum();
-                    robots
-                }
-            },
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => BTreeMap::new(),
-            Err(e) => return Err(io(&file, e)),
+        let robots = match file::read_file(&path) {
+            Ok(robots) => robots,
+            Err(RegistryError::Parse { detail, .. }) => {
+                let aside = dir.join(format!("{}.corrupt-{}", file::FILE_NAME, unix_now_ns()));
+                std::fs::rename(&path, &aside).map_err(io(&path))?;
+                tracing::error!(error = %detail, moved_to = %aside.display(), "registry.json does not parse; rebuilding it from the bundle files");
+                recovery.quarantined = Some(aside);
+                let robots = file::rebuild(&dir.join("bundles"));
+                recovery.versions_recovered = robots.values().map(|r| r.versions.len()).sum();
+                robots
+            }
+            Err(other) => return Err(other),
         };
         let registry = Registry {
             dir: dir.to_owned(),
@@ -140,48 +153,55 @@ impl Registry {
         &self.recovery
     }
 
-    fn save(&self, robots: &BTreeMap<String, RobotRecord>) -> anyhow::Result<()> {
-        let file = self.dir.join("registry.json");
-        write_atomic(&file, &serde_json::to_vec_pretty(robots)?)
+    fn save(&self, robots: &Robots) -> Result<(), RegistryError> {
+        file::write_file(&self.dir.join(file::FILE_NAME), robots)
     }
 
     /// Applies `change` to `robot`'s record on disk first, then in memory.
     fn commit<R>(
         &mut self,
-        robot: &str,
+        robot: &RobotId,
         change: impl FnOnce(&mut RobotRecord) -> R,
-    ) -> anyhow::Result<R> {
+    ) -> Result<R, RegistryError> {
         let mut robots = self.robots.clone();
-        let result = change(robots.entry(robot.to_owned()).or_default());
+        let result = change(robots.entry(robot.clone()).or_default());
         self.save(&robots)?;
         self.robots = robots;
         Ok(result)
     }
 
-    fn bundle_path(&self, robot: &str, version: u64) -> PathBuf {
+    fn bundle_path(&self, robot: &RobotId, version: u64) -> PathBuf {
         self.dir
             .join("bundles")
-            .join(robot)
+            .join(robot.as_str())
             .join(format!("v{version:06}.bundle"))
     }
 
     /// Writes the bundle of a new version (refused when the version is known already).
-    fn store_bundle(&self, robot: &str, version: u64, bundle: &[u8]) -> anyhow::Result<()> {
+    fn store_bundle(
+        &self,
+        robot: &RobotId,
+        version: u64,
+        bundle: &[u8],
+    ) -> Result<(), RegistryError> {
         if let Some(r) = self.robots.get(robot) {
             if r.versions.iter().any(|v| v.version == version) {
-                anyhow::bail!("{robot} already has a version {version}");
+                return Err(RegistryError::DuplicateVersion {
+                    robot: robot.clone(),
+                    version,
+                });
             }
         }
         let path = self.bundle_path(robot, version);
         if let Some(parent) = path.parent() {
-            std::fs::create_dir_all(parent).map_err(|e| io(parent, e))?;
+            std::fs::create_dir_all(parent).map_err(io(parent))?;
         }
-        write_atomic(&path, bundle)
+        file::write_atomic(&path, bundle)
     }
 
     /// Reserves the next version number for `robot`, on disk before it is returned: no later
     /// reservation, here or after a restart, gets it again.
-    pub fn reserve(&mut self, robot: &str) -> anyhow::Result<u64> {
+    pub fn reserve(&mut self, robot: &RobotId) -> Result<u64, RegistryError> {
         self.commit(robot, |r| {
             let last = r.versions.last().map_or(0, |v| v.version);
             r.reserved = r.reserved.max(last) + 1;
@@ -194,10 +214,10 @@ impl Registry {
     /// trained: agents only ever move up). Returns whether it became current.
     pub fn add(
         &mut self,
-        robot: &str,
+        robot: &RobotId,
         record: VersionRecord,
         bundle: &[u8],
-    ) -> anyhow::Result<bool> {
+    ) -> Result<bool, RegistryError> {
         self.store_bundle(robot, record.version, bundle)?;
         self.commit(robot, |r| {
             let current = r.current.is_none_or(|c| c < record.version);
@@ -215,11 +235,11 @@ impl Registry {
     /// is rejected as superseded.
     pub fn add_candidate(
         &mut self,
-        robot: &str,
+        robot: &RobotId,
         mut record: VersionRecord,
         bundle: &[u8],
         now_ns: u64,
-    ) -> anyhow::Result<()> {
+    ) -> Result<(), RegistryError> {
         self.store_bundle(robot, record.version, bundle)?;
         let version = record.version;
         record.shadow = Some(ShadowOutcome::Shadowing { since_ns: now_ns });
@@ -235,7 +255,7 @@ impl Registry {
     }
 
     /// The version in shadow and since when (ns), if one is.
-    pub fn candidate(&self, robot: &str) -> Option<(u64, u64)> {
+    pub fn candidate(&self, robot: &RobotId) -> Option<(u64, u64)> {
         let r = self.robots.get(robot)?;
         let version = r.candidate?;
         let since = r
@@ -251,7 +271,7 @@ impl Registry {
     }
 
     /// Every robot's candidate: (robot, version, since ns).
-    pub fn candidates(&self) -> Vec<(String, u64, u64)> {
+    pub fn candidates(&self) -> Vec<(RobotId, u64, u64)> {
         self.robots
             .keys()
             .filter_map(|robot| {
@@ -263,7 +283,12 @@ impl Registry {
 
     /// Makes the candidate `version` current (unless a higher version already is). False when
     /// it is not the robot's candidate (any more).
-    pub fn promote(&mut self, robot: &str, version: u64, now_ns: u64) -> anyhow::Result<bool> {
+    pub fn promote(
+        &mut self,
+        robot: &RobotId,
+        version: u64,
+        now_ns: u64,
+    ) -> Result<bool, RegistryError> {
         if self.robots.get(robot).and_then(|r| r.candidate) != Some(version) {
             return Ok(false);
         }
@@ -281,11 +306,11 @@ impl Registry {
     /// candidate (any more).
     pub fn reject_candidate(
         &mut self,
-        robot: &str,
+        robot: &RobotId,
         version: u64,
         reason: String,
         now_ns: u64,
-    ) -> anyhow::Result<bool> {
+    ) -> Result<bool, RegistryError> {
         if self.robots.get(robot).and_then(|r| r.candidate) != Some(version) {
             return Ok(false);
         }
@@ -299,10 +324,10 @@ impl Registry {
     /// Records an agent's verdict on a version.
     pub fn record_ack(
         &mut self,
-        robot: &str,
+        robot: &RobotId,
         version: u64,
         verdict: String,
-    ) -> anyhow::Result<bool> {
+    ) -> Result<bool, RegistryError> {
         let known = self
             .robots
             .get(robot)
@@ -319,23 +344,23 @@ impl Registry {
     }
 
     /// A robot's history.
-    pub fn robot(&self, robot: &str) -> Option<&RobotRecord> {
+    pub fn robot(&self, robot: &RobotId) -> Option<&RobotRecord> {
         self.robots.get(robot)
     }
 
     /// Every robot with a history.
-    pub fn robots(&self) -> impl Iterator<Item = (&String, &RobotRecord)> {
+    pub fn robots(&self) -> impl Iterator<Item = (&RobotId, &RobotRecord)> {
         self.robots.iter()
     }
 
     /// The signed bundle of a version.
-    pub fn bundle(&self, robot: &str, version: u64) -> anyhow::Result<Vec<u8>> {
+    pub fn bundle(&self, robot: &RobotId, version: u64) -> Result<Vec<u8>, RegistryError> {
         let path = self.bundle_path(robot, version);
-        std::fs::read(&path).map_err(|e| io(&path, e))
+        std::fs::read(&path).map_err(io(&path))
     }
 
     /// The current bundle of a robot, if it has one.
-    pub fn current_bundle(&self, robot: &str) -> Option<(u64, Vec<u8>)> {
+    pub fn current_bundle(&self, robot: &RobotId) -> Option<(u64, Vec<u8>)> {
         let version = self.robots.get(robot)?.current?;
         self.bundle(robot, version).ok().map(|b| (version, b))
     }
@@ -360,91 +385,20 @@ fn settle(r: &mut RobotRecord, version: u64, at_ns: u64, rejected: Option<String
     });
 }
 
-fn now_ns() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64)
-}
-
-/// Every robot's versions as the bundle files under `bundles/` name them (`<robot>/vNNNNNN.bundle`);
-/// the highest is current (every publish, a rollback too, adds the highest number).
-fn rebuild(bundles: &Path) -> anyhow::Result<BTreeMap<String, RobotRecord>> {
-    let mut robots = BTreeMap::new();
-    let Ok(entries) = std::fs::read_dir(bundles) else {
-        return Ok(robots);
-    };
-    for entry in entries.flatten() {
-        let robot = entry.file_name().to_string_lossy().into_owned();
-        let Ok(files) = std::fs::read_dir(entry.path()) else {
-            continue;
-        };
-        let mut versions: Vec<u64> = files
-            .flatten()
-            .filter_map(|f| {
-                let name = f.file_name().to_string_lossy().into_owned();
-                name.strip_prefix('v')?
-                    .strip_suffix(".bundle")?
-                    .parse()
-                    .ok()
-            })
-            .collect();
-        versions.sort_unstable();
-        let Some(&last) = versions.last() else {
-            continue;
-        };
-        let dir = entry.path();
-        let record = RobotRecord {
-            versions: versions
-                .into_iter()
-                .map(|version| recovered(&dir.join(format!("v{version:06}.bundle")), version))
-                .collect(),
-            current: Some(last),
-            reserved: last,
-            candidate: None,
-        };
-        robots.insert(robot, record);
-    }
-    Ok(robots)
-}
-
-/// A version's record, its figures read back from its bundle's manifest (our own file; an
-/// unreadable one keeps the version number with zero figures).
-fn recovered(path: &Path, version: u64) -> VersionRecord {
-    let manifest = std::fs::read(path)
-        .ok()
-        .and_then(|bytes| ModelBundle::from_bytes(&bytes).ok())
-        .and_then(|b| b.unverified_manifest().ok());
-    VersionRecord {
-        version,
-        created_at_ns: manifest.as_ref().map_or(0, |m| m.created_at_ns),
-        trigger: "recovered".into(),
-        rollback_of: manifest
-            .as_ref()
-            .and_then(|m| m.metrics.get("rollback_of_version"))
-            .map(|v| *v as u64),
-        threshold: manifest.as_ref().map_or(0.0, |m| m.calibration.threshold),
-        calibration_windows: manifest.as_ref().map_or(0, |m| m.calibration.windows),
-        train_windows: manifest.as_ref().map_or(0, |m| m.training.windows),
-        duration_s: manifest.as_ref().map_or(0.0, |m| m.training.duration_s),
-        ack: None,
-        shadow: None,
-    }
-}
-
-/// Writes `bytes` to `path` durably ([`sentinel_telemetry::durable::write_atomic`]).
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    Ok(sentinel_telemetry::durable::write_atomic(path, bytes)?)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::trigger::Trigger;
+
+    fn id(robot: &str) -> RobotId {
+        RobotId::new(robot).unwrap()
+    }
 
     fn record(version: u64) -> VersionRecord {
         VersionRecord {
             version,
             created_at_ns: version,
-            trigger: "first".into(),
+            trigger: Trigger::First,
             rollback_of: None,
             threshold: 3.0,
             calibration_windows: 10,
@@ -459,30 +413,32 @@ mod tests {
     fn a_candidate_is_current_only_once_promoted_and_its_fate_survives_a_reopen() {
         let dir = tempfile::tempdir().unwrap();
         let mut r = Registry::open(dir.path()).unwrap();
-        let v1 = r.reserve("arm-01").unwrap();
-        r.add("arm-01", record(v1), b"v1").unwrap();
-        let v2 = r.reserve("arm-01").unwrap();
-        r.add_candidate("arm-01", record(v2), b"v2", 100).unwrap();
+        let v1 = r.reserve(&id("arm-01")).unwrap();
+        r.add(&id("arm-01"), record(v1), b"v1").unwrap();
+        let v2 = r.reserve(&id("arm-01")).unwrap();
+        r.add_candidate(&id("arm-01"), record(v2), b"v2", 100)
+            .unwrap();
         assert_eq!(
-            r.current_bundle("arm-01").unwrap().0,
+            r.current_bundle(&id("arm-01")).unwrap().0,
             v1,
             "a candidate is not current"
         );
-        assert_eq!(r.candidate("arm-01"), Some((v2, 100)));
-        let v3 = r.reserve("arm-01").unwrap();
-        r.add_candidate("arm-01", record(v3), b"v3", 200).unwrap();
+        assert_eq!(r.candidate(&id("arm-01")), Some((v2, 100)));
+        let v3 = r.reserve(&id("arm-01")).unwrap();
+        r.add_candidate(&id("arm-01"), record(v3), b"v3", 200)
+            .unwrap();
         assert!(
-            !r.promote("arm-01", v2, 300).unwrap(),
+            !r.promote(&id("arm-01"), v2, 300).unwrap(),
             "superseded: no longer the candidate"
         );
         let r = {
             drop(r);
             let mut r = Registry::open(dir.path()).unwrap();
-            assert_eq!(r.candidates(), [("arm-01".to_owned(), v3, 200)]);
-            assert!(r.promote("arm-01", v3, 300).unwrap());
+            assert_eq!(r.candidates(), [(id("arm-01"), v3, 200)]);
+            assert!(r.promote(&id("arm-01"), v3, 300).unwrap());
             r
         };
-        let record = r.robot("arm-01").unwrap();
+        let record = r.robot(&id("arm-01")).unwrap();
         assert_eq!(record.current, Some(v3));
         assert_eq!(record.candidate, None);
         assert!(matches!(
@@ -497,13 +453,13 @@ mod tests {
             })
         );
         let mut r = r;
-        let v4 = r.reserve("arm-01").unwrap();
-        r.add_candidate("arm-01", record_of(v4), b"v4", 400)
+        let v4 = r.reserve(&id("arm-01")).unwrap();
+        r.add_candidate(&id("arm-01"), record_of(v4), b"v4", 400)
             .unwrap();
         assert!(r
-            .reject_candidate("arm-01", v4, "too many flags".into(), 500)
+            .reject_candidate(&id("arm-01"), v4, "too many flags".into(), 500)
             .unwrap());
-        assert_eq!(r.current_bundle("arm-01").unwrap().0, v3);
+        assert_eq!(r.current_bundle(&id("arm-01")).unwrap().0, v3);
     }
 
     fn record_of(version: u64) -> VersionRecord {
@@ -515,10 +471,10 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         {
             let mut r = Registry::open(dir.path()).unwrap();
-            for robot in ["arm-01", "arm-02"] {
+            for robot in [id("arm-01"), id("arm-02")] {
                 for _ in 0..2 {
-                    let v = r.reserve(robot).unwrap();
-                    r.add(robot, record(v), b"not a bundle").unwrap();
+                    let v = r.reserve(&robot).unwrap();
+                    r.add(&robot, record(v), b"not a bundle").unwrap();
                 }
             }
         }
@@ -531,10 +487,10 @@ mod tests {
             "the bad file is kept aside"
         );
         assert_eq!(
-            r.current_bundle("arm-02"),
+            r.current_bundle(&id("arm-02")),
             Some((2, b"not a bundle".to_vec()))
         );
-        assert_eq!(r.reserve("arm-01").unwrap(), 3, "numbers stay unique");
+        assert_eq!(r.reserve(&id("arm-01")).unwrap(), 3, "numbers stay unique");
         drop(r);
         let r = Registry::open(dir.path()).unwrap();
         assert_eq!(
@@ -542,38 +498,38 @@ mod tests {
             &RegistryRecovery::default(),
             "rewritten whole"
         );
-        assert_eq!(r.robot("arm-01").unwrap().reserved, 3);
+        assert_eq!(r.robot(&id("arm-01")).unwrap().reserved, 3);
     }
 
     #[test]
     fn a_reserved_number_is_never_handed_out_twice_even_if_unused() {
         let dir = tempfile::tempdir().unwrap();
         let mut r = Registry::open(dir.path()).unwrap();
-        let training = r.reserve("arm-01").unwrap();
-        let rollback = r.reserve("arm-01").unwrap();
+        let training = r.reserve(&id("arm-01")).unwrap();
+        let rollback = r.reserve(&id("arm-01")).unwrap();
         assert_eq!((training, rollback), (1, 2));
-        assert!(r.add("arm-01", record(rollback), b"b2").unwrap());
+        assert!(r.add(&id("arm-01"), record(rollback), b"b2").unwrap());
         // The training that started first ends last: kept, but not current.
-        assert!(!r.add("arm-01", record(training), b"b1").unwrap());
-        assert_eq!(r.current_bundle("arm-01"), Some((2, b"b2".to_vec())));
-        assert!(r.add("arm-01", record(training), b"again").is_err());
+        assert!(!r.add(&id("arm-01"), record(training), b"b1").unwrap());
+        assert_eq!(r.current_bundle(&id("arm-01")), Some((2, b"b2".to_vec())));
+        assert!(r.add(&id("arm-01"), record(training), b"again").is_err());
         drop(r);
         let mut r = Registry::open(dir.path()).unwrap();
-        assert_eq!(r.reserve("arm-01").unwrap(), 3);
+        assert_eq!(r.reserve(&id("arm-01")).unwrap(), 3);
     }
 
     #[test]
     fn a_failed_write_changes_nothing_in_memory() {
         let dir = tempfile::tempdir().unwrap();
         let mut r = Registry::open(dir.path()).unwrap();
-        r.add("arm-01", record(1), b"b1").unwrap();
+        r.add(&id("arm-01"), record(1), b"b1").unwrap();
         // registry.json can no longer be replaced: its temporary file's place is a directory.
         let blocker = dir.path().join("registry.json.tmp");
         std::fs::create_dir_all(blocker.join("x")).unwrap();
-        assert!(r.add("arm-01", record(2), b"b2").is_err());
-        assert_eq!(r.robot("arm-01").unwrap().current, Some(1));
-        assert!(r.reserve("arm-01").is_err());
-        assert_eq!(r.robot("arm-01").unwrap().reserved, 1);
+        assert!(r.add(&id("arm-01"), record(2), b"b2").is_err());
+        assert_eq!(r.robot(&id("arm-01")).unwrap().current, Some(1));
+        assert!(r.reserve(&id("arm-01")).is_err());
+        assert_eq!(r.robot(&id("arm-01")).unwrap().reserved, 1);
     }
 
     #[test]
@@ -581,19 +537,100 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         {
             let mut r = Registry::open(dir.path()).unwrap();
-            assert_eq!(r.reserve("arm-01").unwrap(), 1);
-            r.add("arm-01", record(1), b"b1").unwrap();
-            r.add("arm-01", record(2), b"b2").unwrap();
-            assert!(r.record_ack("arm-01", 2, "accepted".into()).unwrap());
-            assert!(!r.record_ack("arm-09", 1, "accepted".into()).unwrap());
+            assert_eq!(r.reserve(&id("arm-01")).unwrap(), 1);
+            r.add(&id("arm-01"), record(1), b"b1").unwrap();
+            r.add(&id("arm-01"), record(2), b"b2").unwrap();
+            assert!(r.record_ack(&id("arm-01"), 2, "accepted".into()).unwrap());
+            assert!(!r.record_ack(&id("arm-09"), 1, "accepted".into()).unwrap());
         }
         let mut r = Registry::open(dir.path()).unwrap();
-        assert_eq!(r.reserve("arm-01").unwrap(), 3);
-        assert_eq!(r.current_bundle("arm-01"), Some((2, b"b2".to_vec())));
-        assert_eq!(r.bundle("arm-01", 1).unwrap(), b"b1");
+        assert_eq!(r.reserve(&id("arm-01")).unwrap(), 3);
+        assert_eq!(r.current_bundle(&id("arm-01")), Some((2, b"b2".to_vec())));
+        assert_eq!(r.bundle(&id("arm-01"), 1).unwrap(), b"b1");
         assert_eq!(
-            r.robot("arm-01").unwrap().versions[1].ack.as_deref(),
+            r.robot(&id("arm-01")).unwrap().versions[1].ack.as_deref(),
             Some("accepted")
         );
+    }
+
+    #[test]
+    fn a_registry_of_schema_1_still_loads_and_is_written_back_as_schema_2() {
+        let dir = tempfile::tempdir().unwrap();
+        let fixture = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/fixtures/registry-schema-1.json"
+        );
+        std::fs::copy(fixture, dir.path().join(file::FILE_NAME)).unwrap();
+        let mut r = Registry::open(dir.path()).unwrap();
+        assert_eq!(
+            r.recovery(),
+            &RegistryRecovery::default(),
+            "read, not rebuilt"
+        );
+        let arm = r.robot(&id("arm-01")).unwrap();
+        assert_eq!(arm.current, Some(3));
+        assert_eq!(arm.candidate, Some(4));
+        let triggers: Vec<Trigger> = arm.versions.iter().map(|v| v.trigger).collect();
+        assert_eq!(
+            triggers,
+            [
+                Trigger::First,
+                Trigger::Drift,
+                Trigger::Rollback,
+                Trigger::Rollout
+            ]
+        );
+        assert_eq!(arm.versions[2].rollback_of, Some(1));
+        assert!(matches!(
+            arm.versions[1].shadow,
+            Some(ShadowOutcome::Rejected { ref reason, .. }) if reason == "too many flags"
+        ));
+        assert_eq!(arm.versions[0].ack.as_deref(), Some("accepted"));
+        assert_eq!(
+            r.robot(&id("arm-02")).unwrap().versions[0].trigger,
+            Trigger::Recovered
+        );
+        // The next change writes the current schema, which reads back the same.
+        assert_eq!(r.reserve(&id("arm-02")).unwrap(), 2);
+        let text = std::fs::read_to_string(dir.path().join(file::FILE_NAME)).unwrap();
+        assert!(text.contains("\"schema\": 2"), "{text}");
+        let again = file::read_file(&dir.path().join(file::FILE_NAME)).unwrap();
+        assert_eq!(&again, &r.robots);
+    }
+
+    #[test]
+    fn a_newer_schema_is_refused_and_left_untouched() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(file::FILE_NAME);
+        std::fs::write(&path, br#"{"schema": 99, "robots": {}}"#).unwrap();
+        let err = Registry::open(dir.path()).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                RegistryError::NewerSchema {
+                    found: 99,
+                    newest: SCHEMA,
+                    ..
+                }
+            ),
+            "{err}"
+        );
+        assert_eq!(
+            std::fs::read(&path).unwrap(),
+            br#"{"schema": 99, "robots": {}}"#
+        );
+    }
+
+    #[test]
+    fn an_invalid_robot_id_is_a_parse_error_and_the_registry_is_rebuilt() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(
+            dir.path().join(file::FILE_NAME),
+            br#"{"schema": 2, "robots": {"arm/01": {"versions": [], "current": null}}}"#,
+        )
+        .unwrap();
+        let r = Registry::open(dir.path()).unwrap();
+        assert!(r.recovery().quarantined.is_some());
+        assert_eq!(r.robots().count(), 0);
     }
 }

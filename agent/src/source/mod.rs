@@ -1,19 +1,27 @@
-//! Frame sources: parquet replay (voraus-AD format), MCAP replay (Sentinel's recordings and
-//! rosbag2 JointState topics), a live ROS 2 robot ([`crate::ros2_source`]) and, with the `sim`
-//! feature, the embedded simulator ([`crate::sim_source`]).
+//! Frame sources, each opened by [`open`]: parquet replay (voraus-AD format), MCAP replay
+//! (Sentinel's recordings and rosbag2 JointState topics) in [`replay`](ReplaySource), a live
+//! ROS 2 robot ([`ros2`]: its subscription task comes with it) and, with the `sim` feature, the
+//! embedded simulator ([`sim`]).
 //!
 //! A source hands out raw frames as they are, bad ones included: checking them is the
 //! validator's job ([`crate::frames`]), so that every source is held to the same rules.
 
-use std::path::Path;
+use std::sync::Arc;
 
-use sentinel_dataset::{FrameSelector, Frames};
 use sentinel_protocol::{ChannelError, InputChannels, Rate, RobotId};
 
 use crate::config::SourceConfig;
-pub use crate::sim_source::SimControl;
+use crate::live::LiveView;
+
+mod replay;
+pub mod ros2;
+pub mod sim;
+
+pub use replay::ReplaySource;
+pub use ros2::{Ros2Metrics, Ros2Source};
+pub use sim::SimControl;
 #[cfg(feature = "sim")]
-pub use crate::sim_source::{SimCommands, SimSource};
+pub use sim::{SimCommands, SimSource};
 
 /// Why a source could not be opened.
 #[derive(Debug, thiserror::Error)]
@@ -95,176 +103,41 @@ pub trait FrameSource: Send {
     }
 }
 
-/// A finite list of frames replayed in order (parquet and MCAP sources load their file once).
-pub struct ReplaySource {
-    frames: Frames,
-    timestamps: Vec<u64>,
-    /// Grid index of each frame, where the stream has gaps (rosbag2 replays); `None`:
-    /// consecutive.
-    indices: Option<Vec<u64>>,
-    joints: Option<Vec<String>>,
-    next: usize,
+/// A source, and for a live ROS 2 robot the task that feeds it from its Zenoh subscription
+/// (whoever runs the source aborts it at shutdown).
+pub struct Opened {
+    /// The frames.
+    pub frames: Box<dyn FrameSource>,
+    /// A live source's subscription task.
+    pub feed: Option<tokio::task::JoinHandle<()>>,
 }
 
-impl ReplaySource {
-    /// Replays `frames` with the given timestamps.
-    pub fn new(frames: Frames, timestamps: Vec<u64>) -> ReplaySource {
-        ReplaySource {
-            frames,
-            timestamps,
-            indices: None,
-            joints: None,
-            next: 0,
-        }
-    }
-
-    /// The `topic` of a rosbag2 recording: its JointState messages mapped to `joints` (`None`:
-    /// the first message's order) and resampled to `rate` exactly as a live ROS 2 source
-    /// does, gaps included.
-    pub fn rosbag(
-        path: &Path,
-        topic: &str,
-        joints: Option<Vec<String>>,
-        rate: Rate,
-    ) -> Result<ReplaySource, SourceError> {
-        let read = sentinel_ros2::rosbag::read_joint_states(path, topic)?;
-        for (reason, count) in &read.refused {
-            tracing::warn!(path = %path.display(), reason, count, "rosbag2 messages skipped");
-        }
-        let resampled = sentinel_ros2::sampling::resample(
-            &read.messages,
-            joints,
-            sentinel_protocol::N_JOINTS,
-            rate.hz(),
-            sentinel_ros2::sampling::DEFAULT_MAX_GAP_NS,
-        );
-        for (reason, count) in &resampled.refused {
-            tracing::warn!(path = %path.display(), reason, count, "rosbag2 messages not sampled");
-        }
-        let Some(joints) = resampled.joints.filter(|_| !resampled.frames.is_empty()) else {
-            return Err(SourceError::Empty {
-                path: path.display().to_string(),
-                detail: format!(" on {topic} that can be sampled"),
-            });
-        };
-        tracing::info!(path = %path.display(), topic, ?joints, frames = resampled.frames.len(), "rosbag2 replay: joints in axis order");
-        let n = joints.len();
-        let mut frames = Frames::new(n, 2 * n);
-        let mut timestamps = Vec::with_capacity(resampled.frames.len());
-        let mut indices = Vec::with_capacity(resampled.frames.len());
-        for f in &resampled.frames {
-            frames.push(&f.values);
-            timestamps.push(f.timestamp_ns);
-            indices.push(f.index);
-        }
-        Ok(ReplaySource {
-            frames,
-            timestamps,
-            indices: Some(indices),
-            joints: Some(joints),
-            next: 0,
-        })
-    }
-
-    /// The `inputs` of every sample of a voraus-AD-format file back to back at `rate`, the
-    /// clock starting at `start_ns` (the file's per-sample times restart at 0, a live stream's
-    /// do not).
-    pub fn parquet(
-        path: &Path,
-        rate: Rate,
-        inputs: &InputChannels,
-        start_ns: u64,
-    ) -> Result<ReplaySource, SourceError> {
-        let samples = sentinel_dataset::voraus::read_inputs(path, rate, inputs)?;
-        let mut frames = Frames::new(inputs.n_reconstructed(), inputs.n_context());
-        for s in &samples {
-            for f in s.frames.iter() {
-                frames.push(f);
-            }
-        }
-        if frames.is_empty() {
-            return Err(SourceError::Empty {
-                path: path.display().to_string(),
-                detail: String::new(),
-            });
-        }
-        let period = 1e9 / rate.hz() as f64;
-        let timestamps = (0..frames.len())
-            .map(|i| start_ns + (i as f64 * period).round() as u64)
-            .collect();
-        Ok(ReplaySource::new(frames, timestamps))
-    }
-
-    /// The `inputs` of the frames `robot` recorded in an MCAP file, with their recorded
-    /// timestamps.
-    pub fn mcap(
-        path: &Path,
-        robot: &RobotId,
-        inputs: &InputChannels,
-    ) -> Result<ReplaySource, SourceError> {
-        let channels = |source| SourceError::Channels {
-            path: path.display().to_string(),
-            source,
-        };
-        let selector = FrameSelector::new(inputs).map_err(channels)?;
-        let mut frames = Frames::new(inputs.n_reconstructed(), inputs.n_context());
-        let mut timestamps = Vec::new();
-        let mut values = Vec::with_capacity(inputs.width());
-        let recording = sentinel_dataset::recording::read_recording(path)?;
-        if let Some(why) = &recording.truncated {
-            tracing::warn!(path = %path.display(), why, "the recording ends early; replaying its whole records");
-        }
-        for (_, f) in recording.frames.into_iter().filter(|(r, _)| r == robot) {
-            selector.fill(&f, 1.0, &mut values).map_err(channels)?;
-            frames.push(&values);
-            timestamps.push(f.timestamp_ns);
-        }
-        if frames.is_empty() {
-            return Err(SourceError::Empty {
-                path: path.display().to_string(),
-                detail: format!(" of robot {robot}"),
-            });
-        }
-        Ok(ReplaySource::new(frames, timestamps))
-    }
+/// What opening a source needs besides its config.
+pub struct SourceContext<'a> {
+    /// The robot.
+    pub robot: &'a RobotId,
+    /// The frame rate frames are delivered at.
+    pub rate: Rate,
+    /// The channels every frame holds.
+    pub inputs: &'a InputChannels,
+    /// The simulator's first timestamp, ns.
+    pub start_ns: u64,
+    /// Steers the simulator (replays ignore it).
+    pub control: SimControl,
+    /// A live ROS 2 source's metrics and the view it reports unmonitorable data to (`None`
+    /// for other sources).
+    pub ros2: Option<(Ros2Metrics, Arc<LiveView>)>,
 }
 
-impl FrameSource for ReplaySource {
-    fn next_frame(&mut self, out: &mut Vec<f32>) -> Next {
-        let i = self.next;
-        if i >= self.frames.len() {
-            return Next::Ended;
-        }
-        out.clear();
-        out.extend_from_slice(self.frames.frame(i));
-        self.next += 1;
-        let missing_before = match &self.indices {
-            Some(indices) if i > 0 => indices[i] - indices[i - 1] - 1,
-            _ => 0,
-        };
-        Next::Frame {
-            timestamp_ns: self.timestamps[i],
-            missing_before,
-        }
+/// Opens the configured source delivering frames of `ctx.inputs`. A live ROS 2 source starts
+/// its subscription task here, so it must be called inside the agent's tokio runtime.
+pub fn open(config: &SourceConfig, ctx: &SourceContext<'_>) -> Result<Opened, SourceError> {
+    if let SourceConfig::Ros2(ros2) = config {
+        return ros2::open(ros2, ctx);
     }
-
-    fn joints(&self) -> Option<&[String]> {
-        self.joints.as_deref()
-    }
-}
-
-/// Opens the configured source delivering frames of `inputs`. `control` steers the simulator
-/// (ignored by replays). A live ROS 2 source is opened by the runtime
-/// ([`crate::ros2_source`]), which owns its network shell.
-pub fn open(
-    config: &SourceConfig,
-    robot: &RobotId,
-    rate: Rate,
-    inputs: &InputChannels,
-    start_ns: u64,
-    control: SimControl,
-) -> Result<Box<dyn FrameSource>, SourceError> {
-    Ok(match config {
+    let (robot, rate, inputs, start_ns) = (ctx.robot, ctx.rate, ctx.inputs, ctx.start_ns);
+    let control = ctx.control.clone();
+    let frames: Box<dyn FrameSource> = match config {
         #[cfg(feature = "sim")]
         SourceConfig::Sim {
             seed,
@@ -303,16 +176,15 @@ pub fn open(
             Some(topic) => Box::new(ReplaySource::rosbag(path, topic, joints.clone(), rate)?),
             None => Box::new(ReplaySource::mcap(path, robot, inputs)?),
         },
-        SourceConfig::Ros2(_) => {
-            return Err(SourceError::Ros2(
-                "a live ROS 2 source is opened with its session (ros2_source::open)".into(),
-            ))
-        }
-    })
+        SourceConfig::Ros2(_) => unreachable!("opened above"),
+    };
+    Ok(Opened { frames, feed: None })
 }
 
 #[cfg(test)]
 mod tests {
+    use std::path::Path;
+
     use super::*;
     use sentinel_dataset::recording::Recorder;
     use sentinel_dataset::{Action, Category, Kinematics, StreamFrame};

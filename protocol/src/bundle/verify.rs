@@ -1,0 +1,259 @@
+//! Signing and verification: an unsigned bundle becomes a signed [`ModelBundle`], and only a
+//! verified one hands out its weights.
+
+use ed25519_dalek::{Signature, Signer};
+use serde::{Deserialize, Serialize};
+
+use super::manifest::{decode_manifest, encode_manifest};
+use super::{BundleError, Manifest, Weights, SIGNATURE_DOMAIN};
+use crate::codec::{
+    self, check_len, DecodeLimits, InvalidMessage, Message, MessageKind, FORMAT_VERSION,
+};
+use crate::ids::{FleetId, RobotId};
+use crate::signing::{PublicKey, TrainerKey, TrustedKeys};
+
+/// The exact bytes a signature covers: domain, then each part with its length, so no byte can
+/// move from one part to the other without breaking the signature.
+fn signed_message(manifest: &[u8], weights: &[u8]) -> Vec<u8> {
+    let mut msg = Vec::with_capacity(SIGNATURE_DOMAIN.len() + 16 + manifest.len() + weights.len());
+    msg.extend_from_slice(SIGNATURE_DOMAIN);
+    msg.extend_from_slice(&(manifest.len() as u64).to_le_bytes());
+    msg.extend_from_slice(manifest);
+    msg.extend_from_slice(&(weights.len() as u64).to_le_bytes());
+    msg.extend_from_slice(weights);
+    msg
+}
+
+/// A complete, consistent bundle that has not been signed yet.
+#[derive(Debug, Clone, PartialEq)]
+pub struct UnsignedBundle {
+    manifest: Manifest,
+    weights: Weights,
+}
+
+impl UnsignedBundle {
+    /// Checks the manifest and the weights exactly as [`ModelBundle::verify`] will.
+    pub fn new(manifest: Manifest, weights: Weights) -> Result<Self, BundleError> {
+        manifest.validate().map_err(BundleError::BadManifest)?;
+        weights.check(
+            &manifest.architecture,
+            manifest.channels.len(),
+            manifest.context_channels.len(),
+            manifest.window.length as usize,
+        )?;
+        Ok(Self { manifest, weights })
+    }
+
+    /// Skips the checks, to build the broken-but-signed bundles that verifier tests need.
+    #[cfg(feature = "test-util")]
+    pub fn new_unchecked(manifest: Manifest, weights: Weights) -> Self {
+        Self { manifest, weights }
+    }
+
+    /// The manifest.
+    pub fn manifest(&self) -> &Manifest {
+        &self.manifest
+    }
+
+    /// The weights.
+    pub fn weights(&self) -> &Weights {
+        &self.weights
+    }
+
+    /// Signs manifest and weights.
+    pub fn sign(&self, key: &TrainerKey) -> ModelBundle {
+        let manifest = encode_manifest(&self.manifest);
+        let weights = self.weights.to_safetensors();
+        let signature = key.signing_key().sign(&signed_message(&manifest, &weights));
+        ModelBundle {
+            manifest,
+            weights,
+            signer: key.public_key().to_bytes().to_vec(),
+            signature: signature.to_bytes().to_vec(),
+        }
+    }
+}
+
+/// What a verifier requires beyond a valid signature.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct VerifyPolicy {
+    /// The verifier's fleet; `None` accepts any fleet (offline tools).
+    pub fleet: Option<FleetId>,
+    /// The robot doing the verification; `None` accepts any robot (trainer-side tools).
+    pub robot: Option<RobotId>,
+    /// Versions below this are refused; an agent passes its current version + 1.
+    pub min_version: Option<u64>,
+}
+
+/// A signed bundle as it travels; its contents are opaque until [`ModelBundle::verify`].
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ModelBundle {
+    #[serde(with = "serde_bytes")]
+    manifest: Vec<u8>,
+    #[serde(with = "serde_bytes")]
+    weights: Vec<u8>,
+    #[serde(with = "serde_bytes")]
+    signer: Vec<u8>,
+    #[serde(with = "serde_bytes")]
+    signature: Vec<u8>,
+}
+
+impl Message for ModelBundle {
+    const KIND: MessageKind = MessageKind::ModelBundle;
+    const LIMITS: DecodeLimits = DecodeLimits::BUNDLE;
+
+    fn validate(&self) -> Result<(), InvalidMessage> {
+        check_len("signer", 32, self.signer.len())?;
+        check_len("signature", 64, self.signature.len())
+    }
+}
+
+impl ModelBundle {
+    /// A bundle of arbitrary parts, for tests that play an attacker ([`crate::test_util`]).
+    #[cfg(feature = "test-util")]
+    pub(crate) fn from_raw_parts(
+        manifest: Vec<u8>,
+        weights: Vec<u8>,
+        signer: [u8; 32],
+        signature: [u8; 64],
+    ) -> Self {
+        Self {
+            manifest,
+            weights,
+            signer: signer.to_vec(),
+            signature: signature.to_vec(),
+        }
+    }
+
+    /// The wire encoding (also the on-disk format of an agent's model store).
+    pub fn to_bytes(&self) -> Vec<u8> {
+        codec::encode(self)
+            .expect("a ModelBundle built by sign() or decode() has valid key and signature lengths")
+    }
+
+    /// Parses the wire encoding under [`DecodeLimits::BUNDLE`]. Nothing is trusted yet.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self, BundleError> {
+        Ok(codec::decode(bytes)?)
+    }
+
+    /// Parses under explicit limits.
+    pub fn from_bytes_with_limits(bytes: &[u8], limits: DecodeLimits) -> Result<Self, BundleError> {
+        Ok(codec::decode_with_limits(bytes, limits)?)
+    }
+
+    /// The signer's public key as stated in the bundle (not yet checked).
+    pub fn signer(&self) -> Result<PublicKey, BundleError> {
+        let bytes: [u8; 32] =
+            self.signer
+                .as_slice()
+                .try_into()
+                .map_err(|_| BundleError::Malformed {
+                    detail: format!("signer key has {} bytes, expected 32", self.signer.len()),
+                })?;
+        PublicKey::from_bytes(&bytes).map_err(|_| BundleError::UntrustedKey {
+            signer: hex::encode(bytes),
+        })
+    }
+
+    /// The manifest WITHOUT checking the signature: for display and for naming the version in a
+    /// rejection ack. Never act on it.
+    pub fn unverified_manifest(&self) -> Result<Manifest, BundleError> {
+        decode_manifest(&self.manifest)
+    }
+
+    /// The oldest format whose agents can run this bundle's model ([`Manifest::min_format`]),
+    /// NOT checked: for a trainer deciding what an agent of an older format can be sent.
+    pub fn min_format(&self) -> Result<u8, BundleError> {
+        Ok(decode_manifest(&self.manifest)?.min_format)
+    }
+
+    /// The robot and version the manifest claims, NOT checked: read from its first two fields
+    /// only, so none of its lists is decoded and a hostile manifest costs nothing before
+    /// [`ModelBundle::verify`] has checked the signature. For naming the version in a
+    /// rejection ack; never act on it.
+    pub fn claimed_identity(&self) -> Option<(RobotId, u64)> {
+        postcard::take_from_bytes::<(RobotId, u64)>(&self.manifest)
+            .ok()
+            .map(|(identity, _)| identity)
+    }
+
+    /// Checks signer, signature, manifest, fleet, robot, version and every tensor, in that order; only
+    /// then are the weights handed out.
+    pub fn verify(
+        &self,
+        trusted: &TrustedKeys,
+        policy: &VerifyPolicy,
+    ) -> Result<VerifiedBundle, BundleError> {
+        let signer = self.signer()?;
+        if !trusted.contains(&signer) {
+            return Err(BundleError::UntrustedKey {
+                signer: signer.to_string(),
+            });
+        }
+        let signature =
+            Signature::from_slice(&self.signature).map_err(|_| BundleError::BadSignature)?;
+        signer
+            .0
+            .verify_strict(&signed_message(&self.manifest, &self.weights), &signature)
+            .map_err(|_| BundleError::BadSignature)?;
+
+        let manifest = decode_manifest(&self.manifest)?;
+        // Before the manifest's checks: a newer format's model may hold what this build
+        // would call invalid.
+        if manifest.min_format > FORMAT_VERSION {
+            return Err(BundleError::NeedsUpgrade {
+                version: manifest.version,
+                needs: manifest.min_format,
+                speaks: FORMAT_VERSION,
+            });
+        }
+        manifest.validate().map_err(BundleError::BadManifest)?;
+        if let Some(fleet) = &policy.fleet {
+            if *fleet != manifest.fleet {
+                return Err(BundleError::WrongFleet {
+                    expected: fleet.clone(),
+                    found: manifest.fleet.clone(),
+                });
+            }
+        }
+        if let Some(robot) = &policy.robot {
+            if *robot != manifest.robot {
+                return Err(BundleError::WrongRobot {
+                    expected: robot.clone(),
+                    found: manifest.robot.clone(),
+                });
+            }
+        }
+        if let Some(minimum) = policy.min_version {
+            if manifest.version < minimum {
+                return Err(BundleError::StaleVersion {
+                    found: manifest.version,
+                    minimum,
+                });
+            }
+        }
+        let weights = Weights::from_safetensors(&self.weights)?;
+        weights.check(
+            &manifest.architecture,
+            manifest.channels.len(),
+            manifest.context_channels.len(),
+            manifest.window.length as usize,
+        )?;
+        Ok(VerifiedBundle {
+            manifest,
+            weights,
+            signer,
+        })
+    }
+}
+
+/// A bundle whose signature, manifest and tensors have been checked.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VerifiedBundle {
+    /// The manifest.
+    pub manifest: Manifest,
+    /// The weights, masks already applied (zeros where the MADE masks say so).
+    pub weights: Weights,
+    /// The trusted key that signed it.
+    pub signer: PublicKey,
+}
