@@ -55,6 +55,10 @@ step "cargo fmt --check"
 cargo fmt --all -- --check
 step "cargo clippy -D warnings"
 cargo clippy --workspace --release --all-targets --locked -- -D warnings
+# No function over 120 lines (clippy.toml) outside tests: libraries, binaries and examples are
+# checked without --tests, so test modules and test targets are left out.
+step "cargo clippy too_many_lines outside tests"
+cargo clippy --workspace --release --lib --bins --examples --locked -- -D warnings -D clippy::too_many_lines
 
 # ---- 4. Build: one profile, the whole workspace (see the PROFILE NOTE in Cargo.toml) --------
 # The fleet tests run the real binaries as separate processes: build them first, with
@@ -134,5 +138,8 @@ for f in $(grep -l 'zenoh.open' tests/python/*.py 2>/dev/null); do
     grep -q "\"$setting\", \"false\"" "$f" || { echo "FAIL: $f opens a zenoh session without $setting = false"; layering=1; }
   done
 done
+# No import circle between the modules of any crate, no file over 600 lines of non-test code.
+step "module structure"
+python3 scripts/check-structure.py || layering=1
 [ "$layering" -eq 0 ] || fail "layering rules broken"
 echo "all checks passed"

@@ -65,61 +65,20 @@ pub async fn run(
     if trusted.is_empty() {
         tracing::warn!("no trusted trainer keys: every model bundle will be rejected");
     }
-    // A ROS 2 robot's joints: configured, or learnt from its first message by the hot thread.
-    let joints: Arc<OnceLock<Vec<String>>> = Arc::default();
-    if let Some(configured) = config.configured_joints() {
-        joints.set(configured.to_vec()).ok();
-    }
-    let compat = Compatibility {
-        fleet: config.fleet.clone(),
-        robot: config.robot.clone(),
-        window: config.window(),
-        rate: config.rate_hz,
-        channels: config.layout().names(),
-        joints: joints.clone(),
-    };
+    let compat = compatibility(&config);
+    let joints = compat.joints.clone();
     let store = ModelStore::open(&config.model_dir)?;
 
     let mut registry = Registry::default();
     let metrics = AgentMetrics::register(&mut registry, &config.robot);
     let ros2_metrics = matches!(config.source, SourceConfig::Ros2(_))
         .then(|| Ros2Metrics::register(&mut registry, &config.robot));
-    let registry: SharedRegistry = Arc::new(Mutex::new(registry));
-    let _server = match config.metrics_addr {
-        Some(addr) => {
-            let server = MetricsServer::start(addr, registry.clone())
-                .await
-                .with_context(|| format!("binding the metrics endpoint {addr}"))?;
-            *hooks
-                .view
-                .metrics_url
-                .lock()
-                .unwrap_or_else(|p| p.into_inner()) = Some(server.url());
-            Some(server)
-        }
-        None => None,
-    };
+    let _server = serve_metrics(&config, Arc::new(Mutex::new(registry)), &hooks.view).await?;
 
     // The last good model, if any: the agent resumes scoring before it reaches anyone.
     let current_version = Arc::new(AtomicU64::new(0));
     let (swap_tx, swap_rx) = std_mpsc::channel::<LoadedModel>();
-    // No bundle older than one this agent already ran, stored or sent, is taken again.
-    let version_floor = store.floor().unwrap_or_else(|e| {
-        tracing::error!(error = %e, "version floor unreadable: only the stored model's version holds");
-        0
-    });
-    if let Some(bytes) = store.load()? {
-        match update::load(&bytes, &trusted, &compat, Some(version_floor)) {
-            Ok(model) => {
-                tracing::info!(version = model.version, "resuming with the stored model");
-                current_version.store(model.version, Ordering::SeqCst);
-                swap_tx.send(model).ok();
-            }
-            Err(r) => {
-                tracing::warn!(error = %r, "stored model refused; learning until a new one arrives")
-            }
-        }
-    }
+    let version_floor = resume_stored_model(&store, &trusted, &compat, &current_version, &swap_tx)?;
 
     let zenoh_config = config.zenoh.to_config()?;
     let key = |topic| robot_key(&config.fleet, &config.robot, topic);
@@ -164,66 +123,26 @@ pub async fn run(
 
     let (session_tx, session_rx) = watch::channel::<Option<Session>>(None);
     let (reachable_tx, reachable_rx) = watch::channel(0u64);
-    let network = [
-        tokio::spawn(link::keep_session(
+    let network = spawn_links(
+        &config,
+        &hooks.view,
+        &metrics,
+        Links {
             zenoh_config,
-            key(Topic::Alive),
             session_tx,
-            metrics.clone(),
-        )),
-        tokio::spawn(link::publish_alarms(
-            session_rx.clone(),
-            key(Topic::Alarm),
-            alarm_rx,
-            metrics.clone(),
-        )),
-        tokio::spawn(link::model_updates(
-            session_rx.clone(),
-            Updates {
-                bundle_key: key(Topic::ModelBundle),
-                ack_key: key(Topic::ModelAck),
-                current_key: key(Topic::ModelCurrent),
-                trusted: trusted.clone(),
-                compat: compat.clone(),
-                store,
-                version_floor,
-                current_version: current_version.clone(),
-                swap_tx,
-                metrics: metrics.clone(),
-            },
+            session_rx: session_rx.clone(),
             reachable_rx,
-        )),
-        tokio::spawn(candidate::candidate_updates(
-            session_rx.clone(),
-            CandidateUpdates {
-                candidate_key: key(Topic::ModelCandidate),
-                ack_key: key(Topic::ModelAck),
-                trusted: trusted.clone(),
-                compat,
-                current_version: current_version.clone(),
-                tx: candidate_tx,
-                metrics: metrics.clone(),
-            },
-        )),
-        tokio::spawn(candidate::publish_shadow(
-            session_rx.clone(),
-            key(Topic::Shadow),
-            config.robot.clone(),
+            alarm_rx,
+            trusted,
+            compat,
+            store,
+            version_floor,
+            current_version,
+            swap_tx,
+            candidate_tx,
             note_rx,
-            metrics.clone(),
-        )),
-        tokio::spawn(link::publish_status(
-            session_rx.clone(),
-            key(Topic::Status),
-            config.clone(),
-            metrics.clone(),
-            hooks.view.clone(),
-        )),
-    ];
-    let spill_dir = config.model_dir.join(SPILL_DIR);
-    let spill = Spill::open(&spill_dir)
-        .map_err(|e| tracing::error!(dir = %spill_dir.display(), error = %e, "no spill directory: unacknowledged chunks are held in memory only"))
-        .ok();
+        },
+    );
     let mut uplink = tokio::spawn(uplink::uplink(
         session_rx.clone(),
         UplinkKeys {
@@ -235,7 +154,7 @@ pub async fn run(
         Holding {
             max_frames: config.buffer_frames() as u64,
             max_age_ns: (config.buffer_max_age_s * 1e9) as u64,
-            spill,
+            spill: open_spill(&config),
         },
         metrics.clone(),
         hooks.view.clone(),
@@ -262,17 +181,175 @@ pub async fn run(
     for task in network.into_iter().chain(ros2_task) {
         task.abort();
     }
+    close_session(&session_rx).await;
+    match hot_result {
+        Ok(Ok(())) => Ok(()),
+        Ok(Err(_)) => Err(anyhow!("the scoring thread panicked")),
+        Err(e) => Err(anyhow!("joining the scoring thread: {e}")),
+    }
+}
+
+/// What the network tasks are handed.
+struct Links {
+    zenoh_config: zenoh::Config,
+    session_tx: watch::Sender<Option<Session>>,
+    session_rx: watch::Receiver<Option<Session>>,
+    reachable_rx: watch::Receiver<u64>,
+    alarm_rx: mpsc::UnboundedReceiver<AlarmEvent>,
+    trusted: TrustedKeys,
+    compat: Compatibility,
+    store: ModelStore,
+    version_floor: u64,
+    current_version: Arc<AtomicU64>,
+    swap_tx: std_mpsc::Sender<LoadedModel>,
+    candidate_tx: std_mpsc::Sender<CandidateChange>,
+    note_rx: mpsc::Receiver<ShadowNote>,
+}
+
+/// Starts the network tasks besides the uplink: the session, alarms, model updates,
+/// candidates, shadow reports and status.
+fn spawn_links(
+    config: &AgentConfig,
+    view: &Arc<LiveView>,
+    metrics: &AgentMetrics,
+    l: Links,
+) -> [tokio::task::JoinHandle<()>; 6] {
+    let key = |topic| robot_key(&config.fleet, &config.robot, topic);
+    [
+        tokio::spawn(link::keep_session(
+            l.zenoh_config,
+            key(Topic::Alive),
+            l.session_tx,
+            metrics.clone(),
+        )),
+        tokio::spawn(link::publish_alarms(
+            l.session_rx.clone(),
+            key(Topic::Alarm),
+            l.alarm_rx,
+            metrics.clone(),
+        )),
+        tokio::spawn(link::model_updates(
+            l.session_rx.clone(),
+            Updates {
+                bundle_key: key(Topic::ModelBundle),
+                ack_key: key(Topic::ModelAck),
+                current_key: key(Topic::ModelCurrent),
+                trusted: l.trusted.clone(),
+                compat: l.compat.clone(),
+                store: l.store,
+                version_floor: l.version_floor,
+                current_version: l.current_version.clone(),
+                swap_tx: l.swap_tx,
+                metrics: metrics.clone(),
+            },
+            l.reachable_rx,
+        )),
+        tokio::spawn(candidate::candidate_updates(
+            l.session_rx.clone(),
+            CandidateUpdates {
+                candidate_key: key(Topic::ModelCandidate),
+                ack_key: key(Topic::ModelAck),
+                trusted: l.trusted.clone(),
+                compat: l.compat,
+                current_version: l.current_version.clone(),
+                tx: l.candidate_tx,
+                metrics: metrics.clone(),
+            },
+        )),
+        tokio::spawn(candidate::publish_shadow(
+            l.session_rx.clone(),
+            key(Topic::Shadow),
+            config.robot.clone(),
+            l.note_rx,
+            metrics.clone(),
+        )),
+        tokio::spawn(link::publish_status(
+            l.session_rx.clone(),
+            key(Topic::Status),
+            config.clone(),
+            metrics.clone(),
+            view.clone(),
+        )),
+    ]
+}
+
+/// The spill directory unacknowledged chunks wait in (none: they are held in memory only).
+fn open_spill(config: &AgentConfig) -> Option<Spill> {
+    let spill_dir = config.model_dir.join(SPILL_DIR);
+    Spill::open(&spill_dir)
+        .map_err(|e| tracing::error!(dir = %spill_dir.display(), error = %e, "no spill directory: unacknowledged chunks are held in memory only"))
+        .ok()
+}
+
+/// Closes the fleet's session, if it was opened, within [`CLOSE_TIMEOUT`].
+async fn close_session(session_rx: &watch::Receiver<Option<Session>>) {
     let session = session_rx.borrow().clone();
     if let Some(session) = session {
         if let Err(e) = tokio::time::timeout(CLOSE_TIMEOUT, session.close()).await {
             tracing::warn!(error = %e, "closing the zenoh session timed out");
         }
     }
-    match hot_result {
-        Ok(Ok(())) => Ok(()),
-        Ok(Err(_)) => Err(anyhow!("the scoring thread panicked")),
-        Err(e) => Err(anyhow!("joining the scoring thread: {e}")),
+}
+
+/// What a model must match to run on this agent. A ROS 2 robot's joints: configured, or
+/// learnt from its first message by the hot thread.
+fn compatibility(config: &AgentConfig) -> Compatibility {
+    let joints: Arc<OnceLock<Vec<String>>> = Arc::default();
+    if let Some(configured) = config.configured_joints() {
+        joints.set(configured.to_vec()).ok();
     }
+    Compatibility {
+        fleet: config.fleet.clone(),
+        robot: config.robot.clone(),
+        window: config.window(),
+        rate: config.rate_hz,
+        channels: config.layout().names(),
+        joints,
+    }
+}
+
+/// Serves `/metrics` where the config says (none: no endpoint), and tells the view its URL.
+async fn serve_metrics(
+    config: &AgentConfig,
+    registry: SharedRegistry,
+    view: &LiveView,
+) -> anyhow::Result<Option<MetricsServer>> {
+    let Some(addr) = config.metrics_addr else {
+        return Ok(None);
+    };
+    let server = MetricsServer::start(addr, registry)
+        .await
+        .with_context(|| format!("binding the metrics endpoint {addr}"))?;
+    *view.metrics_url.lock().unwrap_or_else(|p| p.into_inner()) = Some(server.url());
+    Ok(Some(server))
+}
+
+/// Hands the stored model, if it still verifies, to the hot thread; returns the version floor:
+/// no bundle older than one this agent already ran, stored or sent, is taken again.
+fn resume_stored_model(
+    store: &ModelStore,
+    trusted: &TrustedKeys,
+    compat: &Compatibility,
+    current_version: &AtomicU64,
+    swap_tx: &std_mpsc::Sender<LoadedModel>,
+) -> anyhow::Result<u64> {
+    let version_floor = store.floor().unwrap_or_else(|e| {
+        tracing::error!(error = %e, "version floor unreadable: only the stored model's version holds");
+        0
+    });
+    if let Some(bytes) = store.load()? {
+        match update::load(&bytes, trusted, compat, Some(version_floor)) {
+            Ok(model) => {
+                tracing::info!(version = model.version, "resuming with the stored model");
+                current_version.store(model.version, Ordering::SeqCst);
+                swap_tx.send(model).ok();
+            }
+            Err(r) => {
+                tracing::warn!(error = %r, "stored model refused; learning until a new one arrives")
+            }
+        }
+    }
+    Ok(version_floor)
 }
 
 /// Everything the scoring thread owns.

@@ -243,30 +243,7 @@ async fn run_async(args: LoopbackArgs) -> anyhow::Result<()> {
             }
             sample = torque.recv_async() => {
                 let sample = sample.map_err(|e| anyhow!("{e}"))?;
-                let received_ns = unix_now_ns();
-                match decode::<TorqueChunk>(&sample.payload().to_bytes()) {
-                    Ok(chunk) => {
-                        let key_robot = parse_key(sample.key_expr().as_str()).map(|k| k.robot).ok();
-                        if key_robot.as_ref() != Some(&chunk.robot) {
-                            rejected += 1;
-                            tracing::warn!(key = %sample.key_expr(), "chunk robot does not match its key");
-                            continue;
-                        }
-                        let s = seen.entry(chunk.robot.clone()).or_default();
-                        if chunk.seq != s.next_seq {
-                            s.gaps += 1;
-                        }
-                        s.next_seq = chunk.seq + 1;
-                        s.chunks += 1;
-                        s.frames += chunk.frame_count as u64;
-                        let complete_ns = chunk.timestamp_ns as f64 + chunk_s * 1e9;
-                        s.latencies_ms.push(((received_ns as f64 - complete_ns) / 1e6).max(0.0));
-                    }
-                    Err(err) => {
-                        rejected += 1;
-                        tracing::warn!(reason = err.reason(), %err, "chunk rejected");
-                    }
-                }
+                note_sample(&sample, &mut seen, &mut rejected, chunk_s);
             }
             token = alive.recv_async() => {
                 match token.map_err(|e| anyhow!("{e}"))?.kind() {
@@ -306,6 +283,41 @@ async fn run_async(args: LoopbackArgs) -> anyhow::Result<()> {
         "{lost} chunks lost, {rejected} rejected"
     );
     Ok(())
+}
+
+/// Counts one received sample: its robot's chunks, frames, sequence gaps and latency, or a
+/// rejection (a payload that does not decode, or names another robot than its key).
+fn note_sample(
+    sample: &zenoh::sample::Sample,
+    seen: &mut BTreeMap<RobotId, Seen>,
+    rejected: &mut u64,
+    chunk_s: f64,
+) {
+    let received_ns = unix_now_ns();
+    match decode::<TorqueChunk>(&sample.payload().to_bytes()) {
+        Ok(chunk) => {
+            let key_robot = parse_key(sample.key_expr().as_str()).map(|k| k.robot).ok();
+            if key_robot.as_ref() != Some(&chunk.robot) {
+                *rejected += 1;
+                tracing::warn!(key = %sample.key_expr(), "chunk robot does not match its key");
+                return;
+            }
+            let s = seen.entry(chunk.robot.clone()).or_default();
+            if chunk.seq != s.next_seq {
+                s.gaps += 1;
+            }
+            s.next_seq = chunk.seq + 1;
+            s.chunks += 1;
+            s.frames += chunk.frame_count as u64;
+            let complete_ns = chunk.timestamp_ns as f64 + chunk_s * 1e9;
+            s.latencies_ms
+                .push(((received_ns as f64 - complete_ns) / 1e6).max(0.0));
+        }
+        Err(err) => {
+            *rejected += 1;
+            tracing::warn!(reason = err.reason(), %err, "chunk rejected");
+        }
+    }
 }
 
 /// Joins all robot tasks into one future (a tiny stand-in for `futures::join_all`, which would

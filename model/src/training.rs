@@ -339,25 +339,7 @@ pub fn train(
                 loss_d: loss_d_value,
             });
         }
-        let w = windows.max(1) as f64;
-        let stats = EpochStats {
-            epoch,
-            learning_rate: lr,
-            beta,
-            loss_g: sums[0] / w,
-            reconstruction: sums[1] / w,
-            loss_d: sums[2] / w,
-            windows,
-            seconds: started.elapsed().as_secs_f64(),
-        };
-        tracing::info!(
-            epoch = epoch + 1,
-            loss_g = stats.loss_g,
-            reconstruction = stats.reconstruction,
-            loss_d = stats.loss_d,
-            seconds = stats.seconds,
-            "epoch done"
-        );
+        let stats = epoch_stats(epoch, lr, beta, sums, windows, started);
         history.push(stats);
     }
     let generator = generator.valid();
@@ -369,6 +351,38 @@ pub fn train(
         },
         history,
     }
+}
+
+/// One epoch's figures from its sums of per-window losses (`[L_G, reconstruction, L_D]`),
+/// logged as it ends.
+fn epoch_stats(
+    epoch: usize,
+    learning_rate: f64,
+    beta: f64,
+    sums: [f64; 3],
+    windows: usize,
+    started: Instant,
+) -> EpochStats {
+    let w = windows.max(1) as f64;
+    let stats = EpochStats {
+        epoch,
+        learning_rate,
+        beta,
+        loss_g: sums[0] / w,
+        reconstruction: sums[1] / w,
+        loss_d: sums[2] / w,
+        windows,
+        seconds: started.elapsed().as_secs_f64(),
+    };
+    tracing::info!(
+        epoch = epoch + 1,
+        loss_g = stats.loss_g,
+        reconstruction = stats.reconstruction,
+        loss_d = stats.loss_d,
+        seconds = stats.seconds,
+        "epoch done"
+    );
+    stats
 }
 
 /// One shard's windows and noise, cut from the batch's.

@@ -218,25 +218,22 @@ impl RobotSim {
         self.run_plan(&plan, anomaly)
     }
 
-    /// Simulates `plan` frame by frame.
-    pub fn run_plan(&mut self, plan: &CyclePlan, anomaly: Option<Anomaly>) -> Sample {
+    /// What stays the same over one cycle of `plan`: the payload and where it is held, the
+    /// frictions with wear and the anomaly, the sensors' offsets (drawn in this order).
+    fn cycle_setup(&mut self, plan: &CyclePlan, anomaly: Option<&Anomaly>) -> CycleSetup {
         let p = &self.profile;
-        let dt = 1.0 / self.options.rate_hz;
-        let n = (plan.duration_s() * self.options.rate_hz).floor() as usize;
         let wear = 1.0 + p.wear_per_hour * self.hours;
-        let held = can_held(plan, anomaly.as_ref());
         let can_mass = p.can_mass
             * plan.can_mass_factor
             * match anomaly {
-                Some(Anomaly::CanWeight { factor }) => factor,
+                Some(Anomaly::CanWeight { factor }) => *factor,
                 _ => 1.0,
             };
         let can_at = CAN_AT
             + match anomaly {
-                Some(Anomaly::InvalidGripPosition { offset }) => offset,
+                Some(Anomaly::InvalidGripPosition { offset }) => *offset,
                 _ => DVec3::ZERO,
             };
-        let nominal_held = can_held(plan, None);
         let bearing: [Friction; DOF] = std::array::from_fn(|j| {
             let mut f = p.drives[j].bearing.scaled(p.friction_scale[j] * wear);
             if let Some(Anomaly::AxisFriction {
@@ -245,7 +242,7 @@ impl RobotSim {
                 extra_viscous,
             }) = anomaly
             {
-                if axis == j {
+                if *axis == j {
                     f.coulomb += extra_coulomb;
                     f.stribeck += extra_coulomb;
                     f.viscous += extra_viscous;
@@ -255,7 +252,6 @@ impl RobotSim {
         });
         let gear: [Friction; DOF] =
             std::array::from_fn(|j| p.drives[j].gear.scaled(p.friction_scale[j] * wear));
-        let mut lag = [[LagState::default(); 2]; DOF];
         // Strain-gauge offsets wander with temperature from one cycle to the next.
         let drift: [[f64; 2]; DOF] = std::array::from_fn(|_| {
             std::array::from_fn(|_| {
@@ -266,6 +262,32 @@ impl RobotSim {
                 }
             })
         });
+        CycleSetup {
+            held: can_held(plan, anomaly),
+            nominal_held: can_held(plan, None),
+            can_mass,
+            can_at,
+            bearing,
+            gear,
+            drift,
+        }
+    }
+
+    /// Simulates `plan` frame by frame.
+    pub fn run_plan(&mut self, plan: &CyclePlan, anomaly: Option<Anomaly>) -> Sample {
+        let CycleSetup {
+            held,
+            nominal_held,
+            can_mass,
+            can_at,
+            bearing,
+            gear,
+            drift,
+        } = self.cycle_setup(plan, anomaly.as_ref());
+        let p = &self.profile;
+        let dt = 1.0 / self.options.rate_hz;
+        let n = (plan.duration_s() * self.options.rate_hz).floor() as usize;
+        let mut lag = [[LagState::default(); 2]; DOF];
         let mut collision = CollisionState::default();
         let mut frames = Vec::with_capacity(n);
 
@@ -285,34 +307,10 @@ impl RobotSim {
             if let Some(Anomaly::AxisWeight { link, mass, at }) = anomaly {
                 extra.push(PointMass { link, mass, at });
             }
-            let base_accel = match anomaly {
-                Some(Anomaly::WobblingStation {
-                    amplitude_m,
-                    frequency_hz,
-                    heading,
-                }) => {
-                    let w = std::f64::consts::TAU * frequency_hz;
-                    -amplitude_m
-                        * w
-                        * w
-                        * (w * t).sin()
-                        * DVec3::new(heading.cos(), heading.sin(), 0.0)
-                }
-                _ => DVec3::ZERO,
-            };
+            let base_accel = station_acceleration(anomaly.as_ref(), t);
             let links = p.arm.loaded_links(&extra);
             let mut tau = p.arm.inverse_dynamics(&links, &q, &qd, &qdd, G, base_accel);
-            let external = match anomaly {
-                Some(Anomaly::Collision { contact, .. }) => {
-                    collision.torques(&p.arm, &contact, t, &q, &qd)
-                }
-                Some(Anomaly::Entangled {
-                    slack_m,
-                    stiffness,
-                    drag,
-                }) => cable_torques(&p.arm, &q, &qd, slack_m, stiffness, drag),
-                _ => [0.0; DOF],
-            };
+            let external = external_torques(&p.arm, anomaly.as_ref(), &mut collision, t, &q, &qd);
             // The controller's model: nominal payload, no anomaly, nominal friction.
             let nominal_links = p.arm.loaded_links(
                 &holding(nominal_held)
@@ -393,6 +391,55 @@ impl RobotSim {
         };
         self.hours += plan.duration_s() / 3600.0;
         sample
+    }
+}
+
+/// What [`RobotSim::cycle_setup`] fixes for one cycle.
+struct CycleSetup {
+    /// When the gripper holds the can (start, end s), as the anomaly leaves it.
+    held: Option<(f64, f64)>,
+    /// When it holds it in the plan, as the controller's model assumes.
+    nominal_held: Option<(f64, f64)>,
+    can_mass: f64,
+    can_at: DVec3,
+    bearing: [Friction; DOF],
+    gear: [Friction; DOF],
+    drift: [[f64; 2]; DOF],
+}
+
+/// The joint torques an anomaly's contact puts on the arm at `t` s (a collision, an entangled
+/// cable), else none.
+fn external_torques(
+    arm: &ArmModel,
+    anomaly: Option<&Anomaly>,
+    collision: &mut CollisionState,
+    t: f64,
+    q: &[f64; DOF],
+    qd: &[f64; DOF],
+) -> [f64; DOF] {
+    match anomaly {
+        Some(Anomaly::Collision { contact, .. }) => collision.torques(arm, contact, t, q, qd),
+        Some(Anomaly::Entangled {
+            slack_m,
+            stiffness,
+            drag,
+        }) => cable_torques(arm, q, qd, *slack_m, *stiffness, *drag),
+        _ => [0.0; DOF],
+    }
+}
+
+/// The base's acceleration at `t` s: a wobbling station's, else none.
+fn station_acceleration(anomaly: Option<&Anomaly>, t: f64) -> DVec3 {
+    match anomaly {
+        Some(Anomaly::WobblingStation {
+            amplitude_m,
+            frequency_hz,
+            heading,
+        }) => {
+            let w = std::f64::consts::TAU * frequency_hz;
+            -amplitude_m * w * w * (w * t).sin() * DVec3::new(heading.cos(), heading.sin(), 0.0)
+        }
+        _ => DVec3::ZERO,
     }
 }
 

@@ -124,18 +124,11 @@ fn metrics_addr(port: u16, offset: usize) -> Option<std::net::SocketAddr> {
 }
 
 /// With `--metrics-port 0` agents take OS-picked ports, but the trainer needs a known one (the
-/// report and the intro print it): take a free port now.
-fn trainer_port(port: u16) -> u16 {
-    if port != 0 {
-        return port;
-    }
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map_or(0, |a| a.port())
-}
-
-async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
-    let started = Instant::now();
+/// The demo's data directory (`--data-dir`, or a new one in the temporary directory) and its
+/// trainer key file and key (made once, reused by a later run on the same directory).
+fn prepare_data_dir(
+    args: &DemoArgs,
+) -> anyhow::Result<(PathBuf, PathBuf, sentinel_protocol::TrainerKey)> {
     let data_dir = match &args.data_dir {
         Some(d) => d.clone(),
         None => std::env::temp_dir().join(format!("sentinel-demo-{}", std::process::id())),
@@ -148,10 +141,48 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
     } else {
         sentinel_trainer::keyfile::generate(&key_file, false)?
     };
+    Ok((data_dir, key_file, key))
+}
 
-    let fleet_robots: Vec<RobotId> = (1..=args.robots)
-        .map(|i| fleet_robot(args.seed, i - 1).id)
-        .collect();
+/// Waits up to 15 s for the trainer to stop (told already), logging how it ended.
+async fn stop_trainer(trainer: tokio::task::JoinHandle<anyhow::Result<()>>) {
+    match tokio::time::timeout(Duration::from_secs(15), trainer).await {
+        Ok(Ok(Err(e))) => tracing::warn!(error = %e, "the trainer ended with an error"),
+        Err(_) => tracing::warn!("the trainer did not stop within 15 s"),
+        _ => {}
+    }
+}
+
+/// How the demo's processes reach its router: its endpoint, and the fleet PKI whose
+/// certificates they present (none over plain TCP).
+struct Links {
+    endpoint: String,
+    pki: Option<PathBuf>,
+}
+
+impl Links {
+    /// The `[zenoh]` options of a process of `identity`.
+    fn args_for(&self, identity: Identity) -> ZenohArgs {
+        match &self.pki {
+            Some(dir) => ZenohArgs {
+                connect: vec![self.endpoint.clone()],
+                tls: Some(identity.tls_files(dir)),
+                ..ZenohArgs::default()
+            },
+            None => {
+                ZenohArgs::plain_loopback(Mode::Client, &[], std::slice::from_ref(&self.endpoint))
+            }
+        }
+    }
+}
+
+/// Starts the demo's in-process router: mutual TLS with the fleet's access control (a PKI
+/// issued in `data_dir/pki`), or plain TCP with `--plain-tcp`.
+async fn start_router(
+    args: &DemoArgs,
+    data_dir: &std::path::Path,
+    fleet_robots: &[RobotId],
+) -> anyhow::Result<(zenoh::Session, Links)> {
     let pki_dir = data_dir.join("pki");
     let (router_args, pki_in_use) = if args.plain_tcp {
         let listen = [LOOPBACK_ANY_PORT.to_owned()];
@@ -160,7 +191,7 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
         pki::issue_fleet(
             &pki_dir,
             &args.fleet,
-            &fleet_robots,
+            fleet_robots,
             30,
             time::OffsetDateTime::now_utc(),
         )?;
@@ -176,7 +207,7 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
     if pki_in_use.is_some() {
         let acl = router_access_control(&FleetIdentities {
             fleet: args.fleet.clone(),
-            robots: fleet_robots.clone(),
+            robots: fleet_robots.to_vec(),
             trainer: Identity::Trainer.common_name(),
             operators: Vec::new(),
         });
@@ -190,26 +221,25 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
     let endpoint = bound_loopback_endpoint(&router)
         .await
         .ok_or_else(|| anyhow!("the router bound no loopback endpoint"))?;
-    // Each process connects with its own identity's certificate (or none, over plain TCP).
-    let zenoh_as = |identity: Identity| match pki_in_use {
-        Some(dir) => ZenohArgs {
-            connect: vec![endpoint.clone()],
-            tls: Some(identity.tls_files(dir)),
-            ..ZenohArgs::default()
-        },
-        None => ZenohArgs::plain_loopback(Mode::Client, &[], std::slice::from_ref(&endpoint)),
-    };
-    // Agents stop first (they flush their buffers), the trainer after the final count.
-    let (stop_tx, stop_rx) = watch::channel(false);
-    let (trainer_stop_tx, trainer_stop_rx) = watch::channel(false);
+    let pki = pki_in_use.map(|dir| dir.to_owned());
+    Ok((router, Links { endpoint, pki }))
+}
 
-    let trainer_metrics_port = trainer_port(args.metrics_port);
-    let trainer_config = TrainerConfig {
+/// The demo trainer's settings: the fast preset, the demo's robots enrolled, shadow periods
+/// and rollout soaks a demo can wait for.
+fn trainer_config(
+    args: &DemoArgs,
+    zenoh: ZenohArgs,
+    data_dir: &std::path::Path,
+    key_file: &std::path::Path,
+    fleet_robots: &[RobotId],
+) -> TrainerConfig {
+    TrainerConfig {
         fleet: args.fleet.clone(),
-        zenoh: zenoh_as(Identity::Trainer),
+        zenoh,
         data_dir: data_dir.join("trainer"),
-        key_file: key_file.clone(),
-        metrics_addr: metrics_addr(trainer_metrics_port, 0),
+        key_file: key_file.to_owned(),
+        metrics_addr: metrics_addr(trainer_port(args.metrics_port), 0),
         triggers: Triggers {
             first_model_after_cycles: args.first_model_after_cycles,
             drift_check_s: 15.0,
@@ -239,36 +269,134 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
         // The demo's robots and no other, as a deployed trainer lists its fleet; robots that
         // run faster than real time send that much more.
         enrollment: Enrollment {
-            robots: Some(fleet_robots.clone()),
+            robots: Some(fleet_robots.to_vec()),
             max_bytes_per_s: (Enrollment::default().max_bytes_per_s as f64 * args.speed.max(1.0))
                 as u64,
             ..Enrollment::default()
         },
         ..TrainerConfig::default()
-    };
+    }
+}
+
+/// The demo's `i`-th agent (from 1): the simulated robot `sentinel sim --seed <seed>` writes
+/// data sets of, connected with its own identity.
+fn agent_config(
+    args: &DemoArgs,
+    i: usize,
+    links: &Links,
+    data_dir: &std::path::Path,
+    key: &sentinel_protocol::TrainerKey,
+) -> AgentConfig {
+    let FleetRobot { id, seed } = fleet_robot(args.seed, i - 1);
+    AgentConfig {
+        fleet: args.fleet.clone(),
+        robot: id.clone(),
+        zenoh: links.args_for(Identity::Robot(id.clone())),
+        source: SourceConfig::Sim {
+            seed,
+            wear_hours: 0.0,
+            anomaly_every_cycles: None,
+        },
+        metrics_addr: metrics_addr(args.metrics_port, i),
+        model_dir: data_dir.join("agents").join(id.as_str()),
+        trusted_keys: vec![key.public_key().to_string()],
+        speed: args.speed,
+        ..AgentConfig::default()
+    }
+}
+
+/// The scenario's faults once every robot scores: every 15 s an anomaly on every other robot
+/// from the second on (in turn), and wear and sensor drift on the first.
+struct Injections {
+    next: usize,
+    drift_steps: u32,
+    last: Instant,
+}
+
+impl Injections {
+    fn new() -> Self {
+        Injections {
+            next: 0,
+            drift_steps: 0,
+            last: Instant::now(),
+        }
+    }
+
+    /// Injects the next faults if 15 s have passed since the last ones.
+    fn due(&mut self, robots: &[Robot], scenario: &mut Scenario, started: Instant) {
+        if self.last.elapsed() < Duration::from_secs(15) {
+            return;
+        }
+        self.last = Instant::now();
+        scenario.injected = true;
+        let faults = [
+            Category::CollisionFoam,
+            Category::AxisWeight,
+            Category::CanWeight,
+            Category::LosingCan,
+        ];
+        let targets: Vec<&Robot> = robots.iter().skip(1).step_by(2).collect();
+        if let Some(r) = targets.get(self.next % targets.len().max(1)) {
+            let fault = faults[self.next % faults.len()];
+            r.hooks.sim.inject(fault, 1.0);
+            scenario.events.push(format!(
+                "{:>5.0} s  injected {} on {} (next cycle)",
+                started.elapsed().as_secs_f64(),
+                fault.name(),
+                r.id
+            ));
+        }
+        self.next += 1;
+        robots[0].hooks.sim.add_wear(WEAR_STEP_HOURS);
+        robots[0].hooks.sim.drift_sensor_gain(GAIN_STEP);
+        self.drift_steps += 1;
+        scenario.events.push(format!(
+            "{:>5.0} s  {}: torque sensor gain now +{:.0} %, wear +{WEAR_STEP_HOURS} h (drift)",
+            started.elapsed().as_secs_f64(),
+            robots[0].id,
+            100.0 * GAIN_STEP * self.drift_steps as f64,
+        ));
+    }
+}
+
+/// report and the intro print it): take a free port now.
+fn trainer_port(port: u16) -> u16 {
+    if port != 0 {
+        return port;
+    }
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map_or(0, |a| a.port())
+}
+
+async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
+    let started = Instant::now();
+    let (data_dir, key_file, key) = prepare_data_dir(&args)?;
+    let fleet_robots: Vec<RobotId> = (1..=args.robots)
+        .map(|i| fleet_robot(args.seed, i - 1).id)
+        .collect();
+    let (router, links) = start_router(&args, &data_dir, &fleet_robots).await?;
+    let endpoint = links.endpoint.clone();
+    // Agents stop first (they flush their buffers), the trainer after the final count.
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let (trainer_stop_tx, trainer_stop_rx) = watch::channel(false);
+
+    let trainer_metrics_port = trainer_port(args.metrics_port);
+    let trainer_config = trainer_config(
+        &args,
+        links.args_for(Identity::Trainer),
+        &data_dir,
+        &key_file,
+        &fleet_robots,
+    );
     let trainer = tokio::spawn(sentinel_trainer::run(trainer_config, trainer_stop_rx));
 
     let mut robots = Vec::new();
     let mut agents = tokio::task::JoinSet::new();
     for i in 1..=args.robots {
-        // The same robots `sentinel sim --seed <seed>` writes data sets of.
-        let FleetRobot { id, seed } = fleet_robot(args.seed, i - 1);
+        let config = agent_config(&args, i, &links, &data_dir, &key);
+        let id = config.robot.clone();
         let hooks = AgentHooks::default();
-        let config = AgentConfig {
-            fleet: args.fleet.clone(),
-            robot: id.clone(),
-            zenoh: zenoh_as(Identity::Robot(id.clone())),
-            source: SourceConfig::Sim {
-                seed,
-                wear_hours: 0.0,
-                anomaly_every_cycles: None,
-            },
-            metrics_addr: metrics_addr(args.metrics_port, i),
-            model_dir: data_dir.join("agents").join(id.as_str()),
-            trusted_keys: vec![key.public_key().to_string()],
-            speed: args.speed,
-            ..AgentConfig::default()
-        };
         agents.spawn(sentinel_agent::run(config, hooks.clone(), stop_rx.clone()));
         robots.push(Robot { id, hooks });
     }
@@ -283,9 +411,7 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
     let mut tick = tokio::time::interval(Duration::from_secs(1));
     let mut scenario = Scenario::default();
     let mut all_scoring_at: Option<Instant> = None;
-    let mut next_injection = 0usize;
-    let mut drift_steps = 0u32;
-    let mut last_injection = Instant::now();
+    let mut injections = Injections::new();
     let mut shadow = shadow::ShadowScenario::new(robots.len());
     let deadline = args.duration.map(|d| started + Duration::from_secs_f64(d));
     loop {
@@ -309,41 +435,8 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
                 started.elapsed().as_secs_f64()
             ));
         }
-        // The scenario: anomalies on every other robot from the second on, wear on the first.
-        if let Some(t0) = all_scoring_at {
-            if t0.elapsed().as_secs_f64() >= args.settle_s
-                && last_injection.elapsed() >= Duration::from_secs(15)
-            {
-                last_injection = Instant::now();
-                scenario.injected = true;
-                let faults = [
-                    Category::CollisionFoam,
-                    Category::AxisWeight,
-                    Category::CanWeight,
-                    Category::LosingCan,
-                ];
-                let targets: Vec<&Robot> = robots.iter().skip(1).step_by(2).collect();
-                if let Some(r) = targets.get(next_injection % targets.len().max(1)) {
-                    let fault = faults[next_injection % faults.len()];
-                    r.hooks.sim.inject(fault, 1.0);
-                    scenario.events.push(format!(
-                        "{:>5.0} s  injected {} on {} (next cycle)",
-                        started.elapsed().as_secs_f64(),
-                        fault.name(),
-                        r.id
-                    ));
-                }
-                next_injection += 1;
-                robots[0].hooks.sim.add_wear(WEAR_STEP_HOURS);
-                robots[0].hooks.sim.drift_sensor_gain(GAIN_STEP);
-                drift_steps += 1;
-                scenario.events.push(format!(
-                    "{:>5.0} s  {}: torque sensor gain now +{:.0} %, wear +{WEAR_STEP_HOURS} h (drift)",
-                    started.elapsed().as_secs_f64(),
-                    robots[0].id,
-                    100.0 * GAIN_STEP * drift_steps as f64,
-                ));
-            }
+        if all_scoring_at.is_some_and(|t0| t0.elapsed().as_secs_f64() >= args.settle_s) {
+            injections.due(&robots, &mut scenario, started);
         }
         let elapsed = started.elapsed().as_secs_f64();
         let views: Vec<_> = robots.iter().map(|r| (&r.id, &*r.hooks.view)).collect();
@@ -393,11 +486,7 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
         println!("{}", report::describe(&report));
     }
     trainer_stop_tx.send(true).ok();
-    match tokio::time::timeout(Duration::from_secs(15), trainer).await {
-        Ok(Ok(Err(e))) => tracing::warn!(error = %e, "the trainer ended with an error"),
-        Err(_) => tracing::warn!("the trainer did not stop within 15 s"),
-        _ => {}
-    }
+    stop_trainer(trainer).await;
     router.close().await.ok();
     summary(&robots, started);
     println!("data kept in {}", data_dir.display());

@@ -94,11 +94,7 @@ pub fn eval(mut cmd: EvalCmd) -> anyhow::Result<()> {
         Sampling::Deterministic
     };
     let device = sentinel_model::cpu_device();
-    let mut variants: Vec<(
-        String,
-        EvalReport,
-        Vec<sentinel_model::training::EpochStats>,
-    )> = Vec::new();
+    let mut variants: Vec<Variant> = Vec::new();
     if let (Some(path), Some(mut model)) = (&cmd.model, loaded) {
         let scoring = cmd.train.scoring();
         if cmd.recalibrate {
@@ -161,13 +157,31 @@ pub fn eval(mut cmd: EvalCmd) -> anyhow::Result<()> {
             }
         }
     }
-    let baseline_report = baseline::evaluate(&samples);
+    report_variants(&cmd, &variants, test.len(), &samples)
+}
+
+/// One evaluated model: its name, its report and its training history (none for a bundle).
+type Variant = (
+    String,
+    EvalReport,
+    Vec<sentinel_model::training::EpochStats>,
+);
+
+/// Prints every variant's table against the z-score baseline, writes the JSON report and the
+/// plots.
+fn report_variants(
+    cmd: &EvalCmd,
+    variants: &[Variant],
+    test_len: usize,
+    samples: &[VorausSample],
+) -> anyhow::Result<()> {
+    let baseline_report = baseline::evaluate(samples);
     let baseline = baseline_report.mean();
-    for (name, report, _) in &variants {
+    for (name, report, _) in variants {
         println!(
             "== {name} ({} Hz, {} test samples)\n{}",
             cmd.data.rate,
-            test.len(),
+            test_len,
             report.table()
         );
     }
@@ -183,7 +197,7 @@ pub fn eval(mut cmd: EvalCmd) -> anyhow::Result<()> {
     );
     if variants.len() > 1 {
         println!("\n{:<16} {:>10}", "variant", "mean AUROC %");
-        for (name, report, _) in &variants {
+        for (name, report, _) in variants {
             println!("{name:<16} {:>10.2}", 100.0 * report.mean_auroc);
         }
     }

@@ -41,48 +41,7 @@ pub fn score(cmd: ScoreCmd) -> anyhow::Result<()> {
     let model = load_model(&cmd.model, cmd.trust)?;
     let t = model.windowing.length;
     let (n_rec, n_ctx) = model.shape();
-    let is_safetensors = cmd.data.extension().is_some_and(|e| e == "safetensors");
-    let (windows, origin): (Windows, Vec<(i64, usize)>) = if is_safetensors {
-        let bytes =
-            std::fs::read(&cmd.data).with_context(|| format!("reading {}", cmd.data.display()))?;
-        let w = sentinel_protocol::bundle::Weights::from_safetensors(&bytes)?;
-        let Some(x) = w.get("x") else {
-            bail!("{} has no tensor named x", cmd.data.display())
-        };
-        let width = n_rec + n_ctx;
-        if x.shape.len() != 3 || x.shape[1] != t || x.shape[2] != width {
-            bail!(
-                "x has shape {:?}; the model needs (n, {t}, {width}): {n_rec} reconstructed and {n_ctx} context channels per step",
-                x.shape
-            );
-        }
-        let n = x.shape[0];
-        (
-            Windows::from_interleaved(&x.data, t, n_rec, n_ctx),
-            (0..n).map(|i| (-1, i)).collect(),
-        )
-    } else {
-        let samples = read_data(
-            &DataArgs {
-                data: cmd.data.clone(),
-                rate: model.rate,
-                rest_reference: false,
-                topic: sentinel_dataset::rosbag::DEFAULT_TOPIC.into(),
-                joints: (!model.joints.is_empty()).then(|| model.joints.clone()),
-                segment_s: sentinel_dataset::rosbag::DEFAULT_SEGMENT_S,
-            },
-            &model.inputs,
-        )?
-        .samples;
-        let mut all = Windows::empty(t, n_rec, n_ctx);
-        let mut origin = Vec::new();
-        for s in &samples {
-            let w = model.windows_of(&s.frames)?;
-            origin.extend((0..w.len()).map(|i| (s.id, i)));
-            all.extend(&w);
-        }
-        (all, origin)
-    };
+    let (windows, origin) = read_windows(&cmd, &model)?;
     let device = sentinel_model::cpu_device();
     let started = Instant::now();
     let (errors, scores, contributions, reconstruction) = match cmd.engine {
@@ -177,4 +136,57 @@ pub fn score(cmd: ScoreCmd) -> anyhow::Result<()> {
         cmd.out.display()
     );
     Ok(())
+}
+
+/// The windows `cmd.data` holds for `model` (a safetensors `x` of normalized windows, or any
+/// data set), each with where it came from: (sample id, -1 for safetensors input; window index).
+fn read_windows(
+    cmd: &ScoreCmd,
+    model: &TrainedModel,
+) -> anyhow::Result<(sentinel_model::data::Windows, Vec<(i64, usize)>)> {
+    use sentinel_model::data::Windows;
+    let t = model.windowing.length;
+    let (n_rec, n_ctx) = model.shape();
+    let is_safetensors = cmd.data.extension().is_some_and(|e| e == "safetensors");
+    if is_safetensors {
+        let bytes =
+            std::fs::read(&cmd.data).with_context(|| format!("reading {}", cmd.data.display()))?;
+        let w = sentinel_protocol::bundle::Weights::from_safetensors(&bytes)?;
+        let Some(x) = w.get("x") else {
+            bail!("{} has no tensor named x", cmd.data.display())
+        };
+        let width = n_rec + n_ctx;
+        if x.shape.len() != 3 || x.shape[1] != t || x.shape[2] != width {
+            bail!(
+                "x has shape {:?}; the model needs (n, {t}, {width}): {n_rec} reconstructed and {n_ctx} context channels per step",
+                x.shape
+            );
+        }
+        let n = x.shape[0];
+        Ok((
+            Windows::from_interleaved(&x.data, t, n_rec, n_ctx),
+            (0..n).map(|i| (-1, i)).collect(),
+        ))
+    } else {
+        let samples = read_data(
+            &DataArgs {
+                data: cmd.data.clone(),
+                rate: model.rate,
+                rest_reference: false,
+                topic: sentinel_dataset::rosbag::DEFAULT_TOPIC.into(),
+                joints: (!model.joints.is_empty()).then(|| model.joints.clone()),
+                segment_s: sentinel_dataset::rosbag::DEFAULT_SEGMENT_S,
+            },
+            &model.inputs,
+        )?
+        .samples;
+        let mut all = Windows::empty(t, n_rec, n_ctx);
+        let mut origin = Vec::new();
+        for s in &samples {
+            let w = model.windows_of(&s.frames)?;
+            origin.extend((0..w.len()).map(|i| (s.id, i)));
+            all.extend(&w);
+        }
+        Ok((all, origin))
+    }
 }

@@ -3,32 +3,95 @@
 //! key's robot is the payload's, of this fleet, enrolled; torque within its rate), counts every
 //! refusal, and never panics on what it reads.
 
-use sentinel_protocol::AlarmState;
+use sentinel_protocol::{AlarmState, Message, ShadowReport};
 
 use super::*;
+use crate::admission::Refusal;
 
-/// Stores a chunk; returns the acknowledgement to send when it is stored, or was already.
-pub(super) fn on_chunk(shared: &Shared, key: &str, payload: &[u8]) -> Option<StoredAck> {
-    let chunk: TorqueChunk = match decode(payload) {
-        Ok(c) => c,
-        Err(e) => {
-            tracing::warn!(key, error = %e, "malformed torque chunk");
-            shared.metrics.refused(e.reason());
-            return None;
+/// A message an agent sends about itself.
+pub(super) trait AgentMessage: Message {
+    /// What it is, for logs and the `kind` label of refusals.
+    const WHAT: &'static str;
+    /// The robot it names.
+    fn robot(&self) -> &RobotId;
+}
+
+macro_rules! agent_message {
+    ($($message:ty => $what:literal),+ $(,)?) => {$(
+        impl AgentMessage for $message {
+            const WHAT: &'static str = $what;
+            fn robot(&self) -> &RobotId {
+                &self.robot
+            }
         }
-    };
+    )+};
+}
+
+agent_message! {
+    TorqueChunk => "torque",
+    AlarmEvent => "alarm",
+    ModelAck => "ack",
+    ShadowReport => "shadow",
+}
+
+/// Why an agent's message was not believed.
+#[derive(Debug, Clone, Copy)]
+pub(super) enum Inadmissible {
+    /// It did not decode ([`sentinel_protocol::DecodeError::reason`]).
+    Malformed(&'static str),
+    /// [`Admission`] refused it ([`Refusal::label`]).
+    Refused(&'static str),
+}
+
+impl Inadmissible {
+    /// The `reason` of a refused message's metric: `malformed` or the admission's label.
+    pub(super) fn label(self) -> &'static str {
+        match self {
+            Inadmissible::Malformed(_) => "malformed",
+            Inadmissible::Refused(label) => label,
+        }
+    }
+}
+
+/// The admit step every handler shares: decodes `payload` (from `key`) strictly, believes it
+/// only when [`Admission`] does (the key's robot is the payload's, of this fleet, enrolled, and
+/// `also` agrees), notes the sender's wire format, and logs a refusal (the caller counts it).
+pub(super) fn admit<M: AgentMessage>(
+    shared: &Shared,
+    key: &str,
+    payload: &[u8],
+    also: impl FnOnce(&mut Admission, &M) -> Result<(), Refusal>,
+) -> Result<M, Inadmissible> {
+    let message: M = decode(payload).map_err(|e| {
+        tracing::warn!(key, error = %e, "malformed {}", M::WHAT);
+        Inadmissible::Malformed(e.reason())
+    })?;
     let admitted = {
         let mut admission = lock(&shared.admission);
         admission
-            .sender(key, &chunk.robot)
-            .and_then(|()| admission.take(&chunk.robot, payload.len(), std::time::Instant::now()))
+            .sender(key, message.robot())
+            .and_then(|()| also(&mut admission, &message))
     };
     if let Err(refusal) = admitted {
-        tracing::warn!(key, robot = %chunk.robot, %refusal, "torque chunk refused");
-        shared.metrics.refused(refusal.label());
-        return None;
+        tracing::warn!(key, robot = %message.robot(), %refusal, "{} refused", M::WHAT);
+        return Err(Inadmissible::Refused(refusal.label()));
     }
-    shared.heard(&chunk.robot, payload);
+    shared.heard(message.robot(), payload);
+    Ok(message)
+}
+
+/// Stores a chunk; returns the acknowledgement to send when it is stored, or was already.
+pub(super) fn on_chunk(shared: &Shared, key: &str, payload: &[u8]) -> Option<StoredAck> {
+    let admitted = admit(shared, key, payload, |admission, chunk: &TorqueChunk| {
+        admission.take(&chunk.robot, payload.len(), std::time::Instant::now())
+    });
+    let chunk = match admitted {
+        Ok(chunk) => chunk,
+        Err(Inadmissible::Malformed(reason) | Inadmissible::Refused(reason)) => {
+            shared.metrics.refused(reason);
+            return None;
+        }
+    };
     let robot = chunk.robot.clone();
     let outcome = shared.with_store(&robot, |s| {
         (
@@ -76,20 +139,15 @@ pub(super) fn on_chunk(shared: &Shared, key: &str, payload: &[u8]) -> Option<Sto
 }
 
 pub(super) fn on_alarm(shared: &Shared, key: &str, payload: &[u8]) {
-    let event: AlarmEvent = match decode(payload) {
-        Ok(e) => e,
-        Err(e) => {
-            tracing::warn!(key, error = %e, "malformed alarm event");
-            shared.metrics.message_refused("alarm", "malformed");
+    let event: AlarmEvent = match admit(shared, key, payload, |_, _| Ok(())) {
+        Ok(event) => event,
+        Err(why) => {
+            shared
+                .metrics
+                .message_refused(AlarmEvent::WHAT, why.label());
             return;
         }
     };
-    if let Err(refusal) = lock(&shared.admission).sender(key, &event.robot) {
-        tracing::warn!(key, robot = %event.robot, %refusal, "alarm event refused");
-        shared.metrics.message_refused("alarm", refusal.label());
-        return;
-    }
-    shared.heard(&event.robot, payload);
     let robot = event.robot.clone();
     if event.state == AlarmState::Raised {
         shared.alarm_raised(&robot);
@@ -105,21 +163,14 @@ pub(super) fn on_alarm(shared: &Shared, key: &str, payload: &[u8]) {
 }
 
 pub(super) fn on_ack(shared: &Shared, key: &str, payload: &[u8]) {
-    let ack: ModelAck = match decode(payload) {
-        Ok(a) => a,
-        Err(e) => {
-            tracing::warn!(key, error = %e, "malformed ack");
-            shared.metrics.message_refused("ack", "malformed");
+    // A forged ack would mark a model delivered that its robot never took.
+    let ack: ModelAck = match admit(shared, key, payload, |_, _| Ok(())) {
+        Ok(ack) => ack,
+        Err(why) => {
+            shared.metrics.message_refused(ModelAck::WHAT, why.label());
             return;
         }
     };
-    if let Err(refusal) = lock(&shared.admission).sender(key, &ack.robot) {
-        // A forged ack would mark a model delivered that its robot never took.
-        tracing::warn!(key, robot = %ack.robot, %refusal, "model ack refused");
-        shared.metrics.message_refused("ack", refusal.label());
-        return;
-    }
-    shared.heard(&ack.robot, payload);
     let needs_format = match &ack.verdict {
         AckVerdict::Rejected {
             reason: sentinel_protocol::RejectReason::NeedsUpgrade,

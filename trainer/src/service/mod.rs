@@ -6,7 +6,9 @@
 //! | submodule | what |
 //! |---|---|
 //! | (this one) | start-up (registry, restore, subscriptions), the shared state, supervision |
+//! | `network` | the subscriptions and queryables, and one task serving each |
 //! | `ingest` | torque chunks (stored, acknowledged), alarm events, model acks |
+//! | `formats` | answering each agent in the wire format it speaks |
 //! | `tasks` | retention, model redelivery, the scheduler, the dispatcher and one training |
 //! | `requests` | retrain and rollback requests and their typed replies |
 //! | `shadow` | candidates: publishing, shadow reports, the promotion policy every second |
@@ -24,7 +26,7 @@ use sentinel_model::pipeline::TrainedModel;
 use sentinel_model::Device;
 use sentinel_protocol::keys::{fleet_wildcard, parse_key, robot_key, Topic};
 use sentinel_protocol::{
-    decode, encode, AckVerdict, AlarmEvent, ControlOutcome, ControlRefusal, ControlReply, ModelAck,
+    decode, AckVerdict, AlarmEvent, ControlOutcome, ControlRefusal, ControlReply, ModelAck,
     ModelBundle, RetrainRequest, RobotId, RollbackRequest, RolloutPhase, StoredAck, TorqueChunk,
     TrainerKey, TrustedKeys,
 };
@@ -48,13 +50,14 @@ use crate::trigger::Trigger;
 
 mod formats;
 mod ingest;
+mod network;
 mod requests;
 mod rollout;
 mod shadow;
 mod tasks;
 
 use ingest::{on_ack, on_alarm, on_chunk};
-use requests::{answer, control_request, rollback_reply};
+use requests::{control_request, rollback_reply};
 use tasks::{dispatcher, housekeeping, redeliver, scheduler};
 
 const STEP: Duration = Duration::from_secs(10);
@@ -267,147 +270,8 @@ pub async fn run(config: TrainerConfig, mut shutdown: watch::Receiver<bool>) -> 
     restore(&shared)?;
     rollout::restore_rollout(&shared)?;
 
-    let fleet = &config.fleet;
-    let torque = subscribe(&session, fleet, Topic::Torque).await?;
-    let alarms = subscribe(&session, fleet, Topic::Alarm).await?;
-    let acks = subscribe(&session, fleet, Topic::ModelAck).await?;
-    let shadow_reports = subscribe(&session, fleet, Topic::Shadow).await?;
-    let alive = session
-        .liveliness()
-        .declare_subscriber(fleet_wildcard(fleet, Topic::Alive))
-        .await
-        .map_err(|e| anyhow!("subscribing to liveliness tokens: {e}"))?;
-    let current = serve(&session, fleet, Topic::ModelCurrent).await?;
-    let retrain = serve(&session, fleet, Topic::ModelRetrain).await?;
-    let rollback = serve(&session, fleet, Topic::ModelRollback).await?;
-    let rollout_key = sentinel_protocol::keys::rollout_key(fleet);
-    let rollout_requests = session
-        .declare_queryable(&rollout_key)
-        .await
-        .map_err(|e| anyhow!("declaring the queryable {rollout_key}: {e}"))?;
-
-    let mut tasks = tokio::task::JoinSet::new();
-    {
-        let s = shared.clone();
-        tasks.spawn(async move {
-            while let Ok(sample) = torque.recv_async().await {
-                let ack = on_chunk(&s, sample.key_expr().as_str(), &sample.payload().to_bytes());
-                if let Some(ack) = ack {
-                    s.acknowledge(ack).await;
-                }
-            }
-        });
-    }
-    {
-        let s = shared.clone();
-        tasks.spawn(async move {
-            while let Ok(sample) = alarms.recv_async().await {
-                on_alarm(&s, sample.key_expr().as_str(), &sample.payload().to_bytes());
-            }
-        });
-    }
-    {
-        let s = shared.clone();
-        tasks.spawn(async move {
-            while let Ok(sample) = acks.recv_async().await {
-                on_ack(&s, sample.key_expr().as_str(), &sample.payload().to_bytes());
-            }
-        });
-    }
-    {
-        let s = shared.clone();
-        tasks.spawn(async move {
-            while let Ok(sample) = shadow_reports.recv_async().await {
-                shadow::on_shadow(&s, sample.key_expr().as_str(), &sample.payload().to_bytes());
-            }
-        });
-    }
-    {
-        let s = shared.clone();
-        tasks.spawn(async move {
-            while let Ok(query) = rollout_requests.recv_async().await {
-                let reply = rollout::rollout_reply(&s, &query).await;
-                match encode(&reply) {
-                    Ok(bytes) => {
-                        if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
-                            tracing::warn!(error = %e, "answering a rollout query");
-                        }
-                    }
-                    Err(e) => tracing::error!(error = %e, "a rollout reply failed validation"),
-                }
-            }
-        });
-    }
-    {
-        let s = shared.clone();
-        tasks.spawn(async move {
-            while let Ok(query) = current.recv_async().await {
-                let Ok(parsed) = parse_key(query.key_expr().as_str()) else {
-                    continue;
-                };
-                let bundle = lock(&s.registry).current_bundle(&parsed.robot);
-                let framed = bundle
-                    .and_then(|(version, bytes)| s.frame_bundle(&parsed.robot, version, bytes));
-                if let Some(bytes) = framed {
-                    if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
-                        tracing::warn!(error = %e, "answering a current-model query");
-                    }
-                }
-            }
-        });
-    }
-    {
-        let s = shared.clone();
-        tasks.spawn(async move {
-            while let Ok(query) = retrain.recv_async().await {
-                let reply = match control_request::<RetrainRequest>(&s, &query) {
-                    Ok(request) => {
-                        let queued = s.enqueue(&request.robot, Trigger::Request);
-                        control::retrain_reply(request.robot, queued)
-                    }
-                    Err(reply) => reply,
-                };
-                answer(&query, reply).await;
-            }
-        });
-    }
-    {
-        let s = shared.clone();
-        tasks.spawn(async move {
-            while let Ok(query) = rollback.recv_async().await {
-                let reply = match control_request::<RollbackRequest>(&s, &query) {
-                    Ok(request) => rollback_reply(&s, request).await,
-                    Err(reply) => reply,
-                };
-                answer(&query, reply).await;
-            }
-        });
-    }
-    {
-        let s = shared.clone();
-        tasks.spawn(async move {
-            while let Ok(sample) = alive.recv_async().await {
-                if sample.kind() != zenoh::sample::SampleKind::Put {
-                    continue;
-                }
-                if let Ok(parsed) = parse_key(sample.key_expr().as_str()) {
-                    lock(&s.deliveries).appeared(&parsed.robot, Instant::now());
-                    // Agents do not keep candidates across restarts: send it again.
-                    let candidate = {
-                        let registry = lock(&s.registry);
-                        registry
-                            .candidate(&parsed.robot)
-                            .and_then(|(v, _)| Some((v, registry.bundle(&parsed.robot, v).ok()?)))
-                    };
-                    if let Some((version, bundle)) = candidate {
-                        if let Err(e) = s.publish_candidate(&parsed.robot, version, bundle).await {
-                            tracing::warn!(robot = %parsed.robot, error = %e, "sending a candidate again");
-                        }
-                    }
-                }
-            }
-        });
-    }
+    let endpoints = network::Endpoints::declare(&session, &config.fleet).await?;
+    let mut tasks = network::start(&shared, endpoints);
     tasks.spawn(redeliver(shared.clone()));
     tasks.spawn(housekeeping(shared.clone()));
     tasks.spawn(scheduler(shared.clone()));
@@ -454,36 +318,6 @@ fn panic_message(e: tokio::task::JoinError) -> String {
         .map(|s| s.to_string())
         .or_else(|| payload.downcast_ref::<String>().cloned())
         .unwrap_or_else(|| "(no message)".into())
-}
-
-type Samples =
-    zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>;
-type Queries = zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<Query>>;
-
-/// Subscribes to `topic` of every robot of the fleet.
-async fn subscribe(
-    session: &Session,
-    fleet: &sentinel_protocol::FleetId,
-    topic: Topic,
-) -> anyhow::Result<Samples> {
-    let key = fleet_wildcard(fleet, topic);
-    session
-        .declare_subscriber(&key)
-        .await
-        .map_err(|e| anyhow!("subscribing to {key}: {e}"))
-}
-
-/// Declares the queryable of `topic` for every robot of the fleet.
-async fn serve(
-    session: &Session,
-    fleet: &sentinel_protocol::FleetId,
-    topic: Topic,
-) -> anyhow::Result<Queries> {
-    let key = fleet_wildcard(fleet, topic);
-    session
-        .declare_queryable(&key)
-        .await
-        .map_err(|e| anyhow!("declaring the queryable {key}: {e}"))
 }
 
 /// Reopens every robot's store and loads current models (a restarted trainer resumes).

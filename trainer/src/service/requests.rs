@@ -32,17 +32,6 @@ pub(super) fn control_request<M: ControlRequest>(
     Ok(request)
 }
 
-pub(super) async fn answer(query: &Query, reply: ControlReply) {
-    match encode(&reply) {
-        Ok(bytes) => {
-            if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
-                tracing::warn!(error = %e, "answering a control query");
-            }
-        }
-        Err(e) => tracing::error!(error = %e, "a control reply failed validation"),
-    }
-}
-
 pub(super) async fn rollback_reply(shared: &Arc<Shared>, request: RollbackRequest) -> ControlReply {
     let robot = request.robot.clone();
     match do_rollback(shared, &robot, request.to_version).await {

@@ -120,23 +120,18 @@ pub(super) fn on_shadow(shared: &Shared, key: &str, payload: &[u8]) {
             .get_or_create(&Outcome { result })
             .inc()
     };
-    let report: ShadowReport = match decode(payload) {
-        Ok(r) => r,
-        Err(e) => {
-            tracing::warn!(key, error = %e, "malformed shadow report");
-            shared.metrics.message_refused("shadow", "malformed");
-            count("malformed");
+    // A forged report could promote a model its robot never ran.
+    let report: ShadowReport = match ingest::admit(shared, key, payload, |_, _| Ok(())) {
+        Ok(report) => report,
+        Err(why) => {
+            shared.metrics.message_refused("shadow", why.label());
+            count(match why {
+                ingest::Inadmissible::Malformed(_) => "malformed",
+                ingest::Inadmissible::Refused(_) => "refused",
+            });
             return;
         }
     };
-    if let Err(refusal) = lock(&shared.admission).sender(key, &report.robot) {
-        // A forged report could promote a model its robot never ran.
-        tracing::warn!(key, robot = %report.robot, %refusal, "shadow report refused");
-        shared.metrics.message_refused("shadow", refusal.label());
-        count("refused");
-        return;
-    }
-    shared.heard(&report.robot, payload);
     let candidate = lock(&shared.registry).candidate(&report.robot);
     if candidate.map(|(v, _)| v) != Some(report.candidate_version) {
         count("stale");

@@ -273,8 +273,7 @@ async fn train_and_publish(
         tracing::info!(%robot, version, threshold = published.record.threshold, "candidate in shadow");
         return Ok(None);
     }
-    let current =
-        lock(&shared.registry).add(robot, published.record.clone(), &published.bundle)?;
+    let current = lock(&shared.registry).add(robot, published.record.clone(), &published.bundle)?;
     if !current {
         // A rollback published a higher version while this one trained; agents only move up.
         anyhow::bail!("version {version} was superseded during its training; kept, not published");
