@@ -18,7 +18,7 @@
 //! - [`scoring`]: how window errors become anomaly scores ([`ErrorScore`], [`ScoreSmoother`]),
 //!   as calibrated by the trainer and applied by every agent.
 //! - [`codec`]: [`encode`] / [`decode`], a versioned, strict binary format.
-//! - [`vocabulary`]: named enums stated once ([`vocabulary!`]).
+//! - [`vocabulary`](mod@vocabulary): named enums stated once ([`vocabulary!`](macro@crate::vocabulary)).
 //!
 //! No Zenoh and no async runtime: the configs, sessions and access control that carry this
 //! contract are `sentinel-net`, so the scorer, the data sets and the model link none of it.
@@ -89,11 +89,11 @@ pub use rate::{Rate, RateError};
 pub use scoring::{ChannelStats, ErrorRule, ErrorScore, ScoreSmoother};
 pub use vocabulary::UnknownName;
 
-/// clap, for [`vocabulary!`]'s `ValueEnum` (feature `clap`).
+/// clap, for [`vocabulary!`](macro@crate::vocabulary)'s `ValueEnum` (feature `clap`).
 #[cfg(feature = "clap")]
 #[doc(hidden)]
 pub use clap as __clap;
-/// serde, for [`vocabulary!`]'s serde by name.
+/// serde, for [`vocabulary!`](macro@crate::vocabulary)'s serde by name.
 #[doc(hidden)]
 pub use serde as __serde;
 pub use shadow::{CandidateOrder, CandidateWithdrawal, ShadowCounts, ShadowReport, ShadowSummary};

@@ -1,4 +1,4 @@
-//! Named vocabularies stated once: [`vocabulary!`] declares an enum with one spelling per value
+//! Named vocabularies stated once: [`vocabulary!`](macro@crate::vocabulary) declares an enum with one spelling per value
 //! and derives every table from it (`ALL`, `name()`, `Display`, `FromStr` with [`UnknownName`],
 //! and, with the `clap` feature, `clap::ValueEnum`), as `ids.rs` does for identifiers.
 
@@ -145,7 +145,7 @@ macro_rules! vocabulary {
     (@help $help:literal) => { $help };
 }
 
-/// The `clap::ValueEnum` of a [`vocabulary!`], with this crate's `clap` feature.
+/// The `clap::ValueEnum` of a [`vocabulary!`](macro@crate::vocabulary), with this crate's `clap` feature.
 #[cfg(feature = "clap")]
 #[doc(hidden)]
 #[macro_export]

@@ -8,8 +8,10 @@
 //! anomaly score `(e - mu) / sigma` and the decision; [`Scorer::contributions`] gives each
 //! channel's share of the error. All buffers are allocated at load time.
 //!
-//! It is its own crate because three places run it: the agent (per window), the trainer
-//! (batch scoring and calibration checks) and the workspace parity tests against burn.
+//! It is its own crate because the agent runs it without an ML framework, and the model crate
+//! (its fused LSTM and GELU ops share the vectorizable kernels, `activations` and `arith`),
+//! the CLI (`sentinel score --engine scorer`, `sentinel bench scorer`) and the workspace parity
+//! tests against burn use it too.
 
 pub mod activations;
 pub mod arith;

@@ -1,11 +1,11 @@
 //! The `/metrics` endpoint: a prometheus-client registry served as OpenMetrics text over HTTP;
-//! metrics declared once ([`metric_set!`]); the tracing set-up and stop-signal handling of
+//! metrics declared once ([`metric_set!`](crate::metric_set)); the tracing set-up and stop-signal handling of
 //! every binary; durable file writes ([`durable::write_atomic`]).
 
 pub mod durable;
 pub mod metrics;
 
-/// The Prometheus client the metric sets are built on, for [`metric_set!`]'s expansion.
+/// The Prometheus client the metric sets are built on, for [`metric_set!`](crate::metric_set)'s expansion.
 pub use prometheus_client;
 
 use std::net::SocketAddr;

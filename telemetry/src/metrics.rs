@@ -1,4 +1,4 @@
-//! Metrics declared once: [`metric_set!`] turns one struct declaration, whose field docs are the
+//! Metrics declared once: [`metric_set!`](crate::metric_set) turns one struct declaration, whose field docs are the
 //! help texts, into the struct, its constructor and its registration.
 
 use prometheus_client::registry::{Metric, Registry, Unit};
@@ -106,7 +106,7 @@ macro_rules! metric_set {
     (@unit $unit:ident) => { Some($crate::prometheus_client::registry::Unit::$unit) };
 }
 
-/// Registers one metric of a [`metric_set!`]: its help is its doc comment's lines, joined, with
+/// Registers one metric of a [`metric_set!`](crate::metric_set): its help is its doc comment's lines, joined, with
 /// rustdoc's link and code marks left out.
 pub fn register_one(
     registry: &mut Registry,

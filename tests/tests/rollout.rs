@@ -409,8 +409,27 @@ async fn a_rollout_pauses_on_its_second_cohort_rolls_back_exactly_it_and_survive
     }
     // Exactly the second cohort: its live agents run v1's weights again, the third never
     // left v1, the canary keeps v2.
-    let registry =
-        sentinel_trainer::registry::read_file(&dir.join("trainer/registry.json")).unwrap();
+    // The status says "rolled back" once the rollout decided it; the rollback itself (a new
+    // version with the old weights) lands in the registry a moment later.
+    let started = Instant::now();
+    let weights_of = |record: &sentinel_trainer::registry::RobotRecord| {
+        let current = record.current?;
+        let v = record.versions.iter().find(|v| v.version == current)?;
+        Some(v.rollback_of.unwrap_or(current))
+    };
+    let registry = loop {
+        let registry =
+            sentinel_trainer::registry::read_file(&dir.join("trainer/registry.json")).unwrap();
+        let settled = robots.iter().enumerate().all(|(i, robot)| {
+            let id = sentinel_protocol::RobotId::new(robot.as_str()).unwrap();
+            let expected = if i == 0 { 2 } else { 1 };
+            registry.get(&id).and_then(weights_of) == Some(expected)
+        });
+        if settled || started.elapsed() > DEADLINE {
+            break registry;
+        }
+        tokio::time::sleep(POLL).await;
+    };
     for (i, robot) in robots.iter().enumerate() {
         let record = &registry[&sentinel_protocol::RobotId::new(robot.as_str()).unwrap()];
         let current = record.current.unwrap();

@@ -14,7 +14,7 @@
 
 use std::time::{Duration, Instant};
 
-use sentinel_tests::{frames_stored, metric, scrape, until, Fleet, Procs, DEADLINE, POLL};
+use sentinel_tests::{frames_stored, metric, until, Fleet, Procs, DEADLINE, POLL};
 
 /// The simulated robots' frame rate, Hz (the agent's default).
 const RATE_HZ: f64 = 100.0;
@@ -121,11 +121,13 @@ async fn a_fleet_over_mutual_tls_under_load_keeps_every_link_and_frame() {
     for robot in &ids {
         assert_eq!(frames_stored(&stored, robot), frames as f64, "{robot}");
     }
-    // The load included the trainer's writes: a first model for every robot.
-    let published = metric(
-        &scrape(trainer).await,
-        "sentinel_trainer_models_published_total",
-    );
+    // The load included the trainer's writes: a first model for every robot (trainings queue
+    // behind each other on two cores, so the last may end after the last frame is stored).
+    let t = until("a first model for every robot", trainer, &dir, |t| {
+        metric(t, "sentinel_trainer_models_published_total") >= Some(robots as f64)
+    })
+    .await;
+    let published = metric(&t, "sentinel_trainer_models_published_total");
     assert!(
         published >= Some(robots as f64),
         "first models published: {published:?} of {robots}"

@@ -2,8 +2,8 @@
 //!
 //! A bundle is a [`Manifest`], the generator's weights as named f32 tensors in safetensors format
 //! (PyTorch state_dict names and `(out, in)` layouts, see [`expected_tensors`]), and an ed25519
-//! signature by the trainer over both. On the wire it is one [`Message`] of kind
-//! [`MessageKind::ModelBundle`] whose body holds the manifest *bytes*, the safetensors bytes, the
+//! signature by the trainer over both. On the wire it is one [`Message`](crate::Message) of kind
+//! [`MessageKind::ModelBundle`](crate::codec::MessageKind::ModelBundle) whose body holds the manifest *bytes*, the safetensors bytes, the
 //! signer's public key and the signature: the signature covers exact bytes, and nothing inside is
 //! parsed before it has been checked against a trusted key.
 //!

@@ -12,7 +12,7 @@ use sentinel_protocol::{RolloutPhase, ShadowCounts};
 use super::{Outcome, Robot};
 use crate::promotion::RejectionReason;
 
-/// A `phase` label ([`RolloutPhase::as_str`]).
+/// A `phase` label ([`RolloutPhase::name`]).
 #[derive(Debug, Clone, Copy, Hash, PartialEq, Eq, EncodeLabelSet)]
 pub struct PhaseLabel {
     /// running | paused | completed | aborted

@@ -1,5 +1,5 @@
 //! The model registry: every version published per robot, its figures, its acks, which one
-//! is current, on disk as `registry.json` (replaced atomically; its format is [`file`]'s alone)
+//! is current, on disk as `registry.json` (replaced atomically; its format is [`file`](mod@file)'s alone)
 //! plus one bundle file per version.
 //!
 //! Every change is written before memory takes it, so what a caller was told is on disk. A
