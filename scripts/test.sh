@@ -5,7 +5,7 @@
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 
-step() { echo "==> $*"; }
+step() { echo "==> [$(date -u +%H:%M:%S), ${SECONDS}s in] $*"; }
 fail() { echo "FAIL: $*" >&2; exit 1; }
 
 # ---- 1. What the suite needs beyond the Rust toolchain -------------------------------------
@@ -13,8 +13,11 @@ fail() { echo "FAIL: $*" >&2; exit 1; }
 DEB_PACKAGES=(prometheus fonts-dejavu-core openssl)   # prometheus + promtool: rule tests, observability test; the eval plots' font; openssl verifies the PKI's certificates
 # Python packages as module=package: the independent MCAP reader of sim/tests/mcap_recording.rs;
 # ROS 2 CDR and rosbag2 writing (ros2/tests/rosbags_cdr.rs, tests/tests/ros2.rs); Zenoh's own
-# Python API, the stand-in ROS 2 robot's publisher (tests/tests/ros2.rs).
-PIP_PACKAGES=(mcap=mcap rosbags=rosbags zenoh=eclipse-zenoh==1.10.2)
+# Python API, the stand-in ROS 2 robot's publisher (tests/tests/ros2.rs); MuJoCo, the UR arms'
+# descriptions (no Python module: checked by its distribution) and pyarrow for the second data
+# source (tools/physics-arm, dataset/tests/physics_arm_files.rs).
+PIP_PACKAGES=(mcap=mcap rosbags=rosbags zenoh=eclipse-zenoh==1.10.2 mujoco=mujoco
+  pyarrow=pyarrow @example-robot-data=example-robot-data)
 
 missing_debs=()
 for pkg in "${DEB_PACKAGES[@]}"; do
@@ -27,8 +30,14 @@ if ((${#missing_debs[@]})); then
   DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing_debs[@]}"
 fi
 missing_pips=()
+installed() { # a module to import, or @distribution for a package without one
+  case "$1" in
+    @*) python3 -c "import importlib.metadata as m; m.version('${1#@}')" 2>/dev/null ;;
+    *) python3 -c "import $1" 2>/dev/null ;;
+  esac
+}
 for entry in "${PIP_PACKAGES[@]}"; do
-  python3 -c "import ${entry%%=*}" 2>/dev/null || missing_pips+=("${entry#*=}")
+  installed "${entry%%=*}" || missing_pips+=("${entry#*=}")
 done
 if ((${#missing_pips[@]})); then
   step "installing Python packages: ${missing_pips[*]}"
@@ -50,17 +59,11 @@ promtool check config deploy/prometheus/prometheus.yml
 promtool check rules deploy/prometheus/rules/sentinel.rules.yml
 (cd deploy/prometheus/rules && promtool test rules sentinel.rules.test.yml)
 
-# ---- 3. Formatting and lints: warnings are errors --------------------------------------------
+# ---- 2b. Formatting ------------------------------------------------------------------------
 step "cargo fmt --check"
 cargo fmt --all -- --check
-step "cargo clippy -D warnings"
-cargo clippy --workspace --release --all-targets --locked -- -D warnings
-# No function over 120 lines (clippy.toml) outside tests: libraries, binaries and examples are
-# checked without --tests, so test modules and test targets are left out.
-step "cargo clippy too_many_lines outside tests"
-cargo clippy --workspace --release --lib --bins --examples --locked -- -D warnings -D clippy::too_many_lines
 
-# ---- 4. Build: one profile, the whole workspace (see the PROFILE NOTE in Cargo.toml) --------
+# ---- 3. Build: one profile, the whole workspace (see the PROFILE NOTE in Cargo.toml) --------
 # The fleet tests run the real binaries as separate processes: build them first, with
 # --all-targets so features unify exactly as in `cargo test` and nothing is built twice.
 step "cargo build --workspace --release --all-targets"
@@ -73,9 +76,21 @@ rebuilt=$(cargo build --release --locked --bin sentinel --bin sentinel-agent --b
 [ -z "$rebuilt" ] || fail "cargo run --release --bin sentinel would rebuild:
 $rebuilt"
 
+# ---- 4. Lints: warnings are errors. After the build: clippy's check reuses the build's proc
+# macros and build scripts (run first on a cold tree, both passes took 388 s; after the build,
+# 117 s).
+step "cargo clippy -D warnings"
+cargo clippy --workspace --release --all-targets --locked -- -D warnings
+# No function over 120 lines (clippy.toml) outside tests: libraries, binaries and examples are
+# checked without --tests, so test modules and test targets are left out.
+step "cargo clippy too_many_lines outside tests"
+cargo clippy --workspace --release --lib --bins --examples --locked -- -D warnings -D clippy::too_many_lines
+
 # ---- 5. Tests ----------------------------------------------------------------------------------
 step "cargo test --workspace --release"
 cargo test --workspace --release --locked
+step "tools/physics-arm: the MuJoCo arm's physics (python3 -m unittest)"
+PYTHONPATH=tools/physics-arm python3 -m unittest discover -s tools/physics-arm/tests
 
 # ---- 6. API docs: broken intra-doc links and other rustdoc warnings are errors ---------------
 step "cargo doc --workspace --no-deps (RUSTDOCFLAGS=-D warnings)"
@@ -142,4 +157,4 @@ done
 step "module structure"
 python3 scripts/check-structure.py || layering=1
 [ "$layering" -eq 0 ] || fail "layering rules broken"
-echo "all checks passed"
+echo "all checks passed in ${SECONDS}s"

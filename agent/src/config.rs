@@ -7,6 +7,8 @@ use sentinel_net::ZenohArgs;
 pub use sentinel_protocol::alarm::AlarmPolicy;
 use sentinel_protocol::{ChannelLayout, FleetId, InputSet, Rate, RobotId};
 use sentinel_ros2::{KeyLayout, TopicAddress};
+
+use crate::placement::ScoringPlacement;
 use serde::{Deserialize, Serialize};
 
 /// Where frames come from.
@@ -168,6 +170,8 @@ pub struct AgentConfig {
     pub speed: f64,
     /// Alarm hysteresis.
     pub alarm: AlarmPolicy,
+    /// Where the scoring thread runs: a core, a nice level, `SCHED_FIFO` (none by default).
+    pub scoring: ScoringPlacement,
     /// Address of the `/metrics` endpoint (`None`: no endpoint).
     pub metrics_addr: Option<SocketAddr>,
     /// Directory of the model store (the last good bundle).
@@ -200,6 +204,7 @@ impl Default for AgentConfig {
             inputs: InputSet::default(),
             speed: 1.0,
             alarm: AlarmPolicy::default(),
+            scoring: ScoringPlacement::default(),
             metrics_addr: Some(SocketAddr::from(([127, 0, 0, 1], 9101))),
             model_dir: PathBuf::from("sentinel-agent-models"),
             trusted_keys: Vec::new(),
@@ -311,6 +316,10 @@ impl AgentConfig {
         if !(self.status_interval_s.is_finite() && self.status_interval_s > 0.0) {
             return invalid("status_interval_s", format!("{}", self.status_interval_s));
         }
+        self.scoring.validate().map_err(|e| ConfigError::Invalid {
+            field: "scoring",
+            detail: e.to_string(),
+        })?;
         if let SourceConfig::Ros2(r) = &self.source {
             r.address().key_expr().map_err(|e| ConfigError::Invalid {
                 field: "source",

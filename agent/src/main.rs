@@ -98,6 +98,16 @@ struct Args {
     /// Stop after this many frames.
     #[arg(long)]
     max_frames: Option<u64>,
+    /// Run this agent's clock this many seconds off the host's (negative: behind), as a robot
+    /// without time sync would: for tests and the soak's clock fault. The host's clock is not
+    /// touched.
+    #[arg(
+        long,
+        value_name = "SECONDS",
+        allow_hyphen_values = true,
+        default_value_t = 0.0
+    )]
+    clock_offset_s: f64,
 }
 
 /// The `--source` values.
@@ -242,6 +252,18 @@ fn config(args: Args) -> anyhow::Result<AgentConfig> {
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     sentinel_telemetry::init_tracing("sentinel_agent=info,sentinel_telemetry=info,zenoh=warn");
+    anyhow::ensure!(
+        args.clock_offset_s.is_finite() && args.clock_offset_s.abs() <= 10.0 * 365.0 * 86_400.0,
+        "--clock-offset-s must be finite and within ten years, got {}",
+        args.clock_offset_s
+    );
+    if args.clock_offset_s != 0.0 {
+        tracing::warn!(
+            offset_s = args.clock_offset_s,
+            "this agent's clock runs off the host's (--clock-offset-s)"
+        );
+        sentinel_protocol::clock::set_process_offset_ns((args.clock_offset_s * 1e9) as i64);
+    }
     let config = config(args)?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

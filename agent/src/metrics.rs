@@ -14,6 +14,8 @@ use prometheus_client::registry::Registry;
 use sentinel_protocol::{RobotId, N_JOINTS};
 use std::sync::atomic::AtomicU64;
 
+use crate::placement::PlacementPart;
+
 /// Bucket bounds of the scoring latency histogram, in seconds. 0.001 is a bound exactly, so
 /// "windows scored in under 1 ms" is one bucket read.
 pub const LATENCY_BUCKETS: [f64; 10] = [
@@ -32,6 +34,13 @@ pub struct Reason {
 pub struct UpdateResult {
     /// accepted | malformed | bad_signature | ...
     pub result: &'static str,
+}
+
+/// A `part` label: a part of the scoring thread's placement.
+#[derive(Debug, Clone, Copy, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct Part {
+    /// cpu | nice | realtime
+    pub part: &'static str,
 }
 
 /// A `joint` label, 1..=6.
@@ -60,11 +69,7 @@ sentinel_protocol::vocabulary! {
 /// Bucket bounds of a candidate's score relative to its threshold (1 = at the threshold).
 pub const SCORE_RATIO_BUCKETS: [f64; 10] = [0.25, 0.5, 0.75, 0.9, 1.0, 1.1, 1.25, 1.5, 2.0, 5.0];
 
-/// Whether the `nth` refusal of a kind is logged: the first five, then every 1000th, so a
-/// broken sensor or publisher cannot flood the log (the metrics count every one).
-pub(crate) fn worth_logging(nth: u64) -> bool {
-    nth <= 5 || nth.is_multiple_of(1000)
-}
+pub(crate) use sentinel_telemetry::log_budget::worth_logging;
 
 /// Frame rejection reasons, as [`crate::frames::FrameError::label`] spells them.
 pub const FRAME_REJECTIONS: [&str; 3] = ["channels", "non_finite", "time_backwards"];
@@ -77,6 +82,11 @@ sentinel_telemetry::metric_set! {
         pub scoring_latency: Histogram = Histogram::new(LATENCY_BUCKETS),
         /// Windows scored.
         pub windows_scored: Counter,
+        /// Core the scoring thread is pinned to (`[scoring] cpu`; -1: not pinned).
+        pub scoring_cpu: Gauge,
+        /// Parts of the scoring thread's placement the host refused (cpu, nice, realtime):
+        /// the agent scores without them.
+        pub scoring_placement_refused: Family<Part, Counter>,
         /// Windows not scored (bad frame inside, or no model yet).
         pub windows_skipped: Family<Reason, Counter>,
         /// Alarms raised.
@@ -194,7 +204,19 @@ impl AgentMetrics {
         for reason in ["malformed", "other_robot"] {
             drop(m.ack_refused(reason));
         }
+        for part in PlacementPart::ALL {
+            drop(m.placement_refused(part));
+        }
+        m.scoring_cpu.set(-1);
         m
+    }
+
+    /// The counter of refused `part`s of the scoring thread's placement.
+    pub fn placement_refused(&self, part: PlacementPart) -> Counter {
+        (*self
+            .scoring_placement_refused
+            .get_or_create(&Part { part: part.name() }))
+        .clone()
     }
 
     /// The counter of stored acknowledgements ignored for `reason`.

@@ -36,6 +36,16 @@ pub struct ShadowWindow {
     pub production: (u64, f32, f32),
 }
 
+/// One shadowed window and the tally after it, from the scoring thread to the shadow
+/// report's publisher.
+#[derive(Debug, Clone, Copy)]
+pub struct ShadowNote {
+    /// The window.
+    pub window: ShadowWindow,
+    /// Everything since the candidate was loaded.
+    pub counts: ShadowCounts,
+}
+
 /// A candidate model in shadow: its scorer, its hysteresis, its tally.
 pub struct Shadow {
     model: LoadedModel,

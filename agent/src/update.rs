@@ -6,11 +6,9 @@
 
 use std::sync::{Arc, OnceLock};
 
-use sentinel_protocol::bundle::VerifyPolicy;
+use sentinel_protocol::bundle::{BundleView, VerifyPolicy};
 use sentinel_protocol::channels::JointMap;
-use sentinel_protocol::{
-    BundleError, FleetId, ModelBundle, Rate, RejectReason, RobotId, TrustedKeys,
-};
+use sentinel_protocol::{BundleError, FleetId, Rate, RejectReason, RobotId, TrustedKeys};
 use sentinel_scorer::{Scorer, ScorerError, WindowScore};
 
 /// Which values of the agent's frames a model reads, in the model's order (its reconstructed
@@ -139,7 +137,8 @@ pub fn load(
     compat: &Compatibility,
     min_version: Option<u64>,
 ) -> Result<LoadedModel, Rejection> {
-    let bundle = ModelBundle::from_bytes(bytes).map_err(|e| Rejection::of_bundle(0, &e))?;
+    // Borrowed from the payload: a forged bundle costs no copy before its signature fails.
+    let bundle = BundleView::from_bytes(bytes).map_err(|e| Rejection::of_bundle(0, &e))?;
     // Only the claimed version, for the rejection ack: nothing else of an unverified
     // manifest is decoded.
     let claimed = bundle.claimed_identity().map_or(0, |(_, version)| version);

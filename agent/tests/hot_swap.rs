@@ -7,12 +7,13 @@
 
 use std::sync::mpsc;
 
+use sentinel_agent::metrics::AgentMetrics;
 use sentinel_agent::scoring::ScoredWindow;
 use sentinel_agent::update::LoadedModel;
 use sentinel_protocol::{TrainerKey, N_CHANNELS};
 
 mod common;
-use common::{core, loaded, manifest, metrics, LENGTH, STRIDE};
+use common::{core, loaded, manifest, metrics, observer, LENGTH, STRIDE};
 
 const PERIOD_NS: u64 = 10_000_000;
 
@@ -26,9 +27,19 @@ fn frame(i: u64) -> [f32; N_CHANNELS] {
 
 /// Streams `frames` frames; before frame `at`, each `(at, model)` is handed to the swap channel.
 /// Returns every scored window and how many windows completed before any model arrived.
-fn stream(frames: u64, mut arrivals: Vec<(u64, LoadedModel)>) -> (Vec<ScoredWindow>, usize) {
+fn stream(frames: u64, arrivals: Vec<(u64, LoadedModel)>) -> (Vec<ScoredWindow>, usize) {
+    stream_observed(frames, arrivals, &metrics())
+}
+
+/// [`stream`], each outcome counted into `metrics` by the agent's observer.
+fn stream_observed(
+    frames: u64,
+    mut arrivals: Vec<(u64, LoadedModel)>,
+    metrics: &AgentMetrics,
+) -> (Vec<ScoredWindow>, usize) {
     let (tx, rx) = mpsc::channel();
-    let mut core = core(metrics());
+    let mut core = core();
+    let observer = observer(metrics.clone());
     let mut scored = Vec::new();
     let mut learning = 0;
     arrivals.sort_by_key(|(at, _)| *at);
@@ -38,6 +49,7 @@ fn stream(frames: u64, mut arrivals: Vec<(u64, LoadedModel)>) -> (Vec<ScoredWind
             tx.send(m).unwrap();
         }
         let out = core.push(&frame(i), i * PERIOD_NS, || rx.try_recv().ok());
+        observer.observe(&out);
         assert!(out.rejected.is_none());
         if let Some(s) = out.scored {
             scored.push(s);
@@ -57,13 +69,15 @@ fn no_window_is_missed_or_scored_twice_across_swaps() {
     // v1 arrives mid-stream; v2 and v3 arrive while one window is being cut (v2 is never
     // used: both are waiting when that window completes, and the newest wins).
     let frames = 400;
-    let (scored, learning) = stream(
+    let metrics = metrics();
+    let (scored, learning) = stream_observed(
         frames,
         vec![
             (55, model(1, &key)),
             (203, model(2, &key)),
             (207, model(3, &key)),
         ],
+        &metrics,
     );
     assert_eq!(
         learning + scored.len(),
@@ -89,6 +103,14 @@ fn no_window_is_missed_or_scored_twice_across_swaps() {
     assert!(scored
         .iter()
         .all(|s| s.end_ns - s.start_ns == (LENGTH as u64 - 1) * PERIOD_NS));
+    // The observer counted exactly what the core reported.
+    assert_eq!(metrics.frames_read.get(), frames);
+    assert_eq!(metrics.windows_scored.get(), scored.len() as u64);
+    assert_eq!(metrics.model_version.get(), 3, "the model in use");
+    assert_eq!(
+        metrics.last_score.get(),
+        f64::from(scored.last().unwrap().score)
+    );
 }
 
 #[test]

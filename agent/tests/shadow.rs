@@ -5,12 +5,13 @@
 #![allow(clippy::unwrap_used)] // tests fail loudly by design
 
 use sentinel_agent::metrics::AgentMetrics;
+use sentinel_agent::scoring::CandidateChange;
 use sentinel_agent::shadow::ShadowWindow;
 use sentinel_agent::update::LoadedModel;
 use sentinel_protocol::{AlarmState, TrainerKey, N_CHANNELS};
 
 mod common;
-use common::{core, loaded, manifest, metrics};
+use common::{core, loaded, manifest, metrics, observer};
 
 const PERIOD_NS: u64 = 10_000_000;
 
@@ -36,7 +37,8 @@ fn stream(
     metrics: AgentMetrics,
     mut changes: Vec<(u64, Option<LoadedModel>)>,
 ) -> (Production, Vec<ShadowWindow>) {
-    let mut core = core(metrics);
+    let mut core = core();
+    let observer = observer(metrics);
     let mut production = Some(model(1, 0.0));
     let mut scored = Vec::new();
     let mut alarms = Vec::new();
@@ -44,16 +46,20 @@ fn stream(
     changes.reverse();
     for i in 0..400u64 {
         while changes.last().is_some_and(|(at, _)| *at == i) {
-            core.set_candidate(changes.pop().unwrap().1);
+            core.change_candidate(match changes.pop().unwrap().1 {
+                Some(model) => CandidateChange::Load(Box::new(model)),
+                None => CandidateChange::Drop { version: u64::MAX },
+            });
         }
         let out = core.push(&frame(i), i * PERIOD_NS, || production.take());
+        observer.observe(&out);
         if let Some(s) = out.scored {
             scored.push((s.index, s.score.to_bits()));
         }
         if let Some(a) = out.alarm {
             alarms.push((a.window_end_ns, a.state == AlarmState::Raised));
         }
-        shadowed.extend(out.shadow);
+        shadowed.extend(out.shadow.map(|s| s.note.window));
     }
     ((scored, alarms), shadowed)
 }
@@ -121,4 +127,54 @@ fn a_candidate_shadows_every_window_and_production_is_unchanged_by_it() {
     let agreed = shadow.iter().filter(|w| w.agrees).count() as u64;
     assert_eq!(m.candidate_agreed.get(), agreed);
     assert!(agreed > 0 && agreed < shadow.len() as u64);
+}
+
+/// The candidate task's orders, as the scoring thread applies them between frames: the same
+/// candidate sent again keeps its tally; a withdrawal of an older version than the one in
+/// shadow leaves it; a production model at the candidate's version (its promotion) ends it.
+#[test]
+fn a_resent_candidate_keeps_its_tally_and_only_its_own_withdrawal_or_promotion_drops_it() {
+    let m = metrics();
+    let observer = observer(m.clone());
+    let mut core = core();
+    let mut production = Some(model(1, 0.0));
+    let mut i = 0u64;
+    let mut run = |core: &mut sentinel_agent::scoring::ScoringCore,
+                   frames: u64,
+                   production: &mut Option<LoadedModel>| {
+        for _ in 0..frames {
+            let out = core.push(&frame(i), i * PERIOD_NS, || production.take());
+            observer.observe(&out);
+            i += 1;
+        }
+    };
+    core.change_candidate(CandidateChange::Load(Box::new(model(3, 0.0))));
+    run(&mut core, 100, &mut production);
+    let before = core.candidate().unwrap().tally().windows;
+    assert!(before > 0);
+    assert_eq!(m.candidate_version.get(), 3);
+
+    // Sent again after a reconnect: the same candidate, its tally goes on.
+    core.change_candidate(CandidateChange::Load(Box::new(model(3, 0.0))));
+    run(&mut core, 50, &mut production);
+    assert!(core.candidate().unwrap().tally().windows > before);
+
+    // An older candidate's withdrawal (the trainer sent v3 since) leaves v3 in shadow.
+    core.change_candidate(CandidateChange::Drop { version: 2 });
+    run(&mut core, 10, &mut production);
+    assert_eq!(core.candidate().map(|c| c.version()), Some(3));
+
+    // A newer candidate replaces it and starts its own tally.
+    core.change_candidate(CandidateChange::Load(Box::new(model(4, 0.0))));
+    run(&mut core, 10, &mut production);
+    assert_eq!(core.candidate().map(|c| c.version()), Some(4));
+    assert!(core.candidate().unwrap().tally().windows <= 1);
+    assert_eq!(m.candidate_version.get(), 4);
+
+    // Its promotion: production v4 arrives, the candidate leaves shadow.
+    let mut promoted = Some(model(4, 0.0));
+    run(&mut core, 20, &mut promoted);
+    assert!(promoted.is_none() && core.candidate().is_none());
+    assert_eq!(m.candidate_version.get(), 0);
+    assert_eq!(m.model_version.get(), 4);
 }

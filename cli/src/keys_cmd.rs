@@ -105,5 +105,5 @@ pub fn keygen(args: KeygenArgs) -> anyhow::Result<()> {
 
 /// Reads a secret key written by `sentinel keygen`.
 pub(crate) fn read_key(path: &std::path::Path) -> anyhow::Result<TrainerKey> {
-    sentinel_trainer::keyfile::read(path)
+    Ok(sentinel_trainer::keyfile::read(path)?)
 }

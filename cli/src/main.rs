@@ -44,6 +44,8 @@ enum Command {
     /// Benchmarks (release build): `sentinel bench scorer`.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// Draw time series in stacked panels as a PNG (e.g. a soak's panels.json).
+    Plot(plots::PlotArgs),
     /// Print the Zenoh key expressions of a robot (and the fleet-wide wildcards).
     Keys(keys_cmd::KeysArgs),
     /// Print the router's access control for a fleet (default deny; each robot's certificate
@@ -87,6 +89,7 @@ fn main() -> anyhow::Result<()> {
         Command::Loopback(args) => loopback::run(args),
         Command::Sim(args) => sim_cmd::run(args),
         Command::Bench(cmd) => bench::run(cmd),
+        Command::Plot(args) => plots::run(args),
         Command::Keys(args) => keys_cmd::keys(args),
         Command::Keygen(args) => keys_cmd::keygen(args),
         Command::Acl(args) => keys_cmd::acl(args),

@@ -107,21 +107,21 @@ impl Identity {
 }
 
 /// A whole fleet's PKI in `dir` at once: the CA, the router (for localhost and 127.0.0.1),
-/// the trainer and every robot, valid for `days`. What the demo makes in its temporary
+/// the trainer and every robot, valid for `lifetime`. What the demo makes in its temporary
 /// directory, so that its default path is the deployed one: mutual TLS and access control.
 pub fn issue_fleet(
     dir: &Path,
     fleet: &FleetId,
     robots: &[RobotId],
-    days: u32,
+    lifetime: Duration,
     now: OffsetDateTime,
 ) -> Result<(), PkiError> {
-    init(dir, fleet, days, now, true)?;
+    init(dir, fleet, lifetime, now, true)?;
     let identities = [Identity::Router(Vec::new()), Identity::Trainer]
         .into_iter()
         .chain(robots.iter().cloned().map(Identity::Robot));
     for identity in identities {
-        issue(dir, &identity, days, now, true)?;
+        issue(dir, &identity, lifetime, now, true)?;
     }
     Ok(())
 }
@@ -162,16 +162,16 @@ fn refuse_existing(path: &Path, force: bool) -> Result<(), PkiError> {
     Ok(())
 }
 
-fn validity(params: &mut CertificateParams, now: OffsetDateTime, days: u32) {
+fn validity(params: &mut CertificateParams, now: OffsetDateTime, lifetime: Duration) {
     params.not_before = now - Duration::minutes(5);
-    params.not_after = now + Duration::days(i64::from(days));
+    params.not_after = now + lifetime;
 }
 
-/// Creates the fleet CA (`ca.pem`, `ca.key`) in `dir`, valid for `days`.
+/// Creates the fleet CA (`ca.pem`, `ca.key`) in `dir`, valid for `lifetime`.
 pub fn init(
     dir: &Path,
     fleet: &FleetId,
-    days: u32,
+    lifetime: Duration,
     now: OffsetDateTime,
     force: bool,
 ) -> Result<PathBuf, PkiError> {
@@ -185,7 +185,7 @@ pub fn init(
     params.distinguished_name = name;
     params.is_ca = IsCa::Ca(BasicConstraints::Constrained(0));
     params.key_usages = vec![KeyUsagePurpose::KeyCertSign, KeyUsagePurpose::CrlSign];
-    validity(&mut params, now, days);
+    validity(&mut params, now, lifetime);
     let cert = params
         .self_signed(&key)
         .map_err(cert_error("signing the CA"))?;
@@ -194,12 +194,12 @@ pub fn init(
     Ok(cert_path)
 }
 
-/// Issues `identity` a key and a certificate signed by the CA in `dir`, valid for `days`;
-/// returns the certificate's path.
+/// Issues `identity` a key and a certificate signed by the CA in `dir`, valid for `lifetime`
+/// (minutes for a test of expiry, a year for a robot); returns the certificate's path.
 pub fn issue(
     dir: &Path,
     identity: &Identity,
-    days: u32,
+    lifetime: Duration,
     now: OffsetDateTime,
     force: bool,
 ) -> Result<PathBuf, PkiError> {
@@ -256,7 +256,7 @@ pub fn issue(
         _ => vec![ExtendedKeyUsagePurpose::ClientAuth],
     };
     params.use_authority_key_identifier_extension = true;
-    validity(&mut params, now, days);
+    validity(&mut params, now, lifetime);
     let key = KeyPair::generate().map_err(cert_error("generating the key"))?;
     let cert = params
         .signed_by(&key, &issuer)
@@ -354,32 +354,45 @@ mod tests {
         let pki = dir.path();
         let now = OffsetDateTime::now_utc();
         let fleet = FleetId::new("plant-a").unwrap();
-        init(pki, &fleet, 3650, now, false).unwrap();
+        init(pki, &fleet, Duration::days(3650), now, false).unwrap();
         assert!(matches!(
-            init(pki, &fleet, 3650, now, false),
+            init(pki, &fleet, Duration::days(3650), now, false),
             Err(PkiError::Exists { .. })
         ));
         assert!(matches!(
-            issue(&pki.join("nowhere"), &Identity::Trainer, 1, now, false),
+            issue(
+                &pki.join("nowhere"),
+                &Identity::Trainer,
+                Duration::days(1),
+                now,
+                false
+            ),
             Err(PkiError::NoCa { .. })
         ));
         let arm = Identity::Robot(RobotId::new("arm-07").unwrap());
-        issue(pki, &arm, 365, now, false).unwrap();
-        issue(pki, &Identity::Trainer, 365, now, false).unwrap();
+        issue(pki, &arm, Duration::days(365), now, false).unwrap();
+        issue(pki, &Identity::Trainer, Duration::days(365), now, false).unwrap();
         issue(
             pki,
             &Identity::Router(vec!["router.plant-a".into()]),
-            365,
+            Duration::days(365),
             now,
             false,
         )
         .unwrap();
-        issue(pki, &Identity::Operator("alice".into()), 30, now, false).unwrap();
+        issue(
+            pki,
+            &Identity::Operator("alice".into()),
+            Duration::days(30),
+            now,
+            false,
+        )
+        .unwrap();
         assert!(matches!(
-            issue(pki, &arm, 365, now, false),
+            issue(pki, &arm, Duration::days(365), now, false),
             Err(PkiError::Exists { .. })
         ));
-        issue(pki, &arm, 365, now, true).unwrap();
+        issue(pki, &arm, Duration::days(365), now, true).unwrap();
         for key in [
             "ca.key",
             "robots/arm-07.key",
@@ -408,7 +421,35 @@ mod tests {
         assert_eq!(alice.not_after - now.unix_timestamp(), 30 * 86400);
         assert!(!alice.expired(now));
         assert!(alice.expired(now + Duration::days(31)));
-        let bad = issue(pki, &Identity::Operator("../evil".into()), 1, now, false).unwrap_err();
+        let bad = issue(
+            pki,
+            &Identity::Operator("../evil".into()),
+            Duration::days(1),
+            now,
+            false,
+        )
+        .unwrap_err();
         assert!(matches!(bad, PkiError::BadName { .. }), "{bad}");
+    }
+
+    #[test]
+    fn a_certificate_can_live_for_minutes_for_a_test_of_expiry() {
+        let dir = tempfile::tempdir().unwrap();
+        let pki = dir.path();
+        let now = OffsetDateTime::now_utc();
+        init(
+            pki,
+            &FleetId::new("plant-a").unwrap(),
+            Duration::days(1),
+            now,
+            false,
+        )
+        .unwrap();
+        let arm = Identity::Robot(RobotId::new("arm-07").unwrap());
+        issue(pki, &arm, Duration::minutes(3), now, false).unwrap();
+        let issued = &list(pki).unwrap()[1];
+        assert_eq!(issued.not_after - now.unix_timestamp(), 180);
+        assert!(!issued.expired(now + Duration::minutes(2)));
+        assert!(issued.expired(now + Duration::minutes(4)));
     }
 }

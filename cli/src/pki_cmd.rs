@@ -4,7 +4,7 @@ use std::io::Write;
 use std::path::PathBuf;
 
 use sentinel_protocol::{FleetId, RobotId};
-use time::OffsetDateTime;
+use time::{Duration, OffsetDateTime};
 
 use crate::pki::{self, Identity};
 
@@ -51,6 +51,10 @@ pub enum PkiCommand {
         /// Days the certificate is valid.
         #[arg(long, default_value_t = 365)]
         days: u32,
+        /// Minutes the certificate is valid instead of --days: a short-lived certificate for
+        /// testing expiry (the router closes a link when its certificate expires).
+        #[arg(long, conflicts_with = "days", value_parser = clap::value_parser!(u32).range(1..))]
+        minutes: Option<u32>,
         /// Replace an existing key and certificate (a rotation).
         #[arg(long)]
         force: bool,
@@ -72,7 +76,7 @@ pub fn run(command: PkiCommand) -> anyhow::Result<()> {
             days,
             force,
         } => {
-            let path = pki::init(&dir, &fleet, days, now, force)?;
+            let path = pki::init(&dir, &fleet, Duration::days(days.into()), now, force)?;
             println!("{}", path.display());
         }
         PkiCommand::Issue {
@@ -83,6 +87,7 @@ pub fn run(command: PkiCommand) -> anyhow::Result<()> {
             operator,
             names,
             days,
+            minutes,
             force,
         } => {
             let identity = match (robot, trainer, router, operator) {
@@ -92,19 +97,21 @@ pub fn run(command: PkiCommand) -> anyhow::Result<()> {
                 (.., Some(name)) => Identity::Operator(name),
                 _ => anyhow::bail!("say who: --robot ID, --trainer, --router or --operator NAME"),
             };
-            let path = pki::issue(&dir, &identity, days, now, force)?;
+            let lifetime =
+                minutes.map_or(Duration::days(days.into()), |m| Duration::minutes(m.into()));
+            let path = pki::issue(&dir, &identity, lifetime, now, force)?;
             println!("{}", path.display());
         }
         PkiCommand::List { dir } => {
             let mut out = std::io::stdout().lock();
             writeln!(
                 out,
-                "{:<10} {:<28} {:<12} {:<10} file",
+                "{:<10} {:<28} {:<22} {:<10} file",
                 "role", "common name", "valid until", "state"
             )?;
             for issued in pki::list(&dir)? {
                 let until = OffsetDateTime::from_unix_timestamp(issued.not_after)
-                    .map(|t| t.date().to_string())
+                    .map(|t| format!("{} {:02}:{:02} UTC", t.date(), t.hour(), t.minute()))
                     .unwrap_or_default();
                 let state = if issued.expired(now) {
                     "EXPIRED"
@@ -113,7 +120,7 @@ pub fn run(command: PkiCommand) -> anyhow::Result<()> {
                 };
                 writeln!(
                     out,
-                    "{:<10} {:<28} {:<12} {:<10} {}",
+                    "{:<10} {:<28} {:<22} {:<10} {}",
                     issued.role,
                     issued.common_name,
                     until,

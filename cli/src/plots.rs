@@ -249,3 +249,114 @@ fn plot_reconstruction(report: &EvalReport, path: &Path) -> PlotResult {
     root.present()?;
     Ok(())
 }
+
+/// Time series in panels stacked one above the other, sharing the x axis: `sentinel plot`'s
+/// input (the soak writes one as `panels.json`).
+#[derive(Debug, serde::Deserialize)]
+pub struct Panels {
+    /// The figure's title.
+    pub title: String,
+    /// What the shared x axis is.
+    pub x: String,
+    /// One per row.
+    pub panels: Vec<Panel>,
+}
+
+/// One row of [`Panels`].
+#[derive(Debug, serde::Deserialize)]
+pub struct Panel {
+    /// Its caption.
+    pub title: String,
+    /// The y axis.
+    pub unit: String,
+    /// Its lines.
+    pub series: Vec<NamedSeries>,
+}
+
+/// One line of a [`Panel`].
+#[derive(Debug, serde::Deserialize)]
+pub struct NamedSeries {
+    /// The legend's name.
+    pub name: String,
+    /// (x, y) points.
+    pub points: Vec<[f64; 2]>,
+}
+
+/// Writes `panels` as a PNG at `path`.
+pub fn write_panels(panels: &Panels, path: &Path) -> anyhow::Result<()> {
+    register_font()?;
+    plot_panels(panels, path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+}
+
+fn plot_panels(panels: &Panels, path: &Path) -> PlotResult {
+    let rows = panels.panels.len().max(1);
+    let root = BitMapBackend::new(path, (1200, 300 * rows as u32 + 40)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (top, body) = root.split_vertically(40);
+    top.titled(&panels.title, ("sans-serif", 22))?;
+    let all = panels
+        .panels
+        .iter()
+        .flat_map(|p| &p.series)
+        .flat_map(|s| &s.points);
+    let x_max = all.clone().map(|p| p[0]).fold(0.0, f64::max).max(1e-9);
+    for (panel, area) in panels.panels.iter().zip(body.split_evenly((rows, 1))) {
+        let ys = panel.series.iter().flat_map(|s| &s.points).map(|p| p[1]);
+        let y_max = ys.clone().fold(0.0, f64::max);
+        let y_min = ys.fold(f64::INFINITY, f64::min).min(0.0);
+        let y_max = if y_max > y_min {
+            y_max * 1.1
+        } else {
+            y_min + 1.0
+        };
+        let mut chart = ChartBuilder::on(&area)
+            .caption(&panel.title, ("sans-serif", 16))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0f64..x_max, y_min..y_max)?;
+        chart
+            .configure_mesh()
+            .x_desc(&panels.x)
+            .y_desc(&panel.unit)
+            .draw()?;
+        for (i, series) in panel.series.iter().enumerate() {
+            let color = Palette99::pick(i).to_rgba();
+            chart
+                .draw_series(LineSeries::new(
+                    series.points.iter().map(|p| (p[0], p[1])),
+                    color.stroke_width(2),
+                ))?
+                .label(&series.name)
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                });
+        }
+        legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
+    }
+    root.present()?;
+    Ok(())
+}
+
+/// Options of `sentinel plot`.
+#[derive(clap::Args, Debug)]
+pub struct PlotArgs {
+    /// A panels file: `{"title", "x", "panels": [{"title", "unit", "series": [{"name",
+    /// "points": [[x, y], ...]}]}]}` (the soak writes one as panels.json).
+    #[arg(value_name = "PANELS_JSON")]
+    panels: PathBuf,
+    /// The PNG to write.
+    #[arg(long, value_name = "PNG")]
+    out: PathBuf,
+}
+
+/// `sentinel plot`.
+pub fn run(args: PlotArgs) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(&args.panels)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", args.panels.display()))?;
+    let panels: Panels = serde_json::from_str(&text)
+        .map_err(|e| anyhow::anyhow!("{}: not a panels file: {e}", args.panels.display()))?;
+    write_panels(&panels, &args.out)?;
+    println!("{}", args.out.display());
+    Ok(())
+}

@@ -15,7 +15,8 @@ pub struct RouterArgs {
     /// Zenoh endpoints and TLS (default: the --zenoh-config file's listen endpoints, else
     /// tls/127.0.0.1:7447; port 0 lets the OS pick). tls/ needs the --tls-* files (the
     /// router's from `sentinel pki issue --router`) or the file's transport.link.tls; tcp/
-    /// needs --allow-plain-tcp. The mode is always router.
+    /// needs --allow-plain-tcp. The mode is always router: --zenoh-mode other than router is
+    /// refused.
     #[command(flatten)]
     zenoh: ZenohFlags,
     /// Access control by certificate common name: the JSON `sentinel acl` prints.
@@ -24,6 +25,11 @@ pub struct RouterArgs {
 }
 
 pub fn run(args: RouterArgs) -> anyhow::Result<()> {
+    if let Some(mode) = args.zenoh.mode.filter(|m| *m != Mode::Router) {
+        anyhow::bail!(
+            "--zenoh-mode {mode:?}: `sentinel router` always runs as a Zenoh router (agents and trainers take --zenoh-mode)"
+        );
+    }
     let mut zenoh = ZenohArgs::default();
     args.zenoh.apply(&mut zenoh);
     if zenoh.listen.is_empty() && zenoh.config_file.is_none() {

@@ -53,6 +53,18 @@ fn loopback_delivers_every_chunk_and_sees_every_token() {
 }
 
 #[test]
+fn the_router_refuses_a_zenoh_mode_it_would_not_run_in() {
+    let out = sentinel()
+        .args(["router", "--zenoh-mode", "client", "--allow-plain-tcp"])
+        .args(["--listen", "tcp/127.0.0.1:0"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success(), "a router in client mode started");
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(said.contains("always runs as a Zenoh router"), "{said}");
+}
+
+#[test]
 fn keygen_then_verify_a_bundle_and_refuse_a_tampered_one() {
     let dir = temp_dir("verify");
     let key_file = dir.join("trainer.key");

@@ -14,14 +14,13 @@ use std::fs::File;
 use std::path::Path;
 use std::sync::Arc;
 
-use arrow_array::{
-    Array, ArrayRef, BooleanArray, Float64Array, Int64Array, RecordBatch, UInt8Array,
-};
-use arrow_schema::{DataType, Field, Schema};
-use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
-use parquet::arrow::ArrowWriter;
-use parquet::basic::Compression;
+use parquet::basic::{Compression, ConvertedType, LogicalType, Repetition, Type as PhysicalType};
+use parquet::column::reader::get_typed_column_reader;
+use parquet::data_type::{BoolType, DataType, DoubleType, Int32Type, Int64Type};
 use parquet::file::properties::WriterProperties;
+use parquet::file::reader::{FileReader, RowGroupReader, SerializedFileReader};
+use parquet::file::writer::{SerializedColumnWriter, SerializedFileWriter};
+use parquet::schema::types::{ColumnDescriptor, Type};
 use sentinel_protocol::{InputChannels, InputSet, Rate, N_JOINTS};
 
 use crate::frames::Frames;
@@ -57,7 +56,7 @@ pub enum VorausError {
         /// The OS error.
         source: std::io::Error,
     },
-    /// The parquet/arrow layer failed.
+    /// The parquet layer failed.
     #[error("{path}: parquet: {detail}")]
     Parquet {
         /// The file.
@@ -138,28 +137,103 @@ pub struct SampleToWrite<'a, F> {
     pub frames: &'a [F],
 }
 
-/// The file's schema: meta columns then the 130 signals, dtypes as voraus-AD.
-pub fn schema() -> Schema {
-    let mut fields = vec![
-        Field::new("time", DataType::Float64, false),
-        Field::new("sample", DataType::Int64, false),
-        Field::new("anomaly", DataType::Boolean, false),
-        Field::new("category", DataType::Int64, false),
-        Field::new("setting", DataType::Int64, false),
-        Field::new("action", DataType::UInt8, false),
-        Field::new("active", DataType::Int64, false),
-    ];
-    fields.extend(
+/// A column's type, as pandas names it in voraus-AD.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ColumnType {
+    /// `float64`: parquet DOUBLE.
+    Double,
+    /// `int64`: parquet INT64.
+    Int64,
+    /// `bool`: parquet BOOLEAN.
+    Bool,
+    /// `uint8`: parquet INT32 annotated as an unsigned 8-bit integer.
+    UInt8,
+}
+
+impl ColumnType {
+    /// pandas' name of the type.
+    pub fn name(self) -> &'static str {
+        match self {
+            ColumnType::Double => "double",
+            ColumnType::Int64 => "int64",
+            ColumnType::Bool => "bool",
+            ColumnType::UInt8 => "uint8",
+        }
+    }
+
+    fn physical(self) -> PhysicalType {
+        match self {
+            ColumnType::Double => PhysicalType::DOUBLE,
+            ColumnType::Int64 => PhysicalType::INT64,
+            ColumnType::Bool => PhysicalType::BOOLEAN,
+            ColumnType::UInt8 => PhysicalType::INT32,
+        }
+    }
+
+    /// The type of a file's column, if it is one of voraus-AD's.
+    pub fn of(column: &ColumnDescriptor) -> Option<ColumnType> {
+        let uint8 = matches!(
+            column.logical_type_ref(),
+            Some(LogicalType::Integer {
+                bit_width: 8,
+                is_signed: false
+            })
+        ) || column.converted_type() == ConvertedType::UINT_8;
+        match column.physical_type() {
+            PhysicalType::DOUBLE => Some(ColumnType::Double),
+            PhysicalType::INT64 => Some(ColumnType::Int64),
+            PhysicalType::BOOLEAN => Some(ColumnType::Bool),
+            PhysicalType::INT32 if uint8 => Some(ColumnType::UInt8),
+            _ => None,
+        }
+    }
+}
+
+/// The file's columns in order: meta columns then the 130 signals, dtypes as voraus-AD.
+pub fn columns() -> Vec<(String, ColumnType)> {
+    let mut columns: Vec<(String, ColumnType)> = [
+        ("time", ColumnType::Double),
+        ("sample", ColumnType::Int64),
+        ("anomaly", ColumnType::Bool),
+        ("category", ColumnType::Int64),
+        ("setting", ColumnType::Int64),
+        ("action", ColumnType::UInt8),
+        ("active", ColumnType::Int64),
+    ]
+    .into_iter()
+    .map(|(name, ty)| (name.to_owned(), ty))
+    .collect();
+    columns.extend(
         ROBOT_SIGNALS
             .iter()
-            .map(|n| Field::new(*n, DataType::Float64, false)),
+            .map(|n| ((*n).to_owned(), ColumnType::Double)),
     );
     for axis in 1..=N_JOINTS {
         for s in AXIS_SIGNALS {
-            fields.push(Field::new(format!("{s}_{axis}"), DataType::Float64, false));
+            columns.push((format!("{s}_{axis}"), ColumnType::Double));
         }
     }
-    Schema::new(fields)
+    columns
+}
+
+fn message_type(columns: &[(String, ColumnType)]) -> parquet::errors::Result<Type> {
+    let fields = columns
+        .iter()
+        .map(|(name, ty)| {
+            let logical = (*ty == ColumnType::UInt8).then_some(LogicalType::Integer {
+                bit_width: 8,
+                is_signed: false,
+            });
+            Type::primitive_type_builder(name, ty.physical())
+                .with_repetition(Repetition::REQUIRED)
+                .with_logical_type(logical)
+                .build()
+                .map(Arc::new)
+        })
+        .collect::<parquet::errors::Result<Vec<_>>>()?;
+    Type::group_type_builder("schema")
+        .with_fields(fields)
+        .build()
 }
 
 fn parquet_err(path: &Path) -> impl Fn(parquet::errors::ParquetError) -> VorausError + '_ {
@@ -169,12 +243,22 @@ fn parquet_err(path: &Path) -> impl Fn(parquet::errors::ParquetError) -> VorausE
     }
 }
 
+/// Writes one column of `values` into the row group's next column.
+fn write_column<T: DataType>(
+    mut column: SerializedColumnWriter<'_>,
+    values: &[T::T],
+) -> parquet::errors::Result<()> {
+    column.typed::<T>().write_batch(values, None, None)?;
+    column.close()
+}
+
 /// Writes samples as one voraus-AD parquet file (snappy, one row group per sample).
 pub fn write<'a, F: SignalSource + 'a>(
     path: &Path,
     samples: impl IntoIterator<Item = SampleToWrite<'a, F>>,
 ) -> Result<(), VorausError> {
-    let schema = Arc::new(schema());
+    let columns = columns();
+    let schema = Arc::new(message_type(&columns).map_err(parquet_err(path))?);
     let file = File::create(path).map_err(|source| VorausError::Io {
         path: path.display().to_string(),
         source,
@@ -183,43 +267,68 @@ pub fn write<'a, F: SignalSource + 'a>(
         .set_compression(Compression::SNAPPY)
         .build();
     let mut writer =
-        ArrowWriter::try_new(file, schema.clone(), Some(props)).map_err(parquet_err(path))?;
+        SerializedFileWriter::new(file, schema, Arc::new(props)).map_err(parquet_err(path))?;
     for s in samples {
-        let frames = s.frames;
-        let f64s = |v: Vec<f64>| Arc::new(Float64Array::from(v)) as ArrayRef;
-        let n = frames.len();
-        let mut columns: Vec<ArrayRef> = vec![
-            f64s(frames.iter().map(|f| f.time_s()).collect()),
-            Arc::new(Int64Array::from(vec![s.id; n])),
-            Arc::new(BooleanArray::from(vec![s.category != Category::Normal; n])),
-            Arc::new(Int64Array::from(vec![s.category as i64; n])),
-            Arc::new(Int64Array::from(vec![s.setting; n])),
-            Arc::new(UInt8Array::from(
-                frames.iter().map(|f| f.action()).collect::<Vec<_>>(),
-            )),
-            Arc::new(Int64Array::from(vec![1i64; n])),
-        ];
-        for signal in ROBOT_SIGNALS {
-            columns.push(f64s(
-                frames.iter().map(|f| f.robot_signal(signal)).collect(),
-            ));
-        }
-        for j in 0..N_JOINTS {
-            for signal in AXIS_SIGNALS {
-                columns.push(f64s(
-                    frames.iter().map(|f| f.axis_signal(signal, j)).collect(),
-                ));
-            }
-        }
-        let batch =
-            RecordBatch::try_new(schema.clone(), columns).map_err(|e| VorausError::Parquet {
-                path: path.display().to_string(),
-                detail: e.to_string(),
-            })?;
-        writer.write(&batch).map_err(parquet_err(path))?;
-        writer.flush().map_err(parquet_err(path))?;
+        write_sample(&mut writer, &s).map_err(parquet_err(path))?;
     }
     writer.close().map_err(parquet_err(path))?;
+    Ok(())
+}
+
+/// One sample as one row group, its columns in [`columns`] order.
+fn write_sample<F: SignalSource>(
+    writer: &mut SerializedFileWriter<File>,
+    s: &SampleToWrite<'_, F>,
+) -> parquet::errors::Result<()> {
+    let frames = s.frames;
+    let n = frames.len();
+    let signals = ROBOT_SIGNALS.len();
+    let mut row_group = writer.next_row_group()?;
+    let mut index = 0;
+    while let Some(column) = row_group.next_column()? {
+        match index {
+            0 => write_column::<DoubleType>(
+                column,
+                &frames.iter().map(|f| f.time_s()).collect::<Vec<_>>(),
+            )?,
+            1 => write_column::<Int64Type>(column, &vec![s.id; n])?,
+            2 => write_column::<BoolType>(column, &vec![s.category != Category::Normal; n])?,
+            3 => write_column::<Int64Type>(column, &vec![s.category as i64; n])?,
+            4 => write_column::<Int64Type>(column, &vec![s.setting; n])?,
+            5 => write_column::<Int32Type>(
+                column,
+                &frames
+                    .iter()
+                    .map(|f| i32::from(f.action()))
+                    .collect::<Vec<_>>(),
+            )?,
+            6 => write_column::<Int64Type>(column, &vec![1i64; n])?,
+            i if i < 7 + signals => {
+                let signal = ROBOT_SIGNALS[i - 7];
+                write_column::<DoubleType>(
+                    column,
+                    &frames
+                        .iter()
+                        .map(|f| f.robot_signal(signal))
+                        .collect::<Vec<_>>(),
+                )?;
+            }
+            i => {
+                let k = i - 7 - signals;
+                let (joint, signal) =
+                    (k / AXIS_SIGNALS.len(), AXIS_SIGNALS[k % AXIS_SIGNALS.len()]);
+                write_column::<DoubleType>(
+                    column,
+                    &frames
+                        .iter()
+                        .map(|f| f.axis_signal(signal, joint))
+                        .collect::<Vec<_>>(),
+                )?;
+            }
+        }
+        index += 1;
+    }
+    row_group.close()?;
     Ok(())
 }
 
@@ -249,26 +358,67 @@ impl VorausSample {
     }
 }
 
-fn column<'a, T: Array + 'static>(
-    batch: &'a RecordBatch,
+/// The index of column `name` in the file, checked to be of type `expected`.
+fn column_index(
+    reader: &SerializedFileReader<File>,
     path: &Path,
     name: &str,
-    expected: &'static str,
-) -> Result<&'a T, VorausError> {
-    let col = batch
-        .column_by_name(name)
+    expected: ColumnType,
+) -> Result<usize, VorausError> {
+    let schema = reader.metadata().file_metadata().schema_descr();
+    let (index, column) = schema
+        .columns()
+        .iter()
+        .enumerate()
+        .find(|(_, c)| c.path().parts() == [name])
         .ok_or_else(|| VorausError::MissingColumn {
             path: path.display().to_string(),
             column: name.into(),
         })?;
-    col.as_any()
-        .downcast_ref::<T>()
-        .ok_or_else(|| VorausError::WrongType {
+    if ColumnType::of(column) != Some(expected) {
+        return Err(VorausError::WrongType {
             path: path.display().to_string(),
             column: name.into(),
-            found: col.data_type().to_string(),
-            expected,
-        })
+            found: ColumnType::of(column).map_or_else(
+                || {
+                    format!(
+                        "{} ({:?})",
+                        column.physical_type(),
+                        column.logical_type_ref()
+                    )
+                },
+                |t| t.name().to_owned(),
+            ),
+            expected: expected.name(),
+        });
+    }
+    Ok(index)
+}
+
+/// Every value of column `index` in a row group of `rows` rows (which must hold no nulls).
+fn read_column<T: DataType>(
+    row_group: &dyn RowGroupReader,
+    index: usize,
+    rows: usize,
+) -> parquet::errors::Result<Vec<T::T>> {
+    let mut reader = get_typed_column_reader::<T>(row_group.get_column_reader(index)?);
+    let (mut values, mut levels) = (Vec::with_capacity(rows), Vec::with_capacity(rows));
+    let mut records = 0;
+    while records < rows {
+        let (read, _, _) =
+            reader.read_records(rows - records, Some(&mut levels), None, &mut values)?;
+        if read == 0 {
+            break;
+        }
+        records += read;
+    }
+    if values.len() != rows {
+        return Err(parquet::errors::ParquetError::General(format!(
+            "column {index}: {} values in a row group of {rows} rows (voraus-AD has no nulls)",
+            values.len()
+        )));
+    }
+    Ok(values)
 }
 
 /// Reads the 12 torques of a voraus-AD file ([`read_inputs`] with [`InputSet::Torques`]).
@@ -289,36 +439,56 @@ pub fn read_inputs(
         path: path.display().to_string(),
         source,
     })?;
-    let reader = ParquetRecordBatchReaderBuilder::try_new(file)
-        .map_err(parquet_err(path))?
-        .build()
-        .map_err(parquet_err(path))?;
+    let reader = SerializedFileReader::new(file).map_err(parquet_err(path))?;
+    let meta = ["time", "sample", "anomaly", "category", "setting", "action"];
+    let types = [
+        ColumnType::Double,
+        ColumnType::Int64,
+        ColumnType::Bool,
+        ColumnType::Int64,
+        ColumnType::Int64,
+        ColumnType::UInt8,
+    ];
+    let meta_index = meta
+        .iter()
+        .zip(types)
+        .map(|(name, ty)| column_index(&reader, path, name, ty))
+        .collect::<Result<Vec<_>, _>>()?;
+    let channel_index = inputs
+        .all()
+        .map(|name| column_index(&reader, path, name, ColumnType::Double))
+        .collect::<Result<Vec<_>, _>>()?;
     let mut samples: Vec<VorausSample> = Vec::new();
     let mut row_in_sample = 0usize;
     let mut frame = vec![0f32; inputs.width()];
-    for batch in reader {
-        let batch = batch.map_err(|e| VorausError::Parquet {
-            path: path.display().to_string(),
-            detail: e.to_string(),
-        })?;
-        let time = column::<Float64Array>(&batch, path, "time", "double")?;
-        let sample = column::<Int64Array>(&batch, path, "sample", "int64")?;
-        let anomaly = column::<BooleanArray>(&batch, path, "anomaly", "bool")?;
-        let category = column::<Int64Array>(&batch, path, "category", "int64")?;
-        let setting = column::<Int64Array>(&batch, path, "setting", "int64")?;
-        let action = column::<UInt8Array>(&batch, path, "action", "uint8")?;
-        let channels = inputs
-            .all()
-            .map(|n| column::<Float64Array>(&batch, path, n, "double"))
+    for g in 0..reader.num_row_groups() {
+        let row_group = reader.get_row_group(g).map_err(parquet_err(path))?;
+        let rows = usize::try_from(row_group.metadata().num_rows()).unwrap_or(0);
+        let group = &*row_group;
+        let read = |i: usize| -> Result<Vec<f64>, VorausError> {
+            read_column::<DoubleType>(group, i, rows).map_err(parquet_err(path))
+        };
+        let ints = |i: usize| read_column::<Int64Type>(group, i, rows).map_err(parquet_err(path));
+        let time = read(meta_index[0])?;
+        let sample = ints(meta_index[1])?;
+        let anomaly =
+            read_column::<BoolType>(group, meta_index[2], rows).map_err(parquet_err(path))?;
+        let category = ints(meta_index[3])?;
+        let setting = ints(meta_index[4])?;
+        let action =
+            read_column::<Int32Type>(group, meta_index[5], rows).map_err(parquet_err(path))?;
+        let channels = channel_index
+            .iter()
+            .map(|i| read(*i))
             .collect::<Result<Vec<_>, _>>()?;
-        for r in 0..batch.num_rows() {
-            let id = sample.value(r);
+        for r in 0..rows {
+            let id = sample[r];
             if samples.last().is_none_or(|s| s.id != id) {
                 samples.push(VorausSample {
                     id,
-                    category: category.value(r),
-                    anomaly: anomaly.value(r),
-                    setting: setting.value(r),
+                    category: category[r],
+                    anomaly: anomaly[r],
+                    setting: setting[r],
                     time: Vec::new(),
                     action: Vec::new(),
                     frames: Frames::new(inputs.n_reconstructed(), inputs.n_context()),
@@ -327,10 +497,10 @@ pub fn read_inputs(
             }
             if row_in_sample.is_multiple_of(divider) {
                 let s = samples.last_mut().expect("pushed above");
-                s.time.push(time.value(r));
-                s.action.push(action.value(r));
+                s.time.push(time[r]);
+                s.action.push(u8::try_from(action[r]).unwrap_or(u8::MAX));
                 for (v, column) in frame.iter_mut().zip(&channels) {
-                    *v = column.value(r) as f32;
+                    *v = column[r] as f32;
                 }
                 s.frames.push(&frame);
             }

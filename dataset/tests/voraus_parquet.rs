@@ -5,10 +5,10 @@
 
 use std::path::{Path, PathBuf};
 
-use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use parquet::file::reader::{FileReader, SerializedFileReader};
 use sentinel_dataset::voraus::{
-    read, read_inputs, schema, write, SampleToWrite, SignalSource, VorausError, ANOMALY_SETTING,
-    TRAIN_SETTING,
+    columns, read, read_inputs, write, ColumnType, SampleToWrite, SignalSource, VorausError,
+    ANOMALY_SETTING, TRAIN_SETTING,
 };
 use sentinel_dataset::{Category, Rate};
 use sentinel_protocol::InputChannels;
@@ -82,23 +82,20 @@ fn the_real_excerpt_gives_its_kinematics_as_context_in_the_sets_order() {
 
 #[test]
 fn our_files_have_the_real_schema_and_any_source_round_trips() {
-    let real = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(excerpt()).unwrap())
-        .unwrap()
-        .schema()
-        .clone();
-    let ours = schema();
+    let columns_of = |path: &Path| -> Vec<(String, Option<ColumnType>)> {
+        let reader = SerializedFileReader::new(std::fs::File::open(path).unwrap()).unwrap();
+        let schema = reader.metadata().file_metadata().schema_descr_ptr();
+        schema
+            .columns()
+            .iter()
+            .map(|c| (c.name().to_owned(), ColumnType::of(c)))
+            .filter(|(name, _)| name != "index")
+            .collect()
+    };
     // Same names and dtypes in the same order; the real file adds pandas' "index" first.
-    let real_fields: Vec<(String, String)> = real
-        .fields()
-        .iter()
-        .filter(|f| f.name() != "index")
-        .map(|f| (f.name().clone(), f.data_type().to_string()))
-        .collect();
-    let our_fields: Vec<(String, String)> = ours
-        .fields()
-        .iter()
-        .map(|f| (f.name().clone(), f.data_type().to_string()))
-        .collect();
+    let real_fields = columns_of(&excerpt());
+    let our_fields: Vec<(String, Option<ColumnType>)> =
+        columns().into_iter().map(|(n, t)| (n, Some(t))).collect();
     assert_eq!(our_fields, real_fields);
     assert_eq!(our_fields.len(), 137);
 
@@ -166,33 +163,44 @@ fn missing_files_columns_and_wrong_types_are_typed_errors() {
     let err = read(Path::new("/nonexistent.parquet"), Rate::Hz100).unwrap_err();
     assert!(matches!(err, VorausError::Io { .. }));
 
-    use arrow_array::{Float64Array, Int64Array, RecordBatch};
+    use parquet::data_type::{DoubleType, Int64Type};
+    use parquet::file::writer::SerializedFileWriter;
     use std::sync::Arc;
-    let dir = std::env::temp_dir().join(format!("sentinel-voraus-bad-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let write_batch = |name: &str, batch: RecordBatch| {
+    let dir = tempfile::tempdir().unwrap();
+    let dir = dir.path();
+    // A one-row file whose only column is `time`, of type `time_type`.
+    let write_time = |name: &str, time_type: &str| {
         let path = dir.join(name);
-        let mut w = parquet::arrow::ArrowWriter::try_new(
-            std::fs::File::create(&path).unwrap(),
-            batch.schema(),
-            None,
-        )
+        let schema = parquet::schema::parser::parse_message_type(&format!(
+            "message schema {{ required {time_type} time; }}"
+        ))
         .unwrap();
-        w.write(&batch).unwrap();
+        let file = std::fs::File::create(&path).unwrap();
+        let mut w = SerializedFileWriter::new(file, Arc::new(schema), Default::default()).unwrap();
+        let mut group = w.next_row_group().unwrap();
+        let mut column = group.next_column().unwrap().unwrap();
+        if time_type == "double" {
+            column
+                .typed::<DoubleType>()
+                .write_batch(&[0.0], None, None)
+                .unwrap();
+        } else {
+            column
+                .typed::<Int64Type>()
+                .write_batch(&[0], None, None)
+                .unwrap();
+        }
+        column.close().unwrap();
+        group.close().unwrap();
         w.close().unwrap();
         path
     };
-    let only_time =
-        RecordBatch::try_from_iter([("time", Arc::new(Float64Array::from(vec![0.0])) as _)])
-            .unwrap();
-    let err = read(&write_batch("a.parquet", only_time), Rate::Hz100).unwrap_err();
+    let err = read(&write_time("a.parquet", "double"), Rate::Hz100).unwrap_err();
     assert!(
         matches!(err, VorausError::MissingColumn { ref column, .. } if column == "sample"),
         "{err}"
     );
-    let int_time =
-        RecordBatch::try_from_iter([("time", Arc::new(Int64Array::from(vec![0])) as _)]).unwrap();
-    let err = read(&write_batch("b.parquet", int_time), Rate::Hz100).unwrap_err();
+    let err = read(&write_time("b.parquet", "int64"), Rate::Hz100).unwrap_err();
     assert!(
         matches!(err, VorausError::WrongType { ref column, .. } if column == "time"),
         "{err}"
@@ -202,5 +210,4 @@ fn missing_files_columns_and_wrong_types_are_typed_errors() {
         read(&dir.join("c.parquet"), Rate::Hz100),
         Err(VorausError::Parquet { .. })
     ));
-    std::fs::remove_dir_all(&dir).unwrap();
 }

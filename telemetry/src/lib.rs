@@ -1,9 +1,12 @@
 //! The `/metrics` endpoint: a prometheus-client registry served as OpenMetrics text over HTTP;
 //! metrics declared once ([`metric_set!`](crate::metric_set)); the tracing set-up and stop-signal handling of
-//! every binary; durable file writes ([`durable::write_atomic`]).
+//! every binary; durable file writes ([`durable::write_atomic`]); per-thread nice levels
+//! ([`priority`]).
 
 pub mod durable;
+pub mod log_budget;
 pub mod metrics;
+pub mod priority;
 
 /// The Prometheus client the metric sets are built on, for [`metric_set!`](crate::metric_set)'s expansion.
 pub use prometheus_client;

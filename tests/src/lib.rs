@@ -10,7 +10,14 @@
 //! | [`metrics_addr`] | the `/metrics` address a process logged after binding port 0 |
 //! | [`scrape`], [`metric`], [`labelled`], [`series`], [`until`] | read `/metrics`, poll it until a predicate holds |
 //! | [`BlackHoleProxy`] | a TCP proxy that can silently drop everything (a partition without FIN) |
+//! | [`stored_chunks`], [`outbox_chunks`] | the chunk keys a trainer's store and an agent's outbox hold, read from their files |
+//! | [`StoreAudit`] | every chunk key a trainer's stores ever held, read as the files grow (the soak's exactly-once audit) |
+//! | [`soak`] | the long run: real processes, a fault schedule, sampled resources, judged growth and delivery |
 //! | [`Fleet`] | a trainer key, a router on a port the OS picked (plain TCP, or mutual TLS with a `sentinel pki` CA and `sentinel acl` access control), and the trainer, agents, control commands and test clients on it |
+
+pub mod soak;
+mod stored;
+pub use stored::{chunks_in, outbox_chunks, stored_chunks, ChunkKey, StoreAudit};
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -22,14 +29,16 @@ pub const DEADLINE: Duration = Duration::from_secs(180);
 /// How often waits look again.
 pub const POLL: Duration = Duration::from_millis(250);
 
-/// `target/release/<name>` of the build running this test.
+/// `target/release/<name>` of the build running this test (or the `soak` binary).
 pub fn bin(name: &str) -> PathBuf {
-    // target/release/deps/<test>-xxxx -> target/release/<name>
+    // target/release/deps/<test>-xxxx (a test) or target/release/soak -> target/release/<name>
     let exe = std::env::current_exe().expect("the test binary has a path");
-    let dir = exe
-        .parent()
-        .and_then(Path::parent)
-        .expect("test binaries live in target/<profile>/deps");
+    let parent = exe.parent().expect("a binary lives in a directory");
+    let dir = if parent.file_name().is_some_and(|n| n == "deps") {
+        parent.parent().expect("deps lives in target/<profile>")
+    } else {
+        parent
+    };
     let path = dir.join(name);
     assert!(
         path.exists(),
@@ -57,11 +66,16 @@ impl Procs {
 
     /// The OS process id of `name`.
     pub fn pid(&self, name: &str) -> u32 {
+        self.try_pid(name)
+            .unwrap_or_else(|| panic!("no process {name}"))
+    }
+
+    /// The OS process id of `name`, if it is listed.
+    pub fn try_pid(&self, name: &str) -> Option<u32> {
         self.0
             .iter()
             .find(|(n, _)| n == name)
             .map(|(_, child)| child.id())
-            .unwrap_or_else(|| panic!("no process {name}"))
     }
 
     /// Kills `name` (SIGKILL: no clean shutdown) and reaps it.
@@ -289,6 +303,21 @@ impl Fleet {
         let mut fleet = Fleet::keyed(dir, Some(pki));
         fleet.endpoint = fleet.router(procs, "tls/127.0.0.1:0");
         fleet
+    }
+
+    /// Re-issues `robot`'s certificate in the fleet's PKI (`sentinel pki issue --force`, plus
+    /// `extra` such as `--minutes 1`): a rotation, or a short-lived one to test expiry.
+    pub fn issue_certificate(&self, robot: &str, extra: &[&str]) {
+        let pki = self.pki.as_ref().expect("a fleet started with start_tls");
+        let pki_arg = pki.to_str().unwrap_or_default();
+        let args = [
+            &[
+                "pki", "issue", "--dir", pki_arg, "--robot", robot, "--force",
+            ][..],
+            extra,
+        ]
+        .concat();
+        run_ok("sentinel", &args);
     }
 
     /// A trainer key in `dir`; no router yet.
@@ -524,17 +553,19 @@ pub struct BlackHoleProxy {
 }
 
 impl BlackHoleProxy {
-    /// Listens on a loopback port the OS picks and forwards to `upstream` (`tcp/HOST:PORT`).
+    /// Listens on a loopback port the OS picks and forwards to `upstream` (`tcp/HOST:PORT`,
+    /// or `tls/HOST:PORT`: TLS passes through it untouched).
     pub async fn start(upstream: &str) -> BlackHoleProxy {
         use std::sync::atomic::{AtomicBool, Ordering};
-        let target: SocketAddr = upstream
-            .strip_prefix("tcp/")
-            .and_then(|a| a.parse().ok())
-            .expect("a tcp/HOST:PORT endpoint");
+        let (scheme, address) = upstream
+            .split_once('/')
+            .filter(|(scheme, _)| matches!(*scheme, "tcp" | "tls"))
+            .expect("a tcp/ or tls/HOST:PORT endpoint");
+        let target: SocketAddr = address.parse().expect("a HOST:PORT endpoint");
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
             .await
             .expect("a loopback port");
-        let endpoint = format!("tcp/{}", listener.local_addr().expect("bound"));
+        let endpoint = format!("{scheme}/{}", listener.local_addr().expect("bound"));
         let dropping = std::sync::Arc::new(AtomicBool::new(false));
         let flag = dropping.clone();
         let task = tokio::spawn(async move {
@@ -643,10 +674,17 @@ pub mod forged {
     }
 
     /// A valid 50-frame chunk naming `robot` with the default inputs, number `seq` of
-    /// `stream` (about 6 kB).
+    /// `stream` (about 6 kB), encoded.
     pub fn chunk(robot: &str, stream: u64, seq: u64) -> Vec<u8> {
+        encode(&torque_chunk(robot, stream, seq))
+            .expect("a valid chunk")
+            .to_vec()
+    }
+
+    /// The chunk [`chunk`] encodes.
+    pub fn torque_chunk(robot: &str, stream: u64, seq: u64) -> TorqueChunk {
         let width = InputSet::default().channels().width();
-        let chunk = TorqueChunk {
+        TorqueChunk {
             robot: id(robot),
             channels: ChannelLayout::Set(InputSet::default()),
             sample_rate_hz: 100.0,
@@ -657,8 +695,7 @@ pub mod forged {
             timestamp_ns: 1 + seq * 500_000_000,
             frame_count: 50,
             frames: vec![1.0; 50 * width],
-        };
-        encode(&chunk).expect("a valid chunk").to_vec()
+        }
     }
 
     /// An alarm event naming `robot`.

@@ -13,6 +13,8 @@ use sentinel_protocol::keys::parse_key;
 use sentinel_protocol::{FleetId, RobotId};
 use serde::{Deserialize, Serialize};
 
+use crate::invalid_setting::{check, InvalidSetting};
+
 /// Who may send data, and how fast (`[enrollment]` in trainer.toml).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -39,16 +41,17 @@ impl Default for Enrollment {
 
 impl Enrollment {
     /// Checks the limits: a positive rate and burst.
-    pub fn validate(&self) -> anyhow::Result<()> {
-        anyhow::ensure!(
+    pub fn validate(&self) -> Result<(), InvalidSetting> {
+        check(
             self.max_bytes_per_s >= 1,
-            "enrollment.max_bytes_per_s must be >= 1"
-        );
-        anyhow::ensure!(
+            "enrollment.max_bytes_per_s",
+            || "must be >= 1".into(),
+        )?;
+        check(
             self.burst_s.is_finite() && self.burst_s >= 1.0,
-            "enrollment.burst_s must be >= 1"
-        );
-        Ok(())
+            "enrollment.burst_s",
+            || "must be >= 1".into(),
+        )
     }
 }
 
@@ -85,6 +88,14 @@ pub enum Refusal {
         /// Its sustained limit.
         limit: u64,
     },
+    /// The robot sent shadow reports faster than an agent does (one a second).
+    #[error("robot {robot} sends more than {limit} shadow reports/s")]
+    TooManyReports {
+        /// The robot.
+        robot: RobotId,
+        /// The sustained limit.
+        limit: u64,
+    },
 }
 
 impl Refusal {
@@ -93,7 +104,7 @@ impl Refusal {
         match self {
             Refusal::ForeignKey { .. } | Refusal::WrongKey { .. } => "wrong_key",
             Refusal::NotEnrolled { .. } => "not_enrolled",
-            Refusal::RateLimited { .. } => "rate_limited",
+            Refusal::RateLimited { .. } | Refusal::TooManyReports { .. } => "rate_limited",
         }
     }
 
@@ -101,11 +112,32 @@ impl Refusal {
     pub const LABELS: [&'static str; 3] = ["wrong_key", "not_enrolled", "rate_limited"];
 }
 
-/// A token bucket of bytes.
+/// Shadow reports a robot may send per second, sustained (its agent sends one a second, so
+/// twice that leaves room for a reconnect's catch-up) and in a burst.
+pub const SHADOW_REPORTS_PER_S: f64 = 2.0;
+/// See [`SHADOW_REPORTS_PER_S`].
+pub const SHADOW_REPORT_BURST: f64 = 10.0;
+
+/// A token bucket (of bytes, or of reports).
 #[derive(Debug, Clone)]
 struct Bucket {
     tokens: f64,
     last: Instant,
+}
+
+impl Bucket {
+    /// Takes `cost` tokens at `now` from a bucket refilled at `rate` up to `capacity`; false
+    /// (taking nothing) when it holds less, so a sender over its rate is slowed, never starved.
+    fn take(&mut self, cost: f64, rate: f64, capacity: f64, now: Instant) -> bool {
+        let elapsed = now.saturating_duration_since(self.last).as_secs_f64();
+        self.tokens = (self.tokens + elapsed * rate).min(capacity);
+        self.last = now;
+        if cost > self.tokens {
+            return false;
+        }
+        self.tokens -= cost;
+        true
+    }
 }
 
 /// The trainer's admission state: the fleet, the enrolled robots and each robot's bucket.
@@ -116,6 +148,7 @@ pub struct Admission {
     rate: f64,
     capacity: f64,
     buckets: HashMap<RobotId, Bucket>,
+    reports: HashMap<RobotId, Bucket>,
 }
 
 impl Admission {
@@ -131,6 +164,7 @@ impl Admission {
             rate,
             capacity: rate * enrollment.burst_s.max(1.0),
             buckets: HashMap::new(),
+            reports: HashMap::new(),
         }
     }
 
@@ -178,18 +212,31 @@ impl Admission {
             tokens: capacity,
             last: now,
         });
-        let elapsed = now.saturating_duration_since(bucket.last).as_secs_f64();
-        bucket.tokens = (bucket.tokens + elapsed * rate).min(capacity);
-        bucket.last = now;
-        let cost = bytes as f64;
-        if cost > bucket.tokens {
-            return Err(Refusal::RateLimited {
+        if bucket.take(bytes as f64, rate, capacity, now) {
+            Ok(())
+        } else {
+            Err(Refusal::RateLimited {
                 robot: robot.clone(),
                 limit: rate as u64,
-            });
+            })
         }
-        bucket.tokens -= cost;
-        Ok(())
+    }
+
+    /// Takes one shadow report of `robot` at `now` from its report bucket
+    /// ([`SHADOW_REPORTS_PER_S`], [`SHADOW_REPORT_BURST`]).
+    pub fn take_report(&mut self, robot: &RobotId, now: Instant) -> Result<(), Refusal> {
+        let bucket = self.reports.entry(robot.clone()).or_insert(Bucket {
+            tokens: SHADOW_REPORT_BURST,
+            last: now,
+        });
+        if bucket.take(1.0, SHADOW_REPORTS_PER_S, SHADOW_REPORT_BURST, now) {
+            Ok(())
+        } else {
+            Err(Refusal::TooManyReports {
+                robot: robot.clone(),
+                limit: SHADOW_REPORTS_PER_S as u64,
+            })
+        }
     }
 }
 
@@ -302,5 +349,29 @@ mod tests {
             ..Enrollment::default()
         };
         assert!(e.validate().is_err());
+    }
+
+    #[test]
+    fn shadow_reports_are_held_to_an_agent_s_pace() {
+        let mut a = Admission::new(FleetId::new("demo").unwrap(), &Enrollment::default());
+        let (arm, t0) = (id("arm-01"), Instant::now());
+        let burst = SHADOW_REPORT_BURST as usize;
+        for _ in 0..burst {
+            a.take_report(&arm, t0).unwrap();
+        }
+        let refused = a.take_report(&arm, t0).unwrap_err();
+        assert_eq!(refused.label(), "rate_limited");
+        assert!(refused.to_string().contains("shadow reports"), "{refused}");
+        assert!(
+            a.take_report(&id("arm-02"), t0).is_ok(),
+            "each robot has its own bucket"
+        );
+        // A second later, two more (an agent sends one a second).
+        let t1 = t0 + Duration::from_secs(1);
+        a.take_report(&arm, t1).unwrap();
+        a.take_report(&arm, t1).unwrap();
+        assert!(a.take_report(&arm, t1).is_err());
+        // Torque is not charged for reports.
+        assert!(a.take(&arm, 1000, t1).is_ok());
     }
 }

@@ -9,7 +9,33 @@ use sentinel_protocol::scoring::MAX_SMOOTHING_WINDOWS;
 use sentinel_protocol::{FleetId, InputSet, Rate, RobotId};
 use serde::{Deserialize, Serialize};
 
+use crate::invalid_setting::{check, InvalidSetting};
+
 pub use crate::admission::Enrollment;
+
+/// Why a trainer config file cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file cannot be read.
+    #[error("reading {}: {source}", path.display())]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The file is not a trainer config (TOML syntax, an unknown key, a wrong type).
+    #[error("{}: {source}", path.display())]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// What the TOML reader said.
+        source: toml::de::Error,
+    },
+    /// A setting is outside its range.
+    #[error(transparent)]
+    Invalid(#[from] InvalidSetting),
+}
 
 /// Which burn backend trains.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
@@ -40,6 +66,19 @@ impl Default for Retention {
             max_age_days: 30.0,
             max_gib_per_robot: 20.0,
         }
+    }
+}
+
+impl Retention {
+    /// `max_age_days` as a duration (past what a duration holds: forever).
+    pub fn max_age(&self) -> std::time::Duration {
+        std::time::Duration::try_from_secs_f64(self.max_age_days * 86_400.0)
+            .unwrap_or(std::time::Duration::MAX)
+    }
+
+    /// `max_gib_per_robot` in bytes.
+    pub fn max_bytes(&self) -> u64 {
+        (self.max_gib_per_robot * (1u64 << 30) as f64) as u64
     }
 }
 
@@ -120,6 +159,10 @@ pub struct TrainingSettings {
     /// Shards each batch is split into, trained on parallel threads (the same step up to the
     /// order of float sums).
     pub shards: usize,
+    /// Nice level of the training threads, 0 to 19 (10 by default): training is background
+    /// work and yields the CPU to ingest, publishing and anything else on the machine (a
+    /// demo's agents). The trainer's own config sets it; a rollout's training keeps it.
+    pub nice: i32,
 }
 
 impl Default for TrainingSettings {
@@ -139,6 +182,7 @@ impl Default for TrainingSettings {
             family_scale: ScoringOptions::RECOMMENDED.family_scale,
             seed: 42,
             shards: sentinel_model::training::TrainingConfig::DEFAULT_SHARDS,
+            nice: 10,
         }
     }
 }
@@ -230,20 +274,30 @@ impl Default for TrainerConfig {
 
 impl TrainerConfig {
     /// Reads a TOML file (missing fields take their defaults).
-    pub fn from_file(path: &Path) -> anyhow::Result<TrainerConfig> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| anyhow::anyhow!("reading {}: {e}", path.display()))?;
-        let config: TrainerConfig =
-            toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    pub fn from_file(path: &Path) -> Result<TrainerConfig, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        let config: TrainerConfig = toml::from_str(&text).map_err(|source| ConfigError::Parse {
+            path: path.to_owned(),
+            source,
+        })?;
         config.validate()?;
         Ok(config)
     }
 
     /// Checks ranges the type system cannot.
-    pub fn validate(&self) -> anyhow::Result<()> {
-        anyhow::ensure!(self.max_concurrent >= 1, "max_concurrent must be >= 1");
-        anyhow::ensure!(self.queue_capacity >= 1, "queue_capacity must be >= 1");
-        anyhow::ensure!(self.rotate_chunks >= 1, "rotate_chunks must be >= 1");
+    pub fn validate(&self) -> Result<(), InvalidSetting> {
+        check(self.max_concurrent >= 1, "max_concurrent", || {
+            "must be >= 1".into()
+        })?;
+        check(self.queue_capacity >= 1, "queue_capacity", || {
+            "must be >= 1".into()
+        })?;
+        check(self.rotate_chunks >= 1, "rotate_chunks", || {
+            "must be >= 1".into()
+        })?;
         self.enrollment.validate()?;
         self.shadow.validate()?;
         let ro = &self.rollout;
@@ -253,41 +307,56 @@ impl TrainerConfig {
             ("max_alarm_rate_jump", ro.max_alarm_rate_jump),
             ("baseline_s", ro.baseline_s),
         ] {
-            anyhow::ensure!(
+            check(
                 v.is_finite() && v > 0.0,
-                "[rollout] {name} must be above 0, got {v}"
-            );
+                &format!("[rollout] {name}"),
+                || format!("must be above 0, got {v}"),
+            )?;
         }
-        sentinel_protocol::TrustedKeys::from_hex(&self.previous_keys)
-            .map_err(|e| anyhow::anyhow!("previous_keys: {e}"))?;
+        if let Err(e) = sentinel_protocol::TrustedKeys::from_hex(&self.previous_keys) {
+            check(false, "previous_keys", || {
+                format!("must be trainer public keys: {e}")
+            })?;
+        }
         let t = &self.triggers;
-        anyhow::ensure!(t.cycle_s > 1.0, "triggers.cycle_s must be above 1 s");
-        anyhow::ensure!(
+        check(t.cycle_s > 1.0, "triggers.cycle_s", || {
+            "must be above 1 s".into()
+        })?;
+        check(
             t.first_model_after_cycles >= 2,
-            "triggers.first_model_after_cycles must be >= 2 (train and calibrate)"
-        );
-        anyhow::ensure!(self.training.epochs >= 1, "training.epochs must be >= 1");
+            "triggers.first_model_after_cycles",
+            || "must be >= 2 (train and calibrate)".into(),
+        )?;
+        check(self.training.epochs >= 1, "training.epochs", || {
+            "must be >= 1".into()
+        })?;
+        check(
+            (0..=19).contains(&self.training.nice),
+            "training.nice",
+            || format!("must be 0..=19, got {}", self.training.nice),
+        )?;
         let r = &self.retention;
-        anyhow::ensure!(
+        check(
             r.max_age_days.is_finite() && r.max_age_days > 0.0,
-            "retention.max_age_days must be above 0, got {}",
-            r.max_age_days
-        );
-        anyhow::ensure!(
+            "retention.max_age_days",
+            || format!("must be above 0, got {}", r.max_age_days),
+        )?;
+        check(
             r.max_gib_per_robot.is_finite() && r.max_gib_per_robot > 0.0,
-            "retention.max_gib_per_robot must be above 0, got {}",
-            r.max_gib_per_robot
-        );
-        anyhow::ensure!(
-            (0.0..=1.0).contains(&self.training.torque_masking),
-            "training.torque_masking must be a share in 0..=1, got {}",
-            self.training.torque_masking
-        );
-        anyhow::ensure!(
+            "retention.max_gib_per_robot",
+            || format!("must be above 0, got {}", r.max_gib_per_robot),
+        )?;
+        let masking = self.training.torque_masking;
+        check(
+            (0.0..=1.0).contains(&masking),
+            "training.torque_masking",
+            || format!("must be a share in 0..=1, got {masking}"),
+        )?;
+        check(
             (1..=MAX_SMOOTHING_WINDOWS).contains(&self.training.smoothing_windows),
-            "training.smoothing_windows must be 1..={MAX_SMOOTHING_WINDOWS}"
-        );
-        Ok(())
+            "training.smoothing_windows",
+            || format!("must be 1..={MAX_SMOOTHING_WINDOWS}"),
+        )
     }
 
     /// The input set `robot`'s models read (`[training] robot_inputs`, else `inputs`).
@@ -301,11 +370,15 @@ impl TrainerConfig {
 
     /// This config with `training` in place of its own (what a rollout's trainings read),
     /// checked as a whole; the input sets stay this config's.
-    pub fn with_training(&self, training: &TrainingSettings) -> anyhow::Result<TrainerConfig> {
+    pub fn with_training(
+        &self,
+        training: &TrainingSettings,
+    ) -> Result<TrainerConfig, InvalidSetting> {
         let config = TrainerConfig {
             training: TrainingSettings {
                 inputs: self.training.inputs,
                 robot_inputs: self.training.robot_inputs.clone(),
+                nice: self.training.nice,
                 ..training.clone()
             },
             ..self.clone()

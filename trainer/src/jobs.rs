@@ -6,10 +6,10 @@ use sentinel_protocol::clock::unix_now_ns;
 use sentinel_dataset::Frames;
 use sentinel_model::calibration::ScoringOptions;
 use sentinel_model::inference::Sampling;
-use sentinel_model::pipeline::{fit, FitOptions, TrainedModel};
+use sentinel_model::pipeline::{fit, FitError, FitOptions, TrainedModel};
 use sentinel_model::training::no_progress;
 use sentinel_model::Device;
-use sentinel_protocol::bundle::{UnsignedBundle, VerifyPolicy};
+use sentinel_protocol::bundle::{BundleError, UnsignedBundle, VerifyPolicy};
 use sentinel_protocol::{InputSet, ModelBundle, RobotId, TrainerKey, TrustedKeys};
 
 use crate::config::{Backend, TrainerConfig};
@@ -27,16 +27,33 @@ pub struct Published {
     pub model: TrainedModel,
 }
 
+/// Why a job produced no version.
+#[derive(Debug, thiserror::Error)]
+pub enum JobError {
+    /// The backend asked for is not in this build.
+    #[error(
+        "--backend wgpu needs a trainer built with `--features wgpu` (see scripts/check-gpu.sh)"
+    )]
+    BackendNotBuilt,
+    /// Training refused the data.
+    #[error("training: {0}")]
+    Fit(#[from] FitError),
+    /// The bundle could not be made, or the old one to roll back to does not verify.
+    #[error("bundle: {0}")]
+    Bundle(#[from] BundleError),
+    /// The settings a rollout trains with are out of range.
+    #[error("settings: {0}")]
+    Settings(#[from] crate::invalid_setting::InvalidSetting),
+}
+
 /// The burn device of a backend.
-pub fn device(backend: Backend) -> anyhow::Result<Device> {
+pub fn device(backend: Backend) -> Result<Device, JobError> {
     match backend {
         Backend::Cpu => Ok(sentinel_model::cpu_device()),
         #[cfg(feature = "wgpu")]
         Backend::Wgpu => Ok(sentinel_model::gpu_device()),
         #[cfg(not(feature = "wgpu"))]
-        Backend::Wgpu => anyhow::bail!(
-            "--backend wgpu needs a trainer built with `--features wgpu` (see scripts/check-gpu.sh)"
-        ),
+        Backend::Wgpu => Err(JobError::BackendNotBuilt),
     }
 }
 
@@ -69,6 +86,51 @@ pub fn fit_options(config: &TrainerConfig, inputs: InputSet) -> FitOptions {
         })
 }
 
+/// Makes the thread pool that training runs on (rayon's, which burn's CPU backend and the
+/// sharded steps use) yield at `nice`: its threads set their level as they start. Called once,
+/// before the first training; a pool built before (by another user in the process) keeps its
+/// level, which is logged.
+pub fn yield_training_pool(nice: i32) {
+    if nice == 0 {
+        return;
+    }
+    let built = rayon::ThreadPoolBuilder::new()
+        .thread_name(|i| format!("training-{i}"))
+        .start_handler(move |_| {
+            if let Err(e) = sentinel_telemetry::priority::set_current_thread_nice(nice) {
+                tracing::warn!(nice, error = %e, "a training thread keeps its nice level");
+            }
+        })
+        .build_global();
+    if let Err(e) = built {
+        tracing::warn!(nice, error = %e, "training threads keep their nice level");
+    }
+}
+
+/// Runs `work` (a training) on a thread of its own at `nice`, so the level never leaks into
+/// threads that do other work; `None` if the work panicked.
+pub async fn on_training_thread<T: Send + 'static>(
+    nice: i32,
+    work: impl FnOnce() -> T + Send + 'static,
+) -> Option<T> {
+    let (done, result) = tokio::sync::oneshot::channel();
+    let spawned = std::thread::Builder::new()
+        .name("training".into())
+        .spawn(move || {
+            if let Err(e) = sentinel_telemetry::priority::set_current_thread_nice(nice) {
+                tracing::warn!(nice, error = %e, "the training thread keeps its nice level");
+            }
+            done.send(work()).ok();
+        });
+    match spawned {
+        Ok(_) => result.await.ok(),
+        Err(e) => {
+            tracing::error!(error = %e, "starting a training thread");
+            None
+        }
+    }
+}
+
 /// Trains, calibrates and signs version `version` of `robot` on `cycles`; `joints` are the
 /// robot's joint names in axis order where its chunks named them (a ROS 2 robot), which the
 /// bundle then names.
@@ -82,7 +144,7 @@ pub fn train_version(
     config: &TrainerConfig,
     key: &TrainerKey,
     device: &Device,
-) -> anyhow::Result<Published> {
+) -> Result<Published, JobError> {
     let options = fit_options(config, config.inputs_of(robot));
     let normal: Vec<&Frames> = cycles.iter().collect();
     let mut model = fit(&normal, &options, device, &no_progress)?;
@@ -117,7 +179,7 @@ pub fn rollback_version(
     version: u64,
     key: &TrainerKey,
     trusted: &TrustedKeys,
-) -> anyhow::Result<(VersionRecord, Vec<u8>)> {
+) -> Result<(VersionRecord, Vec<u8>), JobError> {
     let old = ModelBundle::from_bytes(old_bundle)?.verify(trusted, &VerifyPolicy::default())?;
     let mut manifest = old.manifest.clone();
     let rollback_of = manifest.version;

@@ -3,20 +3,63 @@
 use std::io::Write;
 use std::path::Path;
 
-use anyhow::{bail, Context};
+use std::path::PathBuf;
+
+use sentinel_protocol::signing::KeyError;
 use sentinel_protocol::TrainerKey;
 
+/// Why a key file cannot be written or read.
+#[derive(Debug, thiserror::Error)]
+pub enum KeyFileError {
+    /// A key is there already and replacing it was not asked for.
+    #[error("{} exists; pass --force to replace it (agents trusting the old key will reject new bundles)", path.display())]
+    Exists {
+        /// The key file.
+        path: PathBuf,
+    },
+    /// The system's random source failed.
+    #[error("generating a key: {0}")]
+    Generate(#[source] KeyError),
+    /// Writing the file failed.
+    #[error("writing {}: {source}", path.display())]
+    Write {
+        /// The key file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// Reading the file failed.
+    #[error("reading {}: {source}", path.display())]
+    Read {
+        /// The key file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The file does not hold a key.
+    #[error("{}: not a trainer key: {source}", path.display())]
+    NotAKey {
+        /// The key file.
+        path: PathBuf,
+        /// What is wrong with it.
+        source: KeyError,
+    },
+}
+
 /// Generates a key and writes it to `path` (refusing to replace one unless `force`).
-pub fn generate(path: &Path, force: bool) -> anyhow::Result<TrainerKey> {
+pub fn generate(path: &Path, force: bool) -> Result<TrainerKey, KeyFileError> {
     if path.exists() && !force {
-        bail!(
-            "{} exists; pass --force to replace it (agents trusting the old key will reject new bundles)",
-            path.display()
-        );
+        return Err(KeyFileError::Exists {
+            path: path.to_owned(),
+        });
     }
-    let key = TrainerKey::generate()?;
-    write_secret(path, &format!("{}\n", key.to_hex_seed()))
-        .with_context(|| format!("writing {}", path.display()))?;
+    let key = TrainerKey::generate().map_err(KeyFileError::Generate)?;
+    write_secret(path, &format!("{}\n", key.to_hex_seed())).map_err(|source| {
+        KeyFileError::Write {
+            path: path.to_owned(),
+            source,
+        }
+    })?;
     Ok(key)
 }
 
@@ -34,11 +77,15 @@ fn write_secret(path: &Path, text: &str) -> std::io::Result<()> {
 }
 
 /// Reads a key written by [`generate`].
-pub fn read(path: &Path) -> anyhow::Result<TrainerKey> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    TrainerKey::from_hex_seed(text.trim())
-        .map_err(|e| anyhow::anyhow!("{}: not a trainer key: {e}", path.display()))
+pub fn read(path: &Path) -> Result<TrainerKey, KeyFileError> {
+    let text = std::fs::read_to_string(path).map_err(|source| KeyFileError::Read {
+        path: path.to_owned(),
+        source,
+    })?;
+    TrainerKey::from_hex_seed(text.trim()).map_err(|source| KeyFileError::NotAKey {
+        path: path.to_owned(),
+        source,
+    })
 }
 
 #[cfg(test)]

@@ -12,6 +12,7 @@ pub mod admission;
 pub mod config;
 pub mod control;
 pub mod delivery;
+pub mod invalid_setting;
 pub mod jobs;
 pub mod keyfile;
 pub mod metrics;
@@ -25,4 +26,4 @@ pub mod store;
 pub mod trigger;
 
 pub use config::{Backend, Enrollment, TrainerConfig, TrainingSettings, Triggers};
-pub use service::run;
+pub use service::{run, ServiceError};

@@ -199,8 +199,6 @@ fn run_config(args: RunArgs) -> anyhow::Result<TrainerConfig> {
     Ok(c)
 }
 
-/// Sends one control request and prints the trainer's reply; an error when the trainer refused
-/// or nobody answered.
 /// Queries `key` with `payload` through the router the flags name (default
 /// `tcp/127.0.0.1:7447`); every answer's bytes, at least one.
 async fn query(flags: ZenohFlags, key: &str, payload: Vec<u8>) -> anyhow::Result<Vec<Vec<u8>>> {
@@ -209,24 +207,13 @@ async fn query(flags: ZenohFlags, key: &str, payload: Vec<u8>) -> anyhow::Result
         ..ZenohArgs::default()
     };
     flags.apply(&mut zenoh);
-    let session = zenoh::open(zenoh.to_config()?)
+    let session = sentinel_net::session::open(zenoh.to_config()?)
         .await
         .map_err(|e| anyhow::anyhow!("opening zenoh: {e}"))?;
-    let replies = session
-        .get(key)
-        .payload(payload)
-        .timeout(Duration::from_secs(10))
-        .await
-        .map_err(|e| anyhow::anyhow!("query {key}: {e}"))?;
-    let mut answers = Vec::new();
-    while let Ok(reply) = replies.recv_async().await {
-        if let Ok(sample) = reply.result() {
-            answers.push(sample.payload().to_bytes().into_owned());
-        }
-    }
-    session.close().await.ok();
-    anyhow::ensure!(!answers.is_empty(), "no trainer answered on {key}");
-    Ok(answers)
+    let answers =
+        sentinel_net::session::query(&session, key, payload, Duration::from_secs(10)).await;
+    sentinel_net::session::close(&session).await;
+    Ok(answers?)
 }
 
 async fn control(args: ControlArgs, topic: Topic, payload: Vec<u8>) -> anyhow::Result<()> {
@@ -357,7 +344,7 @@ fn main() -> anyhow::Result<()> {
             runtime.block_on(async {
                 let (tx, rx) = tokio::sync::watch::channel(false);
                 sentinel_telemetry::stop_on_signal(tx);
-                sentinel_trainer::run(config, rx).await
+                Ok(sentinel_trainer::run(config, rx).await?)
             })
         }
     }

@@ -26,6 +26,8 @@ use std::fmt;
 use sentinel_protocol::{RobotId, ShadowCounts};
 use serde::{Deserialize, Serialize};
 
+use crate::invalid_setting::{check, InvalidSetting};
+
 /// The `[shadow]` settings: whether retrains go to shadow first, and the promotion rule, for
 /// the fleet, with per-robot exceptions (`[shadow.robots.arm-09]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -111,33 +113,37 @@ impl ShadowPolicy {
     }
 
     /// Checks the fleet's settings and every robot's.
-    pub fn validate(&self) -> anyhow::Result<()> {
+    pub fn validate(&self) -> Result<(), InvalidSetting> {
         self.check()?;
         for robot in self.robots.keys() {
             self.for_robot(robot)
                 .check()
-                .map_err(|e| anyhow::anyhow!("[shadow.robots.{robot}]: {e}"))?;
+                .map_err(|e| e.within(&format!("[shadow.robots.{robot}]")))?;
         }
         Ok(())
     }
 
-    fn check(&self) -> anyhow::Result<()> {
-        let share = |name: &str, v: f64| {
-            anyhow::ensure!(
+    fn check(&self) -> Result<(), InvalidSetting> {
+        for (name, v) in [
+            ("max_flagged_on_normal", self.max_flagged_on_normal),
+            ("min_flags_caught", self.min_flags_caught),
+        ] {
+            check(
                 (0.0..=1.0).contains(&v),
-                "[shadow] {name} = {v}: a share, 0 to 1"
-            );
-            Ok(())
-        };
-        share("max_flagged_on_normal", self.max_flagged_on_normal)?;
-        share("min_flags_caught", self.min_flags_caught)?;
-        anyhow::ensure!(
+                &format!("[shadow] {name}"),
+                || format!("= {v}: a share, 0 to 1"),
+            )?;
+        }
+        check(
             self.min_seconds >= 0.0 && self.max_seconds > self.min_seconds,
-            "[shadow] max_seconds ({}) must be above min_seconds ({})",
-            self.max_seconds,
-            self.min_seconds
-        );
-        Ok(())
+            "[shadow] max_seconds",
+            || {
+                format!(
+                    "({}) must be above min_seconds ({})",
+                    self.max_seconds, self.min_seconds
+                )
+            },
+        )
     }
 }
 

@@ -300,7 +300,8 @@ pub async fn subscribe(
     metrics: Ros2Metrics,
 ) {
     let session =
-        crate::link::open_with_retry(zenoh_config, "ros2", &metrics.session_open_failures).await;
+        crate::link::session::open_with_retry(zenoh_config, "ros2", &metrics.session_open_failures)
+            .await;
     metrics.session_open.set(1);
     let queue_full = metrics.message("queue_full");
     let subscriber = session

@@ -6,7 +6,7 @@ use prometheus_client::registry::Registry;
 use rand::rngs::StdRng;
 use rand::SeedableRng;
 use sentinel_agent::metrics::AgentMetrics;
-use sentinel_agent::scoring::ScoringCore;
+use sentinel_agent::scoring::{Observer, ScoringCore};
 use sentinel_agent::update::{self, Compatibility, LoadedModel};
 use sentinel_agent::{AlarmPolicy, LiveView};
 use sentinel_protocol::bundle::{Manifest, UnsignedBundle};
@@ -47,8 +47,8 @@ pub fn loaded(manifest: Manifest, key: &TrainerKey) -> LoadedModel {
     update::load(&bytes, &TrustedKeys::new([key.public_key()]), &compat, None).unwrap()
 }
 
-/// A scoring core for [`robot`]'s standard torque frames at 100 Hz, counting into `metrics`.
-pub fn core(metrics: AgentMetrics) -> ScoringCore {
+/// A scoring core for [`robot`]'s standard torque frames at 100 Hz.
+pub fn core() -> ScoringCore {
     ScoringCore::new(
         robot(),
         7,
@@ -56,9 +56,12 @@ pub fn core(metrics: AgentMetrics) -> ScoringCore {
         sentinel_protocol::ChannelLayout::STANDARD,
         (LENGTH, STRIDE),
         AlarmPolicy::default(),
-        metrics,
-        Arc::new(LiveView::default()),
     )
+}
+
+/// An observer counting into `metrics` and a view of its own.
+pub fn observer(metrics: AgentMetrics) -> Observer {
+    Observer::new(metrics, Arc::new(LiveView::default()))
 }
 
 /// Metrics of [`robot`], in a registry of their own.

@@ -19,9 +19,11 @@ use sentinel_protocol::{
 use sentinel_scorer::Scorer;
 use serde::Serialize;
 
+mod busy;
 mod engines;
 mod training;
 
+pub use busy::BusyBenchArgs;
 use engines::{burn_latency, summarize, torch_latency, EngineLatency};
 pub use training::TrainingBenchArgs;
 
@@ -33,6 +35,9 @@ pub enum BenchCommand {
     /// Training throughput of the burn model (forward + backward + both AdamW steps) on random
     /// windows of the paper's shapes.
     Training(TrainingBenchArgs),
+    /// Scoring latency with every core busy (a CPU hog per core), under each placement of
+    /// the scoring thread (`[scoring]`: core, nice, SCHED_FIFO) and without, side by side.
+    Busy(BusyBenchArgs),
 }
 
 /// Options of `sentinel bench scorer`.
@@ -81,6 +86,21 @@ struct LatencyReport {
     side_by_side: Vec<EngineLatency>,
 }
 
+/// The machine's CPU as `/proc/cpuinfo` names it, with its core count: absolute figures
+/// are only meaningful with it.
+fn cpu_model() -> String {
+    let cores = std::thread::available_parallelism().map_or(0, usize::from);
+    let model = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|text| {
+            text.lines()
+                .find_map(|l| l.strip_prefix("model name"))
+                .map(|rest| rest.trim_start_matches([' ', '\t', ':']).to_owned())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    format!("{model}, {cores} cores")
+}
+
 /// A bundle with random weights reading `inputs`, scored as that configuration ships: the
 /// torques alone with the paper's total error, a conditioned model with the recommended rule
 /// (whose per-channel statistics cost time per window too).
@@ -117,12 +137,7 @@ fn measure(
     stride_s: f64,
 ) -> anyhow::Result<LatencyReport> {
     let mut scorer = Scorer::from_bundle(bundle)?;
-    let len = scorer.steps() * scorer.inputs();
-    let mut rng = StdRng::seed_from_u64(7);
-    // A pool of distinct windows, so caches see realistic, changing inputs.
-    let pool: Vec<Vec<f32>> = (0..64)
-        .map(|_| (0..len).map(|_| rng.gen_range(-40.0..40.0)).collect())
-        .collect();
+    let pool = window_pool(&scorer);
     let mut sink = 0.0f32;
     for w in pool.iter().cycle().take(200) {
         sink += scorer.score(w)?.score;
@@ -273,6 +288,7 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
     let args = match cmd {
         BenchCommand::Scorer(args) => *args,
         BenchCommand::Training(args) => return training::bench_training(args),
+        BenchCommand::Busy(args) => return busy::bench_busy(args),
     };
     anyhow::ensure!(args.windows >= 100, "--windows must be at least 100");
     let mut reports = Vec::new();
@@ -352,4 +368,14 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
             .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
+}
+
+/// 64 distinct random windows of `scorer`'s shape (seeded), so caches see realistic, changing
+/// inputs.
+pub(crate) fn window_pool(scorer: &Scorer) -> Vec<Vec<f32>> {
+    let len = scorer.steps() * scorer.inputs();
+    let mut rng = StdRng::seed_from_u64(7);
+    (0..64)
+        .map(|_| (0..len).map(|_| rng.gen_range(-40.0..40.0)).collect())
+        .collect()
 }

@@ -145,7 +145,9 @@ fn prepare_data_dir(
 }
 
 /// Waits up to 15 s for the trainer to stop (told already), logging how it ended.
-async fn stop_trainer(trainer: tokio::task::JoinHandle<anyhow::Result<()>>) {
+async fn stop_trainer(
+    trainer: tokio::task::JoinHandle<Result<(), sentinel_trainer::ServiceError>>,
+) {
     match tokio::time::timeout(Duration::from_secs(15), trainer).await {
         Ok(Ok(Err(e))) => tracing::warn!(error = %e, "the trainer ended with an error"),
         Err(_) => tracing::warn!("the trainer did not stop within 15 s"),
@@ -192,7 +194,7 @@ async fn start_router(
             &pki_dir,
             &args.fleet,
             fleet_robots,
-            30,
+            time::Duration::days(30),
             time::OffsetDateTime::now_utc(),
         )?;
         let router = ZenohArgs {
@@ -253,13 +255,13 @@ fn trainer_config(
         },
         // Shadow periods a demo can wait for: 100 windows (50 s of a robot at real time) and
         // 30 s of wall time over the speed-up. The fast preset's small calibration sets get a
-        // 2 % budget; drift retrains are meant to stop production's drift flags, so missing
-        // them is no reason to reject (the deployed default requires half).
+        // 2 % budget. The catch rule is the product's: a retrain of a robot whose faults
+        // production flags must flag half of them too, so the fault-injected robot's drift
+        // retrain is rejected while the healthy robots' retrains are promoted.
         shadow: sentinel_trainer::promotion::ShadowPolicy {
             min_windows: 100,
             min_seconds: 30.0 / args.speed.max(1.0),
             max_flagged_on_normal: 0.02,
-            min_flags_caught: 0.0,
             ..Default::default()
         },
         rollout: sentinel_trainer::rollout::RolloutSettings {

@@ -122,18 +122,16 @@ pub async fn rollout(
     command: RolloutCommand,
 ) -> Result<Option<RolloutView>, String> {
     let payload = encode(&RolloutRequest { command }).map_err(|e| e.to_string())?;
-    let replies = session
-        .get(rollout_key(fleet))
-        .payload(payload)
-        .timeout(Duration::from_secs(5))
-        .await
-        .map_err(|e| e.to_string())?;
-    let reply = replies
-        .recv_async()
-        .await
-        .map_err(|_| "no trainer answered".to_owned())?;
-    let sample = reply.result().map_err(|e| format!("{e:?}"))?;
-    match decode::<RolloutReply>(&sample.payload().to_bytes()).map_err(|e| e.to_string())? {
+    let answers = sentinel_net::session::query(
+        session,
+        &rollout_key(fleet),
+        payload,
+        Duration::from_secs(5),
+    )
+    .await
+    .map_err(|e| e.to_string())?;
+    let answer = answers.first().map(Vec::as_slice).unwrap_or_default();
+    match decode::<RolloutReply>(answer).map_err(|e| e.to_string())? {
         RolloutReply::Status(view) => Ok(view),
         RolloutReply::Refused(why) => Err(why),
     }

@@ -5,7 +5,7 @@
 //! Each is a burn backend extension implemented for the `flex` CPU backend, with and without
 //! autodiff; on other backends (wgpu) the public functions fall back to the same computation
 //! composed from tensor ops, so the model runs everywhere and the fusion is only an acceleration.
-//! The composed forms are the reference `model/tests/fused.rs` checks values and gradients
+//! The composed forms are the reference `model/tests/model/fused.rs` checks values and gradients
 //! against.
 //!
 //! - [`recurrence`]: the step-by-step part of an LSTM layer (gates, cell, `h W_hhᵀ`).

@@ -12,7 +12,7 @@
 //!   backpropagation through time written out (the gate derivatives of PyTorch's LSTM);
 //! - on any other backend (wgpu) [`lstm_recurrence`] falls back to [`composed_recurrence`].
 //!
-//! The composed path stays the reference: `model/tests/fused.rs` checks values and every
+//! The composed path stays the reference: `model/tests/model/fused.rs` checks values and every
 //! gradient of the fused path against it.
 
 use std::sync::Arc;

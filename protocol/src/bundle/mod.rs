@@ -21,7 +21,7 @@ mod weights;
 pub use architecture::{expected_tensors, Architecture, MadeMask, TensorSpec, WindowSpec};
 pub use error::BundleError;
 pub use manifest::{Calibration, Manifest, Normalization, TrainingSummary};
-pub use verify::{ModelBundle, UnsignedBundle, VerifiedBundle, VerifyPolicy};
+pub use verify::{BundleView, ModelBundle, UnsignedBundle, VerifiedBundle, VerifyPolicy};
 pub use weights::{Tensor, Weights};
 
 /// Domain separation for bundle signatures: a signature made for anything else (another message

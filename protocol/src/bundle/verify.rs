@@ -1,6 +1,7 @@
 //! Signing and verification: an unsigned bundle becomes a signed [`ModelBundle`], and only a
 //! verified one hands out its weights.
 
+use curve25519_dalek::edwards::CompressedEdwardsY;
 use ed25519_dalek::{Signature, Signer};
 use serde::{Deserialize, Serialize};
 
@@ -98,13 +99,17 @@ pub struct ModelBundle {
     signature: Vec<u8>,
 }
 
+fn check_key_lengths(signer: &[u8], signature: &[u8]) -> Result<(), InvalidMessage> {
+    check_len("signer", 32, signer.len())?;
+    check_len("signature", 64, signature.len())
+}
+
 impl Message for ModelBundle {
     const KIND: MessageKind = MessageKind::ModelBundle;
     const LIMITS: DecodeLimits = DecodeLimits::BUNDLE;
 
     fn validate(&self) -> Result<(), InvalidMessage> {
-        check_len("signer", 32, self.signer.len())?;
-        check_len("signature", 64, self.signature.len())
+        check_key_lengths(&self.signer, &self.signature)
     }
 }
 
@@ -141,15 +146,86 @@ impl ModelBundle {
         Ok(codec::decode_with_limits(bytes, limits)?)
     }
 
+    /// This bundle's parts, borrowed: what every check below runs on.
+    pub fn view(&self) -> BundleView<'_> {
+        BundleView {
+            manifest: &self.manifest,
+            weights: &self.weights,
+            signer: &self.signer,
+            signature: &self.signature,
+        }
+    }
+
+    /// [`BundleView::signer`].
+    pub fn signer(&self) -> Result<PublicKey, BundleError> {
+        self.view().signer()
+    }
+
+    /// [`BundleView::unverified_manifest`].
+    pub fn unverified_manifest(&self) -> Result<Manifest, BundleError> {
+        self.view().unverified_manifest()
+    }
+
+    /// [`BundleView::min_format`].
+    pub fn min_format(&self) -> Result<u8, BundleError> {
+        self.view().min_format()
+    }
+
+    /// [`BundleView::claimed_identity`].
+    pub fn claimed_identity(&self) -> Option<(RobotId, u64)> {
+        self.view().claimed_identity()
+    }
+
+    /// [`BundleView::verify`].
+    pub fn verify(
+        &self,
+        trusted: &TrustedKeys,
+        policy: &VerifyPolicy,
+    ) -> Result<VerifiedBundle, BundleError> {
+        self.view().verify(trusted, policy)
+    }
+}
+
+/// A signed bundle as it lies in a received payload: its parts borrowed from the payload,
+/// nothing copied and nothing trusted. An agent checks a bundle this way, so a forged 64 MiB
+/// bundle costs it the payload and nothing more before the signature refuses it; the
+/// signature is checked over the parts where they lie (streamed into the hash, never joined).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+pub struct BundleView<'a> {
+    manifest: &'a [u8],
+    weights: &'a [u8],
+    signer: &'a [u8],
+    signature: &'a [u8],
+}
+
+impl<'a> codec::Decode<'a> for BundleView<'a> {
+    const KIND: MessageKind = MessageKind::ModelBundle;
+
+    fn validate(&self) -> Result<(), InvalidMessage> {
+        check_key_lengths(self.signer, self.signature)
+    }
+
+    // A bundle has no extension fields: those of a newer sender are skipped, as for
+    // [`ModelBundle`].
+    fn read_extensions(
+        &mut self,
+        _fields: &mut codec::ExtensionReader<'_>,
+    ) -> Result<(), codec::DecodeError> {
+        Ok(())
+    }
+}
+
+impl<'a> BundleView<'a> {
+    /// Parses the wire encoding under [`DecodeLimits::BUNDLE`] without copying its parts.
+    pub fn from_bytes(bytes: &'a [u8]) -> Result<Self, BundleError> {
+        Ok(codec::decode_with_limits(bytes, DecodeLimits::BUNDLE)?)
+    }
+
     /// The signer's public key as stated in the bundle (not yet checked).
     pub fn signer(&self) -> Result<PublicKey, BundleError> {
-        let bytes: [u8; 32] =
-            self.signer
-                .as_slice()
-                .try_into()
-                .map_err(|_| BundleError::Malformed {
-                    detail: format!("signer key has {} bytes, expected 32", self.signer.len()),
-                })?;
+        let bytes: [u8; 32] = self.signer.try_into().map_err(|_| BundleError::Malformed {
+            detail: format!("signer key has {} bytes, expected 32", self.signer.len()),
+        })?;
         PublicKey::from_bytes(&bytes).map_err(|_| BundleError::UntrustedKey {
             signer: hex::encode(bytes),
         })
@@ -158,23 +234,49 @@ impl ModelBundle {
     /// The manifest WITHOUT checking the signature: for display and for naming the version in a
     /// rejection ack. Never act on it.
     pub fn unverified_manifest(&self) -> Result<Manifest, BundleError> {
-        decode_manifest(&self.manifest)
+        decode_manifest(self.manifest)
     }
 
     /// The oldest format whose agents can run this bundle's model ([`Manifest::min_format`]),
     /// NOT checked: for a trainer deciding what an agent of an older format can be sent.
     pub fn min_format(&self) -> Result<u8, BundleError> {
-        Ok(decode_manifest(&self.manifest)?.min_format)
+        Ok(decode_manifest(self.manifest)?.min_format)
     }
 
     /// The robot and version the manifest claims, NOT checked: read from its first two fields
     /// only, so none of its lists is decoded and a hostile manifest costs nothing before
-    /// [`ModelBundle::verify`] has checked the signature. For naming the version in a
+    /// [`BundleView::verify`] has checked the signature. For naming the version in a
     /// rejection ack; never act on it.
     pub fn claimed_identity(&self) -> Option<(RobotId, u64)> {
-        postcard::take_from_bytes::<(RobotId, u64)>(&self.manifest)
+        postcard::take_from_bytes::<(RobotId, u64)>(self.manifest)
             .ok()
             .map(|(identity, _)| identity)
+    }
+
+    /// The signature over domain, manifest and weights, with `verify_strict`'s rules (a
+    /// small-order R is refused; the signer's key is a trusted one, so never weak), hashed
+    /// part by part instead of over a joined copy.
+    fn check_signature(&self, signer: &PublicKey) -> Result<(), BundleError> {
+        let signature =
+            Signature::from_slice(self.signature).map_err(|_| BundleError::BadSignature)?;
+        let small_order_r = CompressedEdwardsY(signature.r_bytes().to_owned())
+            .decompress()
+            .is_none_or(|r| r.is_small_order());
+        if small_order_r || signer.0.is_weak() {
+            return Err(BundleError::BadSignature);
+        }
+        let mut hashed = signer
+            .0
+            .verify_stream(&signature)
+            .map_err(|_| BundleError::BadSignature)?;
+        hashed.update(SIGNATURE_DOMAIN);
+        hashed.update((self.manifest.len() as u64).to_le_bytes());
+        hashed.update(self.manifest);
+        hashed.update((self.weights.len() as u64).to_le_bytes());
+        hashed.update(self.weights);
+        hashed
+            .finalize_and_verify()
+            .map_err(|_| BundleError::BadSignature)
     }
 
     /// Checks signer, signature, manifest, fleet, robot, version and every tensor, in that order; only
@@ -190,14 +292,9 @@ impl ModelBundle {
                 signer: signer.to_string(),
             });
         }
-        let signature =
-            Signature::from_slice(&self.signature).map_err(|_| BundleError::BadSignature)?;
-        signer
-            .0
-            .verify_strict(&signed_message(&self.manifest, &self.weights), &signature)
-            .map_err(|_| BundleError::BadSignature)?;
+        self.check_signature(&signer)?;
 
-        let manifest = decode_manifest(&self.manifest)?;
+        let manifest = decode_manifest(self.manifest)?;
         // Before the manifest's checks: a newer format's model may hold what this build
         // would call invalid.
         if manifest.min_format > FORMAT_VERSION {
@@ -232,7 +329,7 @@ impl ModelBundle {
                 });
             }
         }
-        let weights = Weights::from_safetensors(&self.weights)?;
+        let weights = Weights::from_safetensors(self.weights)?;
         weights.check(
             &manifest.architecture,
             manifest.channels.len(),

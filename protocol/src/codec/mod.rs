@@ -27,7 +27,7 @@
 //! and never name the serializer.
 
 use serde::de::DeserializeOwned;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 mod checks;
 mod error;
@@ -114,6 +114,30 @@ pub trait Message: Serialize + DeserializeOwned {
     }
 }
 
+/// What [`decode_with_limits`] needs of what it decodes: every [`Message`], and a borrowed
+/// view of one whose fields point into the payload (a bundle's 64 MiB of weights is then
+/// checked where it lies, not copied first).
+pub trait Decode<'a>: Deserialize<'a> {
+    /// The kind byte expected in the header.
+    const KIND: MessageKind;
+    /// [`Message::validate`].
+    fn validate(&self) -> Result<(), InvalidMessage>;
+    /// [`Message::read_extensions`].
+    fn read_extensions(&mut self, fields: &mut ExtensionReader<'_>) -> Result<(), DecodeError>;
+}
+
+impl<'a, M: Message> Decode<'a> for M {
+    const KIND: MessageKind = <M as Message>::KIND;
+
+    fn validate(&self) -> Result<(), InvalidMessage> {
+        Message::validate(self)
+    }
+
+    fn read_extensions(&mut self, fields: &mut ExtensionReader<'_>) -> Result<(), DecodeError> {
+        Message::read_extensions(self, fields)
+    }
+}
+
 /// Encodes a message in this build's format ([`FORMAT_VERSION`]) after checking its
 /// invariants, so a sender cannot put on the wire what every receiver would reject.
 pub fn encode<M: Message>(message: &M) -> Result<Vec<u8>, InvalidMessage> {
@@ -134,16 +158,16 @@ pub fn encode_as<M: Message>(message: &M, target: u8) -> Result<Vec<u8>, EncodeE
     if !(OLDEST_FORMAT..=FORMAT_VERSION).contains(&target) {
         return Err(EncodeError::UnsupportedVersion { target });
     }
-    message.validate()?;
+    Message::validate(message)?;
     let needs = message.required_format();
     if needs > target {
         return Err(EncodeError::NeedsFormat {
-            kind: M::KIND,
+            kind: <M as Message>::KIND,
             needs,
             target,
         });
     }
-    let header = vec![MAGIC[0], MAGIC[1], target, M::KIND as u8];
+    let header = vec![MAGIC[0], MAGIC[1], target, <M as Message>::KIND as u8];
     let body = postcard::to_extend(message, header)
         .expect("postcard serializes our messages into a Vec without failure: no maps, no unsized sequences");
     if target < EXTENSIBLE_FORMAT {
@@ -177,12 +201,12 @@ pub fn decode<M: Message>(bytes: &[u8]) -> Result<M, DecodeError> {
     decode_with_limits(bytes, M::LIMITS)
 }
 
-/// Decodes a message under explicit limits.
-pub fn decode_with_limits<M: Message>(
-    bytes: &[u8],
+/// Decodes a message (or a view borrowing from `bytes`, [`Decode`]) under explicit limits.
+pub fn decode_with_limits<'a, M: Decode<'a>>(
+    bytes: &'a [u8],
     limits: DecodeLimits,
 ) -> Result<M, DecodeError> {
-    let kind = M::KIND;
+    let kind = <M as Decode<'a>>::KIND;
     if bytes.len() > limits.max_payload_bytes {
         return Err(DecodeError::Oversized {
             size: bytes.len(),

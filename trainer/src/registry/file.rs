@@ -10,7 +10,7 @@
 //! older trainer must not rebuild over what a newer one wrote.
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use sentinel_protocol::{ModelBundle, RobotId};
 use serde::{Deserialize, Serialize};
@@ -103,8 +103,15 @@ pub fn write_file(path: &Path, robots: &Robots) -> Result<(), RegistryError> {
     write_atomic(path, &bytes)
 }
 
-/// Every robot's versions as the bundle files under `bundles/` name them (`<robot>/vNNNNNN.bundle`);
-/// the highest is current (every publish, a rollback too, adds the highest number).
+/// The file beside a bundle saying its version went to production (`vNNNNNN.promoted`).
+pub(super) fn promoted_marker(bundle: &Path) -> PathBuf {
+    bundle.with_extension("promoted")
+}
+
+/// Every robot's versions as the bundle files under `bundles/` name them
+/// (`<robot>/vNNNNNN.bundle`); the highest that went to production ([`promoted_marker`]) is
+/// current, so a rejected or never-promoted candidate never is. A robot directory with no marker
+/// at all was written before markers existed: its highest bundle is current, as it was then.
 pub(super) fn rebuild(bundles: &Path) -> Robots {
     let mut robots = BTreeMap::new();
     let Ok(entries) = std::fs::read_dir(bundles) else {
@@ -137,12 +144,21 @@ pub(super) fn rebuild(bundles: &Path) -> Robots {
             continue;
         };
         let dir = entry.path();
+        let bundle = |version: u64| dir.join(format!("v{version:06}.bundle"));
+        let promoted = versions
+            .iter()
+            .copied()
+            .filter(|v| promoted_marker(&bundle(*v)).exists())
+            .max();
+        if promoted.is_none() {
+            tracing::warn!(%robot, version = last, "no version marked as promoted (bundles written before markers): the highest is current");
+        }
         let record = RobotRecord {
             versions: versions
                 .into_iter()
-                .map(|version| recovered(&dir.join(format!("v{version:06}.bundle")), version))
+                .map(|version| recovered(&bundle(version), version))
                 .collect(),
-            current: Some(last),
+            current: Some(promoted.unwrap_or(last)),
             reserved: last,
             candidate: None,
         };

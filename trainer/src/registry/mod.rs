@@ -218,8 +218,9 @@ impl Registry {
         record: VersionRecord,
         bundle: &[u8],
     ) -> Result<bool, RegistryError> {
-        self.store_bundle(robot, record.version, bundle)?;
-        self.commit(robot, |r| {
+        let version = record.version;
+        self.store_bundle(robot, version, bundle)?;
+        let current = self.commit(robot, |r| {
             let current = r.current.is_none_or(|c| c < record.version);
             if current {
                 r.current = Some(record.version);
@@ -228,7 +229,22 @@ impl Registry {
             r.versions.push(record);
             r.versions.sort_by_key(|v| v.version);
             current
-        })
+        })?;
+        if current {
+            self.mark_promoted(robot, version)?;
+        }
+        Ok(current)
+    }
+
+    /// Notes beside its bundle that `version` went to production, so that a registry rebuilt
+    /// from the bundle files ([`file::rebuild`]) makes the highest of those current, never a
+    /// candidate that was rejected or never promoted. Written after the registry commit: a
+    /// crash between the two costs only a rebuild's choice of an older production version.
+    fn mark_promoted(&self, robot: &RobotId, version: u64) -> Result<(), RegistryError> {
+        file::write_atomic(
+            &file::promoted_marker(&self.bundle_path(robot, version)),
+            b"",
+        )
     }
 
     /// Adds a version in shadow: stored and registered, not current. A candidate it replaces
@@ -289,17 +305,7 @@ impl Registry {
         version: u64,
         now_ns: u64,
     ) -> Result<bool, RegistryError> {
-        if self.robots.get(robot).and_then(|r| r.candidate) != Some(version) {
-            return Ok(false);
-        }
-        self.commit(robot, |r| {
-            r.candidate = None;
-            settle(r, version, now_ns, None);
-            if r.current.is_none_or(|c| c < version) {
-                r.current = Some(version);
-            }
-            true
-        })
+        self.settle_candidate(robot, version, now_ns, None)
     }
 
     /// Rejects the candidate `version` with `reason`. False when it is not the robot's
@@ -311,14 +317,34 @@ impl Registry {
         reason: String,
         now_ns: u64,
     ) -> Result<bool, RegistryError> {
+        self.settle_candidate(robot, version, now_ns, Some(reason))
+    }
+
+    /// Ends the shadow of candidate `version`: promoted (no `rejection`: it becomes current
+    /// unless a higher version already is) or rejected. False when it is not the robot's
+    /// candidate (any more).
+    fn settle_candidate(
+        &mut self,
+        robot: &RobotId,
+        version: u64,
+        now_ns: u64,
+        rejection: Option<String>,
+    ) -> Result<bool, RegistryError> {
         if self.robots.get(robot).and_then(|r| r.candidate) != Some(version) {
             return Ok(false);
         }
+        let promoted = rejection.is_none();
         self.commit(robot, |r| {
             r.candidate = None;
-            settle(r, version, now_ns, Some(reason));
-            true
-        })
+            settle(r, version, now_ns, rejection);
+            if promoted && r.current.is_none_or(|c| c < version) {
+                r.current = Some(version);
+            }
+        })?;
+        if promoted {
+            self.mark_promoted(robot, version)?;
+        }
+        Ok(true)
     }
 
     /// Records an agent's verdict on a version.
@@ -619,6 +645,41 @@ mod tests {
             std::fs::read(&path).unwrap(),
             br#"{"schema": 99, "robots": {}}"#
         );
+    }
+
+    #[test]
+    fn a_rebuilt_registry_makes_the_highest_promoted_version_current_never_a_rejected_candidate() {
+        let dir = tempfile::tempdir().unwrap();
+        let arm = id("arm-01");
+        {
+            let mut r = Registry::open(dir.path()).unwrap();
+            let v1 = r.reserve(&arm).unwrap();
+            r.add(&arm, record(v1), b"v1").unwrap();
+            // v2 promoted from shadow, v3 rejected, v4 still in shadow.
+            for (v, promote) in [(2, Some(true)), (3, Some(false)), (4, None)] {
+                assert_eq!(r.reserve(&arm).unwrap(), v);
+                r.add_candidate(&arm, record(v), b"candidate", 10).unwrap();
+                match promote {
+                    Some(true) => assert!(r.promote(&arm, v, 20).unwrap()),
+                    Some(false) => {
+                        assert!(r.reject_candidate(&arm, v, "flags".into(), 20).unwrap())
+                    }
+                    None => {}
+                }
+            }
+            assert_eq!(r.robot(&arm).unwrap().current, Some(2));
+        }
+        std::fs::write(dir.path().join(file::FILE_NAME), b"torn").unwrap();
+        let mut r = Registry::open(dir.path()).unwrap();
+        assert!(r.recovery().quarantined.is_some());
+        let record = r.robot(&arm).unwrap();
+        assert_eq!(
+            record.current,
+            Some(2),
+            "the highest promoted, not v3 or v4"
+        );
+        assert_eq!(record.versions.len(), 4, "every bundle kept");
+        assert_eq!(r.reserve(&arm).unwrap(), 5, "numbers stay unique");
     }
 
     #[test]

@@ -292,3 +292,49 @@ fn a_restart_starts_lost_trainings_again_and_abort_undoes_everything() {
     );
     assert!(r.abort("again").is_err());
 }
+
+/// The canary goes live at `now` and raises 3 alarms in the next 5 s, on a fleet whose alarm
+/// history starts empty (a restarted trainer's); the phase after.
+fn three_alarms_after_a_restart(r: &mut Rollout, s: &RolloutSettings, now: u64) -> RolloutPhase {
+    let mut fleet = Fleet::default();
+    r.advance(s, &fleet, now);
+    go_live(r, &mut fleet, &[id(1)], now);
+    r.advance(s, &fleet, now);
+    fleet
+        .alarms
+        .insert(id(1), vec![now + S, now + 2 * S, now + 3 * S]);
+    r.advance(s, &fleet, now + 5 * S);
+    r.phase
+}
+
+#[test]
+fn the_alarm_baseline_noted_at_the_start_survives_a_restart_that_forgets_the_history() {
+    let s = RolloutSettings {
+        baseline_s: 60.0,
+        ..settings()
+    };
+    let now = 1000 * S;
+    // arm-01 alarmed 20 times in the minute before the rollout: a noisy robot, so 3 alarms in
+    // the 5 s after going live are no jump.
+    let mut fleet = Fleet::default();
+    let before: Vec<u64> = (0..20).map(|k| now - 60 * S + k * S).collect();
+    fleet.alarms.insert(id(1), before);
+    let mut r = ten();
+    r.note_baseline(&s, &fleet);
+    assert_eq!(r.baseline_alarms.as_ref().unwrap()[&id(1)], 20);
+    // Written and read back as a restarted trainer does.
+    let mut r: Rollout = serde_json::from_slice(&serde_json::to_vec(&r).unwrap()).unwrap();
+    let phase = three_alarms_after_a_restart(&mut r, &s, now);
+    assert_ne!(
+        phase,
+        RolloutPhase::Paused,
+        "no jump against 20 a minute before: {}",
+        r.reason
+    );
+    // Without the noted baseline the same restart reads a quiet day and pauses.
+    let mut forgetful = ten();
+    assert_eq!(
+        three_alarms_after_a_restart(&mut forgetful, &s, now),
+        RolloutPhase::Paused
+    );
+}

@@ -55,7 +55,9 @@ impl Inadmissible {
 
 /// The admit step every handler shares: decodes `payload` (from `key`) strictly, believes it
 /// only when [`Admission`] does (the key's robot is the payload's, of this fleet, enrolled, and
-/// `also` agrees), notes the sender's wire format, and logs a refusal (the caller counts it).
+/// `also` agrees), notes the sender's wire format, and logs a refusal (the caller counts it):
+/// the first few of each key and reason, then one in a thousand, so a robot sending garbage
+/// cannot fill the trainer's journal.
 pub(super) fn admit<M: AgentMessage>(
     shared: &Shared,
     key: &str,
@@ -63,7 +65,9 @@ pub(super) fn admit<M: AgentMessage>(
     also: impl FnOnce(&mut Admission, &M) -> Result<(), Refusal>,
 ) -> Result<M, Inadmissible> {
     let message: M = decode(payload).map_err(|e| {
-        tracing::warn!(key, error = %e, "malformed {}", M::WHAT);
+        if let Some(nth) = lock(&shared.refusal_log).note(&format!("{key} malformed")) {
+            tracing::warn!(key, error = %e, nth, "malformed {}", M::WHAT);
+        }
         Inadmissible::Malformed(e.reason())
     })?;
     let admitted = {
@@ -73,7 +77,10 @@ pub(super) fn admit<M: AgentMessage>(
             .and_then(|()| also(&mut admission, &message))
     };
     if let Err(refusal) = admitted {
-        tracing::warn!(key, robot = %message.robot(), %refusal, "{} refused", M::WHAT);
+        let kind = format!("{key} {}", refusal.label());
+        if let Some(nth) = lock(&shared.refusal_log).note(&kind) {
+            tracing::warn!(key, robot = %message.robot(), %refusal, nth, "{} refused", M::WHAT);
+        }
         return Err(Inadmissible::Refused(refusal.label()));
     }
     shared.heard(message.robot(), payload);
@@ -126,7 +133,11 @@ pub(super) fn on_chunk(shared: &Shared, key: &str, payload: &[u8]) -> Option<Sto
             }
         }
         Ok((Err(e), _, _)) => {
-            tracing::error!(%robot, error = %e, "storing a chunk failed");
+            // A full disk fails every chunk: the first few per robot and then one in a
+            // thousand reach the journal (the counters below count every one).
+            if let Some(nth) = lock(&shared.refusal_log).note(&format!("{robot} store write")) {
+                tracing::error!(%robot, error = %e, nth, "storing a chunk failed");
+            }
             shared.metrics.refused("store");
             shared.metrics.store_write_failures.inc();
         }

@@ -19,7 +19,6 @@ use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use anyhow::{anyhow, Context};
 use prometheus_client::registry::Registry as MetricsRegistry;
 use sentinel_model::data::Windowing;
 use sentinel_model::pipeline::TrainedModel;
@@ -48,6 +47,7 @@ use crate::scheduler::{next_trigger, restored_instant, Next, TrainingQueue};
 use crate::store::{Refused, RobotStore};
 use crate::trigger::Trigger;
 
+mod error;
 mod formats;
 mod ingest;
 mod network;
@@ -56,6 +56,7 @@ mod rollout;
 mod shadow;
 mod tasks;
 
+pub use error::ServiceError;
 use ingest::{on_ack, on_alarm, on_chunk};
 use requests::{control_request, rollback_reply};
 use tasks::{dispatcher, housekeeping, redeliver, scheduler};
@@ -93,6 +94,9 @@ struct Shared {
     rollout: Mutex<Option<crate::rollout::Rollout>>,
     /// The wire format each robot's agent speaks ([`crate::peers`]).
     peers: Mutex<crate::peers::PeerFormats>,
+    /// Which refusals reach the log: the first of each sender and reason, then one in a
+    /// thousand (the metrics count every one).
+    refusal_log: Mutex<sentinel_telemetry::log_budget::LogBudget>,
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
@@ -109,7 +113,7 @@ impl Shared {
         &self,
         robot: &RobotId,
         f: impl FnOnce(&mut RobotStore) -> R,
-    ) -> anyhow::Result<R> {
+    ) -> Result<R, ServiceError> {
         let mut stores = lock(&self.stores);
         if !stores.contains_key(robot) {
             // Memory holds what training and drift checks read: the newest cycles.
@@ -125,7 +129,11 @@ impl Shared {
                 &self.config.inputs_of(robot).channels(),
                 self.config.rotate_chunks,
                 memory_frames,
-            )?;
+            )?
+            .with_retention(
+                self.config.retention.max_age(),
+                self.config.retention.max_bytes(),
+            );
             let recovery = store.recovery();
             self.metrics
                 .quarantined(Quarantined::StoreFile)
@@ -157,7 +165,7 @@ impl Shared {
     }
 
     /// Verifies and loads a bundle of ours (for drift checks).
-    fn load_model(&self, bundle: &[u8]) -> anyhow::Result<TrainedModel> {
+    fn load_model(&self, bundle: &[u8]) -> Result<TrainedModel, ServiceError> {
         let verified =
             ModelBundle::from_bytes(bundle)?.verify(&self.trusted, &Default::default())?;
         Ok(TrainedModel::from_bundle(&verified, &self.device)?)
@@ -171,7 +179,12 @@ impl Shared {
 
     /// Sends version `version` of `robot`'s model; it is sent again until the agent answers
     /// ([`Deliveries`]), even when this send fails.
-    async fn publish(&self, robot: &RobotId, version: u64, bundle: Vec<u8>) -> anyhow::Result<()> {
+    async fn publish(
+        &self,
+        robot: &RobotId,
+        version: u64,
+        bundle: Vec<u8>,
+    ) -> Result<(), ServiceError> {
         lock(&self.deliveries).published(robot, version, Instant::now());
         let Some(bundle) = self.frame_bundle(robot, version, bundle) else {
             return Ok(());
@@ -181,7 +194,7 @@ impl Shared {
             .put(&key, bundle)
             .congestion_control(CongestionControl::Block)
             .await
-            .map_err(|e| anyhow!("publishing on {key}: {e}"))?;
+            .map_err(|e| ServiceError::network(format!("publishing on {key}"), e))?;
         self.metrics.models_published.inc();
         Ok(())
     }
@@ -214,8 +227,12 @@ impl Shared {
 }
 
 /// Runs a trainer until `shutdown` turns true.
-pub async fn run(config: TrainerConfig, mut shutdown: watch::Receiver<bool>) -> anyhow::Result<()> {
+pub async fn run(
+    config: TrainerConfig,
+    mut shutdown: watch::Receiver<bool>,
+) -> Result<(), ServiceError> {
     config.validate()?;
+    jobs::yield_training_pool(config.training.nice);
     let key = crate::keyfile::read(&config.key_file)?;
     tracing::info!(public_key = %key.public_key(), "signing with this trainer key (agents must trust it)");
     let device = jobs::device(config.backend)?;
@@ -231,15 +248,15 @@ pub async fn run(config: TrainerConfig, mut shutdown: watch::Receiver<bool>) -> 
         Some(addr) => Some(
             MetricsServer::start(addr, shared_registry)
                 .await
-                .with_context(|| format!("binding the metrics endpoint {addr}"))?,
+                .map_err(|source| ServiceError::Metrics { addr, source })?,
         ),
         None => None,
     };
 
     let session = tokio::time::timeout(STEP, zenoh::open(config.zenoh.to_config()?))
         .await
-        .map_err(|_| anyhow!("opening the zenoh session took over {STEP:?}"))?
-        .map_err(|e| anyhow!("opening the zenoh session: {e}"))?;
+        .map_err(|_| ServiceError::SessionTimeout(STEP))?
+        .map_err(|e| ServiceError::network("opening the zenoh session", e))?;
 
     let admission = Admission::new(config.fleet.clone(), &config.enrollment);
     if admission.is_open() {
@@ -247,7 +264,9 @@ pub async fn run(config: TrainerConfig, mut shutdown: watch::Receiver<bool>) -> 
             "no [enrollment] robots list: data from any robot id of the fleet is accepted"
         );
     }
-    let trusted = TrustedKeys::from_hex(&config.previous_keys)?.with(key.public_key());
+    let trusted = TrustedKeys::from_hex(&config.previous_keys)
+        .map_err(ServiceError::PreviousKeys)?
+        .with(key.public_key());
     let shared = Arc::new(Shared {
         config: config.clone(),
         session: session.clone(),
@@ -266,6 +285,7 @@ pub async fn run(config: TrainerConfig, mut shutdown: watch::Receiver<bool>) -> 
         alarm_times: Mutex::new(HashMap::new()),
         rollout: Mutex::new(None),
         peers: Mutex::new(crate::peers::PeerFormats::default()),
+        refusal_log: Mutex::default(),
     });
     restore(&shared)?;
     rollout::restore_rollout(&shared)?;
@@ -286,9 +306,9 @@ pub async fn run(config: TrainerConfig, mut shutdown: watch::Receiver<bool>) -> 
     let failed = tokio::select! {
         _ = shutdown.wait_for(|s| *s) => None,
         Some(ended) = tasks.join_next() => Some(match ended {
-            Ok(()) => anyhow!("a trainer task ended unexpectedly"),
-            Err(e) if e.is_panic() => anyhow!("a trainer task panicked: {}", panic_message(e)),
-            Err(e) => anyhow!("a trainer task failed: {e}"),
+            Ok(()) => ServiceError::TaskEnded("ended unexpectedly".into()),
+            Err(e) if e.is_panic() => ServiceError::TaskEnded(format!("panicked: {}", panic_message(e))),
+            Err(e) => ServiceError::TaskEnded(format!("failed: {e}")),
         }),
     };
     match &failed {
@@ -321,7 +341,7 @@ fn panic_message(e: tokio::task::JoinError) -> String {
 }
 
 /// Reopens every robot's store and loads current models (a restarted trainer resumes).
-fn restore(shared: &Shared) -> anyhow::Result<()> {
+fn restore(shared: &Shared) -> Result<(), ServiceError> {
     let robots_dir = shared.config.data_dir.join("robots");
     if let Ok(entries) = std::fs::read_dir(&robots_dir) {
         for entry in entries.flatten() {
@@ -350,8 +370,8 @@ fn restore(shared: &Shared) -> anyhow::Result<()> {
             continue;
         };
         let loaded = ModelBundle::from_bytes(&bytes)
-            .map_err(anyhow::Error::from)
-            .and_then(|b| Ok(b.verify(trusted, &Default::default())?))
+            .and_then(|b| b.verify(trusted, &Default::default()))
+            .map_err(ServiceError::from)
             .and_then(|v| Ok(TrainedModel::from_bundle(&v, &shared.device)?));
         match loaded {
             Ok(model) => {

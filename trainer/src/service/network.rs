@@ -20,12 +20,12 @@ async fn subscribe(
     session: &Session,
     fleet: &sentinel_protocol::FleetId,
     topic: Topic,
-) -> anyhow::Result<Samples> {
+) -> Result<Samples, ServiceError> {
     let key = fleet_wildcard(fleet, topic);
     session
         .declare_subscriber(&key)
         .await
-        .map_err(|e| anyhow!("subscribing to {key}: {e}"))
+        .map_err(|e| ServiceError::network(format!("subscribing to {key}"), e))
 }
 
 /// Declares the queryable of `topic` for every robot of the fleet.
@@ -33,12 +33,12 @@ async fn serve(
     session: &Session,
     fleet: &sentinel_protocol::FleetId,
     topic: Topic,
-) -> anyhow::Result<Queries> {
+) -> Result<Queries, ServiceError> {
     let key = fleet_wildcard(fleet, topic);
     session
         .declare_queryable(&key)
         .await
-        .map_err(|e| anyhow!("declaring the queryable {key}: {e}"))
+        .map_err(|e| ServiceError::network(format!("declaring the queryable {key}"), e))
 }
 
 /// Every subscription and queryable the trainer serves.
@@ -59,25 +59,29 @@ impl Endpoints {
     pub(super) async fn declare(
         session: &Session,
         fleet: &sentinel_protocol::FleetId,
-    ) -> anyhow::Result<Endpoints> {
+    ) -> Result<Endpoints, ServiceError> {
         let rollout_key = sentinel_protocol::keys::rollout_key(fleet);
         Ok(Endpoints {
             torque: subscribe(session, fleet, Topic::Torque).await?,
             alarms: subscribe(session, fleet, Topic::Alarm).await?,
             acks: subscribe(session, fleet, Topic::ModelAck).await?,
             shadow_reports: subscribe(session, fleet, Topic::Shadow).await?,
+            // With history: the agents already online are declared to this session too, so
+            // their tokens' later undeclarations carry ids it knows (without it the router
+            // sends a one-shot undeclaration, id 0, that zenoh's client logs as an ERROR
+            // "Unknown token" each time such an agent leaves).
             alive: session
                 .liveliness()
                 .declare_subscriber(fleet_wildcard(fleet, Topic::Alive))
+                .history(true)
                 .await
-                .map_err(|e| anyhow!("subscribing to liveliness tokens: {e}"))?,
+                .map_err(|e| ServiceError::network("subscribing to liveliness tokens", e))?,
             current: serve(session, fleet, Topic::ModelCurrent).await?,
             retrain: serve(session, fleet, Topic::ModelRetrain).await?,
             rollback: serve(session, fleet, Topic::ModelRollback).await?,
-            rollout: session
-                .declare_queryable(&rollout_key)
-                .await
-                .map_err(|e| anyhow!("declaring the queryable {rollout_key}: {e}"))?,
+            rollout: session.declare_queryable(&rollout_key).await.map_err(|e| {
+                ServiceError::network(format!("declaring the queryable {rollout_key}"), e)
+            })?,
         })
     }
 }

@@ -55,7 +55,7 @@ pub(super) enum RollbackError {
     /// The version is not in the registry.
     Unknown(RegistryError),
     /// Re-signing, storing or publishing failed.
-    Failed(anyhow::Error),
+    Failed(ServiceError),
 }
 
 pub(super) async fn do_rollback(
@@ -70,7 +70,7 @@ pub(super) async fn do_rollback(
             .reserve(robot)
             .map_err(|e| RollbackError::Failed(e.into()))?;
         let (record, bundle) = jobs::rollback_version(&old, version, &shared.key, &shared.trusted)
-            .map_err(RollbackError::Failed)?;
+            .map_err(|e| RollbackError::Failed(e.into()))?;
         registry
             .add(robot, record.clone(), &bundle)
             .map_err(|e| RollbackError::Failed(e.into()))?;

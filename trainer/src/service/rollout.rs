@@ -148,7 +148,7 @@ impl Shared {
 }
 
 /// Reads `rollout.json` at start-up; a rollout that was running goes on.
-pub(super) fn restore_rollout(shared: &Shared) -> anyhow::Result<()> {
+pub(super) fn restore_rollout(shared: &Shared) -> Result<(), ServiceError> {
     let Some(mut r) = rollout::load(&rollout::file(&shared.config.data_dir))? else {
         return Ok(());
     };
@@ -269,7 +269,15 @@ fn command(
                 .filter_map(|(robot, record)| Some((robot.clone(), record.current?)))
                 .collect();
             let id = slot.as_ref().map_or(1, |r| r.id + 1);
-            let r = Rollout::plan(id, &plan, config.training, robots, unix_now_ns())?;
+            let mut r = Rollout::plan(id, &plan, config.training, robots, unix_now_ns())?;
+            {
+                let (registry, alarms) = (lock(&shared.registry), lock(&shared.alarm_times));
+                let fleet = FleetView {
+                    registry: &registry,
+                    alarms: &alarms,
+                };
+                r.note_baseline(&shared.config.rollout, &fleet);
+            }
             tracing::info!(id, description = %r.description, cohorts = r.cohorts, robots = r.robots.len(), "rollout started");
             *slot = Some(r);
             Vec::new()

@@ -18,7 +18,7 @@ impl Shared {
         robot: &RobotId,
         version: u64,
         bundle: Vec<u8>,
-    ) -> anyhow::Result<()> {
+    ) -> Result<(), ServiceError> {
         let Some(bundle) = self.frame_bundle(robot, version, bundle) else {
             return Ok(());
         };
@@ -27,12 +27,12 @@ impl Shared {
             .put(&key, bundle)
             .congestion_control(CongestionControl::Block)
             .await
-            .map_err(|e| anyhow!("publishing on {key}: {e}"))
+            .map_err(|e| ServiceError::network(format!("publishing on {key}"), e))
     }
 
     /// Promotes `robot`'s candidate `version`: current in the registry, published as
     /// production (the agent swaps it in and drops it from shadow), loaded for drift checks.
-    pub(super) async fn promote(&self, robot: &RobotId, version: u64) -> anyhow::Result<()> {
+    pub(super) async fn promote(&self, robot: &RobotId, version: u64) -> Result<(), ServiceError> {
         if !lock(&self.registry).promote(robot, version, unix_now_ns())? {
             return Ok(());
         }
@@ -121,7 +121,10 @@ pub(super) fn on_shadow(shared: &Shared, key: &str, payload: &[u8]) {
             .inc()
     };
     // A forged report could promote a model its robot never ran.
-    let report: ShadowReport = match ingest::admit(shared, key, payload, |_, _| Ok(())) {
+    let admitted = ingest::admit(shared, key, payload, |admission, report: &ShadowReport| {
+        admission.take_report(&report.robot, std::time::Instant::now())
+    });
+    let report: ShadowReport = match admitted {
         Ok(report) => report,
         Err(why) => {
             shared.metrics.message_refused("shadow", why.label());

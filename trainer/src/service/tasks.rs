@@ -7,9 +7,10 @@ use sentinel_protocol::clock::unix_now_ns;
 /// Every minute: the retention policy on every store, and the disk figures.
 pub(super) async fn housekeeping(shared: Arc<Shared>) {
     let mut tick = tokio::time::interval(HOUSEKEEPING_TICK);
-    let r = &shared.config.retention;
-    let max_age = Duration::from_secs_f64(r.max_age_days * 86_400.0);
-    let max_bytes = (r.max_gib_per_robot * (1u64 << 30) as f64) as u64;
+    let (max_age, max_bytes) = (
+        shared.config.retention.max_age(),
+        shared.config.retention.max_bytes(),
+    );
     loop {
         tick.tick().await;
         let robots: Vec<RobotId> = lock(&shared.stores).keys().cloned().collect();
@@ -169,7 +170,7 @@ pub(super) async fn dispatcher(shared: Arc<Shared>, workers: Arc<Semaphore>) {
             };
             let result = job
                 .await
-                .unwrap_or_else(|e| Err(anyhow!("the training task failed: {e}")));
+                .unwrap_or_else(|e| Err(ServiceError::TrainingTask(e.to_string())));
             let trained = result.is_ok();
             match result {
                 Ok(Some(model)) => s.set_model(&robot, model),
@@ -177,7 +178,13 @@ pub(super) async fn dispatcher(shared: Arc<Shared>, workers: Arc<Semaphore>) {
                 Ok(None) => {}
                 Err(e) => {
                     s.metrics.training_failures.inc();
-                    tracing::error!(%robot, error = %format!("{e:#}"), "training failed");
+                    // Overtaken (a rollout undone, a rollback meanwhile) is the operator's
+                    // doing, not a fault: a warning, still counted as a training not published.
+                    if matches!(e, ServiceError::Overtaken { .. }) {
+                        tracing::warn!(%robot, error = %e, "training not published");
+                    } else {
+                        tracing::error!(%robot, error = %format!("{e:#}"), "training failed");
+                    }
                     s.rollout_training_failed(&robot, format!("{e:#}"));
                 }
             }
@@ -194,7 +201,7 @@ async fn train_and_publish(
     shared: &Arc<Shared>,
     robot: &RobotId,
     trigger: Trigger,
-) -> anyhow::Result<Option<Arc<TrainedModel>>> {
+) -> Result<Option<Arc<TrainedModel>>, ServiceError> {
     let rollout_settings = shared.rollout_training(robot);
     let config = &match &rollout_settings {
         Some(training) => shared.config.with_training(training)?,
@@ -229,22 +236,24 @@ async fn train_and_publish(
     let s = shared.clone();
     let r = robot.clone();
     let settings = config.clone();
-    let published = tokio::task::spawn_blocking(move || {
+    let published = jobs::on_training_thread(config.training.nice, move || {
         jobs::train_version(
             &r, version, trigger, &cycles, joints, &settings, &s.key, &s.device,
         )
     })
     .await;
     shared.metrics.trainings_running.dec();
-    let published = published.map_err(|e| anyhow!("training task: {e}"))??;
+    let published = published
+        .ok_or_else(|| ServiceError::TrainingTask("the training thread panicked".into()))??;
     shared
         .metrics
         .training_duration
         .observe(started.elapsed().as_secs_f64());
     if rollout_settings.is_some() && !shared.rollout_trained(robot, version) {
-        anyhow::bail!(
-            "version {version} was trained for a rollout step undone meanwhile; not published"
-        );
+        return Err(ServiceError::Overtaken {
+            version,
+            why: "trained for a rollout step undone meanwhile",
+        });
     }
     // A robot running a model gets the new one in shadow first; a first model has nothing to
     // be compared with.
@@ -276,7 +285,10 @@ async fn train_and_publish(
     let current = lock(&shared.registry).add(robot, published.record.clone(), &published.bundle)?;
     if !current {
         // A rollback published a higher version while this one trained; agents only move up.
-        anyhow::bail!("version {version} was superseded during its training; kept, not published");
+        return Err(ServiceError::Overtaken {
+            version,
+            why: "superseded during its training",
+        });
     }
     shared.note_current(robot, version, published.record.created_at_ns);
     shared.publish(robot, version, published.bundle).await?;

@@ -10,6 +10,7 @@ impl RobotStore {
             .is_some_and(|f| f.records >= self.rotate_after)
         {
             self.finish()?;
+            self.retain_after_rotation();
         }
         if self.file.is_none() {
             let path = self.dir.join(format!("data-{:06}.mcap", self.next_file));

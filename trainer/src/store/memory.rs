@@ -1,6 +1,8 @@
 //! What a store keeps in memory: the newest frames on one grid, the alarm windows, and the
 //! cycles cut from them for training and drift checks.
 
+use std::collections::HashMap;
+
 use super::*;
 
 impl RobotStore {
@@ -80,8 +82,16 @@ impl RobotStore {
         min_frames: usize,
         skip_alarmed: bool,
     ) -> Vec<Frames> {
+        // Each stream (one agent run) in the order its first chunk arrived, and within it by
+        // frame index: a resent chunk arriving late falls into place, and a robot whose clock
+        // was set back between two runs does not interleave their frames into fragments.
+        let mut first_seen: HashMap<u64, usize> = HashMap::new();
+        for c in &self.chunks {
+            let next = first_seen.len();
+            first_seen.entry(c.stream).or_insert(next);
+        }
         let mut order: Vec<&StoredChunk> = self.chunks.iter().collect();
-        order.sort_by_key(|c| (c.timestamp_ns, c.first_frame));
+        order.sort_by_key(|c| (first_seen[&c.stream], c.first_frame));
         let period_ns = 1e9 / self.rate.hz() as f64;
         let mut out = Vec::new();
         let empty = || Frames::new(self.inputs.n_reconstructed(), self.inputs.n_context());

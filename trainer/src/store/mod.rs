@@ -165,6 +165,10 @@ pub struct RobotStore {
     recovery: Recovery,
     /// Writes that failed (each abandoned its file).
     write_failures: usize,
+    /// The retention policy applied at each rotation, if set ([`RobotStore::with_retention`]).
+    retention: Option<retention::Policy>,
+    /// What rotations deleted since [`RobotStore::apply_retention`] last reported.
+    retained_at_rotation: Retained,
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> StoreError + '_ {
@@ -219,6 +223,8 @@ impl RobotStore {
             alarms: Vec::new(),
             recovery: Recovery::default(),
             write_failures: 0,
+            retention: None,
+            retained_at_rotation: Retained::default(),
         };
         for (number, path) in &files {
             store.current_file = *number;

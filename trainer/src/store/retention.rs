@@ -16,11 +16,57 @@ pub struct Retained {
     pub bytes_kept: u64,
 }
 
+/// A store's retention bounds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) struct Policy {
+    max_age: Duration,
+    max_bytes: u64,
+}
+
 impl RobotStore {
+    /// Applies the retention policy each time a file is finished, besides the periodic
+    /// [`RobotStore::apply_retention`]: the store then never holds more than `max_bytes` plus
+    /// the open file (and what training reads), however fast frames arrive.
+    pub fn with_retention(mut self, max_age: Duration, max_bytes: u64) -> RobotStore {
+        self.retention = Some(Policy { max_age, max_bytes });
+        self
+    }
+
+    /// After a rotation: the policy, if set. A failure is left to the periodic pass, which
+    /// reports it; what it deleted is reported by the next [`RobotStore::apply_retention`].
+    pub(super) fn retain_after_rotation(&mut self) {
+        let Some(policy) = self.retention else {
+            return;
+        };
+        match self.delete_beyond(policy.max_age, policy.max_bytes, SystemTime::now()) {
+            Ok(r) => {
+                self.retained_at_rotation.files_deleted += r.files_deleted;
+                self.retained_at_rotation.bytes_deleted += r.bytes_deleted;
+            }
+            Err(e) => {
+                tracing::warn!(error = %e, "retention at rotation failed; left to the periodic pass")
+            }
+        }
+    }
+
     /// Deletes finished store files beyond `max_age` (since their last write, at `now`) and
     /// beyond `max_bytes` (oldest first), never the open file nor one holding frames in memory
     /// (what training and drift checks read). Returns what it deleted.
+    /// What rotations deleted since the last call is included.
     pub fn apply_retention(
+        &mut self,
+        max_age: Duration,
+        max_bytes: u64,
+        now: SystemTime,
+    ) -> Result<Retained, StoreError> {
+        let mut retained = self.delete_beyond(max_age, max_bytes, now)?;
+        let earlier = std::mem::take(&mut self.retained_at_rotation);
+        retained.files_deleted += earlier.files_deleted;
+        retained.bytes_deleted += earlier.bytes_deleted;
+        Ok(retained)
+    }
+
+    fn delete_beyond(
         &mut self,
         max_age: Duration,
         max_bytes: u64,

@@ -318,6 +318,47 @@ fn a_stream_at_the_counter_limit_does_not_overflow_the_cut() {
 }
 
 #[test]
+fn retention_at_rotation_keeps_the_store_within_its_bound_plus_the_open_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let file_bytes = {
+        let mut probe =
+            RobotStore::open(&dir.path().join("probe"), Rate::Hz100, &torques(), 2, 100).unwrap();
+        for seq in 0..2 {
+            put(&mut probe, &chunk(1, seq, seq * 50, 50)).unwrap();
+        }
+        probe.finish().unwrap();
+        probe.bytes_on_disk().unwrap()
+    };
+    // Room for three finished files; memory holds two chunks (one file).
+    let bound = 3 * file_bytes;
+    let day = std::time::Duration::from_secs(86_400);
+    let mut store = RobotStore::open(&dir.path().join("arm"), Rate::Hz100, &torques(), 2, 100)
+        .unwrap()
+        .with_retention(day, bound);
+    for seq in 0..40 {
+        put(&mut store, &chunk(1, seq, seq * 50, 50)).unwrap();
+        let on_disk = store.bytes_on_disk().unwrap();
+        assert!(
+            on_disk <= bound + file_bytes,
+            "after chunk {seq}: {on_disk} bytes, bound {bound} plus one file of {file_bytes}"
+        );
+    }
+    // The periodic pass reports what the rotations deleted (files 0-15 of the 20 written) with
+    // its own deletion: it counts the open file too, so one more finished file goes.
+    let r = store
+        .apply_retention(day, bound, std::time::SystemTime::now())
+        .unwrap();
+    assert_eq!(r.files_deleted, 17);
+    assert_eq!(
+        store
+            .apply_retention(day, bound, std::time::SystemTime::now())
+            .unwrap()
+            .files_deleted,
+        0
+    );
+}
+
+#[test]
 fn retention_deletes_old_and_oversized_files_but_never_what_training_reads() {
     let dir = tempfile::tempdir().unwrap();
     // Two chunks per file; memory holds the newest 200 frames (4 chunks, files 3 and 4).
