@@ -18,8 +18,9 @@
 //!   duplicate costs bandwidth, never data);
 //! - a chunk sent and not acknowledged within `ack_timeout_ns` is offered again even if the
 //!   link never looked down (a silent partition, a lost acknowledgement);
-//! - each chunk goes out saying the oldest seq of its stream still held
-//!   (`oldest_unacked_seq`), so the trainer's watermark passes over chunks dropped here.
+//! - each chunk goes out saying the lowest seq of its stream still held
+//!   (`oldest_unacked_seq`), so the trainer's watermark passes over chunks dropped here and
+//!   never over one held, whatever order a stepped wall clock gave them.
 
 use std::collections::VecDeque;
 
@@ -175,11 +176,16 @@ impl OfflineBuffer {
             e.sent_at_ns
                 .is_none_or(|t| now_ns.saturating_sub(t) >= self.ack_timeout_ns)
         })?;
+        // The lowest seq held, not the first in arrival order: a wall clock stepped back
+        // (NTP) orders a new chunk before older ones, and a watermark past those would free
+        // them unstored.
         let oldest = self
             .held
             .iter()
-            .find(|e| e.key.stream == entry.key.stream)
-            .map_or(entry.key.seq, |e| e.key.seq.min(entry.key.seq));
+            .filter(|e| e.key.stream == entry.key.stream)
+            .map(|e| e.key.seq)
+            .min()
+            .unwrap_or(entry.key.seq);
         let mut chunk = entry.chunk.clone();
         chunk.oldest_unacked_seq = oldest;
         Some(chunk)

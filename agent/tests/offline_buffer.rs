@@ -169,3 +169,22 @@ fn chunks_read_back_from_disk_keep_their_place_before_new_ones() {
     .collect();
     assert_eq!(order, [(1, 5), (1, 6), (2, 0)]);
 }
+
+#[test]
+fn a_wall_clock_stepped_back_never_tells_the_trainer_to_pass_over_held_chunks() {
+    let mut buffer = OfflineBuffer::new(1000, DAY, ACK_TIMEOUT);
+    buffer.set_link(true);
+    for seq in 0..3 {
+        buffer.push(chunk(STREAM, seq), 100 * S + seq);
+    }
+    // Sent, not yet acknowledged (the trainer is restarting).
+    assert_eq!(seqs(&drain(&mut buffer, 100 * S + 3)), [0, 1, 2]);
+    // NTP steps the host clock back 12 s: the next chunk looks older than the held ones.
+    buffer.push(chunk(STREAM, 3), 88 * S);
+    let next = buffer.next_to_send(88 * S).unwrap();
+    assert_eq!(next.seq, 3);
+    assert_eq!(
+        next.oldest_unacked_seq, 0,
+        "seqs 0-2 are still held: the trainer must not acknowledge past them"
+    );
+}
