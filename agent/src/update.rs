@@ -98,7 +98,7 @@ pub struct Rejection {
 }
 
 impl Rejection {
-    fn of_bundle(version: u64, error: &BundleError) -> Self {
+    pub(crate) fn of_bundle(version: u64, error: &BundleError) -> Self {
         Rejection {
             version,
             reason: error.reason(),

@@ -13,6 +13,8 @@ use std::sync::{mpsc as std_mpsc, Arc};
 use std::time::Duration;
 
 use sentinel_protocol::agent_to_trainer::clip_text;
+use sentinel_protocol::bundle::check_signature_in_pieces;
+use sentinel_protocol::codec::{kind_byte, MessageKind};
 use sentinel_protocol::{encode, AckVerdict, CandidateOrder, ModelAck, RejectReason, TrustedKeys};
 use tokio::sync::watch;
 use zenoh::handlers::{RingChannel, RingChannelHandler};
@@ -60,7 +62,7 @@ pub(crate) struct ModelUpdates {
 impl ModelUpdates {
     /// Verifies, stores and hands over one production bundle; returns the ack to send (for a
     /// copy of the model in use: accepted again, without a swap).
-    async fn production(&self, bytes: Vec<u8>) -> Option<ModelAck> {
+    async fn production(&self, sample: Sample) -> Option<ModelAck> {
         let current = self.current_version.load(Ordering::SeqCst);
         let (trusted, compat, store) = (
             self.trusted.clone(),
@@ -69,8 +71,10 @@ impl ModelUpdates {
         );
         let min = Some(minimum_update_version(current, self.version_floor));
         let outcome = tokio::task::spawn_blocking(move || {
-            let model = update::load(&bytes, &trusted, &compat, min)?;
-            store.save(&bytes, model.version).map_err(|e| Rejection {
+            let payload = Payload::of(sample, &trusted)?;
+            let bytes = payload.bytes();
+            let model = update::load(bytes, &trusted, &compat, min)?;
+            store.save(bytes, model.version).map_err(|e| Rejection {
                 version: model.version,
                 reason: RejectReason::Persist,
                 detail: e.to_string(),
@@ -113,8 +117,16 @@ impl ModelUpdates {
     }
 
     /// Verifies a candidate or reads a withdrawal; the ack to send for a bundle.
-    async fn candidate(&self, bytes: Vec<u8>) -> Option<ModelAck> {
-        let order = match CandidateOrder::read(&bytes) {
+    async fn candidate(&self, sample: Sample) -> Option<ModelAck> {
+        let trusted = self.trusted.clone();
+        let payload = tokio::task::spawn_blocking(move || Payload::of(sample, &trusted))
+            .await
+            .ok()?;
+        let payload = match payload {
+            Ok(payload) => payload,
+            Err(r) => return Some(self.candidate_rejected(r)),
+        };
+        let order = match CandidateOrder::read(payload.bytes()) {
             Ok(order) => order,
             Err(e) => {
                 tracing::warn!(error = %e, "a malformed candidate withdrawal; ignored");
@@ -140,7 +152,7 @@ impl ModelUpdates {
                 let min = self.current_version.load(Ordering::SeqCst) + 1;
                 let (trusted, compat) = (self.trusted.clone(), self.compat.clone());
                 let loaded = tokio::task::spawn_blocking(move || {
-                    update::load(&bytes, &trusted, &compat, Some(min))
+                    update::load(payload.bytes(), &trusted, &compat, Some(min))
                 })
                 .await
                 .ok()?;
@@ -154,15 +166,18 @@ impl ModelUpdates {
                             .ok();
                         (version, AckVerdict::Accepted)
                     }
-                    Err(r) => {
-                        tracing::warn!(error = %r, "candidate rejected; production goes on alone");
-                        self.metrics.candidate_order(r.reason.name()).inc();
-                        rejected(r)
-                    }
+                    Err(r) => return Some(self.candidate_rejected(r)),
                 };
                 Some(self.ack_for(version, verdict))
             }
         }
+    }
+
+    fn candidate_rejected(&self, r: Rejection) -> ModelAck {
+        tracing::warn!(error = %r, "candidate rejected; production goes on alone");
+        self.metrics.candidate_order(r.reason.name()).inc();
+        let (version, verdict) = rejected(r);
+        self.ack_for(version, verdict)
     }
 
     fn ack_for(&self, version: u64, verdict: AckVerdict) -> ModelAck {
@@ -194,7 +209,7 @@ impl ModelUpdates {
             Ok(replies) => {
                 while let Ok(reply) = replies.recv_async().await {
                     if let Ok(sample) = reply.into_result() {
-                        let ack = self.production(owned_payload(sample)).await;
+                        let ack = self.production(sample).await;
                         self.ack(session, ack).await;
                     }
                 }
@@ -204,10 +219,40 @@ impl ModelUpdates {
     }
 }
 
-/// The payload as one buffer, the sample (and Zenoh's copy, often in fragments) dropped
-/// before the bundle is checked: a 64 MiB bundle is then held once while it is verified.
-fn owned_payload(sample: Sample) -> Vec<u8> {
-    sample.payload().to_bytes().into_owned()
+/// A received payload's bytes, held as Zenoh delivered them: one in a single piece is read
+/// where it lies (the sample kept, nothing copied). One in fragments (a bundle of more than
+/// about 50 kB) is joined only once its signature holds over the fragments, so a forged 64 MiB
+/// bundle costs one payload, not two, before it is refused.
+enum Payload {
+    /// One contiguous piece, borrowed from the sample.
+    InPlace(Box<Sample>),
+    /// The fragments joined.
+    Joined(Vec<u8>),
+}
+
+impl Payload {
+    /// The payload of `sample`; a bundle in fragments is refused here unless it is signed by
+    /// one of `trusted` (any other kind of message is joined as it is).
+    fn of(sample: Sample, trusted: &TrustedKeys) -> Result<Payload, Rejection> {
+        let payload = sample.payload();
+        if payload.slices().nth(1).is_none() {
+            return Ok(Payload::InPlace(Box::new(sample)));
+        }
+        let pieces: Vec<&[u8]> = payload.slices().collect();
+        let bundle = Some(MessageKind::ModelBundle as u8);
+        if pieces.first().and_then(|first| kind_byte(first)) == bundle {
+            check_signature_in_pieces(&pieces, trusted)
+                .map_err(|r| Rejection::of_bundle(r.claimed_version, &r.error))?;
+        }
+        Ok(Payload::Joined(payload.to_bytes().into_owned()))
+    }
+
+    fn bytes(&self) -> &[u8] {
+        match self {
+            Payload::InPlace(sample) => sample.payload().slices().next().unwrap_or_default(),
+            Payload::Joined(bytes) => bytes,
+        }
+    }
 }
 
 /// The ack's verdict for a refused bundle.
@@ -260,12 +305,12 @@ pub(crate) async fn model_updates(
         tokio::select! {
             sample = bundles.recv_async() => {
                 let Ok(sample) = sample else { return };
-                let ack = updates.production(owned_payload(sample)).await;
+                let ack = updates.production(sample).await;
                 updates.ack(&session, ack).await;
             }
             sample = candidates.recv_async() => {
                 let Ok(sample) = sample else { return };
-                let ack = updates.candidate(owned_payload(sample)).await;
+                let ack = updates.candidate(sample).await;
                 updates.ack(&session, ack).await;
             }
             changed = reachable.changed() => {

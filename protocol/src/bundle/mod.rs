@@ -15,12 +15,14 @@
 mod architecture;
 mod error;
 mod manifest;
+mod pieces;
 mod verify;
 mod weights;
 
 pub use architecture::{expected_tensors, Architecture, MadeMask, TensorSpec, WindowSpec};
 pub use error::BundleError;
 pub use manifest::{Calibration, Manifest, Normalization, TrainingSummary};
+pub use pieces::{check_signature_in_pieces, RefusedInPieces};
 pub use verify::{BundleView, ModelBundle, UnsignedBundle, VerifiedBundle, VerifyPolicy};
 pub use weights::{Tensor, Weights};
 

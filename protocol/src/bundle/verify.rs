@@ -99,7 +99,7 @@ pub struct ModelBundle {
     signature: Vec<u8>,
 }
 
-fn check_key_lengths(signer: &[u8], signature: &[u8]) -> Result<(), InvalidMessage> {
+pub(super) fn check_key_lengths(signer: &[u8], signature: &[u8]) -> Result<(), InvalidMessage> {
     check_len("signer", 32, signer.len())?;
     check_len("signature", 64, signature.len())
 }
@@ -223,12 +223,7 @@ impl<'a> BundleView<'a> {
 
     /// The signer's public key as stated in the bundle (not yet checked).
     pub fn signer(&self) -> Result<PublicKey, BundleError> {
-        let bytes: [u8; 32] = self.signer.try_into().map_err(|_| BundleError::Malformed {
-            detail: format!("signer key has {} bytes, expected 32", self.signer.len()),
-        })?;
-        PublicKey::from_bytes(&bytes).map_err(|_| BundleError::UntrustedKey {
-            signer: hex::encode(bytes),
-        })
+        signer_key(self.signer)
     }
 
     /// The manifest WITHOUT checking the signature: for display and for naming the version in a
@@ -248,35 +243,7 @@ impl<'a> BundleView<'a> {
     /// [`BundleView::verify`] has checked the signature. For naming the version in a
     /// rejection ack; never act on it.
     pub fn claimed_identity(&self) -> Option<(RobotId, u64)> {
-        postcard::take_from_bytes::<(RobotId, u64)>(self.manifest)
-            .ok()
-            .map(|(identity, _)| identity)
-    }
-
-    /// The signature over domain, manifest and weights, with `verify_strict`'s rules (a
-    /// small-order R is refused; the signer's key is a trusted one, so never weak), hashed
-    /// part by part instead of over a joined copy.
-    fn check_signature(&self, signer: &PublicKey) -> Result<(), BundleError> {
-        let signature =
-            Signature::from_slice(self.signature).map_err(|_| BundleError::BadSignature)?;
-        let small_order_r = CompressedEdwardsY(signature.r_bytes().to_owned())
-            .decompress()
-            .is_none_or(|r| r.is_small_order());
-        if small_order_r || signer.0.is_weak() {
-            return Err(BundleError::BadSignature);
-        }
-        let mut hashed = signer
-            .0
-            .verify_stream(&signature)
-            .map_err(|_| BundleError::BadSignature)?;
-        hashed.update(SIGNATURE_DOMAIN);
-        hashed.update((self.manifest.len() as u64).to_le_bytes());
-        hashed.update(self.manifest);
-        hashed.update((self.weights.len() as u64).to_le_bytes());
-        hashed.update(self.weights);
-        hashed
-            .finalize_and_verify()
-            .map_err(|_| BundleError::BadSignature)
+        claimed_identity(self.manifest)
     }
 
     /// Checks signer, signature, manifest, fleet, robot, version and every tensor, in that order; only
@@ -286,13 +253,8 @@ impl<'a> BundleView<'a> {
         trusted: &TrustedKeys,
         policy: &VerifyPolicy,
     ) -> Result<VerifiedBundle, BundleError> {
-        let signer = self.signer()?;
-        if !trusted.contains(&signer) {
-            return Err(BundleError::UntrustedKey {
-                signer: signer.to_string(),
-            });
-        }
-        self.check_signature(&signer)?;
+        let signer = trusted_signer(self.signer, trusted)?;
+        check_signature(&signer, self.signature, &[self.manifest], &[self.weights])?;
 
         let manifest = decode_manifest(self.manifest)?;
         // Before the manifest's checks: a newer format's model may hold what this build
@@ -353,4 +315,68 @@ pub struct VerifiedBundle {
     pub weights: Weights,
     /// The trusted key that signed it.
     pub signer: PublicKey,
+}
+
+/// The signer's public key as a bundle states it (not yet trusted).
+fn signer_key(bytes: &[u8]) -> Result<PublicKey, BundleError> {
+    let key: [u8; 32] = bytes.try_into().map_err(|_| BundleError::Malformed {
+        detail: format!("signer key has {} bytes, expected 32", bytes.len()),
+    })?;
+    PublicKey::from_bytes(&key).map_err(|_| BundleError::UntrustedKey {
+        signer: hex::encode(key),
+    })
+}
+
+/// The stated signer, if it is one of `trusted`.
+pub(super) fn trusted_signer(
+    bytes: &[u8],
+    trusted: &TrustedKeys,
+) -> Result<PublicKey, BundleError> {
+    let signer = signer_key(bytes)?;
+    if !trusted.contains(&signer) {
+        return Err(BundleError::UntrustedKey {
+            signer: signer.to_string(),
+        });
+    }
+    Ok(signer)
+}
+
+/// The robot and version a manifest's first two fields claim (unchecked).
+pub(super) fn claimed_identity(manifest_start: &[u8]) -> Option<(RobotId, u64)> {
+    postcard::take_from_bytes::<(RobotId, u64)>(manifest_start)
+        .ok()
+        .map(|(identity, _)| identity)
+}
+
+/// The signature over domain, manifest and weights, with `verify_strict`'s rules (a small-order
+/// R is refused; the signer's key is a trusted one, so never weak), hashed piece by piece where
+/// the parts lie (in one piece each, or in a transport's fragments), never over a joined copy.
+pub(super) fn check_signature(
+    signer: &PublicKey,
+    signature: &[u8],
+    manifest: &[&[u8]],
+    weights: &[&[u8]],
+) -> Result<(), BundleError> {
+    let signature = Signature::from_slice(signature).map_err(|_| BundleError::BadSignature)?;
+    let small_order_r = CompressedEdwardsY(signature.r_bytes().to_owned())
+        .decompress()
+        .is_none_or(|r| r.is_small_order());
+    if small_order_r || signer.0.is_weak() {
+        return Err(BundleError::BadSignature);
+    }
+    let mut hashed = signer
+        .0
+        .verify_stream(&signature)
+        .map_err(|_| BundleError::BadSignature)?;
+    hashed.update(SIGNATURE_DOMAIN);
+    for part in [manifest, weights] {
+        let len: usize = part.iter().map(|piece| piece.len()).sum();
+        hashed.update((len as u64).to_le_bytes());
+        for piece in part {
+            hashed.update(piece);
+        }
+    }
+    hashed
+        .finalize_and_verify()
+        .map_err(|_| BundleError::BadSignature)
 }

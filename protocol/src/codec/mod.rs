@@ -201,36 +201,35 @@ pub fn decode<M: Message>(bytes: &[u8]) -> Result<M, DecodeError> {
     decode_with_limits(bytes, M::LIMITS)
 }
 
-/// Decodes a message (or a view borrowing from `bytes`, [`Decode`]) under explicit limits.
-pub fn decode_with_limits<'a, M: Decode<'a>>(
-    bytes: &'a [u8],
+/// Checks a message's size and header, of which `start` holds at least the first
+/// [`HEADER_LEN`] bytes when the message has them (`len` is the whole message's): the sender's
+/// format. Shared by [`decode_with_limits`] and readers of messages still in pieces.
+pub(crate) fn check_header(
+    start: &[u8],
+    len: usize,
+    kind: MessageKind,
     limits: DecodeLimits,
-) -> Result<M, DecodeError> {
-    let kind = <M as Decode<'a>>::KIND;
-    if bytes.len() > limits.max_payload_bytes {
+) -> Result<u8, DecodeError> {
+    if len > limits.max_payload_bytes {
         return Err(DecodeError::Oversized {
-            size: bytes.len(),
+            size: len,
             limit: limits.max_payload_bytes,
         });
     }
-    if bytes.len() < HEADER_LEN {
-        if bytes.len() >= 2 && bytes[..2] != MAGIC {
+    if start.len() < HEADER_LEN {
+        if start.len() >= 2 && start[..2] != MAGIC {
             return Err(DecodeError::BadMagic {
-                found: [bytes[0], bytes[1]],
+                found: [start[0], start[1]],
             });
         }
-        return Err(DecodeError::Truncated {
-            kind,
-            len: bytes.len(),
-        });
+        return Err(DecodeError::Truncated { kind, len });
     }
-    let (header, body) = bytes.split_at(HEADER_LEN);
-    if header[..2] != MAGIC {
+    if start[..2] != MAGIC {
         return Err(DecodeError::BadMagic {
-            found: [header[0], header[1]],
+            found: [start[0], start[1]],
         });
     }
-    let sender = header[2];
+    let sender = start[2];
     if sender < OLDEST_FORMAT {
         return Err(DecodeError::UnsupportedVersion {
             found: sender,
@@ -238,12 +237,23 @@ pub fn decode_with_limits<'a, M: Decode<'a>>(
             newest: FORMAT_VERSION,
         });
     }
-    if header[3] != kind as u8 {
+    if start[3] != kind as u8 {
         return Err(DecodeError::WrongKind {
             expected: kind,
-            found: header[3],
+            found: start[3],
         });
     }
+    Ok(sender)
+}
+
+/// Decodes a message (or a view borrowing from `bytes`, [`Decode`]) under explicit limits.
+pub fn decode_with_limits<'a, M: Decode<'a>>(
+    bytes: &'a [u8],
+    limits: DecodeLimits,
+) -> Result<M, DecodeError> {
+    let kind = <M as Decode<'a>>::KIND;
+    let sender = check_header(bytes, bytes.len(), kind, limits)?;
+    let body = &bytes[HEADER_LEN..];
     let (mut message, rest) = postcard::take_from_bytes::<M>(body).map_err(|err| match err {
         postcard::Error::DeserializeUnexpectedEnd => DecodeError::Truncated {
             kind,

@@ -297,13 +297,13 @@ fn proc_status_kib(pid: u32, field: &str) -> u64 {
 }
 
 /// How much an agent's peak resident set may grow while it refuses forged bundles of the
-/// largest size the protocol lets through (64 MiB). The bundle is verified in place
-/// (`BundleView`, the signature checked streamed over the received bytes): what remains is
-/// Zenoh's reassembly of the fragments, the payload it hands over and one contiguous copy of
-/// it (measured +180 MiB, was +257 MiB with four copies), with room for the allocator and
-/// for three forged bundles overlapping on a busy machine; a
-/// decode of the manifest before the check would need about 1.5 GiB.
-const FORGED_BUNDLE_RSS_BOUND_MIB: u64 = 256;
+/// largest size the protocol lets through (64 MiB): about two copies. Zenoh hands the payload
+/// over in about 1400 fragments and the agent checks the signature over them where they lie
+/// (`check_signature_in_pieces`), joining nothing: what remains is Zenoh's own reassembly
+/// (measured +115 MiB; +180 MiB when the fragments were joined first, +257 MiB with four
+/// copies), with room for the allocator. A decode of the manifest before the check would
+/// need about 1.5 GiB.
+const FORGED_BUNDLE_RSS_BOUND_MIB: u64 = 144;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn forged_oversized_bundles_keep_the_agent_under_its_memory_bound_and_scoring() {
