@@ -439,7 +439,21 @@ impl Fleet {
         robot: &str,
         extra: &[&str],
     ) -> SocketAddr {
+        self.agent_via_with_env(endpoint, procs, robot, extra, &[])
+    }
+
+    /// [`Fleet::agent_via`] with `env` set in the agent's environment (the soak's side-by-side
+    /// runs, e.g. an allocator setting on every other agent).
+    pub fn agent_via_with_env(
+        &self,
+        endpoint: &str,
+        procs: &mut Procs,
+        robot: &str,
+        extra: &[&str],
+        env: &[(String, String)],
+    ) -> SocketAddr {
         let mut cmd = Command::new(bin("sentinel-agent"));
+        cmd.envs(env.iter().map(|(k, v)| (k, v)));
         cmd.args(["--robot", robot])
             .args(self.transport_flags("robots", robot))
             .args([

@@ -29,9 +29,20 @@ struct Args {
     /// Seconds between two samples.
     #[arg(long, default_value_t = 10.0)]
     sample_s: f64,
+    /// KEY=VALUE set in the environment of every other agent (arm-02, arm-04, ...), to
+    /// compare a setting side by side in one run (e.g. MALLOC_ARENA_MAX=2). Repeatable.
+    #[arg(long, value_parser = key_value)]
+    even_agents_env: Vec<(String, String)>,
     /// Directory for the processes' data and logs and the report (emptied first).
     #[arg(long, default_value = "target/soak")]
     out: PathBuf,
+}
+
+fn key_value(text: &str) -> Result<(String, String), String> {
+    match text.split_once('=') {
+        Some((key, value)) if !key.is_empty() => Ok((key.to_owned(), value.to_owned())),
+        _ => Err(format!("{text:?} is not KEY=VALUE")),
+    }
 }
 
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
@@ -55,6 +66,7 @@ async fn main() -> ExitCode {
         speed: args.speed,
         sample_every: Duration::from_secs_f64(args.sample_s),
         bounds: Bounds::SOAK,
+        even_agents_env: args.even_agents_env.clone(),
     };
     eprintln!(
         "soak: {} robots at {}x for {} min ({:.0} robot-hours) in {}",

@@ -45,6 +45,9 @@ pub struct SoakOptions {
     pub sample_every: Duration,
     /// What the run is judged by.
     pub bounds: Bounds,
+    /// Environment set on every other agent (arm-02, arm-04, ...), so that a setting's effect
+    /// (an allocator's, say) is measured side by side with the agents without it in one run.
+    pub even_agents_env: Vec<(String, String)>,
 }
 
 impl SoakOptions {
@@ -57,6 +60,7 @@ impl SoakOptions {
             speed: 10.0,
             sample_every: Duration::from_secs(5),
             bounds: Bounds::SOAK,
+            even_agents_env: Vec::new(),
         }
     }
 
@@ -288,9 +292,14 @@ impl Soak<'_> {
         } else {
             self.fleet.endpoint.clone()
         };
+        let env: &[(String, String)] = if i % 2 == 1 {
+            &self.opts.even_agents_env
+        } else {
+            &[]
+        };
         let addr = self
             .fleet
-            .agent_via(&endpoint, &mut self.procs, &robot, &extra);
+            .agent_via_with_env(&endpoint, &mut self.procs, &robot, &extra, env);
         self.watched
             .entry(robot)
             .or_insert(Watched::NEW)
