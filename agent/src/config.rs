@@ -377,9 +377,45 @@ impl AgentConfig {
     }
 }
 
+/// The largest clock offset accepted: a robot whose clock is years off is misconfigured, not
+/// a fault to model.
+const MAX_CLOCK_OFFSET_S: f64 = 10.0 * 365.0 * 86_400.0;
+
+/// `--clock-offset-s` as nanoseconds: this process's clock set off the host's (a robot without
+/// time sync, as the soak injects). Finite and within ten years.
+pub fn clock_offset_ns(offset_s: f64) -> Result<i64, ConfigError> {
+    if !(offset_s.is_finite() && offset_s.abs() <= MAX_CLOCK_OFFSET_S) {
+        return Err(ConfigError::Invalid {
+            field: "clock_offset_s",
+            detail: format!("{offset_s} s: must be finite and within ten years"),
+        });
+    }
+    Ok((offset_s * 1e9).round() as i64)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_clock_offset_is_finite_and_within_ten_years() {
+        assert_eq!(clock_offset_ns(-7200.0).unwrap(), -7_200_000_000_000);
+        assert_eq!(clock_offset_ns(0.25).unwrap(), 250_000_000);
+        for bad in [
+            f64::NAN,
+            f64::INFINITY,
+            -f64::INFINITY,
+            3.2e8,
+            -3.2e8,
+            f64::MAX,
+        ] {
+            let refused = clock_offset_ns(bad).unwrap_err();
+            assert!(
+                refused.to_string().contains("clock_offset_s"),
+                "{bad}: {refused}"
+            );
+        }
+    }
 
     #[test]
     fn a_partial_file_takes_defaults_and_unknown_keys_are_refused() {

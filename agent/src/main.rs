@@ -252,17 +252,13 @@ fn config(args: Args) -> anyhow::Result<AgentConfig> {
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     sentinel_telemetry::init_tracing("sentinel_agent=info,sentinel_telemetry=info,zenoh=warn");
-    anyhow::ensure!(
-        args.clock_offset_s.is_finite() && args.clock_offset_s.abs() <= 10.0 * 365.0 * 86_400.0,
-        "--clock-offset-s must be finite and within ten years, got {}",
-        args.clock_offset_s
-    );
-    if args.clock_offset_s != 0.0 {
+    let clock_offset_ns = sentinel_agent::config::clock_offset_ns(args.clock_offset_s)?;
+    if clock_offset_ns != 0 {
         tracing::warn!(
             offset_s = args.clock_offset_s,
             "this agent's clock runs off the host's (--clock-offset-s)"
         );
-        sentinel_protocol::clock::set_process_offset_ns((args.clock_offset_s * 1e9) as i64);
+        sentinel_protocol::clock::set_process_offset_ns(clock_offset_ns);
     }
     let config = config(args)?;
     let runtime = tokio::runtime::Builder::new_multi_thread()

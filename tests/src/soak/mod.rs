@@ -9,7 +9,8 @@
 //! exactly once or still held in its agent's outbox when the soak ends.
 //!
 //! `soak` (tests/src/bin/soak.rs, scripts/soak.sh) runs it for hours; the system test
-//! `soak::a_short_soak_*` runs [`SoakOptions::short`] in the test command.
+//! `endurance::a_short_soak_*` (tests/tests/system/endurance.rs) runs [`SoakOptions::short`]
+//! in the test command.
 
 mod finish;
 mod inject;

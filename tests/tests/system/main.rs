@@ -7,10 +7,12 @@
 //! `parity`) stay binaries of their own.
 #![allow(clippy::unwrap_used)] // tests fail loudly by design
 
+// First by name, so the 5-minute soak starts at once and runs beside the other scenarios
+// instead of alone after them (the harness starts tests in name order, two at a time).
+mod endurance;
 mod faults;
 mod fleet;
 mod identity;
 mod mtls;
 mod rollout;
-mod soak;
 mod upgrade;

@@ -149,6 +149,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if min(args.train, args.test_normals, args.per_category) < 0:
         parser.error("counts must not be negative")
+    if args.train + args.test_normals + args.per_category == 0:
+        parser.error("nothing to generate: --train, --test-normals and --per-category are all 0")
+    if args.jobs < 1:
+        parser.error("--jobs must be at least 1")
     config = CONFIGS[args.config]
     todo = jobs(config, args.seed, train=args.train, test_normals=args.test_normals,
                 per_category=args.per_category)

@@ -77,3 +77,30 @@ class Physics(unittest.TestCase):
 
 if __name__ == "__main__":
     unittest.main()
+
+
+class Arguments(unittest.TestCase):
+    """What the command refuses before it simulates anything."""
+
+    def test_negative_or_empty_counts_and_no_workers_are_refused_with_a_message(self):
+        import contextlib
+        import io
+        import tempfile
+        from pathlib import Path
+
+        from physics_arm import generate
+
+        with tempfile.TemporaryDirectory() as tmp:
+            out = str(Path(tmp) / "x.parquet")
+            for bad, says in [
+                (["--train", "-1"], "negative"),
+                (["--per-category", "-3"], "negative"),
+                (["--train", "0", "--test-normals", "0", "--per-category", "0"], "nothing"),
+                (["--jobs", "0"], "--jobs"),
+            ]:
+                err = io.StringIO()
+                with self.assertRaises(SystemExit) as exit, contextlib.redirect_stderr(err):
+                    generate.main(["--out", out, *bad])
+                self.assertEqual(exit.exception.code, 2, bad)
+                self.assertIn(says, err.getvalue(), bad)
+            self.assertFalse(list(Path(tmp).iterdir()), "nothing written")
