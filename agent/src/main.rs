@@ -250,8 +250,10 @@ fn config(args: Args) -> anyhow::Result<AgentConfig> {
 }
 
 fn main() -> anyhow::Result<()> {
+    let arenas = sentinel_agent::allocator::bound_arenas(sentinel_agent::allocator::DEFAULT_ARENAS);
     let args = Args::parse();
     sentinel_telemetry::init_tracing("sentinel_agent=info,sentinel_telemetry=info,zenoh=warn");
+    tracing::debug!(?arenas, "malloc arenas");
     let clock_offset_ns = sentinel_agent::config::clock_offset_ns(args.clock_offset_s)?;
     if clock_offset_ns != 0 {
         tracing::warn!(

@@ -115,6 +115,9 @@ sentinel_telemetry::metric_set! {
         pub candidate_orders: Family<UpdateResult, Counter>,
         /// Shadow reports sent or failed, and window notes dropped, by result.
         pub shadow_reports: Family<UpdateResult, Counter>,
+        /// Freed memory handed back to the OS by the periodic trim ([`crate::allocator`]).
+        #[unit(Bytes)]
+        pub memory_released: Counter,
         /// Frames read from the source.
         pub frames_read: Counter,
         /// Frames rejected at the source, by reason.

@@ -133,6 +133,9 @@ pub async fn run(
         candidates: candidate_tx,
     };
     let mut tasks = link::spawn(&config, &hooks.view, &metrics, links);
+    let trimmer = tokio::spawn(crate::allocator::trim_periodically(
+        metrics.memory_released.clone(),
+    ));
 
     // Until asked to stop, or the source ends (the hot thread closes the chunk channel, the
     // uplink drains it and returns).
@@ -151,6 +154,7 @@ pub async fn run(
             tasks.uplink.abort();
         }
     }
+    trimmer.abort();
     for task in tasks.others.into_iter().chain(opened.feed) {
         task.abort();
     }
