@@ -11,7 +11,8 @@ use sentinel_dataset::baseline::evaluate;
 use sentinel_dataset::recording::Recorder;
 use sentinel_sim::dataset::{generate_with_progress, DatasetSpec};
 use sentinel_sim::{
-    fleet_robot, Category, FleetRobot, FrameStream, Pacing, RobotProfile, RobotSim, SimOptions,
+    fleet_robot, Category, FleetRobot, FrameStream, Pacing, Preset, RobotProfile, RobotSim,
+    SimOptions,
 };
 use serde::{Deserialize, Serialize};
 
@@ -33,9 +34,13 @@ pub struct SimArgs {
     /// Anomalous test cycles per robot and category (12 categories) [default: 15].
     #[arg(long)]
     test_per_category: Option<usize>,
-    /// Seed of everything: the same seed writes the same bytes [default: 7].
+    /// Seed of everything: the same seed and preset write the same bytes [default: 7].
     #[arg(long)]
     seed: Option<u64>,
+    /// Spread the robots are drawn from: `home` is the one the defaults were designed on,
+    /// the others randomize builds, sensing or both, to test choices off their home data [default: home].
+    #[arg(long, value_enum)]
+    preset: Option<Preset>,
     /// Operating hours the robots have when the dataset starts (wear raises friction) [default: 0].
     #[arg(long)]
     start_hours: Option<f64>,
@@ -64,6 +69,8 @@ pub struct SimConfig {
     pub test_per_category: usize,
     /// Seed.
     pub seed: u64,
+    /// The fleet's spread.
+    pub preset: Preset,
     /// Operating hours at the start.
     pub start_hours: f64,
     /// Seconds of MCAP recording per robot.
@@ -84,6 +91,7 @@ impl Default for SimConfig {
             test_normal: 120,
             test_per_category: 15,
             seed: 7,
+            preset: Preset::Home,
             start_hours: 0.0,
             record_s: 0.0,
             baseline: true,
@@ -111,6 +119,7 @@ impl SimArgs {
             test_normal,
             test_per_category,
             seed,
+            preset,
             start_hours,
             record_s,
             out
@@ -166,7 +175,7 @@ fn simulate_robot(
         id,
         seed: robot_seed,
     } = fleet_robot(c.seed, index);
-    let profile = RobotProfile::sample(id.clone(), &mut StdRng::seed_from_u64(robot_seed));
+    let profile = RobotProfile::draw(id.clone(), c.preset, &mut StdRng::seed_from_u64(robot_seed));
     let mut sim = RobotSim::new(profile.clone(), robot_seed, SimOptions::default());
     sim.set_operating_hours(c.start_hours);
     let spec = DatasetSpec {

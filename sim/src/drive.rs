@@ -105,6 +105,11 @@ pub struct SensorSpec {
     pub lag_s: f64,
     /// Amplitude of ripple at the motor's mechanical frequency, N m (gear tooth and cogging).
     pub ripple: f64,
+    /// Colour of the noise: the AR(1) coefficient from one frame to the next (0 = white);
+    /// the noise keeps its standard deviation `noise` whatever the colour.
+    pub colour: f64,
+    /// Resolution of the reading, N m (0 = continuous): what an ADC and fixed-point bus keep.
+    pub quantum: f64,
 }
 
 /// Sensors A (joint side) and B (motor side, through the gearbox) of one joint.
@@ -116,9 +121,12 @@ pub struct SensorPair {
     pub b: SensorSpec,
 }
 
-/// State of a lagging sensor between frames.
+/// What a sensor carries from one frame to the next: its lagged reading and its noise.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct LagState(Option<f64>);
+pub struct SensorState {
+    lagged: Option<f64>,
+    noise: f64,
+}
 
 impl SensorSpec {
     /// Reads a true torque `tau` (after `dt` s since the last reading), adding `ripple_phase`
@@ -127,28 +135,42 @@ impl SensorSpec {
         &self,
         tau: f64,
         dt: f64,
-        lag: &mut LagState,
+        state: &mut SensorState,
         ripple_phase: f64,
         rng: &mut R,
         noisy: bool,
     ) -> f64 {
-        let lagged = match (lag.0, self.lag_s > 0.0) {
+        let lagged = match (state.lagged, self.lag_s > 0.0) {
             (Some(prev), true) => prev + (tau - prev) * (dt / (self.lag_s + dt)),
             _ => tau,
         };
-        lag.0 = Some(lagged);
+        state.lagged = Some(lagged);
         let noise = if noisy {
-            rng.sample::<f64, _>(StandardNormal) * self.noise
+            let white = rng.sample::<f64, _>(StandardNormal);
+            let unit = if self.colour > 0.0 {
+                state.noise =
+                    self.colour * state.noise + (1.0 - self.colour * self.colour).sqrt() * white;
+                state.noise
+            } else {
+                white
+            };
+            unit * self.noise
         } else {
             0.0
         };
-        self.gain * lagged + self.bias + self.ripple * ripple_phase.sin() + noise
+        let reading = self.gain * lagged + self.bias + self.ripple * ripple_phase.sin() + noise;
+        if self.quantum > 0.0 {
+            (reading / self.quantum).round() * self.quantum
+        } else {
+            reading
+        }
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::SeedableRng;
 
     #[test]
     fn friction_opposes_motion_and_is_continuous() {
@@ -159,5 +181,50 @@ mod tests {
         // Stribeck: breakaway above the sliding level.
         assert!(f.torque(0.01) > f.coulomb);
         assert!(f.scaled(2.0).torque(0.5) > 1.99 * f.torque(0.5));
+    }
+
+    fn noise_of(spec: SensorSpec, n: usize) -> Vec<f64> {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        let mut state = SensorState::default();
+        (0..n)
+            .map(|_| spec.read(0.0, 0.01, &mut state, 0.0, &mut rng, true))
+            .collect()
+    }
+
+    fn still(colour: f64, quantum: f64) -> SensorSpec {
+        SensorSpec {
+            gain: 1.0,
+            bias: 0.0,
+            noise: 0.1,
+            lag_s: 0.0,
+            ripple: 0.0,
+            colour,
+            quantum,
+        }
+    }
+
+    #[test]
+    fn coloured_noise_keeps_its_spread_and_remembers_the_last_frame() {
+        let lag1 = |x: &[f64]| {
+            let m = x.iter().sum::<f64>() / x.len() as f64;
+            let var: f64 = x.iter().map(|v| (v - m).powi(2)).sum();
+            let cov: f64 = x.windows(2).map(|w| (w[0] - m) * (w[1] - m)).sum();
+            (cov / var, (var / x.len() as f64).sqrt())
+        };
+        let (white_r, white_sd) = lag1(&noise_of(still(0.0, 0.0), 20_000));
+        let (red_r, red_sd) = lag1(&noise_of(still(0.8, 0.0), 20_000));
+        assert!(white_r.abs() < 0.03, "white: lag-1 {white_r}");
+        assert!((red_r - 0.8).abs() < 0.03, "coloured: lag-1 {red_r}");
+        for sd in [white_sd, red_sd] {
+            assert!((sd - 0.1).abs() < 0.01, "spread {sd}");
+        }
+    }
+
+    #[test]
+    fn a_quantized_sensor_reads_whole_steps() {
+        for v in noise_of(still(0.0, 0.05), 200) {
+            let steps = v / 0.05;
+            assert!((steps - steps.round()).abs() < 1e-9, "{v}");
+        }
     }
 }

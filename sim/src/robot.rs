@@ -8,8 +8,9 @@ use sentinel_protocol::{RobotId, N_CHANNELS};
 
 use crate::anomaly::{Anomaly, Category};
 use crate::arm::{ArmModel, PointMass, DOF, G};
-use crate::drive::{Friction, JointDrive, LagState, SensorPair, SensorSpec};
-use crate::trajectory::{Action, CyclePlan};
+use crate::drive::{Friction, JointDrive, SensorPair, SensorSpec, SensorState};
+use crate::fixture::{Fixture, FixtureState};
+use crate::trajectory::{Action, CyclePlan, Program};
 
 /// Yu-Cobot counts axis 2 opposite to UR's DH convention; frames are written in the vendor's
 /// direction so torque signs match voraus-AD (axis 2 about +29 N m at rest).
@@ -28,6 +29,17 @@ pub struct RobotProfile {
     pub id: RobotId,
     /// Rigid-body model.
     pub arm: ArmModel,
+    /// The controller's model of the arm (its datasheet): the feed-forward `target_torque`.
+    pub controller_arm: ArmModel,
+    /// The cell's pick-and-place program.
+    pub program: Program,
+    /// Standard deviation of each torque sensor's offset around its bias, N m.
+    pub offset_drift_nm: f64,
+    /// How much of the last cycle's offset the next keeps (0 = drawn afresh each cycle; near
+    /// 1 = a slow wander over many cycles), with the spread `offset_drift_nm` either way.
+    pub offset_memory: f64,
+    /// A resonant mount, if the build has one.
+    pub fixture: Option<Fixture>,
     /// Drives.
     pub drives: [JointDrive; DOF],
     /// Torque sensors.
@@ -53,10 +65,17 @@ impl RobotProfile {
             noise,
             lag_s,
             ripple,
+            colour: 0.0,
+            quantum: 0.0,
         };
         RobotProfile {
             id,
             arm: ArmModel::cobot(),
+            controller_arm: ArmModel::cobot(),
+            program: Program::HOME,
+            offset_drift_nm: THERMAL_DRIFT_NM,
+            offset_memory: 0.0,
+            fixture: None,
             drives: JointDrive::cobot(),
             sensors: [SensorPair {
                 a: sensor(0.05, 0.0, 0.0),
@@ -70,7 +89,8 @@ impl RobotProfile {
         }
     }
 
-    /// A robot of the fleet: the nominal build with individual spread drawn from `rng`.
+    /// A robot of the fleet: the nominal build with the home simulator's individual spread
+    /// drawn from `rng` (other spreads: [`crate::Preset`]).
     pub fn sample<R: Rng>(id: RobotId, rng: &mut R) -> RobotProfile {
         let mut p = RobotProfile::nominal(id);
         for j in 0..DOF {
@@ -163,6 +183,8 @@ pub struct RobotSim {
     plans: StdRng,
     noise: StdRng,
     hours: f64,
+    /// Each sensor's offset around its bias in the last cycle, N m.
+    offsets: [[f64; 2]; DOF],
 }
 
 /// When the gripper holds the can under a plan and an anomaly: `(picked_up_at, let_go_at)`.
@@ -189,6 +211,7 @@ impl RobotSim {
             plans: StdRng::seed_from_u64(seed ^ 0x9e37_79b9_7f4a_7c15),
             noise: StdRng::seed_from_u64(seed.rotate_left(17) ^ 0xd1b5_4a32_d192_ed03),
             hours: 0.0,
+            offsets: [[0.0; 2]; DOF],
         }
     }
 
@@ -209,7 +232,8 @@ impl RobotSim {
 
     /// Draws the next cycle's plan.
     pub fn next_plan(&mut self) -> CyclePlan {
-        CyclePlan::sample(&mut self.plans, self.profile.jitter_rad, self.profile.tempo)
+        let p = &self.profile;
+        CyclePlan::of_program(&p.program, &mut self.plans, p.jitter_rad, p.tempo)
     }
 
     /// Simulates the next cycle, with `anomaly` applied.
@@ -253,15 +277,22 @@ impl RobotSim {
         let gear: [Friction; DOF] =
             std::array::from_fn(|j| p.drives[j].gear.scaled(p.friction_scale[j] * wear));
         // Strain-gauge offsets wander with temperature from one cycle to the next.
-        let drift: [[f64; 2]; DOF] = std::array::from_fn(|_| {
-            std::array::from_fn(|_| {
-                if self.options.noise {
-                    THERMAL_DRIFT_NM * self.noise.sample::<f64, _>(rand_distr::StandardNormal)
+        let (spread, memory) = (p.offset_drift_nm, p.offset_memory);
+        let last = self.offsets;
+        let drift: [[f64; 2]; DOF] = std::array::from_fn(|j| {
+            std::array::from_fn(|s| {
+                if !self.options.noise {
+                    return 0.0;
+                }
+                let fresh = spread * self.noise.sample::<f64, _>(rand_distr::StandardNormal);
+                if memory > 0.0 {
+                    memory * last[j][s] + (1.0 - memory * memory).sqrt() * fresh
                 } else {
-                    0.0
+                    fresh
                 }
             })
         });
+        self.offsets = drift;
         CycleSetup {
             held: can_held(plan, anomaly),
             nominal_held: can_held(plan, None),
@@ -287,8 +318,10 @@ impl RobotSim {
         let p = &self.profile;
         let dt = 1.0 / self.options.rate_hz;
         let n = (plan.duration_s() * self.options.rate_hz).floor() as usize;
-        let mut lag = [[LagState::default(); 2]; DOF];
+        let mut sensor_state = [[SensorState::default(); 2]; DOF];
         let mut collision = CollisionState::default();
+        let mut mount = FixtureState::default();
+        let mut mount_accel = DVec3::ZERO;
         let mut frames = Vec::with_capacity(n);
 
         for k in 0..n {
@@ -307,12 +340,12 @@ impl RobotSim {
             if let Some(Anomaly::AxisWeight { link, mass, at }) = anomaly {
                 extra.push(PointMass { link, mass, at });
             }
-            let base_accel = station_acceleration(anomaly.as_ref(), t);
+            let base_accel = station_acceleration(anomaly.as_ref(), t) + mount_accel;
             let links = p.arm.loaded_links(&extra);
             let mut tau = p.arm.inverse_dynamics(&links, &q, &qd, &qdd, G, base_accel);
             let external = external_torques(&p.arm, anomaly.as_ref(), &mut collision, t, &q, &qd);
             // The controller's model: nominal payload, no anomaly, nominal friction.
-            let nominal_links = p.arm.loaded_links(
+            let nominal_links = p.controller_arm.loaded_links(
                 &holding(nominal_held)
                     .then_some(PointMass {
                         link: DOF - 1,
@@ -322,9 +355,9 @@ impl RobotSim {
                     .into_iter()
                     .collect::<Vec<_>>(),
             );
-            let model = p
-                .arm
-                .inverse_dynamics(&nominal_links, &q, &qd, &qdd, G, DVec3::ZERO);
+            let model =
+                p.controller_arm
+                    .inverse_dynamics(&nominal_links, &q, &qd, &qdd, G, DVec3::ZERO);
 
             let mut frame = Frame {
                 t_s: t,
@@ -356,7 +389,7 @@ impl RobotSim {
                 let a = s.a.read(
                     tau[j],
                     dt,
-                    &mut lag[j][0],
+                    &mut sensor_state[j][0],
                     motor_angle,
                     &mut self.noise,
                     noisy,
@@ -364,7 +397,7 @@ impl RobotSim {
                 let b = s.b.read(
                     tau[j] + commutation,
                     dt,
-                    &mut lag[j][1],
+                    &mut sensor_state[j][1],
                     motor_angle,
                     &mut self.noise,
                     noisy,
@@ -380,6 +413,19 @@ impl RobotSim {
                 frame.motor_torque[j] = dir * motor;
                 frame.sensor_a[j] = dir * (a + drift[j][0]);
                 frame.sensor_b[j] = dir * (b + drift[j][1]);
+            }
+            if let Some(fixture) = &p.fixture {
+                // The mount answers this frame's shoulder torque; the arm feels it next frame.
+                // The floor's shaking is noise: off with the sensors' noise.
+                let fixture = Fixture {
+                    floor_vibration: if self.options.noise {
+                        fixture.floor_vibration
+                    } else {
+                        0.0
+                    },
+                    ..*fixture
+                };
+                mount_accel = fixture.step(&mut mount, tau[1], q[0], dt, &mut self.noise);
             }
             frames.push(frame);
         }

@@ -54,10 +54,40 @@ fn add(a: Joints, b: [f64; DOF]) -> Joints {
     std::array::from_fn(|i| a[i] + b[i])
 }
 
+/// A cell's program: where it picks and places, relative to [`HOME`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Program {
+    /// The pose above the can, as an offset from home, rad.
+    pub above_pick: Joints,
+    /// The pose above the place, as an offset from home, rad.
+    pub above_place: Joints,
+    /// The descent from above to the can and to the place, rad.
+    pub descent: Joints,
+}
+
+impl Program {
+    /// The program the home simulator's cells run.
+    pub const HOME: Program = Program {
+        above_pick: [0.55, -0.15, 0.25, -0.10, 0.0, 0.3],
+        above_place: [-0.60, -0.10, 0.20, -0.10, 0.0, -0.3],
+        descent: [0.0, 0.22, -0.12, -0.10, 0.0, 0.0],
+    };
+}
+
 impl CyclePlan {
-    /// A cycle with pick/place positions jittered by up to `jitter_rad` per joint and
-    /// durations scaled by `tempo` (1 = nominal, ~9.6 s).
+    /// A cycle of the home program with pick/place positions jittered by up to `jitter_rad`
+    /// per joint and durations scaled by `tempo` (1 = nominal, ~9.6 s).
     pub fn sample<R: Rng>(rng: &mut R, jitter_rad: f64, tempo: f64) -> CyclePlan {
+        CyclePlan::of_program(&Program::HOME, rng, jitter_rad, tempo)
+    }
+
+    /// A cycle of `program`, jittered and timed as [`CyclePlan::sample`].
+    pub fn of_program<R: Rng>(
+        program: &Program,
+        rng: &mut R,
+        jitter_rad: f64,
+        tempo: f64,
+    ) -> CyclePlan {
         let mut j = |scale: f64| -> [f64; DOF] {
             std::array::from_fn(|i| {
                 if i < 4 {
@@ -67,10 +97,10 @@ impl CyclePlan {
                 }
             })
         };
-        let above_pick = add(add(HOME, [0.55, -0.15, 0.25, -0.10, 0.0, 0.3]), j(1.0));
-        let pick = add(above_pick, [0.0, 0.22, -0.12, -0.10, 0.0, 0.0]);
-        let above_place = add(add(HOME, [-0.60, -0.10, 0.20, -0.10, 0.0, -0.3]), j(1.0));
-        let place = add(above_place, [0.0, 0.22, -0.12, -0.10, 0.0, 0.0]);
+        let above_pick = add(add(HOME, program.above_pick), j(1.0));
+        let pick = add(above_pick, program.descent);
+        let above_place = add(add(HOME, program.above_place), j(1.0));
+        let place = add(above_place, program.descent);
         let can_mass_factor = rng.gen_range(0.85..1.15);
         let start_delay = rng.gen_range(0.01..0.4);
         let mut d = |nominal: f64| nominal * tempo * rng.gen_range(0.93..1.07);

@@ -35,6 +35,11 @@ pub struct Bounds {
     pub rss_min_span_s: f64,
     /// File descriptors and threads: the fitted change over the judged span within ±this.
     pub flat_within: f64,
+    /// Descriptors and threads are judged over at least this much of a life's second half:
+    /// a restarted router's agents reconnect one by one over minutes, and tokio's blocking
+    /// pool starts and retires threads, steps that a short fit reads as the whole bound.
+    /// Shorter ones are reported only.
+    pub flat_min_span_s: f64,
     /// A life is judged only when its second-half span is at least this long.
     pub min_span_s: f64,
     /// Most series one agent's `/metrics` may carry.
@@ -49,6 +54,7 @@ impl Bounds {
         rss_mib_per_hour: 1.0,
         rss_min_span_s: 1800.0,
         flat_within: 2.0,
+        flat_min_span_s: 600.0,
         min_span_s: 60.0,
         agent_series: 400.0,
         trainer_series: 2000.0,
@@ -96,19 +102,21 @@ pub fn growth(samples: &[ProcessSample], half_s: f64, bounds: &Bounds) -> Vec<Ch
         let fit = |f: fn(&ProcessSample) -> f64| {
             slope(&points.iter().map(|p| (p.t_s, f(p))).collect::<Vec<_>>())
         };
+        let too_short = |min_s: f64| {
+            if span >= min_s {
+                ""
+            } else {
+                "; span too short to judge"
+            }
+        };
         let rss_per_hour = fit(|p| p.rss_mib) * 3600.0;
-        let rss_judged = span >= bounds.rss_min_span_s;
         checks.push(Check {
             name: format!("{process} (life {life}) RSS slope"),
-            ok: rss_judged.then_some(rss_per_hour <= bounds.rss_mib_per_hour),
+            ok: (span >= bounds.rss_min_span_s).then_some(rss_per_hour <= bounds.rss_mib_per_hour),
             detail: format!(
                 "{rss_per_hour:+.2} MiB/h over {span:.0} s (bound {} MiB/h{})",
                 bounds.rss_mib_per_hour,
-                if rss_judged {
-                    ""
-                } else {
-                    "; span too short to judge"
-                }
+                too_short(bounds.rss_min_span_s)
             ),
         });
         for (what, f) in [
@@ -121,10 +129,11 @@ pub fn growth(samples: &[ProcessSample], half_s: f64, bounds: &Bounds) -> Vec<Ch
             let change = fit(f) * span;
             checks.push(Check {
                 name: format!("{process} (life {life}) {what} flat"),
-                ok: Some(change.abs() <= bounds.flat_within),
+                ok: (span >= bounds.flat_min_span_s).then_some(change.abs() <= bounds.flat_within),
                 detail: format!(
-                    "fitted change {change:+.2} over {span:.0} s (bound ±{})",
-                    bounds.flat_within
+                    "fitted change {change:+.2} over {span:.0} s (bound ±{}{})",
+                    bounds.flat_within,
+                    too_short(bounds.flat_min_span_s)
                 ),
             });
         }
@@ -250,14 +259,14 @@ mod tests {
 
     #[test]
     fn descriptors_that_step_up_for_good_are_not_flat() {
-        let samples: Vec<_> = (0..=20)
+        let samples: Vec<_> = (0..=100)
             .map(|i| {
                 sample(
                     i as f64 * 10.0,
                     "router",
                     0,
                     50.0,
-                    if i > 10 { 40.0 } else { 30.0 },
+                    if i > 50 { 40.0 } else { 30.0 },
                 )
             })
             .collect();
@@ -268,7 +277,22 @@ mod tests {
             .unwrap();
         assert_eq!(fds.ok, Some(false), "{fds:?}");
         let rss = checks.iter().find(|c| c.name.contains("RSS")).unwrap();
-        assert_eq!(rss.ok, None, "200 s is too short to judge RSS");
+        assert_eq!(rss.ok, None, "1000 s is too short to judge RSS");
+    }
+
+    #[test]
+    fn a_short_life_is_reported_not_judged() {
+        // A router restarted 300 s before the end: its agents reconnect one by one.
+        let samples: Vec<_> = (0..=30)
+            .map(|i| sample(i as f64 * 10.0, "router", 4, 50.0, 30.0 + (i / 3) as f64))
+            .collect();
+        let checks = growth(&samples, 0.0, &Bounds::SOAK);
+        let fds = checks
+            .iter()
+            .find(|c| c.name.contains("descriptors"))
+            .unwrap();
+        assert_eq!(fds.ok, None, "{fds:?}");
+        assert!(fds.detail.contains("too short"), "{fds:?}");
     }
 
     #[test]

@@ -60,7 +60,11 @@ impl SoakOptions {
             robots: 3,
             speed: 10.0,
             sample_every: Duration::from_secs(5),
-            bounds: Bounds::SOAK,
+            // A 150 s second half: descriptors and threads still judged on whole lives.
+            bounds: Bounds {
+                flat_min_span_s: 120.0,
+                ..Bounds::SOAK
+            },
             even_agents_env: Vec::new(),
         }
     }
