@@ -344,20 +344,7 @@ impl RobotSim {
             let links = p.arm.loaded_links(&extra);
             let mut tau = p.arm.inverse_dynamics(&links, &q, &qd, &qdd, G, base_accel);
             let external = external_torques(&p.arm, anomaly.as_ref(), &mut collision, t, &q, &qd);
-            // The controller's model: nominal payload, no anomaly, nominal friction.
-            let nominal_links = p.controller_arm.loaded_links(
-                &holding(nominal_held)
-                    .then_some(PointMass {
-                        link: DOF - 1,
-                        mass: p.can_mass,
-                        at: CAN_AT,
-                    })
-                    .into_iter()
-                    .collect::<Vec<_>>(),
-            );
-            let model =
-                p.controller_arm
-                    .inverse_dynamics(&nominal_links, &q, &qd, &qdd, G, DVec3::ZERO);
+            let model = controller_model(p, holding(nominal_held), &st);
 
             let mut frame = Frame {
                 t_s: t,
@@ -438,6 +425,25 @@ impl RobotSim {
         self.hours += plan.duration_s() / 3600.0;
         sample
     }
+}
+
+/// The controller's feed-forward: its datasheet arm with the nominal payload where the plan
+/// holds the can, no anomaly (the caller adds the nominal gear friction and rotor inertia).
+fn controller_model(
+    p: &RobotProfile,
+    holding: bool,
+    st: &crate::trajectory::JointState,
+) -> [f64; DOF] {
+    let payload = holding.then_some(PointMass {
+        link: DOF - 1,
+        mass: p.can_mass,
+        at: CAN_AT,
+    });
+    let links = p
+        .controller_arm
+        .loaded_links(&payload.into_iter().collect::<Vec<_>>());
+    p.controller_arm
+        .inverse_dynamics(&links, &st.q, &st.qd, &st.qdd, G, DVec3::ZERO)
 }
 
 /// What [`RobotSim::cycle_setup`] fixes for one cycle.
