@@ -78,6 +78,11 @@ enum Command {
     /// score, per-joint contributions and reconstructions, with the burn forward or the agent's
     /// scorer.
     Score(model_cmd::ScoreCmd),
+    /// The operating point as a plant lives it: stream many hours of a simulated robot's normal
+    /// operation (recording runs not in training) and faults of every category through the
+    /// agent's own scoring core and alarm hysteresis; report false alarms per robot-day and,
+    /// per category, the share of faults alarmed and the time from onset to alarm.
+    LongRun(model_cmd::LongRunCmd),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -99,5 +104,6 @@ fn main() -> anyhow::Result<()> {
         Command::Eval(cmd) => model_cmd::eval(cmd),
         Command::ImportTorch(cmd) => model_cmd::import_torch(cmd),
         Command::Score(cmd) => model_cmd::score(cmd),
+        Command::LongRun(cmd) => model_cmd::long_run(cmd),
     }
 }

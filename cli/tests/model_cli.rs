@@ -140,6 +140,39 @@ fn train_score_eval_and_import_a_torch_state_dict() {
         assert!(bytes.len() > 10_000, "{} has content", png.display());
     }
 
+    // The same bundle through the agent's scoring core over a stream: two recording runs of
+    // 36 s (360 frames at 10 Hz, 34 windows of 30:10 each), then one fault of every category.
+    let long_run = dir.join("long-run.json");
+    let out = sentinel(&[
+        "long-run",
+        "--model",
+        s(&bundle),
+        "--trust",
+        public,
+        "--hours",
+        "0.02",
+        "--run-hours",
+        "0.01",
+        "--per-category",
+        "1",
+        "--report",
+        s(&long_run),
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("false alarms") && stdout.contains("wobbling_station"),
+        "{stdout}"
+    );
+    let doc: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&long_run).unwrap()).unwrap();
+    assert_eq!(doc["normal"]["windows"], 68, "{doc}");
+    assert!((doc["normal"]["hours"].as_f64().unwrap() - 0.02).abs() < 1e-9);
+    let faults = doc["faults"].as_array().unwrap();
+    assert_eq!(faults.len(), 12);
+    assert!(faults.iter().all(|f| f["samples"] == 1));
+    let alarms = doc["normal"]["alarms"].as_u64().unwrap();
+    assert!(alarms <= doc["normal"]["window_onsets"].as_u64().unwrap());
+
     // The bundle above is conditioned on the default context: its encoder reads 30 values per
     // step. The PyTorch module is torque-only, so the import round trip starts from a
     // torque-only bundle.

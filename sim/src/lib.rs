@@ -33,4 +33,4 @@ pub use anomaly::{Anomaly, Category};
 pub use fleet::{fleet_robot, FleetRobot};
 pub use preset::Preset;
 pub use robot::{Frame, RobotProfile, RobotSim, Sample, SimOptions};
-pub use stream::{FrameStream, Pacing, StreamFrame};
+pub use stream::{CycleStart, FrameStream, Pacing, StreamFrame};

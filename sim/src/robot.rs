@@ -201,6 +201,23 @@ fn can_held(plan: &CyclePlan, anomaly: Option<&Anomaly>) -> Option<(f64, f64)> {
     }
 }
 
+/// When `anomaly` first acts on the arm in a cycle of `plan`, seconds from the cycle's start:
+/// a contact's first touch, the can's drop or its (wrong) grasp; 0 for what acts all cycle
+/// (friction, an added weight, a cable, a commutation fault, a wobbling mount).
+pub fn anomaly_onset_s(plan: &CyclePlan, anomaly: &Anomaly) -> f64 {
+    let grasped = can_held(plan, None).map_or(0.0, |(closed, _)| closed);
+    match anomaly {
+        Anomaly::Collision { contact, .. } => contact.start_s,
+        Anomaly::LosingCan { .. } => {
+            can_held(plan, Some(anomaly)).map_or(grasped, |(_, lost)| lost)
+        }
+        Anomaly::MissCan | Anomaly::CanWeight { .. } | Anomaly::InvalidGripPosition { .. } => {
+            grasped
+        }
+        _ => 0.0,
+    }
+}
+
 impl RobotSim {
     /// A robot whose cycles and noise are fully determined by `seed`.
     pub fn new(profile: RobotProfile, seed: u64, options: SimOptions) -> RobotSim {

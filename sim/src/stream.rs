@@ -35,6 +35,21 @@ pub struct FrameStream {
     next_index: u64,
     cycle: u64,
     buffered: VecDeque<(StreamFrame, f64)>,
+    current: Option<CycleStart>,
+}
+
+/// The cycle a stream's frames come from now.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CycleStart {
+    /// Index of its first frame.
+    pub first_index: u64,
+    /// Its frames.
+    pub frames: u64,
+    /// Its anomaly, if any.
+    pub anomaly: Option<Anomaly>,
+    /// When the anomaly first acts, seconds from the cycle's start
+    /// ([`crate::robot::anomaly_onset_s`]; 0 for a normal cycle).
+    pub onset_s: f64,
 }
 
 impl FrameStream {
@@ -57,6 +72,7 @@ impl FrameStream {
             next_index: 0,
             cycle: 0,
             buffered: VecDeque::new(),
+            current: None,
         }
     }
 
@@ -75,11 +91,27 @@ impl FrameStream {
         &mut self.sim
     }
 
+    /// Task cycles begun so far (the one the last frame came from included).
+    pub fn cycles_begun(&self) -> u64 {
+        self.cycle
+    }
+
+    /// The cycle the last frame came from (none before the first frame).
+    pub fn current_cycle(&self) -> Option<&CycleStart> {
+        self.current.as_ref()
+    }
+
     fn refill(&mut self) {
         let plan = self.sim.next_plan();
         let anomaly = (self.schedule)(self.cycle, &self.sim, &plan);
         let sample = self.sim.run_plan(&plan, anomaly);
         self.cycle += 1;
+        self.current = Some(CycleStart {
+            first_index: self.next_index,
+            frames: sample.frames.len() as u64,
+            anomaly,
+            onset_s: anomaly.map_or(0.0, |a| crate::robot::anomaly_onset_s(&plan, &a)),
+        });
         for f in &sample.frames {
             let index = self.next_index;
             self.next_index += 1;

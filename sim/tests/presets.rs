@@ -149,3 +149,28 @@ fn a_resonant_mount_rings_in_the_torques_without_swamping_them() {
         "the mount moves the torques by at most {biggest} N m"
     );
 }
+
+#[test]
+fn a_faults_onset_is_when_it_first_acts_on_the_arm() {
+    use sentinel_sim::robot::anomaly_onset_s;
+    let mut sim = RobotSim::new(robot(Preset::Home, 1), 1, SimOptions::default());
+    let plan = sim.next_plan();
+    let carry = plan.window_of(Action::Carry).unwrap();
+    let grasp = plan.window_of(Action::Grasp).unwrap();
+    let mut rng = StdRng::seed_from_u64(2);
+    for category in Category::ANOMALIES {
+        let anomaly = Anomaly::draw(category, 0.5, carry, &mut rng).unwrap();
+        let onset = anomaly_onset_s(&plan, &anomaly);
+        match anomaly {
+            Anomaly::Collision { contact, .. } => assert_eq!(onset, contact.start_s),
+            Anomaly::LosingCan { .. } => assert!(onset > carry.0 && onset < carry.1, "{onset}"),
+            Anomaly::MissCan | Anomaly::CanWeight { .. } | Anomaly::InvalidGripPosition { .. } => {
+                assert!(
+                    onset > grasp.0 && onset < grasp.1,
+                    "{category:?} at {onset}"
+                )
+            }
+            _ => assert_eq!(onset, 0.0, "{category:?} acts all cycle"),
+        }
+    }
+}

@@ -1,13 +1,16 @@
 //! The model commands on voraus-AD-format parquet files: `sentinel train`, `eval`,
-//! `import-torch` and `score`, one module each; the flags and helpers they share are here.
+//! `import-torch` and `score`, and `long-run` on a simulated robot's stream, one module each;
+//! the flags and helpers they share are here.
 
 mod eval;
 mod import_torch;
+mod long_run;
 mod score;
 mod train;
 
 pub use eval::{eval, EvalCmd};
 pub use import_torch::{import_torch, ImportTorchCmd};
+pub use long_run::{long_run, LongRunCmd};
 pub use score::{score, ScoreCmd};
 pub use train::{train, TrainCmd};
 
@@ -410,11 +413,16 @@ fn training_normals(samples: &[VorausSample]) -> Vec<&Frames> {
 }
 
 fn progress_bar() -> ProgressBar {
+    progress_bar_of("steps")
+}
+
+/// A bar counting `unit`s (its length set by the caller).
+fn progress_bar_of(unit: &str) -> ProgressBar {
     let bar = ProgressBar::new(0);
     bar.set_style(
-        ProgressStyle::with_template(
-            "{elapsed_precise} [{bar:30}] {pos}/{len} steps, ETA {eta} {msg}",
-        )
+        ProgressStyle::with_template(&format!(
+            "{{elapsed_precise}} [{{bar:30}}] {{pos}}/{{len}} {unit}, ETA {{eta}} {{msg}}"
+        ))
         .unwrap_or_else(|_| ProgressStyle::default_bar())
         .progress_chars("=> "),
     );
