@@ -20,16 +20,18 @@ use sentinel_net::config::{Mode, LOOPBACK_ANY_PORT};
 use sentinel_net::session::bound_loopback_endpoint;
 use sentinel_net::ZenohArgs;
 use sentinel_protocol::{FleetId, RobotId};
-use sentinel_sim::{fleet_robot, Category, FleetRobot};
+use sentinel_sim::{fleet_robot, FleetRobot};
 use sentinel_trainer::{Enrollment, TrainerConfig, TrainingSettings, Triggers};
 use tokio::sync::watch;
 
 use crate::pki::{self, Identity};
 
+mod faults;
 mod report;
 mod shadow;
 mod view;
 
+use faults::Injections;
 use view::{draw, print_intro, summary};
 
 /// Options of `sentinel demo`.
@@ -86,13 +88,6 @@ pub struct DemoArgs {
     #[arg(long, value_name = "FILE")]
     report: Option<PathBuf>,
 }
-
-/// Drift of the first robot at each scenario step: its torque sensors' gain creeps up and its
-/// arm wears (+1 % friction per hour), so its scores rise until the trainer's drift check
-/// retrains it. (Friction alone moves this model's scores little, as its AUROC on the
-/// friction category says.)
-const GAIN_STEP: f64 = 0.03;
-const WEAR_STEP_HOURS: f64 = 5.0;
 
 struct Robot {
     id: RobotId,
@@ -307,60 +302,6 @@ fn agent_config(
     }
 }
 
-/// The scenario's faults once every robot scores: every 15 s an anomaly on every other robot
-/// from the second on (in turn), and wear and sensor drift on the first.
-struct Injections {
-    next: usize,
-    drift_steps: u32,
-    last: Instant,
-}
-
-impl Injections {
-    fn new() -> Self {
-        Injections {
-            next: 0,
-            drift_steps: 0,
-            last: Instant::now(),
-        }
-    }
-
-    /// Injects the next faults if 15 s have passed since the last ones.
-    fn due(&mut self, robots: &[Robot], scenario: &mut Scenario, started: Instant) {
-        if self.last.elapsed() < Duration::from_secs(15) {
-            return;
-        }
-        self.last = Instant::now();
-        scenario.injected = true;
-        let faults = [
-            Category::CollisionFoam,
-            Category::AxisWeight,
-            Category::CanWeight,
-            Category::LosingCan,
-        ];
-        let targets: Vec<&Robot> = robots.iter().skip(1).step_by(2).collect();
-        if let Some(r) = targets.get(self.next % targets.len().max(1)) {
-            let fault = faults[self.next % faults.len()];
-            r.hooks.sim.inject(fault, 1.0);
-            scenario.events.push(format!(
-                "{:>5.0} s  injected {} on {} (next cycle)",
-                started.elapsed().as_secs_f64(),
-                fault.name(),
-                r.id
-            ));
-        }
-        self.next += 1;
-        robots[0].hooks.sim.add_wear(WEAR_STEP_HOURS);
-        robots[0].hooks.sim.drift_sensor_gain(GAIN_STEP);
-        self.drift_steps += 1;
-        scenario.events.push(format!(
-            "{:>5.0} s  {}: torque sensor gain now +{:.0} %, wear +{WEAR_STEP_HOURS} h (drift)",
-            started.elapsed().as_secs_f64(),
-            robots[0].id,
-            100.0 * GAIN_STEP * self.drift_steps as f64,
-        ));
-    }
-}
-
 /// report and the intro print it): take a free port now.
 fn trainer_port(port: u16) -> u16 {
     if port != 0 {
@@ -467,6 +408,7 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
         }
     }
 
+    injections.finish(&robots);
     let push = match &args.report {
         Some(_) => measure_push(&router, &args.fleet, &robots).await,
         None => None,
@@ -490,7 +432,7 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
     trainer_stop_tx.send(true).ok();
     stop_trainer(trainer).await;
     router.close().await.ok();
-    summary(&robots, started);
+    summary(&robots, started, &injections.tally);
     println!("data kept in {}", data_dir.display());
     Ok(())
 }

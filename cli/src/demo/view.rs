@@ -8,6 +8,7 @@ use std::time::Instant;
 
 use sentinel_agent::LiveView;
 
+use super::faults::FaultTally;
 use super::{DemoArgs, Robot, Scenario};
 
 pub(super) fn print_intro(
@@ -137,7 +138,7 @@ pub(super) fn draw(
     Ok(())
 }
 
-pub(super) fn summary(robots: &[Robot], started: Instant) {
+pub(super) fn summary(robots: &[Robot], started: Instant, faults: &FaultTally) {
     println!("\nafter {:.0} s:", started.elapsed().as_secs_f64());
     for r in robots {
         let v: &Arc<LiveView> = &r.hooks.view;
@@ -150,5 +151,14 @@ pub(super) fn summary(robots: &[Robot], started: Instant) {
             v.latency_p99()
                 .map_or("-".into(), |s| format!("{:.3} ms", s * 1e3)),
         );
+    }
+    if !faults.per_kind.is_empty() {
+        println!(
+            "injected faults that raised an alarm within 15 s: {:.0} %",
+            100.0 * faults.alarmed_share()
+        );
+        for line in faults.lines() {
+            println!("  {line}");
+        }
     }
 }
