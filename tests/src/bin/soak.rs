@@ -136,3 +136,25 @@ async fn main() -> ExitCode {
         ExitCode::FAILURE
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_environment_setting_is_key_equals_value() {
+        assert_eq!(
+            key_value("MALLOC_ARENA_MAX=2"),
+            Ok(("MALLOC_ARENA_MAX".into(), "2".into()))
+        );
+        assert_eq!(key_value("A=b=c"), Ok(("A".into(), "b=c".into())));
+        assert_eq!(key_value("EMPTY="), Ok(("EMPTY".into(), String::new())));
+        for bad in ["MALLOC_ARENA_MAX", "=2", ""] {
+            let error = key_value(bad).unwrap_err();
+            assert!(error.contains("KEY=VALUE"), "{bad}: {error}");
+        }
+        let args = Args::try_parse_from(["soak", "--even-agents-env", "X=1"]).unwrap();
+        assert_eq!(args.even_agents_env, vec![("X".to_owned(), "1".to_owned())]);
+        assert!(Args::try_parse_from(["soak", "--even-agents-env", "X"]).is_err());
+    }
+}

@@ -15,185 +15,21 @@
 mod finish;
 mod inject;
 pub mod judge;
+mod options;
+mod report;
 pub mod sample;
 pub mod schedule;
 
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
-use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use judge::{Bounds, Check, ProcessSample};
+use judge::{Check, ProcessSample};
+pub use options::SoakOptions;
+use options::BUFFER_MINUTES;
+pub use report::{FaultRecord, SoakReport};
 
 use crate::{metric, scrape, series, BlackHoleProxy, Fleet, Procs, StoreAudit};
-
-/// Robot minutes of frames each agent holds while the trainer is away: the schedule's longest
-/// outage at 10x is 5 robot minutes.
-const BUFFER_MINUTES: &str = "60";
-
-/// What to run.
-#[derive(Debug, Clone)]
-pub struct SoakOptions {
-    /// Where the processes' data, logs and the report go.
-    pub dir: PathBuf,
-    /// Wall time.
-    pub duration: Duration,
-    /// Robots (at least 2: one behind the partition proxy, one that is restarted).
-    pub robots: usize,
-    /// Replay speed of every agent.
-    pub speed: f64,
-    /// Wall time between two samples.
-    pub sample_every: Duration,
-    /// What the run is judged by.
-    pub bounds: Bounds,
-    /// Environment set on every other agent (arm-02, arm-04, ...), so that a setting's effect
-    /// (an allocator's, say) is measured side by side with the agents without it in one run.
-    pub even_agents_env: Vec<(String, String)>,
-}
-
-impl SoakOptions {
-    /// The test command's soak: 5 minutes, 3 robots at 10x, every fault once.
-    pub fn short(dir: &Path) -> SoakOptions {
-        SoakOptions {
-            dir: dir.to_owned(),
-            duration: Duration::from_secs(300),
-            robots: 3,
-            speed: 10.0,
-            sample_every: Duration::from_secs(5),
-            // A 150 s second half: descriptors and threads still judged on whole lives.
-            bounds: Bounds {
-                flat_min_span_s: 120.0,
-                ..Bounds::SOAK
-            },
-            even_agents_env: Vec::new(),
-        }
-    }
-
-    /// Retention bound of each robot's store, bytes.
-    pub const STORE_BYTES: u64 = 16 << 20;
-
-    fn robot(i: usize) -> String {
-        format!("arm-{:02}", i + 1)
-    }
-
-    /// The trainer's config: the fast preset, short triggers, a small store.
-    fn trainer_toml(&self) -> String {
-        let robots: Vec<String> = (0..self.robots)
-            .map(|i| format!("\"{}\"", Self::robot(i)))
-            .collect();
-        let speed = self.speed.max(1.0);
-        // Periodic retrains every 6 robot-hours (at least three in any run) and drift checks
-        // every robot-hour, in wall time.
-        let periodic_s = (21_600.0 / speed)
-            .min(self.duration.as_secs_f64() / 3.0)
-            .max(60.0);
-        format!(
-            "rotate_chunks = 400\n\
-             [triggers]\nperiodic_s = {periodic_s}\ndrift_check_s = {drift}\ncooldown_s = {cooldown}\n\
-             [retention]\nmax_gib_per_robot = {gib}\n\
-             [enrollment]\nrobots = [{robots}]\nmax_bytes_per_s = {rate}\nburst_s = 60.0\n\
-             [shadow]\nmin_windows = 100\nmin_seconds = {shadow_s}\nmax_seconds = {shadow_max}\n\
-             [rollout]\nack_timeout_s = 60.0\nsoak_s = {soak}\n",
-            drift = (3600.0 / speed).max(30.0),
-            cooldown = (3600.0 / speed).max(60.0),
-            gib = Self::STORE_BYTES as f64 / (1u64 << 30) as f64,
-            robots = robots.join(", "),
-            rate = (262_144.0 * speed) as u64,
-            shadow_s = 600.0 / speed,
-            shadow_max = (3600.0 / speed).max(120.0),
-            soak = 600.0 / speed,
-        )
-    }
-}
-
-/// One fault as it happened.
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct FaultRecord {
-    /// Seconds since the start.
-    pub at_s: f64,
-    /// [`schedule::Fault::name`].
-    pub fault: &'static str,
-    /// How long injecting and healing it took.
-    pub took_s: f64,
-    /// What happened (the robot, a training caught or not).
-    pub note: String,
-}
-
-/// What a soak measured and concluded.
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct SoakReport {
-    /// Wall time run.
-    pub wall_s: f64,
-    /// Robots.
-    pub robots: usize,
-    /// Replay speed.
-    pub speed: f64,
-    /// Robot time lived, all robots together, hours.
-    pub robot_hours: f64,
-    /// Every process sample.
-    pub samples: Vec<ProcessSample>,
-    /// (seconds, largest robot store MiB, registry MiB) per sample.
-    pub storage: Vec<(f64, f64, f64)>,
-    /// The faults.
-    pub faults: Vec<FaultRecord>,
-    /// The conclusions.
-    pub checks: Vec<Check>,
-}
-
-impl SoakReport {
-    /// The checks that failed.
-    pub fn failures(&self) -> Vec<&Check> {
-        self.checks.iter().filter(|c| c.ok == Some(false)).collect()
-    }
-
-    /// The time series a person looks at, in `sentinel plot`'s panel format.
-    pub fn panels(&self) -> serde_json::Value {
-        let mut by_process: BTreeMap<&str, Vec<&ProcessSample>> = BTreeMap::new();
-        for s in &self.samples {
-            by_process.entry(&s.process).or_default().push(s);
-        }
-        let panel = |title: &str, unit: &str, f: fn(&ProcessSample) -> f64| {
-            let series: Vec<_> = by_process
-                .iter()
-                .map(|(name, samples)| {
-                    let points: Vec<[f64; 2]> = samples
-                        .iter()
-                        .filter(|s| f(s).is_finite())
-                        .map(|s| [s.t_s / 60.0, f(s)])
-                        .collect();
-                    serde_json::json!({ "name": name, "points": points })
-                })
-                .collect();
-            serde_json::json!({ "title": title, "unit": unit, "series": series })
-        };
-        let storage = |i: usize, name: &str| {
-            let points: Vec<[f64; 2]> = self
-                .storage
-                .iter()
-                .map(|s| [s.0 / 60.0, if i == 1 { s.1 } else { s.2 }])
-                .collect();
-            serde_json::json!({ "name": name, "points": points })
-        };
-        serde_json::json!({
-            "title": format!(
-                "soak: {} robots at {}x for {:.0} min ({:.0} robot-hours)",
-                self.robots, self.speed, self.wall_s / 60.0, self.robot_hours
-            ),
-            "x": "minutes of wall time",
-            "panels": [
-                panel("resident memory", "MiB", |s| s.rss_mib),
-                panel("open file descriptors", "fds", |s| s.fds),
-                panel("threads", "threads", |s| s.threads),
-                panel("series on /metrics", "series", |s| s.series),
-                {
-                    "title": "storage",
-                    "unit": "MiB",
-                    "series": [storage(1, "largest robot store"), storage(2, "registry")],
-                },
-            ],
-        })
-    }
-}
 
 /// A running process the soak watches.
 #[derive(Debug, Clone, Copy)]
