@@ -21,7 +21,7 @@ use rand::{Rng, SeedableRng};
 use sentinel_agent::scoring::{FrameOutcome, ScoringCore};
 use sentinel_agent::update::{self, Compatibility, LoadedModel};
 use sentinel_dataset::{Category, FrameSelector, Frames};
-use sentinel_protocol::alarm::AlarmPolicy;
+use sentinel_protocol::alarm::{AlarmPolicy, Hysteresis, Transition};
 use sentinel_protocol::{AlarmState, ChannelLayout};
 use sentinel_sim::{
     fleet_robot, Anomaly, FrameStream, Pacing, Preset, RobotProfile, RobotSim, SimOptions,
@@ -69,6 +69,10 @@ pub struct LongRunCmd {
     report: PathBuf,
 }
 
+/// One fault's stream of windows: each one's score, and its seconds after the fault's onset
+/// when it belongs to the fault's cycle.
+pub type FaultWindows = Vec<(f32, Option<f64>)>;
+
 /// What normal operation produced.
 #[derive(Debug, Default, Clone, PartialEq, serde::Serialize)]
 pub struct NormalTally {
@@ -82,6 +86,9 @@ pub struct NormalTally {
     pub alarms: u64,
     #[serde(skip)]
     above: bool,
+    /// Every run's window scores, for [`operating_curve`].
+    #[serde(skip)]
+    pub scores: Vec<Vec<f32>>,
 }
 
 impl NormalTally {
@@ -89,6 +96,9 @@ impl NormalTally {
     pub fn observe(&mut self, out: &FrameOutcome) {
         if let Some(w) = out.scored {
             self.windows += 1;
+            if let Some(run) = self.scores.last_mut() {
+                run.push(w.score);
+            }
             let above = w.score > w.threshold;
             if above && !self.above {
                 self.window_onsets += 1;
@@ -107,6 +117,7 @@ impl NormalTally {
     /// A new run: its first window above the threshold is an onset.
     pub fn restart(&mut self) {
         self.above = false;
+        self.scores.push(Vec::new());
     }
 
     /// Per robot-day (24 h).
@@ -126,6 +137,9 @@ pub struct FaultTally {
     pub samples: usize,
     /// Seconds from each alarmed fault's onset to the first window end in alarm.
     pub delays_s: Vec<f64>,
+    /// Each fault's windows: score, and seconds after the onset for windows of its cycle.
+    #[serde(skip)]
+    pub windows: Vec<FaultWindows>,
 }
 
 impl FaultTally {
@@ -161,6 +175,8 @@ pub struct FaultWatch {
     raised: bool,
     /// Seconds from onset to the first window end in alarm, once seen.
     pub delay_s: Option<f64>,
+    /// The stream's windows: score, and seconds after the onset within the fault's cycle.
+    pub windows: FaultWindows,
 }
 
 impl FaultWatch {
@@ -169,6 +185,9 @@ impl FaultWatch {
     pub fn observe(&mut self, out: &FrameOutcome, since_onset_s: Option<f64>) {
         if let Some(alarm) = &out.alarm {
             self.raised = alarm.state == AlarmState::Raised;
+        }
+        if let Some(w) = out.scored {
+            self.windows.push((w.score, since_onset_s));
         }
         if let (true, Some(t), None, Some(_)) =
             (self.raised, since_onset_s, self.delay_s, out.scored)
@@ -392,15 +411,24 @@ pub fn long_run(cmd: LongRunCmd) -> anyhow::Result<()> {
         for k in 0..cmd.per_category {
             let seed = fleet.seed ^ 0xfa17_0000 ^ ((c as u64) << 20) ^ k as u64;
             tally.samples += 1;
-            if let Some(delay) = one_fault(&model, &profile, start_hours, category, seed)? {
-                tally.delays_s.push(delay);
-            }
+            let (delay, windows) = one_fault(&model, &profile, start_hours, category, seed)?;
+            tally.delays_s.extend(delay);
+            tally.windows.push(windows);
         }
         bar.inc(1);
     }
     bar.finish_and_clear();
+    let per_category: Vec<&[FaultWindows]> =
+        faults.values().map(|t| t.windows.as_slice()).collect();
+    let curve = operating_curve(
+        &normal.scores,
+        normal.hours,
+        &per_category,
+        model.threshold,
+        &FACTORS,
+    );
 
-    let report = long_run_report(
+    let mut report = long_run_report(
         &cmd,
         &model,
         start_hours,
@@ -408,7 +436,17 @@ pub fn long_run(cmd: LongRunCmd) -> anyhow::Result<()> {
         &faults,
         started.elapsed().as_secs_f64(),
     );
+    report["operating_curve"] = serde_json::to_value(&curve)?;
     println!("{}", long_run_table(&normal, &faults));
+    println!("the threshold moved (the agent's hysteresis replayed over the same scores):");
+    for p in &curve {
+        println!(
+            "  x{:<5} {:>8.2} false alarms per robot-day, {:>5.1} % of faults alarmed",
+            p.factor,
+            p.false_alarms_per_day,
+            100.0 * p.alarmed_share
+        );
+    }
     std::fs::write(&cmd.report, serde_json::to_vec_pretty(&report)?)
         .with_context(|| format!("writing {}", cmd.report.display()))?;
     println!("report: {}", cmd.report.display());
@@ -423,7 +461,7 @@ fn one_fault(
     start_hours: f64,
     category: Category,
     seed: u64,
-) -> anyhow::Result<Option<f64>> {
+) -> anyhow::Result<(Option<f64>, FaultWindows)> {
     const FAULT_CYCLE: u64 = 2;
     let mut sim = RobotSim::new(profile.clone(), seed, SimOptions::default());
     sim.set_operating_hours(start_hours);
@@ -449,8 +487,71 @@ fn one_fault(
         });
         watch.observe(out, since_onset);
     })?;
-    Ok(watch.delay_s)
+    Ok((watch.delay_s, watch.windows))
 }
+
+/// One threshold's operating point, replayed with the agent's hysteresis over the recorded
+/// window scores.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct OperatingPoint {
+    /// The threshold, as a multiple of the model's.
+    pub factor: f32,
+    /// False alarms per robot-day.
+    pub false_alarms_per_day: f64,
+    /// Mean over categories of the share of faults alarmed.
+    pub alarmed_share: f64,
+}
+
+/// The operating point at each `factor` times `threshold`: false alarms per robot-day over
+/// the normal runs (`hours` in all) and the mean alarmed share over the categories' faults (a
+/// fault is alarmed when the alarm is up at a window of its cycle).
+pub fn operating_curve(
+    runs: &[Vec<f32>],
+    hours: f64,
+    faults: &[&[FaultWindows]],
+    threshold: f32,
+    factors: &[f32],
+) -> Vec<OperatingPoint> {
+    factors
+        .iter()
+        .map(|&factor| {
+            let t = threshold * factor;
+            let alarms: usize = runs
+                .iter()
+                .map(|run| {
+                    let mut h = Hysteresis::new(AlarmPolicy::default());
+                    run.iter()
+                        .filter(|&&s| h.update(s > t) == Some(Transition::Raised))
+                        .count()
+                })
+                .sum();
+            let shares: Vec<f64> = faults
+                .iter()
+                .map(|category| {
+                    let alarmed = category
+                        .iter()
+                        .filter(|windows| {
+                            let mut h = Hysteresis::new(AlarmPolicy::default());
+                            windows.iter().any(|&(s, in_fault)| {
+                                h.update(s > t);
+                                h.active() && in_fault.is_some()
+                            })
+                        })
+                        .count();
+                    alarmed as f64 / category.len().max(1) as f64
+                })
+                .collect();
+            OperatingPoint {
+                factor,
+                false_alarms_per_day: alarms as f64 * 24.0 / hours,
+                alarmed_share: shares.iter().sum::<f64>() / shares.len().max(1) as f64,
+            }
+        })
+        .collect()
+}
+
+/// Threshold factors the report sweeps.
+const FACTORS: [f32; 9] = [0.8, 0.9, 1.0, 1.1, 1.25, 1.5, 2.0, 2.5, 3.0];
 
 fn long_run_table(normal: &NormalTally, faults: &BTreeMap<&'static str, FaultTally>) -> String {
     let mut out = format!(
@@ -601,10 +702,32 @@ mod tests {
     }
 
     #[test]
+    fn the_curve_replays_the_hysteresis_at_each_threshold() {
+        // One hour of normal windows with one pair above 1.5 and a lone one above 3.
+        let mut run = vec![1.0_f32; 100];
+        run[10] = 1.6;
+        run[11] = 1.7;
+        run[50] = 3.5;
+        // A fault whose two windows in its cycle score 2.5.
+        let fault = vec![(1.0, None), (2.5, Some(0.0)), (2.5, Some(0.5)), (1.0, None)];
+        let faults = [std::slice::from_ref(&fault)];
+        let curve = operating_curve(&[run], 1.0, &faults, 1.0, &[1.2, 2.0, 3.0]);
+        assert_eq!(
+            curve[0].false_alarms_per_day, 24.0,
+            "the pair raises one alarm"
+        );
+        assert_eq!(curve[1].false_alarms_per_day, 0.0, "a lone window does not");
+        assert_eq!(curve[0].alarmed_share, 1.0);
+        assert_eq!(curve[1].alarmed_share, 1.0);
+        assert_eq!(curve[2].alarmed_share, 0.0);
+    }
+
+    #[test]
     fn medians_and_shares() {
         let t = FaultTally {
             samples: 4,
             delays_s: vec![3.0, 1.0, 2.0],
+            windows: Vec::new(),
         };
         assert_eq!((t.alarmed_share(), t.median_delay_s()), (0.75, 2.0));
         assert!(FaultTally::default().median_delay_s().is_nan());
