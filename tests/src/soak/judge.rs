@@ -224,6 +224,10 @@ mod tests {
         }
     }
 
+    fn named<'a>(checks: &'a [Check], part: &str) -> &'a Check {
+        checks.iter().find(|c| c.name.contains(part)).unwrap()
+    }
+
     #[test]
     fn the_slope_of_a_line_is_its_gradient() {
         let points: Vec<_> = (0..10).map(|x| (x as f64, 3.0 * x as f64 + 1.0)).collect();
@@ -271,12 +275,9 @@ mod tests {
             })
             .collect();
         let checks = growth(&samples, 0.0, &Bounds::SOAK);
-        let fds = checks
-            .iter()
-            .find(|c| c.name.contains("descriptors"))
-            .unwrap();
+        let fds = named(&checks, "descriptors");
         assert_eq!(fds.ok, Some(false), "{fds:?}");
-        let rss = checks.iter().find(|c| c.name.contains("RSS")).unwrap();
+        let rss = named(&checks, "RSS");
         assert_eq!(rss.ok, None, "1000 s is too short to judge RSS");
     }
 
@@ -287,10 +288,7 @@ mod tests {
             .map(|i| sample(i as f64 * 10.0, "router", 4, 50.0, 30.0 + (i / 3) as f64))
             .collect();
         let checks = growth(&samples, 0.0, &Bounds::SOAK);
-        let fds = checks
-            .iter()
-            .find(|c| c.name.contains("descriptors"))
-            .unwrap();
+        let fds = named(&checks, "descriptors");
         assert_eq!(fds.ok, None, "{fds:?}");
         assert!(fds.detail.contains("too short"), "{fds:?}");
     }
