@@ -1,5 +1,5 @@
 //! The agent's configuration: a TOML file, overridden by command-line flags. Where frames
-//! come from is [`source`]'s; everything else, and the checks, are here.
+//! come from is the `source` module's ([`SourceConfig`]); everything else, and the checks, are here.
 
 mod source;
 

@@ -9,7 +9,7 @@ use super::judge::{Check, ProcessSample};
 pub struct FaultRecord {
     /// Seconds since the start.
     pub at_s: f64,
-    /// [`schedule::Fault::name`].
+    /// [`super::schedule::Fault::name`].
     pub fault: &'static str,
     /// How long injecting and healing it took.
     pub took_s: f64,
