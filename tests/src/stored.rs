@@ -86,6 +86,8 @@ pub struct StoreAudit {
     files: BTreeMap<PathBuf, (u64, Vec<ChunkKey>)>,
     /// Frames per key (any copy).
     frames: BTreeMap<ChunkKey, u32>,
+    /// Per file ever read (deleted ones too): its size when last read.
+    read_sizes: BTreeMap<PathBuf, u64>,
 }
 
 impl StoreAudit {
@@ -115,6 +117,7 @@ impl StoreAudit {
                     self.frames.insert(*key, *frames);
                 }
                 let keys = chunks.into_iter().map(|(key, _)| key).collect();
+                self.read_sizes.insert(path.clone(), meta.len());
                 self.files.insert(path, (meta.len(), keys));
             }
             let quarantine = store.join("quarantine");
@@ -137,6 +140,11 @@ impl StoreAudit {
             }
         }
         copies
+    }
+
+    /// The size `path` had when it was last read (`None`: never read).
+    pub fn read_size(&self, path: &Path) -> Option<u64> {
+        self.read_sizes.get(path).copied()
     }
 
     /// Frames in every key seen.

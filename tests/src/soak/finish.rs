@@ -105,17 +105,23 @@ impl Soak<'_> {
                 .join("outbox");
             held.extend(outbox_chunks(&outbox));
         }
-        self.audit.update(&self.opts.dir.join("trainer/robots"));
-        let copies = self.audit.copies();
+        let audit = self
+            .auditor
+            .take()
+            .map(super::auditor::Auditor::finish)
+            .unwrap_or_default();
+        let copies = audit.copies();
         let d = judge::delivery(&copies, &held);
+        let deleted = super::auditor::retention_deletions(&self.opts.dir);
         vec![
+            super::auditor::read_whole(&audit, &deleted),
             Check {
                 name: "no chunk stored twice".into(),
                 ok: Some(d.twice.is_empty()),
                 detail: format!(
                     "{} chunks ({} frames) stored, {} twice{}",
                     d.stored,
-                    self.audit.frames(),
+                    audit.frames(),
                     d.twice.len(),
                     first_few(&d.twice)
                 ),

@@ -12,6 +12,7 @@
 //! `endurance::a_short_soak_*` (tests/tests/system/endurance.rs) runs [`SoakOptions::short`]
 //! in the test command.
 
+mod auditor;
 mod finish;
 mod inject;
 pub mod judge;
@@ -29,7 +30,7 @@ pub use options::SoakOptions;
 use options::BUFFER_MINUTES;
 pub use report::{FaultRecord, SoakReport};
 
-use crate::{metric, scrape, series, BlackHoleProxy, Fleet, Procs, StoreAudit};
+use crate::{metric, scrape, series, BlackHoleProxy, Fleet, Procs};
 
 /// A running process the soak watches.
 #[derive(Debug, Clone, Copy)]
@@ -69,7 +70,7 @@ struct Soak<'a> {
     fleet: Fleet,
     proxy: BlackHoleProxy,
     watched: BTreeMap<String, Watched>,
-    audit: StoreAudit,
+    auditor: Option<auditor::Auditor>,
     started: Instant,
     samples: Vec<ProcessSample>,
     storage: Vec<(f64, f64, f64)>,
@@ -191,7 +192,6 @@ impl Soak<'_> {
             + std::fs::metadata(self.opts.dir.join("trainer/registry.json")).map_or(0, |m| m.len());
         self.storage
             .push((t_s, largest as f64 / 1048576.0, registry as f64 / 1048576.0));
-        self.audit.update(&robots);
     }
 
     /// Fails a check when an agent that was scoring scored under a tenth of the windows its
@@ -268,7 +268,7 @@ pub async fn run(opts: &SoakOptions) -> SoakReport {
         fleet,
         proxy,
         watched: BTreeMap::new(),
-        audit: StoreAudit::default(),
+        auditor: Some(auditor::Auditor::start(opts.dir.join("trainer/robots"))),
         started: Instant::now(),
         samples: Vec::new(),
         storage: Vec::new(),
