@@ -19,7 +19,6 @@
 //! - `sim` (default): the embedded simulator as a source (`[source] kind = "sim"`). Without
 //!   it the agent links no simulator and replays files only.
 
-pub mod allocator;
 pub mod config;
 pub mod frames;
 mod hot_loop;

@@ -10,6 +10,7 @@ use sentinel_agent::{AgentConfig, AgentHooks, SourceConfig};
 use sentinel_net::ZenohFlags;
 use sentinel_protocol::{FleetId, InputSet, Rate, RobotId};
 use sentinel_ros2::KeyLayout;
+use sentinel_telemetry::allocator;
 
 /// The Sentinel agent: reads the robot's joint torques (12 sensors, or a ROS 2 robot's JointState
 /// efforts with its joint positions and velocities), cuts sliding windows, scores each
@@ -250,7 +251,7 @@ fn config(args: Args) -> anyhow::Result<AgentConfig> {
 }
 
 fn main() -> anyhow::Result<()> {
-    let arenas = sentinel_agent::allocator::bound_arenas(sentinel_agent::allocator::DEFAULT_ARENAS);
+    let arenas = allocator::bound_arenas(allocator::DEFAULT_ARENAS);
     let args = Args::parse();
     sentinel_telemetry::init_tracing("sentinel_agent=info,sentinel_telemetry=info,zenoh=warn");
     tracing::debug!(?arenas, "malloc arenas");

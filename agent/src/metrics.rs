@@ -115,7 +115,7 @@ sentinel_telemetry::metric_set! {
         pub candidate_orders: Family<UpdateResult, Counter>,
         /// Shadow reports sent or failed, and window notes dropped, by result.
         pub shadow_reports: Family<UpdateResult, Counter>,
-        /// Freed memory handed back to the OS by the periodic trim ([`crate::allocator`]).
+        /// Freed memory handed back to the OS by the periodic trim ([`sentinel_telemetry::allocator`]).
         #[unit(Bytes)]
         pub memory_released: Counter,
         /// Frames read from the source.

@@ -23,7 +23,7 @@ use anyhow::{anyhow, Context};
 use prometheus_client::registry::Registry;
 use sentinel_protocol::clock::unix_now_ns;
 use sentinel_protocol::{AlarmEvent, TorqueChunk, TrustedKeys};
-use sentinel_telemetry::{MetricsServer, SharedRegistry};
+use sentinel_telemetry::{allocator, MetricsServer, SharedRegistry};
 use tokio::sync::{mpsc, watch};
 
 use crate::config::{AgentConfig, SourceConfig};
@@ -133,9 +133,10 @@ pub async fn run(
         candidates: candidate_tx,
     };
     let mut tasks = link::spawn(&config, &hooks.view, &metrics, links);
-    let trimmer = tokio::spawn(crate::allocator::trim_periodically(
-        metrics.memory_released.clone(),
-    ));
+    let released = metrics.memory_released.clone();
+    let trimmer = tokio::spawn(allocator::trim_periodically(move |bytes| {
+        released.inc_by(bytes);
+    }));
 
     // Until asked to stop, or the source ends (the hot thread closes the chunk channel, the
     // uplink drains it and returns).

@@ -8,6 +8,7 @@ use std::path::PathBuf;
 use anyhow::{anyhow, Context};
 use sentinel_net::config::{Mode, ZenohArgs, ZenohFlags};
 use sentinel_net::session::bound_loopback_endpoint;
+use sentinel_telemetry::allocator;
 
 /// Options of `sentinel router`.
 #[derive(clap::Args, Debug)]
@@ -25,6 +26,9 @@ pub struct RouterArgs {
 }
 
 pub fn run(args: RouterArgs) -> anyhow::Result<()> {
+    // Before the runtime starts its threads (glibc reads the bound when it makes an arena).
+    let arenas = allocator::bound_arenas(allocator::DEFAULT_ARENAS);
+    tracing::debug!(?arenas, "malloc arenas");
     if let Some(mode) = args.zenoh.mode.filter(|m| *m != Mode::Router) {
         anyhow::bail!(
             "--zenoh-mode {mode:?}: `sentinel router` always runs as a Zenoh router (agents and trainers take --zenoh-mode)"
@@ -56,7 +60,11 @@ pub fn run(args: RouterArgs) -> anyhow::Result<()> {
             // Ctrl-C or SIGTERM (systemd's stop) closes the sessions cleanly.
             let (stop_tx, mut stop_rx) = tokio::sync::watch::channel(false);
             sentinel_telemetry::stop_on_signal(stop_tx);
+            // A restarted router sees its whole fleet reconnect at once; what those sessions'
+            // handshakes allocated goes back to the OS instead of staying resident.
+            let trimmer = tokio::spawn(allocator::trim_periodically(|_| {}));
             stop_rx.wait_for(|stop| *stop).await.ok();
+            trimmer.abort();
             session.close().await.map_err(|e| anyhow!("closing: {e}"))
         })
 }

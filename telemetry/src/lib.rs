@@ -1,8 +1,9 @@
 //! The `/metrics` endpoint: a prometheus-client registry served as OpenMetrics text over HTTP;
 //! metrics declared once ([`metric_set!`](crate::metric_set)); the tracing set-up and stop-signal handling of
 //! every binary; durable file writes ([`durable::write_atomic`]); per-thread nice levels
-//! ([`priority`]).
+//! ([`priority`]); glibc's arenas bounded and free pages trimmed back ([`allocator`]).
 
+pub mod allocator;
 pub mod durable;
 pub mod log_budget;
 pub mod metrics;

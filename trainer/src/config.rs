@@ -58,6 +58,10 @@ pub struct Retention {
     pub max_age_days: f64,
     /// A robot's store files beyond this size are deleted, oldest first, GiB.
     pub max_gib_per_robot: f64,
+    /// Model bundles kept per robot in the registry: the newest this many, plus whatever is
+    /// current, in shadow, among the two newest production versions or an open rollout's
+    /// rollback target (`registry::prune`). Older versions keep their record, not their bundle.
+    pub model_versions_kept: usize,
 }
 
 impl Default for Retention {
@@ -65,6 +69,7 @@ impl Default for Retention {
         Retention {
             max_age_days: 30.0,
             max_gib_per_robot: 20.0,
+            model_versions_kept: 8,
         }
     }
 }
@@ -345,6 +350,11 @@ impl TrainerConfig {
             r.max_gib_per_robot.is_finite() && r.max_gib_per_robot > 0.0,
             "retention.max_gib_per_robot",
             || format!("must be above 0, got {}", r.max_gib_per_robot),
+        )?;
+        check(
+            r.model_versions_kept >= 1,
+            "retention.model_versions_kept",
+            || "must be >= 1 (the current version's bundle is always kept)".into(),
         )?;
         let masking = self.training.torque_masking;
         check(

@@ -163,6 +163,7 @@ pub fn train_version(
         duration_s: model.training.duration_s,
         ack: None,
         shadow: None,
+        pruned_at_ns: None,
     };
     Ok(Published {
         record,
@@ -199,6 +200,7 @@ pub fn rollback_version(
         duration_s: 0.0,
         ack: None,
         shadow: None,
+        pruned_at_ns: None,
     };
     let bundle = UnsignedBundle::new(manifest, old.weights)?
         .sign(key)

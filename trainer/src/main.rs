@@ -12,6 +12,7 @@ use sentinel_protocol::{
     decode, encode, ControlOutcome, ControlReply, FleetId, RetrainRequest, RobotId,
     RollbackRequest, RolloutCommand, RolloutPlan, RolloutReply, RolloutRequest,
 };
+use sentinel_telemetry::allocator;
 use sentinel_trainer::{Backend, TrainerConfig};
 
 /// The Sentinel trainer: subscribes to the fleet's torque chunks, keeps each robot's normal
@@ -277,8 +278,10 @@ async fn rollout(connect: ConnectArgs, command: RolloutCommand) -> anyhow::Resul
 }
 
 fn main() -> anyhow::Result<()> {
+    let arenas = allocator::bound_arenas(allocator::DEFAULT_ARENAS);
     let cli = Cli::parse();
     sentinel_telemetry::init_tracing("sentinel_trainer=info,sentinel_telemetry=info,zenoh=warn");
+    tracing::debug!(?arenas, "malloc arenas");
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()?;

@@ -83,6 +83,9 @@ sentinel_telemetry::metric_set! {
                 ]),
         /// Robots waiting for a training.
         pub queue_length: Gauge,
+        /// Freed memory handed back to the OS by the periodic trim ([`sentinel_telemetry::allocator`]).
+        #[unit(Bytes)]
+        pub memory_released: Counter,
         /// Trainings running.
         pub trainings_running: Gauge,
         /// Trainings started, by trigger.
@@ -124,6 +127,8 @@ sentinel_telemetry::metric_set! {
         pub store: Family<Robot, Gauge>,
         /// Store files deleted by the retention policy.
         pub store_files_deleted: Counter,
+        /// Old versions' model bundles deleted from the registry by the retention policy.
+        pub model_bundles_deleted: Counter,
         /// Free space on the file system of the data directory (for unprivileged use).
         #[unit(Bytes)]
         pub disk_free: Gauge,

@@ -74,6 +74,8 @@ struct Soak<'a> {
     started: Instant,
     samples: Vec<ProcessSample>,
     storage: Vec<(f64, f64, f64)>,
+    /// The most model bundles one robot's registry directory held at a sample.
+    most_bundles: usize,
     checks: Vec<Check>,
     faults: Vec<FaultRecord>,
     /// When the last fault healed (seconds since the start).
@@ -192,6 +194,12 @@ impl Soak<'_> {
             + std::fs::metadata(self.opts.dir.join("trainer/registry.json")).map_or(0, |m| m.len());
         self.storage
             .push((t_s, largest as f64 / 1048576.0, registry as f64 / 1048576.0));
+        let bundles = self.opts.dir.join("trainer/bundles");
+        let most = (0..self.opts.robots)
+            .map(|i| sample::bundle_files(&bundles.join(SoakOptions::robot(i))))
+            .max()
+            .unwrap_or(0);
+        self.most_bundles = self.most_bundles.max(most);
     }
 
     /// Fails a check when an agent that was scoring scored under a tenth of the windows its
@@ -272,6 +280,7 @@ pub async fn run(opts: &SoakOptions) -> SoakReport {
         started: Instant::now(),
         samples: Vec::new(),
         storage: Vec::new(),
+        most_bundles: 0,
         checks: Vec::new(),
         faults: Vec::new(),
         healed_s: f64::NEG_INFINITY,
@@ -334,6 +343,18 @@ pub async fn run(opts: &SoakOptions) -> SoakReport {
         name: "store within its retention bound plus one file".into(),
         ok: Some(store_peak <= store_bound),
         detail: format!("peak {store_peak:.1} MiB (bound {store_bound:.1} MiB)"),
+    });
+    // The newest kept, plus at most current, candidate, two production versions and a rollout's
+    // target outside them, plus what a minute between prunes adds (a retrain and a rollback).
+    let bundle_bound = SoakOptions::MODEL_VERSIONS_KEPT + 5 + 2;
+    checks.push(Check {
+        name: "registry within its retention bound".into(),
+        ok: Some(soak.most_bundles <= bundle_bound),
+        detail: format!(
+            "at most {} bundles for one robot (bound {bundle_bound}: {} newest kept and those protected)",
+            soak.most_bundles,
+            SoakOptions::MODEL_VERSIONS_KEPT
+        ),
     });
     checks.extend(delivery);
     checks.push(Check {

@@ -50,6 +50,10 @@ impl SoakOptions {
     /// Retention bound of each robot's store, bytes.
     pub const STORE_BYTES: u64 = 16 << 20;
 
+    /// Model bundles the registry keeps per robot beyond the protected ones: few, so that a
+    /// soak's dozen retrains and rollbacks per robot reach the bound.
+    pub const MODEL_VERSIONS_KEPT: usize = 3;
+
     pub(super) fn robot(i: usize) -> String {
         format!("arm-{:02}", i + 1)
     }
@@ -68,13 +72,14 @@ impl SoakOptions {
         format!(
             "rotate_chunks = 400\n\
              [triggers]\nperiodic_s = {periodic_s}\ndrift_check_s = {drift}\ncooldown_s = {cooldown}\n\
-             [retention]\nmax_gib_per_robot = {gib}\n\
+             [retention]\nmax_gib_per_robot = {gib}\nmodel_versions_kept = {kept}\n\
              [enrollment]\nrobots = [{robots}]\nmax_bytes_per_s = {rate}\nburst_s = 60.0\n\
              [shadow]\nmin_windows = 100\nmin_seconds = {shadow_s}\nmax_seconds = {shadow_max}\n\
              [rollout]\nack_timeout_s = 60.0\nsoak_s = {soak}\n",
             drift = (3600.0 / speed).max(30.0),
             cooldown = (3600.0 / speed).max(60.0),
             gib = Self::STORE_BYTES as f64 / (1u64 << 30) as f64,
+            kept = Self::MODEL_VERSIONS_KEPT,
             robots = robots.join(", "),
             rate = (262_144.0 * speed) as u64,
             shadow_s = 600.0 / speed,

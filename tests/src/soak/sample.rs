@@ -43,6 +43,16 @@ pub fn dir_bytes(dir: &Path) -> u64 {
         .sum()
 }
 
+/// Model bundle files (`*.bundle`) directly in `dir` (0 if it is missing).
+pub fn bundle_files(dir: &Path) -> usize {
+    std::fs::read_dir(dir).map_or(0, |entries| {
+        entries
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().ends_with(".bundle"))
+            .count()
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

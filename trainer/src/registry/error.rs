@@ -33,6 +33,16 @@ pub enum RegistryError {
         /// [`super::SCHEMA`].
         newest: u32,
     },
+    /// The version is known but retention deleted its bundle ([`super::prune`]).
+    #[error("{robot} v{version}: its bundle was deleted by the registry's retention (at {at_ns} ns since the epoch); only the newest versions keep theirs")]
+    Pruned {
+        /// The robot.
+        robot: RobotId,
+        /// The version.
+        version: u64,
+        /// When it was deleted.
+        at_ns: u64,
+    },
     /// A version number is registered already.
     #[error("{robot} already has a version {version}")]
     DuplicateVersion {

@@ -188,6 +188,7 @@ fn recovered(path: &Path, version: u64) -> VersionRecord {
         duration_s: manifest.as_ref().map_or(0.0, |m| m.training.duration_s),
         ack: None,
         shadow: None,
+        pruned_at_ns: None,
     }
 }
 

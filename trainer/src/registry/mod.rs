@@ -19,6 +19,7 @@ use crate::trigger::Trigger;
 
 mod error;
 pub mod file;
+pub mod prune;
 
 pub use error::RegistryError;
 pub use file::{read_file, SCHEMA};
@@ -47,6 +48,9 @@ pub struct VersionRecord {
     /// Its time in shadow, if it went through it (none: published straight to production).
     #[serde(default)]
     pub shadow: Option<ShadowOutcome>,
+    /// When retention deleted its bundle file ([`prune`]); the record stays as history.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pruned_at_ns: Option<u64>,
 }
 
 /// What became of a version put in shadow.
@@ -381,14 +385,90 @@ impl Registry {
 
     /// The signed bundle of a version.
     pub fn bundle(&self, robot: &RobotId, version: u64) -> Result<Vec<u8>, RegistryError> {
+        let pruned = self
+            .robots
+            .get(robot)
+            .and_then(|r| r.versions.iter().find(|v| v.version == version))
+            .and_then(|v| v.pruned_at_ns);
+        if let Some(at_ns) = pruned {
+            return Err(RegistryError::Pruned {
+                robot: robot.clone(),
+                version,
+                at_ns,
+            });
+        }
         let path = self.bundle_path(robot, version);
         std::fs::read(&path).map_err(io(&path))
+    }
+
+    /// Deletes the bundle files of every robot's old versions ([`prune::versions_to_prune`]:
+    /// beyond the `newest` highest, never current, candidate, the newest production versions
+    /// or what `pinned` names), each record kept and marked. Files go before the record says
+    /// so: a crash between leaves a record whose next prune finds the file gone and marks it.
+    pub fn prune_bundles(
+        &mut self,
+        newest: usize,
+        pinned: impl Fn(&RobotId, u64) -> bool,
+    ) -> Result<Pruned, RegistryError> {
+        let mut pruned = Pruned::default();
+        let robots: Vec<(RobotId, Vec<u64>)> = self
+            .robots
+            .iter()
+            .map(|(robot, r)| {
+                let versions = prune::versions_to_prune(r, newest, |v| pinned(robot, v));
+                (robot.clone(), versions)
+            })
+            .filter(|(_, versions)| !versions.is_empty())
+            .collect();
+        for (robot, versions) in robots {
+            for &version in &versions {
+                let bundle = self.bundle_path(&robot, version);
+                pruned.bytes += remove_if_present(&bundle)?;
+                remove_if_present(&file::promoted_marker(&bundle))?;
+                pruned.files += 1;
+            }
+            let now_ns = unix_now_ns();
+            self.commit(&robot, |r| {
+                for v in r
+                    .versions
+                    .iter_mut()
+                    .filter(|v| versions.contains(&v.version))
+                {
+                    v.pruned_at_ns = Some(now_ns);
+                }
+            })?;
+            tracing::info!(%robot, ?versions, "old model bundles deleted by the registry's retention");
+        }
+        Ok(pruned)
     }
 
     /// The current bundle of a robot, if it has one.
     pub fn current_bundle(&self, robot: &RobotId) -> Option<(u64, Vec<u8>)> {
         let version = self.robots.get(robot)?.current?;
         self.bundle(robot, version).ok().map(|b| (version, b))
+    }
+}
+
+/// What [`Registry::prune_bundles`] deleted.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Pruned {
+    /// Bundle files.
+    pub files: u64,
+    /// Their bytes.
+    pub bytes: u64,
+}
+
+/// Deletes `path`; its size, or 0 when it was gone already.
+fn remove_if_present(path: &Path) -> Result<u64, RegistryError> {
+    let bytes = match std::fs::metadata(path) {
+        Ok(m) => m.len(),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(0),
+        Err(e) => return Err(io(path)(e)),
+    };
+    match std::fs::remove_file(path) {
+        Ok(()) => Ok(bytes),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(0),
+        Err(e) => Err(io(path)(e)),
     }
 }
 
@@ -432,6 +512,7 @@ mod tests {
             duration_s: 1.0,
             ack: None,
             shadow: None,
+            pruned_at_ns: None,
         }
     }
 
@@ -490,6 +571,68 @@ mod tests {
 
     fn record_of(version: u64) -> VersionRecord {
         record(version)
+    }
+
+    #[test]
+    fn retention_deletes_old_bundles_keeps_their_records_and_never_reuses_a_number() {
+        let dir = tempfile::tempdir().unwrap();
+        let robot = id("arm-01");
+        let mut r = Registry::open(dir.path()).unwrap();
+        for _ in 0..6 {
+            let v = r.reserve(&robot).unwrap();
+            r.add(&robot, record(v), b"signed bytes").unwrap();
+        }
+        // Newest two (v6, v5) and the production pair (the same) stay; v2 is pinned.
+        let pruned = r.prune_bundles(2, |_, v| v == 2).unwrap();
+        assert_eq!(
+            pruned,
+            Pruned {
+                files: 3,
+                bytes: 3 * 12
+            }
+        );
+        for (v, kept) in [
+            (1, false),
+            (2, true),
+            (3, false),
+            (4, false),
+            (5, true),
+            (6, true),
+        ] {
+            let path = dir.path().join(format!("bundles/arm-01/v{v:06}.bundle"));
+            assert_eq!(path.exists(), kept, "v{v}");
+            assert_eq!(r.bundle(&robot, v).is_ok(), kept, "v{v}");
+        }
+        assert!(matches!(
+            r.bundle(&robot, 1),
+            Err(RegistryError::Pruned { version: 1, .. })
+        ));
+        assert_eq!(
+            r.prune_bundles(2, |_, v| v == 2).unwrap(),
+            Pruned::default()
+        );
+        drop(r);
+
+        let mut r = Registry::open(dir.path()).unwrap();
+        let history = r.robot(&robot).unwrap();
+        assert_eq!(history.versions.len(), 6, "every record stays");
+        assert_eq!(
+            history
+                .versions
+                .iter()
+                .filter(|v| v.pruned_at_ns.is_some())
+                .count(),
+            3
+        );
+        assert_eq!(r.current_bundle(&robot).map(|(v, _)| v), Some(6));
+        assert_eq!(r.reserve(&robot).unwrap(), 7);
+        drop(r);
+
+        // Rebuilt from the bundles left, the numbers still climb past every one handed out.
+        std::fs::write(dir.path().join("registry.json"), b"{ torn").unwrap();
+        let mut r = Registry::open(dir.path()).unwrap();
+        assert_eq!(r.robot(&robot).unwrap().current, Some(6));
+        assert!(r.reserve(&robot).unwrap() > 6);
     }
 
     #[test]

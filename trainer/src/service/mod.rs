@@ -29,7 +29,7 @@ use sentinel_protocol::{
     ModelBundle, RetrainRequest, RobotId, RollbackRequest, RolloutPhase, StoredAck, TorqueChunk,
     TrainerKey, TrustedKeys,
 };
-use sentinel_telemetry::{MetricsServer, SharedRegistry};
+use sentinel_telemetry::{allocator, MetricsServer, SharedRegistry};
 use tokio::sync::{watch, Notify, Semaphore};
 use tokio::time::Instant;
 use zenoh::qos::CongestionControl;
@@ -299,6 +299,10 @@ pub async fn run(
     tasks.spawn(rollout::rollout_driver(shared.clone()));
     let workers = Arc::new(Semaphore::new(config.max_concurrent));
     tasks.spawn(dispatcher(shared.clone(), workers));
+    let released = shared.metrics.memory_released.clone();
+    tasks.spawn(allocator::trim_periodically(move |bytes| {
+        released.inc_by(bytes);
+    }));
 
     // Every task runs for the trainer's whole life: one that ends (a panic, a closed
     // subscriber) leaves a trainer that looks alive and does part of its job, so the trainer

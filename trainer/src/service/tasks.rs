@@ -36,6 +36,7 @@ pub(super) async fn housekeeping(shared: Arc<Shared>) {
                 }
             }
         }
+        prune_registry(&shared);
         match rustix::fs::statvfs(&shared.config.data_dir) {
             Ok(fs) => {
                 let block = fs.f_frsize.max(1);
@@ -50,6 +51,30 @@ pub(super) async fn housekeeping(shared: Arc<Shared>) {
             }
             Err(e) => tracing::warn!(error = %e, "reading the data directory's free space"),
         }
+    }
+}
+
+/// Deletes old versions' bundles, never an open rollout's rollback target.
+fn prune_registry(shared: &Shared) {
+    let pinned: Vec<(RobotId, u64)> = lock(&shared.rollout)
+        .as_ref()
+        .filter(|r| r.is_open())
+        .map(|r| {
+            r.robots
+                .iter()
+                .map(|s| (s.robot.clone(), s.before))
+                .collect()
+        })
+        .unwrap_or_default();
+    let kept = shared.config.retention.model_versions_kept;
+    let outcome = lock(&shared.registry).prune_bundles(kept, |robot, v| {
+        pinned.iter().any(|(r, b)| r == robot && *b == v)
+    });
+    match outcome {
+        Ok(pruned) => {
+            shared.metrics.model_bundles_deleted.inc_by(pruned.files);
+        }
+        Err(e) => tracing::warn!(error = %e, "applying the registry's retention"),
     }
 }
 

@@ -1,6 +1,8 @@
-//! glibc's malloc, kept from growing a process that runs for months.
+//! glibc's malloc, kept from growing a process that runs for months (the agent, the trainer
+//! and the router all call it first thing in `main`).
 //!
-//! What a burst allocates (the chunks an outage held, a candidate model, a resend) is freed
+//! What a burst allocates (the chunks an outage held, a candidate model, a training's tensors,
+//! the sessions of a fleet reconnecting to a restarted router) is freed
 //! afterwards, but glibc keeps the freed pages resident unless they sit at the top of a heap:
 //! a soak saw each agent's resident set step up at every fault and never come down (4-5 MiB in
 //! 25 minutes; `malloc_trim` from a debugger gave all of it back). Two remedies, both here:
@@ -8,7 +10,7 @@
 //! per core, so freed memory is scattered over many), and a periodic trim that hands free pages
 //! back to the OS ([`release_free_memory`]). Measured side by side in tests/EXPERIMENTS.md.
 
-/// Arenas the agent allows when `MALLOC_ARENA_MAX` does not say otherwise.
+/// Arenas a process allows when `MALLOC_ARENA_MAX` does not say otherwise.
 pub const DEFAULT_ARENAS: i32 = 2;
 
 /// What [`bound_arenas`] did.
@@ -31,7 +33,7 @@ pub fn bound_arenas(arenas: i32) -> Arenas {
     imp::set_arena_max(arenas)
 }
 
-/// How often the agent trims: rare enough to cost nothing (one pass over malloc's free lists),
+/// How often a process trims: rare enough to cost nothing (one pass over malloc's free lists),
 /// often enough that a burst's pages go back within a minute.
 pub const TRIM_EVERY: std::time::Duration = std::time::Duration::from_secs(60);
 
@@ -43,14 +45,15 @@ pub fn release_free_memory() -> u64 {
     before.saturating_sub(resident_kib()) * 1024
 }
 
-/// Trims every [`TRIM_EVERY`] on a blocking thread, counting what came back in `released`.
-pub async fn trim_periodically(released: prometheus_client::metrics::counter::Counter) {
+/// Trims every [`TRIM_EVERY`] on a blocking thread, telling `released` how many bytes came
+/// back each time (a counter's `inc_by` where the process serves metrics).
+pub async fn trim_periodically(released: impl Fn(u64) + Send + 'static) {
     let mut every = tokio::time::interval(TRIM_EVERY);
     every.tick().await;
     loop {
         every.tick().await;
         if let Ok(bytes) = tokio::task::spawn_blocking(release_free_memory).await {
-            released.inc_by(bytes);
+            released(bytes);
             tracing::debug!(bytes, "freed memory handed back to the OS");
         }
     }
