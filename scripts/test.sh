@@ -92,6 +92,15 @@ cargo test --workspace --release --locked
 step "tools/physics-arm: the MuJoCo arm's physics (python3 -m unittest)"
 PYTHONPATH=tools/physics-arm python3 -m unittest discover -s tools/physics-arm/tests
 
+# ---- 5b. Debian packages: built from this build, installed, upgraded and removed with dpkg ----
+# (root only: CI runs as root; elsewhere through sudo).
+step "Debian packages: install, upgrade, remove (scripts/check-debian-packages.sh)"
+if [ "$(id -u)" -eq 0 ]; then
+  scripts/check-debian-packages.sh
+else
+  sudo env "PATH=$PATH" scripts/check-debian-packages.sh
+fi
+
 # ---- 6. API docs: broken intra-doc links and other rustdoc warnings are errors ---------------
 step "cargo doc --workspace --no-deps (RUSTDOCFLAGS=-D warnings)"
 RUSTDOCFLAGS="-D warnings" cargo doc --workspace --release --no-deps --locked
