@@ -6,12 +6,16 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
-fn sentinel(args: &[&str]) -> Output {
-    let out = Command::new(env!("CARGO_BIN_EXE_sentinel"))
+fn run(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_sentinel"))
         .env("RUST_LOG", "sentinel=warn")
         .args(args)
         .output()
-        .unwrap();
+        .unwrap()
+}
+
+fn sentinel(args: &[&str]) -> Output {
+    let out = run(args);
     assert!(
         out.status.success(),
         "sentinel {args:?}\n{}\n{}",
@@ -243,4 +247,37 @@ fn train_score_eval_and_import_a_torch_state_dict() {
         "masks re-applied, buffer dropped"
     );
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// `sentinel` with `args`, expected to fail: its stderr.
+fn refused(args: &[&str]) -> String {
+    let out = run(args);
+    assert!(!out.status.success(), "sentinel {args:?} succeeded");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn long_run_refuses_bad_arguments_before_it_trains() {
+    for (args, says) in [
+        (
+            &["long-run", "--hours", "0"][..],
+            "--hours and --run-hours must be positive",
+        ),
+        (
+            &["long-run", "--run-hours=-1"],
+            "--hours and --run-hours must be positive",
+        ),
+        (
+            &["long-run", "--start-hours=-2"],
+            "--start-hours cannot be negative",
+        ),
+        (
+            &["long-run", "--train-cycles", "3"],
+            "--train-cycles must be at least 10",
+        ),
+        (&["long-run", "--robot", "0"], "--robot"),
+    ] {
+        let stderr = refused(args);
+        assert!(stderr.contains(says), "{args:?}: {stderr}");
+    }
 }

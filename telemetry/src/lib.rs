@@ -50,9 +50,19 @@ impl MetricsServer {
     /// Binds `addr` and serves `/metrics` (and `/` with a pointer to it) on the current tokio
     /// runtime until dropped.
     pub async fn start(addr: SocketAddr, registry: SharedRegistry) -> std::io::Result<Self> {
+        Self::start_with(addr, registry, Router::new()).await
+    }
+
+    /// [`MetricsServer::start`] with the routes of `extra` served beside `/metrics` (the
+    /// trainer's read-only `/clips`).
+    pub async fn start_with(
+        addr: SocketAddr,
+        registry: SharedRegistry,
+        extra: Router,
+    ) -> std::io::Result<Self> {
         let listener = tokio::net::TcpListener::bind(addr).await?;
         let addr = listener.local_addr()?;
-        let app = Router::new()
+        let app = extra
             .route(
                 "/metrics",
                 get(move || {
@@ -89,12 +99,22 @@ impl Drop for MetricsServer {
 }
 
 /// Fetches `url` with a plain HTTP/1.1 GET on loopback (for tests and the demo's checks),
-/// bounded by `timeout`. Returns the body.
+/// bounded by `timeout`. Returns the body as text.
 pub async fn fetch(
     addr: SocketAddr,
     path: &str,
     timeout: std::time::Duration,
 ) -> std::io::Result<String> {
+    let (_, body) = fetch_bytes(addr, path, timeout).await?;
+    Ok(String::from_utf8_lossy(&body).into_owned())
+}
+
+/// [`fetch`], returning the status code and the body's bytes (a clip, say).
+pub async fn fetch_bytes(
+    addr: SocketAddr,
+    path: &str,
+    timeout: std::time::Duration,
+) -> std::io::Result<(u16, Vec<u8>)> {
     use tokio::io::{AsyncReadExt, AsyncWriteExt};
     let work = async {
         let mut stream = tokio::net::TcpStream::connect(addr).await?;
@@ -102,16 +122,17 @@ pub async fn fetch(
         stream.write_all(request.as_bytes()).await?;
         let mut response = Vec::new();
         stream.read_to_end(&mut response).await?;
-        let text = String::from_utf8_lossy(&response).into_owned();
-        let body = text
-            .split_once("\r\n\r\n")
-            .map(|(_, b)| b.to_owned())
-            .unwrap_or_default();
-        Ok::<_, std::io::Error>(body)
+        let split = response.windows(4).position(|w| w == b"\r\n\r\n");
+        let status = std::str::from_utf8(&response[..split.unwrap_or(0)])
+            .ok()
+            .and_then(|head| head.split_whitespace().nth(1)?.parse().ok())
+            .unwrap_or(0);
+        let body = split.map_or_else(Vec::new, |at| response[at + 4..].to_vec());
+        Ok::<_, std::io::Error>((status, body))
     };
     tokio::time::timeout(timeout, work)
         .await
-        .map_err(|_| std::io::Error::new(std::io::ErrorKind::TimedOut, "metrics fetch timed out"))?
+        .map_err(|_| std::io::Error::new(std::io::ErrorKind::TimedOut, "http fetch timed out"))?
 }
 
 /// Logs to stderr through `tracing`, filtered by `RUST_LOG` or else `default_filter`

@@ -159,6 +159,26 @@ fn dashboard_exprs() -> Vec<(String, String)> {
     out
 }
 
+/// The robot dashboard's annotation queries, `$robot` replaced as above.
+fn annotation_exprs() -> Vec<(String, String)> {
+    let text = std::fs::read_to_string(repo().join("dashboards/sentinel-robot.json")).unwrap();
+    let d: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let list = d["annotations"]["list"].as_array().unwrap();
+    assert!(
+        !list.is_empty(),
+        "the robot dashboard annotates alarms with their clips"
+    );
+    list.iter()
+        .map(|a| {
+            let expr = a["expr"].as_str().unwrap().replace("$robot", ".+");
+            (
+                format!("sentinel-robot.json: annotation {}", a["name"]),
+                expr,
+            )
+        })
+        .collect()
+}
+
 /// (kind, name, expr) of every rule; expressions are one line each by convention.
 /// The prefix of the series only a ROS 2 source exports.
 const ROS2_ONLY: &str = "sentinel_agent_ros2_";
@@ -336,6 +356,22 @@ fn dashboards_and_rules_work_against_a_real_prometheus_scraping_the_demo() {
             if query(prom, &metric).map(|r| r.is_empty()).unwrap_or(true) {
                 failures.push(format!("rule {name}: {metric} has no series"));
             }
+        }
+    }
+
+    // The robot dashboard's annotations (a clip per alarm): accepted always; once the demo has
+    // raised an alarm, its clip's series appears (the clip waits for the frames after the
+    // onset, so this waits too).
+    let alarmed = query(prom, "sum(sentinel_agent_alarms_raised_total) > 0")
+        .map(|r| !r.is_empty())
+        .unwrap_or(false);
+    for (where_, expr) in annotation_exprs() {
+        match query(prom, &expr) {
+            Err(e) => failures.push(format!("{where_}: refused: {expr}: {e}")),
+            Ok(_) if alarmed => wait_for(&format!("{where_}: a series for {expr}"), || {
+                query(prom, &expr).map(|r| !r.is_empty()).unwrap_or(false)
+            }),
+            Ok(_) => {}
         }
     }
 

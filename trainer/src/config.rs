@@ -248,6 +248,8 @@ pub struct TrainerConfig {
     pub shadow: crate::promotion::ShadowPolicy,
     /// The success and error conditions of a staged rollout ([`crate::rollout`]).
     pub rollout: RolloutSettings,
+    /// Alarm clips ([`crate::clips`]).
+    pub clips: crate::clips::ClipSettings,
 }
 
 impl Default for TrainerConfig {
@@ -273,6 +275,7 @@ impl Default for TrainerConfig {
             enrollment: Enrollment::default(),
             shadow: Default::default(),
             rollout: Default::default(),
+            clips: Default::default(),
         }
     }
 }
@@ -305,6 +308,7 @@ impl TrainerConfig {
         })?;
         self.enrollment.validate()?;
         self.shadow.validate()?;
+        self.clips.validate()?;
         let ro = &self.rollout;
         for (name, v) in [
             ("ack_timeout_s", ro.ack_timeout_s),

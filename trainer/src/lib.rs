@@ -3,12 +3,13 @@
 //!
 //! The behaviour lives in parts tests drive without a network: [`admission`] (whom it
 //! believes), [`scheduler`] (the trigger
-//! policy and the queue), [`control`] (operators' requests and their replies), [`delivery`] (models sent again until answered), [`peers`] (the wire format each agent speaks), [`store`], [`registry`], [`jobs`] (train, re-sign, measure drift), [`promotion`] (when a
+//! policy and the queue), [`control`] (operators' requests and their replies), [`delivery`] (models sent again until answered), [`peers`] (the wire format each agent speaks), [`store`], [`registry`], [`jobs`] (train, re-sign, measure drift), [`clips`] (an alarm's evidence as MCAP), [`promotion`] (when a
 //! candidate in shadow is promoted or rejected), [`rollout`] (cohorts, success and error
 //! conditions of a staged rollout);
 //! [`service`] is the thin shell of Zenoh subscribers, queryables and tasks around them.
 
 pub mod admission;
+pub mod clips;
 pub mod config;
 pub mod control;
 pub mod delivery;

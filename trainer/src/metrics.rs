@@ -11,7 +11,9 @@ use prometheus_client::registry::Registry;
 
 use crate::admission::Refusal;
 
+mod clips;
 mod rollout;
+pub use clips::{ClipFailure, ClipLabel, ClipMetrics, CLIP_FAILURES};
 pub use rollout::{PhaseLabel, RolloutMetrics};
 
 /// A `result`/`reason` label: a fixed word from the error types' own labels
@@ -148,6 +150,8 @@ sentinel_telemetry::metric_set! {
     derived {
         /// Candidates in shadow and the rollout ([`RolloutMetrics`]).
         pub rollout: RolloutMetrics = |_: &TrainerMetrics| RolloutMetrics::new(),
+        /// Alarm clips ([`ClipMetrics`]).
+        pub clips: ClipMetrics = |_: &TrainerMetrics| ClipMetrics::new(),
     }
 }
 
@@ -157,6 +161,7 @@ impl TrainerMetrics {
         let r = registry.sub_registry_with_prefix("sentinel_trainer");
         let m = TrainerMetrics {
             rollout: RolloutMetrics::register(r),
+            clips: ClipMetrics::register(r),
             ..TrainerMetrics::new()
         };
         m.register_in(r);

@@ -209,3 +209,16 @@ pub fn describe(r: &Report) -> String {
             .map_or("unknown".into(), |m| format!("{m:.0} MiB"))
     )
 }
+
+/// The mean wall time from an alarm to its clip (s) the trainer at `addr` measured so far.
+pub async fn clip_delay_s(addr: SocketAddr) -> Option<f64> {
+    let text = sentinel_telemetry::fetch(addr, "/metrics", Duration::from_secs(2))
+        .await
+        .ok()?;
+    let value = |name: &str| {
+        text.lines()
+            .find_map(|l| l.strip_prefix(name)?.strip_prefix(' ')?.parse::<f64>().ok())
+    };
+    let count = value("sentinel_trainer_clip_delay_seconds_count")?;
+    (count > 0.0).then(|| value("sentinel_trainer_clip_delay_seconds_sum").map(|s| s / count))?
+}

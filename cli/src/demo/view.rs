@@ -162,3 +162,23 @@ pub(super) fn summary(robots: &[Robot], started: Instant, faults: &FaultTally) {
         }
     }
 }
+
+/// How many of the alarms raised have their clip, and how long a clip took.
+pub(super) fn clips_summary(robots: &[Robot], clip_dir: &std::path::Path, delay_s: Option<f64>) {
+    let alarms: u64 = robots
+        .iter()
+        .map(|r| r.hooks.view.alarms_raised.load(Ordering::Relaxed))
+        .sum();
+    if alarms == 0 {
+        return;
+    }
+    let limits = sentinel_trainer::clips::ClipSettings::default().limits();
+    let clips = sentinel_trainer::clips::ClipStore::open(clip_dir, limits)
+        .and_then(|store| store.list_all())
+        .map_or(0, |all| all.len());
+    println!(
+        "alarm clips: {clips} for {alarms} alarms raised{} in {} (open one in Foxglove with dashboards/foxglove-clip-layout.json)",
+        delay_s.map_or(String::new(), |d| format!(", {d:.1} s from alarm to clip on average")),
+        clip_dir.display()
+    );
+}

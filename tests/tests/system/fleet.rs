@@ -20,6 +20,8 @@ use sentinel_protocol::{
 };
 use sentinel_tests::{frames_stored, metric, scrape, series, until, Fleet, Procs, DEADLINE};
 
+mod alarm_clip;
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_fleet_loop_survives_tampering_restarts_and_outages() {
     let tmp = tempfile::tempdir().unwrap();
@@ -79,6 +81,7 @@ async fn the_fleet_loop_survives_tampering_restarts_and_outages() {
         metric(t, "sentinel_agent_alarms_raised_total{robot=\"arm-01\"}") >= Some(1.0)
     })
     .await;
+    alarm_clip::the_alarm_has_its_clip(&dir, trainer_metrics, &raised).await;
 
     // 3. A tampered bundle is rejected and acked as such; the old model keeps scoring.
     let mut bundle = std::fs::read(dir.join("trainer/bundles/arm-02/v000001.bundle")).unwrap();

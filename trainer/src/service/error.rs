@@ -55,6 +55,9 @@ pub enum ServiceError {
     /// A robot's store.
     #[error(transparent)]
     Store(#[from] StoreError),
+    /// The clip directory could not be opened.
+    #[error(transparent)]
+    Clips(#[from] crate::clips::ClipStoreError),
     /// The rollout file.
     #[error(transparent)]
     Rollout(#[from] RolloutFileError),

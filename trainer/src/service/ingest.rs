@@ -162,6 +162,7 @@ pub(super) fn on_alarm(shared: &Shared, key: &str, payload: &[u8]) {
     let robot = event.robot.clone();
     if event.state == AlarmState::Raised {
         shared.alarm_raised(&robot);
+        shared.clip_alarm(&event);
     }
     match shared.with_store(&robot, |s| s.record_alarm(&event, payload)) {
         Ok(Ok(())) => {}

@@ -13,6 +13,7 @@
 //! | `requests` | retrain and rollback requests and their typed replies |
 //! | `shadow` | candidates: publishing, shadow reports, the promotion policy every second |
 //! | `rollout` | the staged rollout: operators' requests, the driver, its actions |
+//! | `clips` | alarm clips: made once the frames after the onset are in, kept, their series |
 
 use sentinel_protocol::clock::unix_now_ns;
 use std::collections::HashMap;
@@ -47,6 +48,7 @@ use crate::scheduler::{next_trigger, restored_instant, Next, TrainingQueue};
 use crate::store::{Refused, RobotStore};
 use crate::trigger::Trigger;
 
+mod clips;
 mod error;
 mod formats;
 mod ingest;
@@ -97,6 +99,10 @@ struct Shared {
     /// Which refusals reach the log: the first of each sender and reason, then one in a
     /// thousand (the metrics count every one).
     refusal_log: Mutex<sentinel_telemetry::log_budget::LogBudget>,
+    /// Where alarm clips are kept (`[clips] enabled = false`: none made).
+    clips: Option<crate::clips::ClipStore>,
+    /// Raised alarms waiting for the frames after their onset ([`clips`]).
+    pending_clips: Mutex<Vec<clips::PendingClip>>,
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
@@ -244,11 +250,22 @@ pub async fn run(
         metrics.quarantined(Quarantined::Registry).inc();
     }
     let shared_registry: SharedRegistry = Arc::new(Mutex::new(metrics_registry));
+    let clip_store = match config.clips.enabled {
+        true => Some(crate::clips::ClipStore::open(
+            &config.data_dir.join("clips"),
+            config.clips.limits(),
+        )?),
+        false => None,
+    };
     let _server = match config.metrics_addr {
         Some(addr) => Some(
-            MetricsServer::start(addr, shared_registry)
-                .await
-                .map_err(|source| ServiceError::Metrics { addr, source })?,
+            MetricsServer::start_with(
+                addr,
+                shared_registry,
+                clips::http_routes(clip_store.clone()),
+            )
+            .await
+            .map_err(|source| ServiceError::Metrics { addr, source })?,
         ),
         None => None,
     };
@@ -286,7 +303,10 @@ pub async fn run(
         rollout: Mutex::new(None),
         peers: Mutex::new(crate::peers::PeerFormats::default()),
         refusal_log: Mutex::default(),
+        clips: clip_store,
+        pending_clips: Mutex::new(Vec::new()),
     });
+    clips::restore_clip_series(&shared);
     restore(&shared)?;
     rollout::restore_rollout(&shared)?;
 
@@ -297,6 +317,7 @@ pub async fn run(
     tasks.spawn(scheduler(shared.clone()));
     tasks.spawn(shadow::promoter(shared.clone()));
     tasks.spawn(rollout::rollout_driver(shared.clone()));
+    tasks.spawn(clips::clip_maker(shared.clone()));
     let workers = Arc::new(Semaphore::new(config.max_concurrent));
     tasks.spawn(dispatcher(shared.clone(), workers));
     let released = shared.metrics.memory_released.clone();
@@ -323,6 +344,7 @@ pub async fn run(
         }
     }
     tasks.abort_all();
+    clips::make_pending_clips_now(&shared);
     for (_, store) in lock(&shared.stores).iter_mut() {
         if let Err(e) = store.finish() {
             tracing::warn!(error = %e, "finishing a store file");

@@ -11,6 +11,7 @@
 //! start. After a failed write (a full disk) the file is abandoned and the next record starts a
 //! new one: a torn record can only ever be the last of its file.
 
+mod clip_frames;
 mod dedup;
 mod files;
 mod memory;

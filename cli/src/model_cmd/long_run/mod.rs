@@ -99,10 +99,16 @@ fn run_stream(
 const SOURCE_HZ: f64 = 100.0;
 
 pub fn long_run(cmd: LongRunCmd) -> anyhow::Result<()> {
+    // Every argument is checked before the training, which takes minutes.
     anyhow::ensure!(
         cmd.hours > 0.0 && cmd.run_hours > 0.0 && cmd.hours.is_finite(),
         "--hours and --run-hours must be positive"
     );
+    anyhow::ensure!(
+        cmd.start_hours.is_none_or(|h| h.is_finite() && h >= 0.0),
+        "--start-hours cannot be negative"
+    );
+
     let fleet = fleet_robot(cmd.seed, cmd.robot as usize - 1);
     let profile = RobotProfile::draw(
         fleet.id.clone(),
@@ -115,7 +121,6 @@ pub fn long_run(cmd: LongRunCmd) -> anyhow::Result<()> {
         None => train_as_the_trainer(&profile, fleet.seed, cmd.train_cycles)?,
     };
     let start_hours = cmd.start_hours.unwrap_or(trained_until_h);
-    anyhow::ensure!(start_hours >= 0.0, "--start-hours cannot be negative");
     let runs = (cmd.hours / cmd.run_hours).ceil() as u64;
     let bar = progress_bar_of("runs");
     bar.set_length(runs + Category::ANOMALIES.len() as u64);
