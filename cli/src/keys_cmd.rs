@@ -47,7 +47,7 @@ pub struct AclArgs {
     /// The trainer certificate's common name.
     #[arg(long, default_value = "trainer")]
     trainer_cn: String,
-    /// An operator's common name (repeat): may send retrain and rollback requests.
+    /// An operator's common name (repeat): may send retrain, rollback, rollout and clip requests.
     #[arg(long = "operator", value_name = "CN")]
     operators: Vec<String>,
 }

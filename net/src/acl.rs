@@ -7,8 +7,9 @@
 //!   query its own current
 //!   model, and receive what those deliver. Nothing of another robot.
 //! - The trainer (one CN) may do everything under the fleet's keys.
-//! - An operator (each CN) may query retrain, rollback and the fleet's rollout, and receive the
-//!   replies.
+//! - An operator (each CN) may query retrain, rollback, any robot's alarm clips and the
+//!   fleet's rollout, and receive the replies. No robot may query clips, its own included: a
+//!   clip is evidence about the robot, for people.
 
 use serde_json::{json, Value};
 
@@ -132,7 +133,7 @@ pub fn router_access_control(who: &FleetIdentities) -> Value {
         "subjects": ["trainer"],
     }));
     if !who.operators.is_empty() {
-        let control = [Topic::ModelRetrain, Topic::ModelRollback]
+        let control = [Topic::ModelRetrain, Topic::ModelRollback, Topic::Clips]
             .iter()
             .map(|t| format!("{}/{fleet}/*/{}", sentinel_protocol::keys::PREFIX, t.name()))
             .chain([sentinel_protocol::keys::rollout_key(fleet)])

@@ -46,6 +46,9 @@ crate::vocabulary! {
         /// How the shadowed candidate compares with production, agent → trainer
         /// ([`crate::ShadowReport`]).
         Shadow => "shadow",
+        /// Queryable served by the trainer: the robot's alarm clips (query payload
+        /// [`crate::ClipRequest`], reply [`crate::ClipReply`]); operators only.
+        Clips => "clips",
     }
 }
 

@@ -82,8 +82,9 @@ pub use codec::{
 pub use ids::{FleetId, IdError, RobotId};
 pub use inputs::{ChannelError, InputChannels, InputSet};
 pub use operator_to_trainer::{
-    ControlOutcome, ControlRefusal, ControlReply, RetrainRequest, RollbackRequest, RolloutCommand,
-    RolloutPhase, RolloutPlan, RolloutReply, RolloutRequest, RolloutRobotView, RolloutView,
+    ClipCommand, ClipEntry, ClipReply, ClipRequest, ControlOutcome, ControlRefusal, ControlReply,
+    RetrainRequest, RollbackRequest, RolloutCommand, RolloutPhase, RolloutPlan, RolloutReply,
+    RolloutRequest, RolloutRobotView, RolloutView,
 };
 pub use rate::{Rate, RateError};
 pub use scoring::{ChannelStats, ErrorRule, ErrorScore, ScoreSmoother};

@@ -1,5 +1,5 @@
-//! Requests an operator's tool (`sentinel-trainer retrain|rollback`) sends to the trainer, and
-//! the trainer's typed reply. They travel as Zenoh query payloads on the robot's
+//! Requests an operator's tool (`sentinel-trainer retrain|rollback|rollout|clips`) sends to the
+//! trainer, and the trainer's typed reply. They travel as Zenoh query payloads on the robot's
 //! [`Topic::ModelRetrain`](crate::keys::Topic::ModelRetrain) and
 //! [`Topic::ModelRollback`](crate::keys::Topic::ModelRollback) keys, through the same strict,
 //! versioned codec as every other message, so a malformed request is a typed refusal and not a
@@ -8,7 +8,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::agent_to_trainer::MAX_TEXT_LEN;
-use crate::codec::{check_text, InvalidMessage, Message, MessageKind};
+use crate::codec::{check_text, DecodeLimits, InvalidMessage, Message, MessageKind};
 use crate::ids::RobotId;
 
 /// Queue a retraining of `robot` now.
@@ -322,5 +322,96 @@ impl std::fmt::Display for RolloutView {
             write!(f, "\n  {:<16} {cohort:<9} {}", r.robot.as_str(), r.state)?;
         }
         Ok(())
+    }
+}
+
+/// Most clips one [`ClipReply::List`] names (a robot keeps far fewer: `[clips] max_per_robot`).
+pub const MAX_LISTED_CLIPS: usize = 10_000;
+/// Longest clip name (`<window_end_ns>-v<version>.mcap`: at most 20 + 2 + 20 + 5 bytes).
+pub const MAX_CLIP_NAME_LEN: usize = 64;
+
+/// What an operator asks of a robot's alarm clips, on the robot's
+/// [`Topic::Clips`](crate::keys::Topic::Clips) key (only operators' certificates may query it).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ClipRequest {
+    /// The robot; must be the robot of the key it is sent on.
+    pub robot: RobotId,
+    /// List them, or fetch one.
+    pub command: ClipCommand,
+}
+
+/// A [`ClipRequest`]'s command.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ClipCommand {
+    /// Every clip the trainer keeps of the robot, oldest first.
+    List,
+    /// One clip's MCAP bytes, by the name a listing gave.
+    Get {
+        /// `<window_end_ns>-v<version>.mcap`.
+        name: String,
+    },
+}
+
+/// One clip a trainer keeps.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ClipEntry {
+    /// Its name, what [`ClipCommand::Get`] asks for.
+    pub name: String,
+    /// Robot clock of the alarm window's last frame, ns since the Unix epoch.
+    pub window_end_ns: u64,
+    /// The model version that raised the alarm.
+    pub model_version: u64,
+    /// Its size, bytes.
+    pub bytes: u64,
+}
+
+/// The trainer's answer to a [`ClipRequest`].
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ClipReply {
+    /// The robot's clips, oldest first.
+    List(Vec<ClipEntry>),
+    /// One clip.
+    Clip {
+        /// Its name.
+        name: String,
+        /// The MCAP file.
+        bytes: Vec<u8>,
+    },
+    /// Nothing to give, and why (at most [`MAX_TEXT_LEN`] bytes).
+    Refused(String),
+}
+
+impl Message for ClipRequest {
+    const KIND: MessageKind = MessageKind::ClipRequest;
+
+    fn validate(&self) -> Result<(), InvalidMessage> {
+        match &self.command {
+            ClipCommand::List => Ok(()),
+            ClipCommand::Get { name } => check_text("name", name, MAX_CLIP_NAME_LEN),
+        }
+    }
+}
+
+impl Message for ClipReply {
+    const KIND: MessageKind = MessageKind::ClipReply;
+    /// A clip is a file of up to a few MiB: the bundle limit, not a streaming message's.
+    const LIMITS: DecodeLimits = DecodeLimits::BUNDLE;
+
+    fn validate(&self) -> Result<(), InvalidMessage> {
+        match self {
+            ClipReply::Refused(detail) => check_text("detail", detail, MAX_TEXT_LEN),
+            ClipReply::Clip { name, .. } => check_text("name", name, MAX_CLIP_NAME_LEN),
+            ClipReply::List(entries) => {
+                if entries.len() > MAX_LISTED_CLIPS {
+                    return Err(InvalidMessage::OutOfRange {
+                        field: "clips",
+                        detail: format!("{} clips, at most {MAX_LISTED_CLIPS}", entries.len()),
+                    });
+                }
+                entries
+                    .iter()
+                    .try_for_each(|e| check_text("name", &e.name, MAX_CLIP_NAME_LEN))
+            }
+        }
     }
 }

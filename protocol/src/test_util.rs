@@ -296,6 +296,40 @@ pub fn rollout_reply<R: Rng>(rng: &mut R) -> crate::RolloutReply {
     }
 }
 
+/// A random valid clip request.
+pub fn clip_request<R: Rng>(rng: &mut R) -> crate::ClipRequest {
+    crate::ClipRequest {
+        robot: robot(rng),
+        command: match rng.gen() {
+            true => crate::ClipCommand::List,
+            false => crate::ClipCommand::Get {
+                name: format!("{}-v{}.mcap", counter(rng), rng.gen_range(1..100u64)),
+            },
+        },
+    }
+}
+
+/// A random valid clip reply.
+pub fn clip_reply<R: Rng>(rng: &mut R) -> crate::ClipReply {
+    match rng.gen_range(0..3) {
+        0 => crate::ClipReply::Refused("arm-02 has no clip 17-v3.mcap".into()),
+        1 => crate::ClipReply::List(
+            (0..rng.gen_range(0..6))
+                .map(|i| crate::ClipEntry {
+                    name: format!("{}-v{i}.mcap", counter(rng)),
+                    window_end_ns: counter(rng),
+                    model_version: i,
+                    bytes: rng.gen_range(0..1u64 << 24),
+                })
+                .collect(),
+        ),
+        _ => crate::ClipReply::Clip {
+            name: "1766000000000000000-v2.mcap".into(),
+            bytes: (0..rng.gen_range(0..2000)).map(|_| rng.gen()).collect(),
+        },
+    }
+}
+
 /// A manifest for `robot` of fleet `demo` (the default fleet) with the published
 /// architecture over the standard channels (no context; [`with_inputs`] gives it others).
 pub fn manifest(robot: RobotId, version: u64, window_len: u32) -> Manifest {

@@ -10,9 +10,9 @@ use rand::{Rng, SeedableRng};
 use sentinel_protocol::codec::{FORMAT_VERSION, HEADER_LEN, MAGIC};
 use sentinel_protocol::test_util;
 use sentinel_protocol::{
-    decode, encode, AgentStatus, AlarmEvent, CandidateWithdrawal, ControlReply, DecodeError,
-    Message, ModelAck, ModelBundle, RetrainRequest, RollbackRequest, RolloutReply, RolloutRequest,
-    ShadowReport, StoredAck, TorqueChunk, TrainerKey, UnsignedBundle,
+    decode, encode, AgentStatus, AlarmEvent, CandidateWithdrawal, ClipReply, ClipRequest,
+    ControlReply, DecodeError, Message, ModelAck, ModelBundle, RetrainRequest, RollbackRequest,
+    RolloutReply, RolloutRequest, ShadowReport, StoredAck, TorqueChunk, TrainerKey, UnsignedBundle,
 };
 
 const RANDOM_INPUTS: usize = 50_000;
@@ -209,6 +209,12 @@ fn shadow_and_rollout_decoders_survive_fuzzing() {
         encode(&test_util::rollout_reply(r)).unwrap()
     })
     .assert_reached_the_body("RolloutReply");
+    hammer::<ClipRequest>("ClipRequest", |r| {
+        encode(&test_util::clip_request(r)).unwrap()
+    })
+    .assert_reached_the_body("ClipRequest");
+    hammer::<ClipReply>("ClipReply", |r| encode(&test_util::clip_reply(r)).unwrap())
+        .assert_reached_the_body("ClipReply");
 }
 
 #[test]

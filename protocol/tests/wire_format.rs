@@ -12,7 +12,7 @@ mod common;
 
 use common::*;
 use sentinel_protocol::codec::FORMAT_VERSION;
-use sentinel_protocol::encode;
+use sentinel_protocol::{encode, ClipCommand, ClipEntry, ClipReply, ClipRequest};
 
 #[test]
 fn format_version_is_pinned() {
@@ -83,6 +83,34 @@ fn shadow_and_rollout_message_bytes() {
 }
 
 #[test]
+fn clip_message_bytes() {
+    let robot = sentinel_protocol::RobotId::new("arm-01").unwrap();
+    let request = ClipRequest {
+        robot: robot.clone(),
+        command: ClipCommand::Get {
+            name: "1766000000000000000-v2.mcap".into(),
+        },
+    };
+    let listing = ClipReply::List(vec![ClipEntry {
+        name: "1766000000000000000-v2.mcap".into(),
+        window_end_ns: 1_766_000_000_000_000_000,
+        model_version: 2,
+        bytes: 851_486,
+    }]);
+    let clip = ClipReply::Clip {
+        name: "1-v1.mcap".into(),
+        bytes: vec![0x89, b'M', b'C', b'A', b'P'],
+    };
+    let bytes = [
+        encode(&request).unwrap(),
+        encode(&listing).unwrap(),
+        encode(&clip).unwrap(),
+    ]
+    .map(hex::encode);
+    assert_eq!(bytes, GOLDEN_CLIPS);
+}
+
+#[test]
 fn every_scoring_rule_has_pinned_bundle_bytes() {
     let rules = scoring_rules();
     let pinned: Vec<(usize, u64)> = rules
@@ -120,6 +148,12 @@ const GOLDEN_RETRAIN: &str = "534e07060661726d2d3031";
 const GOLDEN_ROLLBACK: &str = "534e07070661726d2d303103";
 /// Kinds 10-13: a shadow report, a withdrawal, a rollout start and
 /// abort, a rollout status.
+const GOLDEN_CLIPS: [&str; 3] = [
+    "534e070e0661726d2d3031011b313736363030303030303030303030303030302d76322e6d636170",
+    "534e070f00011b313736363030303030303030303030303030302d76322e6d6361708080dc8acbf485c118029efc33",
+    "534e070f0109312d76312e6d63617005894d434150",
+];
+
 const GOLDEN_SHADOW_AND_ROLLOUT: [&str; 5] = [
     "534e070a0661726d2d303103020a09080102020101040000803f000000400000204000000040010000",
     "534e070b0661726d2d30310303626164",

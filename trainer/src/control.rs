@@ -4,8 +4,8 @@
 
 use sentinel_protocol::keys::parse_key;
 use sentinel_protocol::{
-    decode, ControlOutcome, ControlRefusal, ControlReply, Message, RetrainRequest, RobotId,
-    RollbackRequest,
+    decode, ClipRequest, ControlOutcome, ControlRefusal, ControlReply, Message, RetrainRequest,
+    RobotId, RollbackRequest,
 };
 
 /// A request that names the robot it is about.
@@ -21,6 +21,12 @@ impl ControlRequest for RetrainRequest {
 }
 
 impl ControlRequest for RollbackRequest {
+    fn robot(&self) -> &RobotId {
+        &self.robot
+    }
+}
+
+impl ControlRequest for ClipRequest {
     fn robot(&self) -> &RobotId {
         &self.robot
     }

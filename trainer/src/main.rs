@@ -9,8 +9,9 @@ use clap::{Parser, Subcommand};
 use sentinel_net::{ZenohArgs, ZenohFlags};
 use sentinel_protocol::keys::{robot_key, Topic};
 use sentinel_protocol::{
-    decode, encode, ControlOutcome, ControlReply, FleetId, RetrainRequest, RobotId,
-    RollbackRequest, RolloutCommand, RolloutPlan, RolloutReply, RolloutRequest,
+    decode, encode, ClipCommand, ClipReply, ClipRequest, ControlOutcome, ControlReply, FleetId,
+    RetrainRequest, RobotId, RollbackRequest, RolloutCommand, RolloutPlan, RolloutReply,
+    RolloutRequest,
 };
 use sentinel_telemetry::allocator;
 use sentinel_trainer::{Backend, TrainerConfig};
@@ -57,6 +58,13 @@ enum Command {
     Rollout {
         #[command(subcommand)]
         command: RolloutCli,
+    },
+    /// A robot's alarm clips (MCAP files a person opens in Foxglove with
+    /// dashboards/foxglove-clip-layout.json), from a running trainer over Zenoh; needs an
+    /// operator's certificate (robots may not ask).
+    Clips {
+        #[command(subcommand)]
+        command: ClipsCli,
     },
 }
 
@@ -140,6 +148,23 @@ struct RunArgs {
     /// false`): for test benches; a deployment lets new models shadow first.
     #[arg(long)]
     no_shadow: bool,
+}
+
+#[derive(Subcommand, Debug)]
+enum ClipsCli {
+    /// The robot's clips, oldest first: name, alarm time, model version, size.
+    List(ControlArgs),
+    /// Fetch one clip (by the name `list` printed) into a file.
+    Get {
+        #[command(flatten)]
+        control: ControlArgs,
+        /// The clip's name (`<window_end_ns>-v<version>.mcap`).
+        #[arg(long)]
+        name: String,
+        /// Where to write it [default: the clip's name, in the current directory].
+        #[arg(long, value_name = "FILE")]
+        out: Option<PathBuf>,
+    },
 }
 
 #[derive(clap::Args, Debug)]
@@ -255,6 +280,56 @@ fn rollout_training(path: &std::path::Path) -> anyhow::Result<String> {
     Ok(toml::to_string(&table)?)
 }
 
+/// Sends one clip request; prints the listing or writes the clip to `out`.
+async fn clips(command: ClipsCli) -> anyhow::Result<()> {
+    let (args, command, out) = match command {
+        ClipsCli::List(args) => (args, ClipCommand::List, None),
+        ClipsCli::Get { control, name, out } => {
+            let out = out.unwrap_or_else(|| PathBuf::from(&name));
+            (control, ClipCommand::Get { name }, Some(out))
+        }
+    };
+    let key = robot_key(&args.fleet, &args.robot, Topic::Clips);
+    let payload = encode(&ClipRequest {
+        robot: args.robot.clone(),
+        command,
+    })?;
+    let answers = query(args.zenoh, &key, payload).await?;
+    let bytes = answers.first().ok_or_else(|| {
+        anyhow::anyhow!(
+            "no trainer answered on {key} (is it running, and is this an operator's certificate?)"
+        )
+    })?;
+    match decode::<ClipReply>(bytes)
+        .map_err(|e| anyhow::anyhow!("a malformed reply on {key}: {e}"))?
+    {
+        ClipReply::List(clips) => {
+            println!(
+                "{:<34} {:>20} {:>8} {:>10}",
+                "clip", "alarm window end (ns)", "model", "bytes"
+            );
+            for c in clips {
+                println!(
+                    "{:<34} {:>20} {:>8} {:>10}",
+                    c.name,
+                    c.window_end_ns,
+                    format!("v{}", c.model_version),
+                    c.bytes
+                );
+            }
+            Ok(())
+        }
+        ClipReply::Clip { name, bytes } => {
+            let out = out.unwrap_or_else(|| PathBuf::from(&name));
+            std::fs::write(&out, &bytes)
+                .map_err(|e| anyhow::anyhow!("writing {}: {e}", out.display()))?;
+            println!("{} ({} bytes)", out.display(), bytes.len());
+            Ok(())
+        }
+        ClipReply::Refused(why) => anyhow::bail!("the trainer refused: {why}"),
+    }
+}
+
 /// Sends one rollout request and prints the rollout; an error when refused or unanswered.
 async fn rollout(connect: ConnectArgs, command: RolloutCommand) -> anyhow::Result<()> {
     let payload = encode(&RolloutRequest { command })?;
@@ -342,6 +417,7 @@ fn main() -> anyhow::Result<()> {
             };
             runtime.block_on(rollout(connect, command))
         }
+        Command::Clips { command } => runtime.block_on(clips(command)),
         Command::Run(args) => {
             let config = run_config(args)?;
             runtime.block_on(async {

@@ -94,7 +94,9 @@ fn the_python_mcap_reader_opens_a_clip_whose_reconstruction_is_the_scorers() {
     }
     assert_eq!(clip.alarm_window_score, expected_score);
 
-    eprintln!("clip of {} frames: {} bytes", clip.frames, clip.bytes.len());
+    // 15 s of 30 inputs (random, so hardly compressible): 851 kB here; the default bound of
+    // 256 MiB per robot holds the default 100 clips with room to spare.
+    assert!(clip.bytes.len() < 1 << 20, "{} bytes", clip.bytes.len());
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("clip.mcap");
     std::fs::write(&path, &clip.bytes).unwrap();

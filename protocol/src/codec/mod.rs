@@ -88,6 +88,10 @@ pub enum MessageKind {
     RolloutRequest = 12,
     /// [`crate::RolloutReply`].
     RolloutReply = 13,
+    /// [`crate::ClipRequest`].
+    ClipRequest = 14,
+    /// [`crate::ClipReply`].
+    ClipReply = 15,
 }
 
 /// A type that travels on the wire.

@@ -15,6 +15,49 @@ use sentinel_protocol::FleetId;
 use sentinel_tests::forged::{self, chunk, key};
 use sentinel_tests::{frames_stored, labelled, metric, run_ok, until, Fleet, Procs, DEADLINE};
 
+/// An alarm clip of arm-01 is listed and fetched with the operator's certificate; arm-01's own
+/// certificate lists no robot's clips, its own included (the router drops the query).
+async fn operators_alone_get_clips(fleet: &Fleet, dir: &Path, trainer: std::net::SocketAddr) {
+    until("an alarm clip of arm-01", trainer, dir, |t| {
+        metric(t, "sentinel_trainer_clips_made_total") >= Some(1.0)
+    })
+    .await;
+    for robot in ["arm-01", "arm-02"] {
+        let (ok, said) = fleet.control_as("robots", "arm-01", &["clips", "list", "--robot", robot]);
+        assert!(!ok, "arm-01's certificate listed {robot}'s clips: {said}");
+    }
+    let listing = fleet
+        .control_until_ok(&["clips", "list", "--robot", "arm-01"])
+        .await;
+    let name = listing
+        .lines()
+        .nth(1)
+        .and_then(|l| l.split_whitespace().next())
+        .unwrap_or_else(|| panic!("no clip listed: {listing}"))
+        .to_owned();
+    let out = dir.join("fetched.mcap");
+    let (ok, said) = fleet.control(&[
+        "clips",
+        "get",
+        "--robot",
+        "arm-01",
+        "--name",
+        &name,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{said}");
+    let stored = std::fs::read(dir.join("trainer/clips/arm-01").join(&name)).unwrap();
+    assert_eq!(
+        std::fs::read(&out).unwrap(),
+        stored,
+        "the operator got the stored clip"
+    );
+    assert!(stored.starts_with(b"\x89MCAP0\r\n"), "an MCAP file");
+    let (ok, _) = fleet.control(&["clips", "get", "--robot", "arm-01", "--name", "1-v1.mcap"]);
+    assert!(!ok, "a clip that does not exist is refused");
+}
+
 /// Every file under `dirs`, by path, with its bytes.
 fn snapshot(dirs: &[PathBuf]) -> BTreeMap<PathBuf, Vec<u8>> {
     fn walk(dir: &Path, into: &mut BTreeMap<PathBuf, Vec<u8>>) {
@@ -62,7 +105,8 @@ async fn arm_01s_certificate_reaches_none_of_arm_02s_keys() {
         &mut procs,
         "[enrollment]\nrobots = [\"arm-01\", \"arm-02\"]\n",
     );
-    let arm_01 = fleet.agent(&mut procs, "arm-01", &[]);
+    // arm-01 runs an anomaly every third cycle: its alarms get clips.
+    let arm_01 = fleet.agent(&mut procs, "arm-01", &["--anomaly-every", "3"]);
     let arm_02 = fleet.agent(&mut procs, "arm-02", &[]);
     let on_v1 = |t: &str| labelled(t, "sentinel_agent_model_version", "") == 1.0;
     until("arm-01 on v1 over mTLS", arm_01, &dir, on_v1).await;
@@ -115,6 +159,7 @@ async fn arm_01s_certificate_reaches_none_of_arm_02s_keys() {
     // So is the fleet's rollout: the router drops a robot's query on the rollout key.
     let (ok, said) = fleet.control_as("robots", "arm-01", &["rollout", "status"]);
     assert!(!ok, "{said}");
+    operators_alone_get_clips(&fleet, &dir, trainer).await;
     // A bundle on arm-02's key while arm-02 listens.
     intruder
         .put(key("arm-02", Topic::ModelBundle), vec![0u8; 4096])

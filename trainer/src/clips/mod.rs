@@ -14,6 +14,43 @@ pub mod store;
 pub use build::{build, Clip, ClipError, ClipFrames};
 pub use store::{ClipInfo, ClipLimits, ClipStore, ClipStoreError};
 
+use sentinel_protocol::operator_to_trainer::MAX_LISTED_CLIPS;
+use sentinel_protocol::{ClipCommand, ClipEntry, ClipReply, ClipRequest};
+
+/// The answer to an operator's [`ClipRequest`] (already checked to name its key's robot).
+pub fn reply(store: Option<&ClipStore>, request: &ClipRequest) -> ClipReply {
+    let Some(store) = store else {
+        return ClipReply::Refused("this trainer makes no clips ([clips] enabled = false)".into());
+    };
+    match &request.command {
+        ClipCommand::List => match store.list(&request.robot) {
+            Ok(clips) => {
+                let skip = clips.len().saturating_sub(MAX_LISTED_CLIPS);
+                ClipReply::List(
+                    clips
+                        .into_iter()
+                        .skip(skip)
+                        .map(|c| ClipEntry {
+                            name: c.name,
+                            window_end_ns: c.window_end_ns,
+                            model_version: c.model_version,
+                            bytes: c.bytes,
+                        })
+                        .collect(),
+                )
+            }
+            Err(e) => ClipReply::Refused(e.to_string()),
+        },
+        ClipCommand::Get { name } => match store.read(&request.robot, name) {
+            Ok(bytes) => ClipReply::Clip {
+                name: name.clone(),
+                bytes,
+            },
+            Err(e) => ClipReply::Refused(e.to_string()),
+        },
+    }
+}
+
 use serde::{Deserialize, Serialize};
 
 use crate::invalid_setting::{check, InvalidSetting};
@@ -80,5 +117,81 @@ impl ClipSettings {
             "clips.max_mib_per_robot",
             || format!("must be above 0, got {}", self.max_mib_per_robot),
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sentinel_protocol::{AlarmEvent, AlarmState, RobotId};
+
+    #[test]
+    fn an_operators_request_lists_and_fetches_or_is_refused_with_the_reason() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = ClipStore::open(dir.path(), ClipSettings::default().limits()).unwrap();
+        let robot = RobotId::new("arm-05").unwrap();
+        let alarm = AlarmEvent {
+            robot: robot.clone(),
+            state: AlarmState::Raised,
+            window_start_ns: 1_000,
+            window_end_ns: 2_000,
+            score: 4.0,
+            threshold: 3.0,
+            channel_contributions: vec![],
+            model_version: 7,
+        };
+        store.write(&alarm, b"an mcap file").unwrap();
+        let ask = |command| ClipRequest {
+            robot: robot.clone(),
+            command,
+        };
+        let listed = reply(Some(&store), &ask(ClipCommand::List));
+        let ClipReply::List(entries) = listed else {
+            panic!("{listed:?}")
+        };
+        assert_eq!(entries.len(), 1);
+        assert_eq!(
+            (
+                entries[0].name.as_str(),
+                entries[0].model_version,
+                entries[0].bytes
+            ),
+            ("2000-v7.mcap", 7, 12)
+        );
+        let got = reply(
+            Some(&store),
+            &ask(ClipCommand::Get {
+                name: "2000-v7.mcap".into(),
+            }),
+        );
+        assert_eq!(
+            got,
+            ClipReply::Clip {
+                name: "2000-v7.mcap".into(),
+                bytes: b"an mcap file".to_vec()
+            }
+        );
+        for (store, command, says) in [
+            (
+                Some(&store),
+                ClipCommand::Get {
+                    name: "1-v1.mcap".into(),
+                },
+                "has no clip",
+            ),
+            (
+                Some(&store),
+                ClipCommand::Get {
+                    name: "../registry.json".into(),
+                },
+                "not a clip name",
+            ),
+            (None, ClipCommand::List, "makes no clips"),
+        ] {
+            match reply(store, &ask(command)) {
+                ClipReply::Refused(why) => assert!(why.contains(says), "{why}"),
+                other => panic!("{other:?}"),
+            }
+        }
     }
 }

@@ -4,7 +4,7 @@
 
 use std::future::Future;
 
-use sentinel_protocol::{encode_as, format_of, reply_format, Message};
+use sentinel_protocol::{encode_as, format_of, reply_format, ClipReply, ClipRequest, Message};
 use tokio::task::JoinSet;
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::sample::Sample;
@@ -52,6 +52,7 @@ pub(super) struct Endpoints {
     retrain: Queries,
     rollback: Queries,
     rollout: Queries,
+    clips: Queries,
 }
 
 impl Endpoints {
@@ -79,6 +80,7 @@ impl Endpoints {
             current: serve(session, fleet, Topic::ModelCurrent).await?,
             retrain: serve(session, fleet, Topic::ModelRetrain).await?,
             rollback: serve(session, fleet, Topic::ModelRollback).await?,
+            clips: serve(session, fleet, Topic::Clips).await?,
             rollout: session.declare_queryable(&rollout_key).await.map_err(|e| {
                 ServiceError::network(format!("declaring the queryable {rollout_key}"), e)
             })?,
@@ -131,6 +133,18 @@ pub(super) fn start(shared: &Arc<Shared>, endpoints: Endpoints) -> JoinSet<()> {
     });
     serve_each(&mut tasks, shared, e.rollout, |s, query| async move {
         let reply = rollout::rollout_reply(&s, &query).await;
+        answer(&query, reply).await;
+    });
+    serve_each(&mut tasks, shared, e.clips, |s, query| async move {
+        let reply = match control_request::<ClipRequest>(&s, &query) {
+            Ok(request) => {
+                let store = s.clips.clone();
+                tokio::task::spawn_blocking(move || crate::clips::reply(store.as_ref(), &request))
+                    .await
+                    .unwrap_or_else(|e| ClipReply::Refused(format!("reading the clip failed: {e}")))
+            }
+            Err(refused) => ClipReply::Refused(refused.to_string()),
+        };
         answer(&query, reply).await;
     });
     tasks
