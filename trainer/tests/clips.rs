@@ -196,8 +196,14 @@ fn the_foxglove_layout_plots_only_fields_a_clip_has() {
     let frames = frames(&bundle, 400);
     let clip = build(&alarm(&bundle, 300), &bundle, &frames).unwrap();
     let mut first: std::collections::BTreeMap<String, serde_json::Value> = Default::default();
+    let mut schemas: std::collections::BTreeMap<String, serde_json::Value> = Default::default();
     for message in mcap::MessageStream::new(&clip.bytes).unwrap() {
         let message = message.unwrap();
+        let schema = message.channel.schema.as_ref().unwrap();
+        assert_eq!(schema.encoding, "jsonschema");
+        schemas
+            .entry(message.channel.topic.clone())
+            .or_insert_with(|| serde_json::from_slice(&schema.data).unwrap());
         first
             .entry(message.channel.topic.clone())
             .or_insert_with(|| serde_json::from_slice(&message.data).unwrap());
@@ -225,6 +231,15 @@ fn the_foxglove_layout_plots_only_fields_a_clip_has() {
             if let Some(rest) = rest {
                 assert!(
                     field(message, rest).is_some_and(|v| v.is_number()),
+                    "{panel}: {path}"
+                );
+                // The schema names it too, as a number: Foxglove offers it without setup.
+                let declared = rest
+                    .split('.')
+                    .try_fold(&schemas[&topic], |s, key| s.get("properties")?.get(key));
+                assert_eq!(
+                    declared.map(|d| &d["type"]),
+                    Some(&serde_json::json!("number")),
                     "{panel}: {path}"
                 );
             }

@@ -160,7 +160,7 @@ pub fn build(
         false => m.joints.clone(),
     };
 
-    let mut mcap = Writer::new()?;
+    let mut mcap = Writer::new(&names, &names[..n_scored], &joint_names)?;
     for frame in 0..n {
         let row = &frames.values[frame * inputs..(frame + 1) * inputs];
         let measured: Map<String, Value> = names
@@ -283,27 +283,57 @@ fn mcap_err(e: mcap::McapError) -> ClipError {
 }
 
 impl Writer {
-    fn new() -> Result<Writer, ClipError> {
+    /// A writer whose schemas name every field: `inputs` measured, `scored` reconstructed,
+    /// `joints` in the windows' shares (Foxglove offers them as plot paths).
+    fn new(inputs: &[&str], scored: &[&str], joints: &[String]) -> Result<Writer, ClipError> {
         let mut mcap = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .profile("")
             .create(Cursor::new(Vec::new()))
             .map_err(mcap_err)?;
+        let numbers = |names: &mut dyn Iterator<Item = &str>| -> Value {
+            let properties: Map<String, Value> = names
+                .map(|n| (n.to_owned(), json!({ "type": "number" })))
+                .collect();
+            json!({ "type": "object", "properties": properties })
+        };
+        let time = json!({
+            "type": "object",
+            "properties": { "sec": { "type": "integer" }, "nsec": { "type": "integer" } }
+        });
+        let window = json!({
+            "timestamp": time,
+            "window_start_ns": { "type": "integer" },
+            "window_end_ns": { "type": "integer" },
+            "score": { "type": "number" },
+            "window_score": { "type": "number" },
+            "threshold": { "type": "number" },
+            "is_anomalous": { "type": "boolean" },
+            "channel_contributions": { "type": "array", "items": { "type": "number" } },
+            "joint_contributions": numbers(&mut joints.iter().map(String::as_str)),
+            "reconstruction": {
+                "type": "array",
+                "items": { "type": "array", "items": { "type": "number" } }
+            },
+        });
         let mut channels = BTreeMap::new();
-        for (topic, schema_name) in [
-            (TORQUE_TOPIC, "sentinel.clip.Measured"),
-            (RECONSTRUCTION_TOPIC, "sentinel.clip.Reconstructed"),
-            (WINDOW_TOPIC, "sentinel.clip.Window"),
+        for (topic, schema_name, properties) in [
+            (
+                TORQUE_TOPIC,
+                "sentinel.clip.Measured",
+                json!({ "timestamp": time, "measured": numbers(&mut inputs.iter().copied()) }),
+            ),
+            (
+                RECONSTRUCTION_TOPIC,
+                "sentinel.clip.Reconstructed",
+                json!({ "timestamp": time, "reconstructed": numbers(&mut scored.iter().copied()) }),
+            ),
+            (WINDOW_TOPIC, "sentinel.clip.Window", window),
         ] {
             let schema = serde_json::to_vec(&json!({
                 "title": schema_name,
                 "type": "object",
-                "properties": {
-                    "timestamp": {
-                        "type": "object",
-                        "properties": { "sec": { "type": "integer" }, "nsec": { "type": "integer" } }
-                    }
-                }
+                "properties": properties,
             }))
             .expect("a JSON value serializes");
             let schema_id = mcap
