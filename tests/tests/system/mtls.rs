@@ -16,12 +16,28 @@ use sentinel_tests::forged::{self, chunk, key};
 use sentinel_tests::{frames_stored, labelled, metric, run_ok, until, Fleet, Procs, DEADLINE};
 
 /// An alarm clip of arm-01 is listed and fetched with the operator's certificate; arm-01's own
-/// certificate lists no robot's clips, its own included (the router drops the query).
+/// certificate lists no robot's clips, its own included (the router drops the query). With
+/// `max_per_robot = 1`, a second clip deletes the first: one file, one annotation series.
 async fn operators_alone_get_clips(fleet: &Fleet, dir: &Path, trainer: std::net::SocketAddr) {
-    until("an alarm clip of arm-01", trainer, dir, |t| {
-        metric(t, "sentinel_trainer_clips_made_total") >= Some(1.0)
+    let text = until("two alarm clips of arm-01", trainer, dir, |t| {
+        metric(t, "sentinel_trainer_clips_made_total") >= Some(2.0)
     })
     .await;
+    assert!(
+        metric(&text, "sentinel_trainer_clips_deleted_total") >= Some(1.0),
+        "{text}"
+    );
+    let series = text
+        .lines()
+        .filter(|l| l.starts_with("sentinel_trainer_alarm_clip{"))
+        .count();
+    assert_eq!(series, 1, "one annotation series per kept clip");
+    let kept = std::fs::read_dir(dir.join("trainer/clips/arm-01"))
+        .unwrap()
+        .flatten()
+        .filter(|f| f.path().extension().is_some_and(|e| e == "mcap"))
+        .count();
+    assert_eq!(kept, 1, "the retention bound holds on disk");
     for robot in ["arm-01", "arm-02"] {
         let (ok, said) = fleet.control_as("robots", "arm-01", &["clips", "list", "--robot", robot]);
         assert!(!ok, "arm-01's certificate listed {robot}'s clips: {said}");
@@ -101,9 +117,10 @@ async fn arm_01s_certificate_reaches_none_of_arm_02s_keys() {
     let dir = tmp.path().to_owned();
     let mut procs = Procs::default();
     let fleet = Fleet::start_tls(&dir, &mut procs, &["arm-01", "arm-02"]);
+    // One clip kept per robot: the second alarm's clip replaces the first.
     let trainer = fleet.trainer_configured(
         &mut procs,
-        "[enrollment]\nrobots = [\"arm-01\", \"arm-02\"]\n",
+        "[enrollment]\nrobots = [\"arm-01\", \"arm-02\"]\n[clips]\nmax_per_robot = 1\n",
     );
     // arm-01 runs an anomaly every third cycle: its alarms get clips.
     let arm_01 = fleet.agent(&mut procs, "arm-01", &["--anomaly-every", "3"]);

@@ -125,12 +125,13 @@ fn settle(shared: &Shared, pending: &PendingClip, (made, took): (Made, Duration)
     let m = &shared.metrics.clips;
     match made {
         Ok((info, deleted)) => {
-            m.clips_made.inc();
-            m.clip_delay.observe(pending.since.elapsed().as_secs_f64());
-            m.kept(&info);
+            // Deletions first: whoever sees the clip counted sees what it displaced.
             for gone in &deleted {
                 m.deleted(gone);
             }
+            m.kept(&info);
+            m.clip_delay.observe(pending.since.elapsed().as_secs_f64());
+            m.clips_made.inc();
             tracing::info!(%robot, clip = %info.name, bytes = info.bytes, took_ms = took.as_secs_f64() * 1e3, "alarm clip stored");
         }
         Err(failure) => {
