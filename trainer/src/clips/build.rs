@@ -131,7 +131,7 @@ pub fn build(
     let inputs = m.channels.len() + m.context_channels.len();
     let n_scored = m.channels.len();
     let (length, stride) = (m.window.length as usize, m.window.stride.max(1) as usize);
-    if inputs == 0 || frames.values.len() % inputs != 0 {
+    if inputs == 0 || !frames.values.len().is_multiple_of(inputs) {
         return Err(ClipError::Shape {
             found: frames.values.len(),
             expected: inputs,
