@@ -429,10 +429,7 @@ async fn run_async(args: DemoArgs) -> anyhow::Result<()> {
             .with_context(|| format!("writing {}", path.display()))?;
         println!("{}", report::describe(&report));
     }
-    let clip_delay_s = match metrics_addr(trainer_metrics_port, 0) {
-        Some(addr) => report::clip_delay_s(addr).await,
-        None => None,
-    };
+    let clip_delay_s = report::clip_delay_s(metrics_addr(trainer_metrics_port, 0)).await;
     trainer_stop_tx.send(true).ok();
     stop_trainer(trainer).await;
     router.close().await.ok();

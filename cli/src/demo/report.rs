@@ -211,8 +211,8 @@ pub fn describe(r: &Report) -> String {
 }
 
 /// The mean wall time from an alarm to its clip (s) the trainer at `addr` measured so far.
-pub async fn clip_delay_s(addr: SocketAddr) -> Option<f64> {
-    let text = sentinel_telemetry::fetch(addr, "/metrics", Duration::from_secs(2))
+pub async fn clip_delay_s(addr: Option<SocketAddr>) -> Option<f64> {
+    let text = sentinel_telemetry::fetch(addr?, "/metrics", Duration::from_secs(2))
         .await
         .ok()?;
     let value = |name: &str| {

@@ -344,18 +344,7 @@ pub async fn run(opts: &SoakOptions) -> SoakReport {
         ok: Some(store_peak <= store_bound),
         detail: format!("peak {store_peak:.1} MiB (bound {store_bound:.1} MiB)"),
     });
-    // The newest kept, plus at most current, candidate, two production versions and a rollout's
-    // target outside them, plus what a minute between prunes adds (a retrain and a rollback).
-    let bundle_bound = SoakOptions::MODEL_VERSIONS_KEPT + 5 + 2;
-    checks.push(Check {
-        name: "registry within its retention bound".into(),
-        ok: Some(soak.most_bundles <= bundle_bound),
-        detail: format!(
-            "at most {} bundles for one robot (bound {bundle_bound}: {} newest kept and those protected)",
-            soak.most_bundles,
-            SoakOptions::MODEL_VERSIONS_KEPT
-        ),
-    });
+    checks.push(registry_bound(soak.most_bundles));
     checks.extend(delivery);
     checks.push(Check {
         name: "faults within the offline buffer".into(),
@@ -387,5 +376,20 @@ pub async fn run(opts: &SoakOptions) -> SoakReport {
         storage: soak.storage,
         faults: soak.faults,
         checks,
+    }
+}
+
+/// The registry's bundles per robot against its retention: the newest kept, plus at most
+/// current, candidate, two production versions and a rollout's target outside them, plus what
+/// a minute between prunes adds (a retrain and a rollback).
+fn registry_bound(most_bundles: usize) -> Check {
+    let bound = SoakOptions::MODEL_VERSIONS_KEPT + 5 + 2;
+    Check {
+        name: "registry within its retention bound".into(),
+        ok: Some(most_bundles <= bound),
+        detail: format!(
+            "at most {most_bundles} bundles for one robot (bound {bound}: {} newest kept and those protected)",
+            SoakOptions::MODEL_VERSIONS_KEPT
+        ),
     }
 }

@@ -19,7 +19,7 @@ use std::collections::BTreeMap;
 use std::io::Cursor;
 
 use sentinel_protocol::channels::{JointMap, N_JOINTS};
-use sentinel_protocol::{AlarmEvent, VerifiedBundle};
+use sentinel_protocol::{AlarmEvent, Manifest, VerifiedBundle};
 use sentinel_scorer::{Scorer, ScorerError};
 use serde_json::{json, Map, Value};
 
@@ -162,12 +162,7 @@ pub fn build(
 
     let mut mcap = Writer::new(&names, &names[..n_scored], &joint_names)?;
     for frame in 0..n {
-        let row = &frames.values[frame * inputs..(frame + 1) * inputs];
-        let measured: Map<String, Value> = names
-            .iter()
-            .zip(row)
-            .map(|(k, v)| ((*k).to_owned(), json!(v)))
-            .collect();
+        let measured = named(&names, &frames.values[frame * inputs..(frame + 1) * inputs]);
         mcap.message(
             TORQUE_TOPIC,
             frames.timestamp_ns(frame),
@@ -190,12 +185,10 @@ pub fn build(
             })
             .collect();
         for frame in reconstructed_through.max(start)..=end {
-            let step = &raw[(frame - start) * n_scored..(frame - start + 1) * n_scored];
-            let values: Map<String, Value> = names
-                .iter()
-                .zip(step)
-                .map(|(k, v)| ((*k).to_owned(), json!(v)))
-                .collect();
+            let values = named(
+                &names,
+                &raw[(frame - start) * n_scored..(frame - start + 1) * n_scored],
+            );
             mcap.message(
                 RECONSTRUCTION_TOPIC,
                 frames.timestamp_ns(frame),
@@ -230,7 +223,33 @@ pub fn build(
         }
         mcap.message(WINDOW_TOPIC, end_ns, window)?;
     }
-    let metadata = BTreeMap::from([
+    let metadata = alarm_metadata(alarm, m, frames, n, alarm_window_score);
+    Ok(Clip {
+        bytes: mcap.finish(metadata)?,
+        windows: ends.len(),
+        frames: n,
+        alarm_window_score,
+    })
+}
+
+/// `names[i]: values[i]`, as a JSON object.
+fn named(names: &[&str], values: &[f32]) -> Map<String, Value> {
+    names
+        .iter()
+        .zip(values)
+        .map(|(k, v)| ((*k).to_owned(), json!(v)))
+        .collect()
+}
+
+/// The clip's `sentinel.alarm` metadata record.
+fn alarm_metadata(
+    alarm: &AlarmEvent,
+    m: &Manifest,
+    frames: &ClipFrames,
+    n: usize,
+    alarm_window_score: f32,
+) -> BTreeMap<String, String> {
+    BTreeMap::from([
         ("robot".to_owned(), alarm.robot.to_string()),
         ("model_version".to_owned(), m.version.to_string()),
         (
@@ -257,13 +276,7 @@ pub fn build(
             "recomputed_score".to_owned(),
             alarm_window_score.to_string(),
         ),
-    ]);
-    Ok(Clip {
-        bytes: mcap.finish(metadata)?,
-        windows: ends.len(),
-        frames: n,
-        alarm_window_score,
-    })
+    ])
 }
 
 /// Foxglove's time: seconds and nanoseconds.
