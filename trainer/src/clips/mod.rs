@@ -1,7 +1,7 @@
 //! Alarm clips: for every alarm raised, an MCAP file a person opens in Foxglove, showing the
 //! measured torques and context around the onset, the model's reconstruction of the scored
 //! channels, the window scores against the threshold, each joint's share of the error, and the
-//! alarm as metadata ([`build`]).
+//! alarm as metadata ([`build()`]).
 //!
 //! Made here, from the trainer's store, not on the robot: the trainer already holds the frames
 //! before and after the onset and the bundle of the version that raised it, and the scorer is

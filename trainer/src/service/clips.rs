@@ -1,6 +1,6 @@
 //! The clip maker: every alarm raised waits until its robot's frames reach past the clip's end
 //! (or `[clips] wait_s` passes), then its clip is made off the async threads
-//! ([`crate::clips::build`]) and stored ([`crate::clips::ClipStore`]); served to operators by
+//! ([`crate::clips::build()`]) and stored ([`crate::clips::ClipStore`]); served to operators by
 //! the `clips` queryable and over HTTP next to /metrics.
 
 use sentinel_protocol::{AlarmEvent, ModelBundle};
