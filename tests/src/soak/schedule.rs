@@ -105,11 +105,20 @@ pub const ROUND: usize = 9;
 /// certificate's minute of life included).
 pub const MIN_ROUND: Duration = Duration::from_secs(ROUND as u64 * 45 + 60);
 
+/// The fault-free tail a long run ends with: every process (the trainer too, killed twice a
+/// round) then lives long enough for its slopes to be judged (`Bounds::rss_min_span_s`).
+pub const QUIET_TAIL: Duration = Duration::from_secs(35 * 60);
+
 /// The faults of a run of `run` with `robots` robots: whole rounds of every kind, spread
-/// evenly over the first 80 % of the run (the rest lets the last one settle), robots taken in
-/// turn. At least one round, however short the run.
+/// evenly over the run but its last fifth (an hour or more: [`QUIET_TAIL`], at most 30 % of
+/// it), which lets the last fault settle; robots taken in turn. At least one round, however
+/// short the run.
 pub fn plan(run: Duration, robots: usize) -> Vec<(Duration, Fault)> {
-    let active = run.mul_f64(0.8);
+    let quiet = match run >= Duration::from_secs(3600) {
+        true => QUIET_TAIL.min(run.mul_f64(0.3)).max(run.mul_f64(0.2)),
+        false => run.mul_f64(0.2),
+    };
+    let active = run.saturating_sub(quiet);
     let rounds = ((active.as_secs_f64() / MIN_ROUND.as_secs_f64()) as usize).max(1);
     let gap = active / (rounds * ROUND) as u32;
     let robots = robots.max(1);
@@ -170,9 +179,14 @@ mod tests {
 
     #[test]
     fn a_long_run_repeats_rounds_and_rotates_the_robots_restarted() {
-        let faults = plan(Duration::from_secs(2 * 3600), 10);
+        let run = Duration::from_secs(2 * 3600);
+        let faults = plan(run, 10);
         let rounds = faults.len() / ROUND;
         assert!(rounds >= 10, "{rounds} rounds in 2 h");
+        assert!(
+            faults.iter().all(|(at, _)| *at + QUIET_TAIL <= run),
+            "the last {QUIET_TAIL:?} are fault-free"
+        );
         let restarted: std::collections::BTreeSet<usize> = faults
             .iter()
             .filter_map(|(_, f)| match f {
